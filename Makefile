@@ -1,0 +1,27 @@
+# The two commands the README leads with. Each does all of its own setup on a fresh machine.
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+PYTHON ?= python3
+
+.PHONY: demo test lint bench
+
+demo: $(STAMP)  ## train and evaluate every model on the built-in simulated data
+	$(VENV)/bin/flymimic demo
+
+test: $(STAMP)  ## the whole test suite
+	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check src tests bench
+
+bench: $(STAMP)
+	$(PY) bench/cells.py
+
+# torch first and pinned: the CPU wheel lies on this machine's disk; a bare `torch`
+# would pull a multi-GB CUDA build.
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)

@@ -1,0 +1,335 @@
+"""Closed-form continuous-time networks (Hasani et al. 2022): ``cfc`` and ``sparse_cfc``.
+
+A CfC step reads z = backbone([x_t, h]) and replaces the LTC's ODE solve by its closed-form
+approximation, with four linear heads ff1, ff2, time_a, time_b on z and t the elapsed time:
+
+    default:  h' = tanh(ff1) (1 - g) + g tanh(ff2),   g = sigmoid(time_a t + time_b)
+    no_gate:  h' = tanh(ff1) + g tanh(ff2)
+    pure:     h' = -A exp(-t (|w_tau| + |ff1|)) ff1 + A        (only ff1; A, w_tau learned)
+
+The backbone is ``backbone_layers`` linear layers of ``backbone_units`` with an activation
+(``lecun_tanh`` = 1.7159 tanh(0.666 x), ``silu``, ``relu``, ``tanh``, ``gelu``) and dropout after
+each of them (ncps builds the dropout only after layers 2.., so one layer never drops out; we
+apply it after every layer). With zero layers the heads read [x_t, h] directly.
+
+``sparse_cfc`` is CfC on an NCP wiring (ncps's WiredCfCCell): one backbone-free CfC layer per
+wiring layer (inter -> command -> motor), whose ff1/ff2 weights are masked by the wiring's
+adjacency; each layer reads the previous layer's new state. Its state vector is laid out by
+layer [inter | command | motor], as in ncps.
+
+Speed: the input half of the first linear map is computed for all T at once (it does not
+depend on h), and the four heads are one matmul. Timespans [B, T] are applied per sample (ncps
+broadcasts them across units for batch > 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from flymimic.nn.base import SequenceModel, State, register, split_lstm_state
+from flymimic.nn.mixed_memory import MemoryCell
+from flymimic.nn.wirings import NCP, Wiring
+
+MODES = ("default", "no_gate", "pure")
+
+
+class LeCunTanh(nn.Module):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return 1.7159 * torch.tanh(0.666 * x)
+
+
+ACTIVATIONS = {
+    "lecun_tanh": LeCunTanh,
+    "silu": nn.SiLU,
+    "relu": nn.ReLU,
+    "tanh": nn.Tanh,
+    "gelu": nn.GELU,
+}
+
+
+class CfCLayer(nn.Module):
+    """One CfC cell: ``input_part`` for all steps, then ``cell_step`` per step.
+
+    mask: optional [4 or 1 heads * hidden, in + hidden] 0/1 matrix on the first linear map
+    (only used without a backbone, by the wired CfC).
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        hidden: int,
+        mode: str = "default",
+        backbone_units: int = 128,
+        backbone_layers: int = 1,
+        activation: str = "lecun_tanh",
+        dropout: float = 0.0,
+        mask: np.ndarray | None = None,
+    ):
+        super().__init__()
+        if mode not in MODES:
+            raise ValueError(f"cfc: unknown mode {mode!r}; expected one of {MODES}")
+        if activation not in ACTIVATIONS:
+            raise ValueError(
+                f"cfc: unknown backbone_activation {activation!r}; expected one of "
+                f"{tuple(ACTIVATIONS)}"
+            )
+        if backbone_layers < 0 or (backbone_layers > 0 and backbone_units < 1):
+            raise ValueError(
+                f"cfc: need backbone_layers >= 0 and backbone_units >= 1, got "
+                f"{backbone_layers} layers of {backbone_units}"
+            )
+        self.hidden = hidden
+        self.mode = mode
+        heads = 1 if mode == "pure" else 4  # ff1 | ff2 | time_a | time_b
+        first_width = backbone_units if backbone_layers > 0 else heads * hidden
+        # first linear map on [x, h], split so the x half can run for all steps at once
+        full = torch.empty(first_width, in_features + hidden)
+        nn.init.xavier_uniform_(full)
+        self.input_map = nn.Linear(in_features, first_width)
+        self.recurrent_map = nn.Linear(hidden, first_width, bias=False)
+        with torch.no_grad():
+            self.input_map.weight.copy_(full[:, :in_features])
+            self.recurrent_map.weight.copy_(full[:, in_features:])
+        self.backbone_layers = backbone_layers
+        self.activation = ACTIVATIONS[activation]()
+        self.dropout = nn.Dropout(dropout)
+        self.backbone = nn.ModuleList(
+            nn.Linear(backbone_units, backbone_units) for _ in range(max(0, backbone_layers - 1))
+        )
+        self.heads = nn.Linear(backbone_units, heads * hidden) if backbone_layers > 0 else None
+        for lin in [*self.backbone, *([self.heads] if self.heads is not None else [])]:
+            nn.init.xavier_uniform_(lin.weight)
+        if mode == "pure":
+            self.w_tau = nn.Parameter(torch.zeros(1, hidden))
+            self.A = nn.Parameter(torch.ones(1, hidden))
+        if mask is not None:
+            if backbone_layers > 0:
+                raise ValueError("cfc: a sparsity mask needs backbone_layers=0")
+            rows = np.ones((heads * hidden, in_features + hidden), dtype=np.float32)
+            masked = min(heads, 2)  # ff1 and ff2 are masked, time_a and time_b not (as ncps)
+            rows[: masked * hidden] = np.tile(np.abs(mask), (masked, 1))
+            self.register_buffer("mask", torch.as_tensor(rows))
+        else:
+            self.mask = None
+        self.in_features = in_features
+
+    def _weights(self) -> tuple[torch.Tensor, torch.Tensor]:
+        w_in, w_rec = self.input_map.weight, self.recurrent_map.weight
+        if self.mask is not None:
+            w_in = w_in * self.mask[:, : self.in_features]
+            w_rec = w_rec * self.mask[:, self.in_features :]
+        return w_in, w_rec
+
+    def input_part(self, x: torch.Tensor) -> torch.Tensor:
+        """The x half of the first linear map for all steps: [B, T, in] -> [B, T, width]."""
+        return nn.functional.linear(x, self._weights()[0], self.input_map.bias)
+
+    def cell_step(
+        self,
+        pre: torch.Tensor,
+        h: torch.Tensor,
+        t: torch.Tensor | float,
+        w_rec: torch.Tensor,
+    ) -> torch.Tensor:
+        """pre: [B, width] from ``input_part``; h: [B, hidden]; t: [B, 1] or a number."""
+        z = torch.addmm(pre, h, w_rec.t())
+        if self.backbone_layers > 0:
+            z = self.dropout(self.activation(z))
+            for lin in self.backbone:
+                z = self.dropout(self.activation(lin(z)))
+            z = self.heads(z)
+        n = self.hidden
+        if self.mode == "pure":
+            return -self.A * torch.exp(-t * (torch.abs(self.w_tau) + torch.abs(z))) * z + self.A
+        ff1 = torch.tanh(z[:, :n])
+        ff2 = torch.tanh(z[:, n : 2 * n])
+        gate = torch.sigmoid(z[:, 2 * n : 3 * n] * t + z[:, 3 * n :])
+        if self.mode == "no_gate":
+            return torch.addcmul(ff1, gate, ff2)
+        return torch.lerp(ff1, ff2, gate)
+
+    def run(self, x: torch.Tensor, h: torch.Tensor, ts: torch.Tensor | None) -> torch.Tensor:
+        """All steps: x [B, T, in], h [B, hidden], ts [B, T] or None -> states [B, T, hidden]."""
+        pre = self.input_part(x)
+        w_rec = self._weights()[1]
+        outs = []
+        for t in range(x.shape[1]):
+            h = self.cell_step(pre[:, t], h, 1.0 if ts is None else ts[:, t : t + 1], w_rec)
+            outs.append(h)
+        return torch.stack(outs, 1)
+
+
+@dataclass
+class CfCConfig:
+    units: int = 193  # Table 4.1 (b), RNN size
+    mode: str = "default"  # default | no_gate | pure
+    backbone_units: int = 147  # Table 4.1 (b)
+    backbone_layers: int = 2  # Table 4.1 (b)
+    backbone_activation: str = "silu"  # Table 4.1 (b), fixed
+    backbone_dropout: float = 0.1  # Table 4.1 (b), fixed
+    mixed_memory: bool = False  # an LSTM memory cell in front of each step
+    forget_bias: float = 3.01  # Table 4.1 (b); used by the mixed-memory LSTM only
+    readout: bool = True  # a linear map units -> output_size (ncps's proj_size); False needs units == output_size
+
+
+@register("cfc")
+class CfC(SequenceModel):
+    """Fully connected CfC with a backbone and a linear readout to ``output_size``."""
+
+    Config = CfCConfig
+    continuous_time = True
+
+    def __init__(self, input_size: int, output_size: int, config: CfCConfig):
+        super().__init__(input_size, output_size, config)
+        c = config
+        self.units = c.units
+        self.cell = CfCLayer(
+            input_size,
+            c.units,
+            c.mode,
+            c.backbone_units,
+            c.backbone_layers,
+            c.backbone_activation,
+            c.backbone_dropout,
+        )
+        if not c.readout and c.units != output_size:
+            raise ValueError(
+                f"cfc: readout=False needs units == output_size, got {c.units} and {output_size}"
+            )
+        self.readout = nn.Linear(c.units, output_size) if c.readout else nn.Identity()
+        self.memory = (
+            MemoryCell(input_size, c.units, c.forget_bias) if c.mixed_memory else None
+        )
+
+    def initial_state(self, batch_size, device=None, dtype=None) -> State:
+        ref = self.cell.input_map.weight
+        h = torch.zeros(batch_size, self.units, device=device or ref.device, dtype=dtype or ref.dtype)
+        return (h, torch.zeros_like(h)) if self.memory is not None else h
+
+    def _forward(self, x, state, timespans):
+        if self.memory is None:
+            hs = self.cell.run(x, state, timespans)
+            return self.readout(hs), hs[:, -1]
+        h, c = split_lstm_state(state, self.name)
+        pre = self.cell.input_part(x)
+        w_rec = self.cell._weights()[1]
+        outs = []
+        for t in range(x.shape[1]):
+            h, c = self.memory(x[:, t], (h, c))
+            ts = 1.0 if timespans is None else timespans[:, t : t + 1]
+            h = self.cell.cell_step(pre[:, t], h, ts, w_rec)
+            outs.append(h)
+        hs = torch.stack(outs, 1)
+        return self.readout(hs), (h, c)
+
+
+@dataclass
+class SparseCfCConfig:
+    inter_neurons: int = 18  # the thesis NCP wiring, shared with `ncp` (Table 4.1 (c))
+    command_neurons: int = 12
+    sensory_fanout: int = 6
+    inter_fanout: int = 4
+    recurrent_command_synapses: int = 4
+    motor_fanin: int = 6
+    seed: int = 22224  # Table 4.1 (a): same connection seed as the NCP
+    mode: str = "default"  # default | no_gate | pure
+    mixed_memory: bool = False
+    forget_bias: float = 1.0
+    wiring: dict[str, Any] | None = None  # a serialised wiring; overrides the construction
+
+
+@register("sparse_cfc")
+class SparseCfC(SequenceModel):
+    """CfC on an NCP wiring: masked backbone-free CfC layers, inter -> command -> motor."""
+
+    Config = SparseCfCConfig
+    continuous_time = True
+
+    def __init__(self, input_size: int, output_size: int, config: SparseCfCConfig):
+        super().__init__(input_size, output_size, config)
+        c = config
+        if c.wiring:
+            wiring = Wiring.from_dict(c.wiring)
+        else:
+            wiring = NCP(
+                c.inter_neurons,
+                c.command_neurons,
+                output_size,
+                c.sensory_fanout,
+                c.inter_fanout,
+                c.recurrent_command_synapses,
+                c.motor_fanin,
+                seed=c.seed,
+            )
+        wiring.build(input_size)
+        if wiring.output_dim != output_size:
+            raise ValueError(
+                f"sparse_cfc: the wiring has {wiring.output_dim} motor neurons but "
+                f"output_size is {output_size}"
+            )
+        self.wiring = wiring
+        self.units = wiring.units
+        layers = [wiring.neurons_of_layer(i) for i in range(wiring.num_layers)]
+        if len(layers[-1]) != output_size:
+            raise ValueError(
+                f"sparse_cfc: the last wiring layer has {len(layers[-1])} neurons, "
+                f"expected the {output_size} motor neurons"
+            )
+        self.layer_sizes = [len(layer) for layer in layers]
+        self.layers = nn.ModuleList()
+        in_features = input_size
+        for i, neurons in enumerate(layers):
+            if i == 0:
+                fan_in = wiring.sensory_adjacency[:, neurons]
+            else:
+                fan_in = wiring.adjacency[np.ix_(layers[i - 1], neurons)]
+            mask = np.concatenate([fan_in, np.ones((len(neurons), len(neurons)))], axis=0).T
+            self.layers.append(
+                CfCLayer(in_features, len(neurons), c.mode, 0, 0, "lecun_tanh", 0.0, mask)
+            )
+            in_features = len(neurons)
+        self.memory = (
+            MemoryCell(input_size, self.units, c.forget_bias) if c.mixed_memory else None
+        )
+
+    def hparams(self) -> dict[str, Any]:
+        hp = super().hparams()
+        hp["wiring"] = self.wiring.to_dict()
+        return hp
+
+    def initial_state(self, batch_size, device=None, dtype=None) -> State:
+        ref = self.layers[0].input_map.weight
+        h = torch.zeros(batch_size, self.units, device=device or ref.device, dtype=dtype or ref.dtype)
+        return (h, torch.zeros_like(h)) if self.memory is not None else h
+
+    def _forward(self, x, state, timespans):
+        if self.memory is None:
+            # layer by layer over the whole sequence: each layer's inputs are then known for
+            # all steps, so their input half is one matmul per layer
+            inputs = x
+            finals = []
+            for layer, h0 in zip(self.layers, state.split(self.layer_sizes, dim=1), strict=True):
+                inputs = layer.run(inputs, h0, timespans)
+                finals.append(inputs[:, -1])
+            return inputs, torch.cat(finals, dim=1)
+        h, c = split_lstm_state(state, self.name)
+        w_recs = [layer._weights()[1] for layer in self.layers]
+        outs = []
+        for t in range(x.shape[1]):
+            h, c = self.memory(x[:, t], (h, c))
+            ts = 1.0 if timespans is None else timespans[:, t : t + 1]
+            inputs = x[:, t]
+            new = []
+            for layer, h_l, w_rec in zip(
+                self.layers, h.split(self.layer_sizes, dim=1), w_recs, strict=True
+            ):
+                inputs = layer.cell_step(layer.input_part(inputs), h_l, ts, w_rec)
+                new.append(inputs)
+            h = torch.cat(new, dim=1)
+            outs.append(inputs)
+        return torch.stack(outs, 1), (h, c)

@@ -1,0 +1,335 @@
+"""Liquid time-constant networks (Hasani et al. 2021): ``ltc`` (fully connected) and ``ncp``.
+
+The LTC neuron j obeys (thesis eq. 3.4 / 3.6)
+
+    cm_j dv_j/dt = g_j (v_leak_j - v_j) + sum_i w_ij sigmoid(sigma_ij (v_i - mu_ij)) (E_ij - v_j)
+
+summed over the neurons *and* the inputs i that synapse onto j. Over one time step of length
+dt the fused semi-implicit solver (the ncps solver) takes ``ode_unfolds`` = K sub-steps of
+dt / K, each
+
+    v_j <- (cm_j/(dt/K) v_j + g_j v_leak_j + sum_i w_ij s_ij E_ij)
+           / (cm_j/(dt/K) + g_j + sum_i w_ij s_ij + eps).
+
+Code names: ``gleak`` = g, ``vleak`` = v_leak, ``cm`` = cm, ``w``/``sigma``/``mu``/``erev`` =
+w/sigma/mu/E between neurons, ``sensory_*`` the same from the inputs. w, g and cm are kept
+positive by a softplus (``implicit_param_constraints``, the ncps LTC default) or, if that is
+off, by clipping after each optimiser step (:meth:`LTC.apply_weight_constraints`). Inputs are
+mapped affinely (``input_w``, ``input_b``) and the motor neurons (the first ``output_size``)
+affinely to the outputs (``output_w``, ``output_b``). Absent synapses are masked by the
+wiring's adjacency.
+
+Differences from ncps, on purpose: ``timespans`` of shape [B, T] are applied per sample (ncps
+broadcasts them across neurons for batch > 1, ncps issues #81-#83); the recurrence is one
+autograd node with a hand-derived backward (``nn/ltc_fused.py``) unless ``fused=False``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from flymimic.nn.base import SequenceModel, State, register, split_lstm_state
+from flymimic.nn.ltc_fused import LTCRecurrence, SparseLTCRecurrence
+from flymimic.nn.mixed_memory import MemoryCell
+from flymimic.nn.wirings import NCP, FullyConnected, Wiring
+
+# initial ranges of ncps.torch.LTCCell
+_INIT_RANGES = {
+    "gleak": (0.001, 1.0),
+    "vleak": (-0.2, 0.2),
+    "cm": (0.4, 0.6),
+    "w": (0.001, 1.0),
+    "sigma": (3.0, 8.0),
+    "mu": (0.3, 0.8),
+    "sensory_w": (0.001, 1.0),
+    "sensory_sigma": (3.0, 8.0),
+    "sensory_mu": (0.3, 0.8),
+}
+_MAPPINGS = ("affine", "linear", "none")
+# the sensory synapse tensor [N, rows, I] is built in chunks of at most this many elements
+_SENSORY_CHUNK = 1 << 23
+# below this fraction of present synapses the input synapses are computed as an edge list
+_SPARSE_BELOW = 0.5
+
+
+@dataclass
+class LTCSolverConfig:
+    ode_unfolds: int = 6  # ncps default
+    input_mapping: str = "affine"  # affine | linear | none
+    output_mapping: str = "affine"  # affine | linear | none
+    epsilon: float = 1e-8
+    implicit_param_constraints: bool = True  # softplus on w, gleak, cm (ncps LTC default)
+    mixed_memory: bool = False  # an LSTM memory cell in front of each step
+    forget_bias: float = 1.0  # of the mixed-memory LSTM (ncps: 1.0)
+    fused: bool = True  # hand-derived backward; False = plain autograd (allows double backward)
+    wiring: dict[str, Any] | None = None  # a serialised wiring; overrides the construction
+
+
+@dataclass
+class LTCConfig(LTCSolverConfig):
+    units: int = 69  # Table 4.1 (f)
+    erev_init_seed: int = 1111  # ncps FullyConnected default
+
+
+@dataclass
+class NCPConfig(LTCSolverConfig):
+    inter_neurons: int = 18  # Table 4.1 (a)
+    command_neurons: int = 12  # Table 4.1 (a)
+    sensory_fanout: int = 6  # Table 4.1 (a)
+    inter_fanout: int = 4  # thesis NCP
+    recurrent_command_synapses: int = 4  # Table 4.1 (a)
+    motor_fanin: int = 6  # Table 4.1 (a)
+    seed: int = 22224  # Table 4.1 (a), connection seed
+
+
+def _positive(x: torch.Tensor, softplus: bool) -> torch.Tensor:
+    return nn.functional.softplus(x) if softplus else x
+
+
+@register("ltc")
+class LTC(SequenceModel):
+    """Fully connected LTC; the motor neurons are the first ``output_size`` units."""
+
+    Config = LTCConfig
+    continuous_time = True
+
+    def __init__(self, input_size: int, output_size: int, config: LTCSolverConfig):
+        super().__init__(input_size, output_size, config)
+        if config.input_mapping not in _MAPPINGS or config.output_mapping not in _MAPPINGS:
+            raise ValueError(
+                f"{self.name}: input_mapping/output_mapping must be one of {_MAPPINGS}, got "
+                f"{config.input_mapping!r}/{config.output_mapping!r}"
+            )
+        if config.ode_unfolds < 1:
+            raise ValueError(f"{self.name}: ode_unfolds must be >= 1, got {config.ode_unfolds}")
+        wiring = Wiring.from_dict(config.wiring) if config.wiring else self._make_wiring()
+        wiring.build(input_size)
+        if wiring.output_dim != output_size:
+            raise ValueError(
+                f"{self.name}: the wiring has {wiring.output_dim} motor neurons but "
+                f"output_size is {output_size}"
+            )
+        self.wiring = wiring
+        self.units = wiring.units
+        self._allocate_parameters()
+        self.memory = (
+            MemoryCell(input_size, self.units, config.forget_bias) if config.mixed_memory else None
+        )
+
+    def _make_wiring(self) -> Wiring:
+        c = self.config
+        if self.output_size > c.units:
+            raise ValueError(f"ltc: output_size {self.output_size} > units {c.units}")
+        return FullyConnected(c.units, self.output_size, erev_init_seed=c.erev_init_seed)
+
+    def _allocate_parameters(self) -> None:
+        n, i, m = self.units, self.input_size, self.output_size
+
+        def uniform(shape: tuple[int, ...], key: str) -> nn.Parameter:
+            low, high = _INIT_RANGES[key]
+            return nn.Parameter(torch.rand(*shape) * (high - low) + low)
+
+        self.gleak = uniform((n,), "gleak")
+        self.vleak = uniform((n,), "vleak")
+        self.cm = uniform((n,), "cm")
+        self.sigma = uniform((n, n), "sigma")
+        self.mu = uniform((n, n), "mu")
+        self.w = uniform((n, n), "w")
+        self.erev = nn.Parameter(torch.tensor(self.wiring.adjacency, dtype=torch.float32))
+        self.sensory_sigma = uniform((i, n), "sensory_sigma")
+        self.sensory_mu = uniform((i, n), "sensory_mu")
+        self.sensory_w = uniform((i, n), "sensory_w")
+        self.sensory_erev = nn.Parameter(
+            torch.tensor(self.wiring.sensory_adjacency, dtype=torch.float32)
+        )
+        self.register_buffer(
+            "sparsity_mask", torch.tensor(np.abs(self.wiring.adjacency), dtype=torch.float32)
+        )
+        self.register_buffer(
+            "sensory_sparsity_mask",
+            torch.tensor(np.abs(self.wiring.sensory_adjacency), dtype=torch.float32),
+        )
+        # index buffers move with the module; they are derived from the wiring, not saved
+        self.sparse_sensory = self.wiring.sensory_synapse_count < _SPARSE_BELOW * i * n
+        if self.sparse_sensory:
+            src, dst = np.nonzero(self.wiring.sensory_adjacency)
+            self.register_buffer("sensory_src", torch.as_tensor(src), persistent=False)
+            self.register_buffer("sensory_dst", torch.as_tensor(dst), persistent=False)
+        self.sparse_recurrent = self.wiring.synapse_count < _SPARSE_BELOW * n * n
+        if self.sparse_recurrent:
+            src, dst = np.nonzero(self.wiring.adjacency)
+            self.register_buffer("synapse_src", torch.as_tensor(src), persistent=False)
+            self.register_buffer("synapse_dst", torch.as_tensor(dst), persistent=False)
+        c = self.config
+        self.input_w = nn.Parameter(torch.ones(i)) if c.input_mapping != "none" else None
+        self.input_b = nn.Parameter(torch.zeros(i)) if c.input_mapping == "affine" else None
+        self.output_w = nn.Parameter(torch.ones(m)) if c.output_mapping != "none" else None
+        self.output_b = nn.Parameter(torch.zeros(m)) if c.output_mapping == "affine" else None
+
+    def hparams(self) -> dict[str, Any]:
+        hp = super().hparams()
+        hp["wiring"] = self.wiring.to_dict()
+        return hp
+
+    # ------------------------------------------------------------------ interface
+    def initial_state(self, batch_size, device=None, dtype=None) -> State:
+        dtype = dtype or self.gleak.dtype
+        device = device or self.gleak.device
+        h = torch.zeros(batch_size, self.units, device=device, dtype=dtype)
+        return (h, torch.zeros_like(h)) if self.memory is not None else h
+
+    @torch.no_grad()
+    def apply_weight_constraints(self) -> None:
+        """Clip w, sensory_w, cm and gleak at 0 (only needed without the softplus)."""
+        if not self.config.implicit_param_constraints:
+            for p in (self.w, self.sensory_w, self.cm, self.gleak):
+                p.clamp_(min=0.0)
+
+    def _forward(self, x, state, timespans):
+        c = self.config
+        softplus = c.implicit_param_constraints
+        u = x
+        if self.input_w is not None:
+            u = u * self.input_w
+        if self.input_b is not None:
+            u = u + self.input_b
+        num_s, den_s = self._sensory_terms(u, softplus)
+        dt = 1.0 if timespans is None else timespans.unsqueeze(-1)  # [B, T, 1]
+        cm_t = _positive(self.cm, softplus) / (dt / c.ode_unfolds)
+        cm_t = cm_t.expand_as(num_s)
+        gleak = _positive(self.gleak, softplus)
+        params = (
+            gleak,
+            gleak * self.vleak,
+            _positive(self.w, softplus) * self.sparsity_mask,
+            self.sigma,
+            self.mu,
+        )
+        if self.memory is None:
+            v = self._recurrence(num_s, den_s, cm_t, state, params)
+            new_state: State = v[:, -1]
+        else:
+            h, cell = split_lstm_state(state, self.name)
+            outs = []
+            for t in range(x.shape[1]):
+                h, cell = self.memory(x[:, t], (h, cell))
+                sl = slice(t, t + 1)
+                h = self._recurrence(num_s[:, sl], den_s[:, sl], cm_t[:, sl], h, params)[:, 0]
+                outs.append(h)
+            v = torch.stack(outs, 1)
+            new_state = (h, cell)
+        y = v[..., : self.output_size]
+        if self.output_w is not None:
+            y = y * self.output_w
+        if self.output_b is not None:
+            y = y + self.output_b
+        return y, new_state
+
+    # ------------------------------------------------------------------ pieces
+    def _sensory_terms(self, u: torch.Tensor, softplus: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """Input synapses for all steps at once: (sum_i w s E, sum_i w s), each [B, T, N].
+
+        Sparse wirings (the NCP keeps 768 of 128 x 34 sensory synapses) work on the list of
+        present synapses, dense ones on [N, rows, I] blocks reduced by a batched matmul.
+        """
+        batch, steps, n_in = u.shape
+        rows = u.reshape(batch * steps, n_in)
+        w = _positive(self.sensory_w, softplus) * self.sensory_sparsity_mask  # [I, N]
+        if self.sparse_sensory:
+            src, dst = self.sensory_src, self.sensory_dst
+            onehot = nn.functional.one_hot(dst, self.units).to(u.dtype)
+            sigma = self.sensory_sigma[src, dst]
+            s = torch.addcmul(-(sigma * self.sensory_mu[src, dst]), sigma, rows[:, src]).sigmoid()
+            w_e = w[src, dst]
+            fan_in = torch.cat([onehot * (w_e * self.sensory_erev[src, dst]).unsqueeze(1),
+                                onehot * w_e.unsqueeze(1)], dim=1)  # [E, 2N]
+            r = (s @ fan_in).reshape(batch, steps, 2 * self.units)
+            return r[..., : self.units], r[..., self.units :]
+        k = torch.stack([w * self.sensory_erev, w], dim=-1).transpose(0, 1)  # [N, I, 2]
+        sigma_t = self.sensory_sigma.t().unsqueeze(1)  # [N, 1, I]
+        neg_sigma_mu_t = (-(self.sensory_sigma * self.sensory_mu)).t().unsqueeze(1)
+        chunk = max(1, _SENSORY_CHUNK // (self.units * n_in))
+        parts = []
+        for start in range(0, rows.shape[0], chunk):
+            s = torch.addcmul(neg_sigma_mu_t, sigma_t, rows[start : start + chunk].unsqueeze(0))
+            parts.append(torch.bmm(s.sigmoid_(), k))  # [N, rows, 2]
+        r = torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
+        num = r[..., 0].t().reshape(batch, steps, self.units)
+        den = r[..., 1].t().reshape(batch, steps, self.units)
+        return num, den
+
+    def _recurrence(self, num_s, den_s, cm_t, v0, params) -> torch.Tensor:
+        """States after each step, [B, T, N], from the sensory terms and cm_t ([B, T, N])."""
+        gleak, a, w, sigma, mu = params
+        c = self.config
+        we = w * self.erev
+        if c.fused and self.sparse_recurrent:
+            src, dst = self.synapse_src, self.synapse_dst
+            v = SparseLTCRecurrence.apply(
+                num_s.transpose(0, 1),
+                den_s.transpose(0, 1),
+                cm_t.transpose(0, 1),
+                v0,
+                gleak,
+                a,
+                w[src, dst],
+                we[src, dst],
+                sigma[src, dst],
+                mu[src, dst],
+                src,
+                dst,
+                c.ode_unfolds,
+                c.epsilon,
+            )
+            return v.transpose(0, 1)
+        if c.fused:
+            v = LTCRecurrence.apply(
+                num_s.transpose(0, 1),
+                den_s.transpose(0, 1),
+                cm_t.transpose(0, 1),
+                v0,
+                gleak,
+                a,
+                w,
+                we,
+                sigma,
+                mu,
+                c.ode_unfolds,
+                c.epsilon,
+            )
+            return v.transpose(0, 1)
+        outs = []
+        v = v0
+        for t in range(num_s.shape[1]):
+            for _ in range(c.ode_unfolds):
+                s = torch.sigmoid(sigma * (v.unsqueeze(-1) - mu))  # [B, N_i, N_j]
+                num = cm_t[:, t] * v + a + (s * we).sum(1) + num_s[:, t]
+                den = cm_t[:, t] + gleak + (s * w).sum(1) + den_s[:, t]
+                v = num / (den + c.epsilon)
+            outs.append(v)
+        return torch.stack(outs, 1)
+
+
+@register("ncp")
+class NCPLTC(LTC):
+    """LTC on a neural circuit policy wiring (the thesis's NCP: 18 inter, 12 command, 4 motor)."""
+
+    Config = NCPConfig
+
+    def _make_wiring(self) -> Wiring:
+        c = self.config
+        return NCP(
+            inter_neurons=c.inter_neurons,
+            command_neurons=c.command_neurons,
+            motor_neurons=self.output_size,
+            sensory_fanout=c.sensory_fanout,
+            inter_fanout=c.inter_fanout,
+            recurrent_command_synapses=c.recurrent_command_synapses,
+            motor_fanin=c.motor_fanin,
+            seed=c.seed,
+        )

@@ -1,0 +1,238 @@
+"""The LTC recurrence over a whole sequence as one autograd node, with a hand-derived backward.
+
+Per time step t and unfold k the semi-implicit update of ``nn/ltc.py`` is, for neuron j,
+
+    s_ij  = sigmoid(sigma_ij (v_i - mu_ij))                       synapse i -> j
+    num_j = sum_i s_ij WE_ij + numS_j + cm_t_j v_j + a_j          WE = W * E (reversal potential)
+    den_j = sum_i s_ij W_ij  + denS_j + cm_t_j + g_j + eps        a = g * v_leak
+    v'_j  = num_j / den_j
+
+With G = dL/dv' and P = G / den the gradients are closed-form:
+
+    dL/dnum = P,   dL/dden = -P v',   dL/ds_ij = P_j (WE_ij - W_ij v'_j)
+    dL/dx_ij = dL/ds_ij s_ij (1 - s_ij)        (x = sigma (v - mu))
+    dL/dv_i = sum_j dL/dx_ij sigma_ij + P_i cm_t_i
+
+Why: autograd records ~10 small nodes per unfold (6 unfolds x 64 steps = 3840 per sequence) and
+the bookkeeping dominates. Here the forward runs without a graph and stores only v and den per
+unfold ([T, K, B, N], tiny); the backward recomputes s. The synapse tensors are laid out
+[N_dest, B, N_src] so that both reductions over the sources are one batched matmul with the
+stacked weights K[j, i] = (WE_ij, W_ij).
+
+The sensory (input-only) terms numS/denS come in precomputed for all T, so autograd handles
+their cheap, large, parallel part.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def _synapse_activation(
+    v: torch.Tensor, neg_sigma_mu_t: torch.Tensor, sigma_t: torch.Tensor
+) -> torch.Tensor:
+    """s[j, b, i] = sigmoid(sigma_ij (v_bi - mu_ij)) for v: [B, N]; returns [N, B, N]."""
+    return torch.addcmul(neg_sigma_mu_t, sigma_t, v.unsqueeze(0)).sigmoid_()
+
+
+class LTCRecurrence(torch.autograd.Function):
+    """V = LTCRecurrence.apply(numS, denS, cm_t, v0, g, a, W, WE, sigma, mu, unfolds, eps).
+
+    numS, denS, cm_t: [T, B, N] (sensory numerator/denominator, cm / (dt / unfolds));
+    v0: [B, N]; g, a: [N]; W, WE, sigma, mu: [N, N]. Returns V: [T, B, N], the state after
+    each step.
+    """
+
+    @staticmethod
+    def forward(ctx, num_s, den_s, cm_t, v0, g, a, w, we, sigma, mu, unfolds: int, eps: float):
+        steps, batch, n = num_s.shape
+        sigma_t = sigma.t().unsqueeze(1).contiguous()  # [N_j, 1, N_i]
+        neg_sigma_mu_t = (-(sigma * mu)).t().unsqueeze(1).contiguous()
+        k = torch.stack([we.t(), w.t()], dim=-1).contiguous()  # [N_j, N_i, 2]
+        base_num = num_s + a
+        base_den = den_s + cm_t + g + eps
+        vs = v0.new_empty(steps, unfolds + 1, batch, n)
+        dens = v0.new_empty(steps, unfolds, batch, n)
+        out = v0.new_empty(steps, batch, n)
+        v = v0
+        for t in range(steps):
+            vs[t, 0] = v
+            for u in range(unfolds):
+                r = torch.bmm(_synapse_activation(v, neg_sigma_mu_t, sigma_t), k)  # [N, B, 2]
+                num = torch.addcmul(base_num[t], cm_t[t], v).add_(r[..., 0].t())
+                den = torch.add(base_den[t], r[..., 1].t())
+                v = num.div_(den)
+                vs[t, u + 1] = v
+                dens[t, u] = den
+            out[t] = v
+        ctx.save_for_backward(cm_t, vs, dens, k, sigma, mu, sigma_t, neg_sigma_mu_t)
+        ctx.unfolds = unfolds
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        cm_t, vs, dens, k, sigma, mu, sigma_t, neg_sigma_mu_t = ctx.saved_tensors
+        unfolds = ctx.unfolds
+        steps, batch, n = grad_out.shape
+        grad_num_s = torch.empty_like(grad_out)
+        grad_den_s = torch.empty_like(grad_out)
+        grad_cm_t = torch.empty_like(grad_out)
+        grad_k = torch.zeros_like(k)  # [N_j, N_i, 2]
+        acc_dx = grad_out.new_zeros(n, batch, n)  # sum of dL/dx over steps and unfolds
+        acc_dx_v = grad_out.new_zeros(n, batch, n)  # sum of dL/dx * v_i
+        k_t = k.transpose(1, 2)  # [N_j, 2, N_i]
+        g = torch.zeros_like(grad_out[0])
+        for t in range(steps - 1, -1, -1):
+            g = g + grad_out[t]
+            d_num = torch.zeros_like(g)
+            d_den = torch.zeros_like(g)
+            d_cm = torch.zeros_like(g)
+            cm = cm_t[t]
+            for u in range(unfolds - 1, -1, -1):
+                v_in, v_out = vs[t, u], vs[t, u + 1]
+                p = g / dens[t, u]
+                pv = p * v_out
+                d_num += p
+                d_den -= pv
+                d_cm.addcmul_(p, v_in)  # the cm_t v term of num; den's cm_t is added below
+                d_r = torch.stack([p.t(), -pv.t()], dim=-1)  # [N_j, B, 2]
+                s = _synapse_activation(v_in, neg_sigma_mu_t, sigma_t)  # [N_j, B, N_i]
+                grad_k.baddbmm_(s.transpose(1, 2), d_r)
+                dx = torch.bmm(d_r, k_t)  # dL/ds
+                dx.mul_(torch.addcmul(s, s, s, value=-1.0))  # * s (1 - s)
+                acc_dx += dx
+                acc_dx_v.addcmul_(dx, v_in.unsqueeze(0))
+                g = torch.addcmul((dx * sigma_t).sum(0), p, cm)
+            grad_num_s[t] = d_num
+            grad_den_s[t] = d_den
+            grad_cm_t[t] = d_cm
+        sum_dx = acc_dx.sum(1).t()  # [N_i, N_j]
+        sum_dx_v = acc_dx_v.sum(1).t()
+        grad_sigma = sum_dx_v - mu * sum_dx
+        grad_mu = -sigma * sum_dx
+        grad_we = grad_k[..., 0].t()
+        grad_w = grad_k[..., 1].t()
+        grad_g = grad_den_s.sum((0, 1))
+        grad_a = grad_num_s.sum((0, 1))
+        grad_cm_t = grad_cm_t + grad_den_s
+        return (
+            grad_num_s,
+            grad_den_s,
+            grad_cm_t,
+            g,
+            grad_g,
+            grad_a,
+            grad_w,
+            grad_we,
+            grad_sigma,
+            grad_mu,
+            None,
+            None,
+        )
+
+
+class SparseLTCRecurrence(torch.autograd.Function):
+    """The same recurrence on the list of present synapses, for sparse wirings (NCP).
+
+    V = SparseLTCRecurrence.apply(numS, denS, cm_t, v0, g, a, w_e, we_e, sigma_e, mu_e,
+    src, dst, unfolds, eps) with per-synapse parameters [E] for synapses src[e] -> dst[e].
+    The thesis NCP has 102 of 34 x 34 possible synapses, so this touches ~11x fewer values
+    than the dense layout. Sums over incoming synapses are a matmul with the [E, 2N] fan-in
+    matrix M (M[e, dst_e] = WE_e, M[e, N + dst_e] = W_e); autograd scatters the per-synapse
+    gradients back into the dense parameter matrices.
+    """
+
+    @staticmethod
+    def forward(
+        ctx, num_s, den_s, cm_t, v0, g, a, w_e, we_e, sigma_e, mu_e, src, dst, unfolds, eps
+    ):
+        steps, batch, n = num_s.shape
+        onehot_dst = torch.nn.functional.one_hot(dst, n).to(v0.dtype)  # [E, N]
+        fan_in = torch.cat([onehot_dst * we_e.unsqueeze(1), onehot_dst * w_e.unsqueeze(1)], 1)
+        neg_sigma_mu = -(sigma_e * mu_e)
+        base_num = num_s + a
+        base_den = den_s + cm_t + g + eps
+        vs = v0.new_empty(steps, unfolds + 1, batch, n)
+        dens = v0.new_empty(steps, unfolds, batch, n)
+        out = v0.new_empty(steps, batch, n)
+        v = v0
+        for t in range(steps):
+            vs[t, 0] = v
+            for u in range(unfolds):
+                s = torch.addcmul(neg_sigma_mu, sigma_e, v.index_select(1, src)).sigmoid_()
+                r = s @ fan_in  # [B, 2N]
+                num = torch.addcmul(base_num[t], cm_t[t], v).add_(r[:, :n])
+                den = torch.add(base_den[t], r[:, n:])
+                v = num.div_(den)
+                vs[t, u + 1] = v
+                dens[t, u] = den
+            out[t] = v
+        ctx.save_for_backward(cm_t, vs, dens, fan_in, sigma_e, mu_e, src, dst)
+        ctx.unfolds = unfolds
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        cm_t, vs, dens, fan_in, sigma_e, mu_e, src, dst = ctx.saved_tensors
+        unfolds = ctx.unfolds
+        steps, batch, n = grad_out.shape
+        neg_sigma_mu = -(sigma_e * mu_e)
+        fan_in_t = fan_in.t()
+        onehot_src = torch.nn.functional.one_hot(src, n).to(grad_out.dtype)  # [E, N]
+        grad_num_s = torch.empty_like(grad_out)
+        grad_den_s = torch.empty_like(grad_out)
+        grad_cm_t = torch.empty_like(grad_out)
+        grad_fan_in = torch.zeros_like(fan_in)
+        acc_dx = grad_out.new_zeros(batch, src.numel())
+        acc_dx_v = torch.zeros_like(acc_dx)
+        g = torch.zeros_like(grad_out[0])
+        for t in range(steps - 1, -1, -1):
+            g = g + grad_out[t]
+            d_num = torch.zeros_like(g)
+            d_den = torch.zeros_like(g)
+            d_cm = torch.zeros_like(g)
+            cm = cm_t[t]
+            for u in range(unfolds - 1, -1, -1):
+                v_in, v_out = vs[t, u], vs[t, u + 1]
+                p = g / dens[t, u]
+                pv = p * v_out
+                d_num += p
+                d_den -= pv
+                d_cm.addcmul_(p, v_in)
+                d_r = torch.cat([p, -pv], 1)  # [B, 2N]
+                v_src = v_in.index_select(1, src)
+                s = torch.addcmul(neg_sigma_mu, sigma_e, v_src).sigmoid_()
+                grad_fan_in.addmm_(s.t(), d_r)
+                dx = d_r @ fan_in_t  # dL/ds, [B, E]
+                dx.mul_(torch.addcmul(s, s, s, value=-1.0))
+                acc_dx += dx
+                acc_dx_v.addcmul_(dx, v_src)
+                g = torch.addcmul((dx * sigma_e) @ onehot_src, p, cm)
+            grad_num_s[t] = d_num
+            grad_den_s[t] = d_den
+            grad_cm_t[t] = d_cm
+        edges = torch.arange(src.numel(), device=src.device)
+        sum_dx = acc_dx.sum(0)
+        grad_sigma = acc_dx_v.sum(0) - mu_e * sum_dx
+        grad_mu = -sigma_e * sum_dx
+        grad_we = grad_fan_in[edges, dst]
+        grad_w = grad_fan_in[edges, dst + n]
+        grad_g = grad_den_s.sum((0, 1))
+        grad_a = grad_num_s.sum((0, 1))
+        grad_cm_t = grad_cm_t + grad_den_s
+        return (
+            grad_num_s,
+            grad_den_s,
+            grad_cm_t,
+            g,
+            grad_g,
+            grad_a,
+            grad_w,
+            grad_we,
+            grad_sigma,
+            grad_mu,
+            None,
+            None,
+            None,
+            None,
+        )
