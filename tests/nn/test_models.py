@@ -1,0 +1,159 @@
+"""Invariants every sequence model keeps: the DESIGN.md contract, per-sample timespans, checkpoints."""
+
+import json
+
+import pytest
+import torch
+
+import flymimic
+from flymimic.nn import available, build, model_class
+
+SMALL = {
+    "lstm": {"units": 6},
+    "gru": {"units": 6},
+    "ctrnn": {"units": 6},
+    "gruode": {"units": 6},
+    "tcn": {"filters": 5, "dilations": [1, 2, 4]},
+    "ltc": {"units": 6},
+    "ncp": {"inter_neurons": 5, "command_neurons": 4, "sensory_fanout": 2, "inter_fanout": 2, "motor_fanin": 2},
+    "cfc": {"units": 6, "backbone_units": 5},
+    "sparse_cfc": {"inter_neurons": 5, "command_neurons": 4, "sensory_fanout": 2, "inter_fanout": 2, "motor_fanin": 2},
+}
+IN, OUT = 4, 3
+
+
+def test_registry_lists_every_model_of_the_thesis():
+    assert set(available()) == set(SMALL)
+
+
+def _model(name, **extra):
+    torch.manual_seed(0)
+    return build(name, IN, OUT, **{**SMALL[name], **extra}).eval()
+
+
+def _state_close(a, b, atol=1e-6):
+    a = a if isinstance(a, tuple) else (a,)
+    b = b if isinstance(b, tuple) else (b,)
+    return all(torch.allclose(x, y, atol=atol) for x, y in zip(a, b, strict=True))
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_step_equals_forward(name):
+    model = _model(name)
+    x = torch.randn(2, 7, IN)
+    ts = torch.rand(2, 7) + 0.3
+    with torch.no_grad():
+        y, final = model(x, timespans=ts)
+        state = model.initial_state(2)
+        ys = []
+        for t in range(7):
+            y_t, state = model.step(x[:, t], state, ts[:, t])
+            ys.append(y_t)
+    assert y.shape == (2, 7, OUT)
+    assert torch.allclose(torch.stack(ys, 1), y, atol=1e-6)
+    assert _state_close(state, final)
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_forward_in_chunks_continues_from_the_state(name):
+    model = _model(name)
+    x = torch.randn(2, 9, IN)
+    with torch.no_grad():
+        y, _ = model(x)
+        y1, s = model(x[:, :4])
+        y2, _ = model(x[:, 4:], s)
+    assert torch.allclose(torch.cat([y1, y2], 1), y, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", [n for n in sorted(SMALL) if model_class(n).continuous_time])
+def test_timespans_apply_per_sample(name):
+    """A batch with different timespans per sample equals each sample run alone."""
+    model = _model(name)
+    x = torch.randn(3, 5, IN)
+    ts = torch.tensor([[0.2] * 5, [1.0] * 5, [2.5, 0.1, 1.0, 3.0, 0.5]])
+    with torch.no_grad():
+        y, _ = model(x, timespans=ts)
+        alone = torch.cat([model(x[i : i + 1], timespans=ts[i : i + 1])[0] for i in range(3)])
+        y_unit, _ = model(x)
+        y_one, _ = model(x, timespans=torch.ones(3, 5))
+    assert torch.allclose(y, alone, atol=1e-6)
+    assert torch.allclose(y_unit, y_one, atol=1e-6)  # the default timespan is 1
+
+
+@pytest.mark.parametrize("name", [n for n in sorted(SMALL) if model_class(n).continuous_time])
+def test_elapsed_time_changes_the_continuous_time_models(name):
+    model = _model(name)
+    x = torch.randn(1, 5, IN)
+    with torch.no_grad():
+        fast, _ = model(x, timespans=0.1)
+        slow, _ = model(x, timespans=3.0)
+    assert not torch.allclose(fast, slow, atol=1e-4)
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_every_parameter_gets_a_gradient(name):
+    model = _model(name).train()
+    y, _ = model(torch.randn(2, 6, IN), timespans=torch.rand(2, 6) + 0.5)
+    y.pow(2).sum().backward()
+    for pname, p in model.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), pname
+        assert p.grad.abs().sum() > 0, pname
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_save_load_round_trips_bit_for_bit(name, tmp_path):
+    model = _model(name)
+    flymimic.save(model, tmp_path / "ckpt")
+    loaded = flymimic.load(tmp_path / "ckpt").eval()
+    assert type(loaded) is type(model)
+    for (k, a), (k2, b) in zip(model.state_dict().items(), loaded.state_dict().items(), strict=True):
+        assert k == k2 and torch.equal(a, b), k
+    x = torch.randn(2, 5, IN)
+    with torch.no_grad():
+        assert torch.equal(model(x)[0], loaded(x)[0])
+    config = json.loads((tmp_path / "ckpt" / "config.json").read_text())
+    assert config["name"] == name and config["format_version"] == 1
+
+
+def test_wired_models_keep_their_wiring_through_a_checkpoint(tmp_path):
+    model = build("ncp", 10, 2, seed=123)
+    flymimic.save(model, tmp_path / "m")
+    loaded = flymimic.load(tmp_path / "m")
+    assert loaded.wiring == model.wiring
+
+
+def test_dropout_is_applied_in_training_and_not_in_eval():
+    model = build("cfc", IN, OUT, units=6, backbone_units=32, backbone_layers=1, backbone_dropout=0.5)
+    x = torch.randn(2, 5, IN)
+    model.train()
+    assert not torch.equal(model(x)[0], model(x)[0])
+    model.eval()
+    assert torch.equal(model(x)[0], model(x)[0])
+
+
+def test_tcn_step_buffer_has_the_receptive_field():
+    model = _model("tcn")
+    state = model.initial_state(1)
+    assert [s.shape[-1] for s in state] == [1, 1, 2, 2, 4, 4]
+
+
+def test_bad_input_is_refused_with_a_clear_message():
+    model = _model("cfc")
+    with pytest.raises(ValueError, match=r"expected input of shape \[B, T, 4\], got \(2, 3\)"):
+        model(torch.zeros(2, 3))
+    with pytest.raises(ValueError, match=r"timespans of shape \[B, T\] = \[2, 3\]"):
+        model(torch.zeros(2, 3, IN), timespans=torch.ones(3, 2))
+    with pytest.raises(ValueError, match="unknown sequence model 'transformer'; available: "):
+        build("transformer", 3, 2)
+    with pytest.raises(TypeError, match="unknown hyperparameter.*hidden.*allowed: units"):
+        build("cfc", 3, 2, hidden=5)
+    with pytest.raises(ValueError, match="unknown mode 'fast'"):
+        build("cfc", 3, 2, mode="fast")
+
+
+def test_load_refuses_what_is_not_a_checkpoint(tmp_path):
+    with pytest.raises(FileNotFoundError, match="config.json is missing"):
+        flymimic.load(tmp_path)
+    (tmp_path / "config.json").write_text('{"format_version": 99}')
+    with pytest.raises(ValueError, match="format_version 99 is not supported"):
+        flymimic.load(tmp_path)
