@@ -32,6 +32,7 @@ import torch
 from torch import nn
 
 from flymimic.nn.base import SequenceModel, State, register, split_lstm_state
+from flymimic.nn.cfc_fused import CfCSequence, heads_forward
 from flymimic.nn.mixed_memory import MemoryCell
 from flymimic.nn.wirings import NCP, Wiring
 
@@ -97,6 +98,7 @@ class CfCLayer(nn.Module):
             self.recurrent_map.weight.copy_(full[:, in_features:])
         self.backbone_layers = backbone_layers
         self.activation = ACTIVATIONS[activation]()
+        self.activation_name = activation
         self.dropout = nn.Dropout(dropout)
         self.backbone = nn.ModuleList(
             nn.Linear(backbone_units, backbone_units) for _ in range(max(0, backbone_layers - 1))
@@ -143,20 +145,37 @@ class CfCLayer(nn.Module):
             for lin in self.backbone:
                 z = self.dropout(self.activation(lin(z)))
             z = self.heads(z)
-        n = self.hidden
-        if self.mode == "pure":
-            return -self.A * torch.exp(-t * (torch.abs(self.w_tau) + torch.abs(z))) * z + self.A
-        ff1 = torch.tanh(z[:, :n])
-        ff2 = torch.tanh(z[:, n : 2 * n])
-        gate = torch.sigmoid(z[:, 2 * n : 3 * n] * t + z[:, 3 * n :])
-        if self.mode == "no_gate":
-            return torch.addcmul(ff1, gate, ff2)
-        return torch.lerp(ff1, ff2, gate)
+        if not isinstance(t, torch.Tensor):
+            t = torch.full((1, 1), float(t), dtype=z.dtype, device=z.device)
+        return heads_forward(self.mode, z, t, getattr(self, "A", None), getattr(self, "w_tau", None))
 
-    def run(self, x: torch.Tensor, h: torch.Tensor, ts: torch.Tensor | None) -> torch.Tensor:
+    def run(
+        self, x: torch.Tensor, h: torch.Tensor, ts: torch.Tensor | None, fused: bool = True
+    ) -> torch.Tensor:
         """All steps: x [B, T, in], h [B, hidden], ts [B, T] or None -> states [B, T, hidden]."""
         pre = self.input_part(x)
         w_rec = self._weights()[1]
+        if fused:
+            steps = x.shape[1]
+            if ts is None:
+                ts_t = pre.new_ones(steps, 1, 1)
+            else:
+                ts_t = ts.t().unsqueeze(-1)  # [T, B, 1]
+            hidden = [p for lin in self.backbone for p in (lin.weight, lin.bias)]
+            spec = (self.mode, self.activation_name, self.dropout.p, self.training)
+            hs = CfCSequence.apply(
+                spec,
+                pre.transpose(0, 1),
+                h,
+                ts_t.expand(steps, x.shape[0], 1),
+                w_rec,
+                None if self.heads is None else self.heads.weight,
+                None if self.heads is None else self.heads.bias,
+                getattr(self, "A", None),
+                getattr(self, "w_tau", None),
+                *hidden,
+            )
+            return hs.transpose(0, 1)
         outs = []
         for t in range(x.shape[1]):
             h = self.cell_step(pre[:, t], h, 1.0 if ts is None else ts[:, t : t + 1], w_rec)
@@ -175,6 +194,7 @@ class CfCConfig:
     mixed_memory: bool = False  # an LSTM memory cell in front of each step
     forget_bias: float = 3.01  # Table 4.1 (b); used by the mixed-memory LSTM only
     readout: bool = True  # a linear map units -> output_size (ncps's proj_size); False needs units == output_size
+    fused: bool = True  # hand-derived backward (nn/cfc_fused.py); False = plain autograd
 
 
 @register("cfc")
@@ -213,7 +233,7 @@ class CfC(SequenceModel):
 
     def _forward(self, x, state, timespans):
         if self.memory is None:
-            hs = self.cell.run(x, state, timespans)
+            hs = self.cell.run(x, state, timespans, self.config.fused)
             return self.readout(hs), hs[:, -1]
         h, c = split_lstm_state(state, self.name)
         pre = self.cell.input_part(x)
@@ -240,6 +260,7 @@ class SparseCfCConfig:
     mode: str = "default"  # default | no_gate | pure
     mixed_memory: bool = False
     forget_bias: float = 1.0
+    fused: bool = True  # hand-derived backward (nn/cfc_fused.py); False = plain autograd
     wiring: dict[str, Any] | None = None  # a serialised wiring; overrides the construction
 
 
@@ -314,7 +335,7 @@ class SparseCfC(SequenceModel):
             inputs = x
             finals = []
             for layer, h0 in zip(self.layers, state.split(self.layer_sizes, dim=1), strict=True):
-                inputs = layer.run(inputs, h0, timespans)
+                inputs = layer.run(inputs, h0, timespans, self.config.fused)
                 finals.append(inputs[:, -1])
             return inputs, torch.cat(finals, dim=1)
         h, c = split_lstm_state(state, self.name)

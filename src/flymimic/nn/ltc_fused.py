@@ -15,9 +15,7 @@ With G = dL/dv' and P = G / den the gradients are closed-form:
 
 Why: autograd records ~10 small nodes per unfold (6 unfolds x 64 steps = 3840 per sequence) and
 the bookkeeping dominates. Here the forward runs without a graph and stores only v and den per
-unfold ([T, K, B, N], tiny); the backward recomputes s. The synapse tensors are laid out
-[N_dest, B, N_src] so that both reductions over the sources are one batched matmul with the
-stacked weights K[j, i] = (WE_ij, W_ij).
+unfold ([T, K, B, N], tiny); the backward recomputes s.
 
 The sensory (input-only) terms numS/denS come in precomputed for all T, so autograd handles
 their cheap, large, parallel part.
@@ -28,11 +26,9 @@ from __future__ import annotations
 import torch
 
 
-def _synapse_activation(
-    v: torch.Tensor, neg_sigma_mu_t: torch.Tensor, sigma_t: torch.Tensor
-) -> torch.Tensor:
-    """s[j, b, i] = sigmoid(sigma_ij (v_bi - mu_ij)) for v: [B, N]; returns [N, B, N]."""
-    return torch.addcmul(neg_sigma_mu_t, sigma_t, v.unsqueeze(0)).sigmoid_()
+def _synapse_activation(v: torch.Tensor, sigma: torch.Tensor, neg_sigma_mu: torch.Tensor) -> torch.Tensor:
+    """s[b, i, j] = sigmoid(sigma_ij (v_bi - mu_ij)) for v: [B, N]; returns [B, N, N]."""
+    return torch.addcmul(neg_sigma_mu, sigma, v.unsqueeze(2)).sigmoid_()
 
 
 class LTCRecurrence(torch.autograd.Function):
@@ -40,15 +36,15 @@ class LTCRecurrence(torch.autograd.Function):
 
     numS, denS, cm_t: [T, B, N] (sensory numerator/denominator, cm / (dt / unfolds));
     v0: [B, N]; g, a: [N]; W, WE, sigma, mu: [N, N]. Returns V: [T, B, N], the state after
-    each step.
+    each step. Synapse tensors are [B, N_src, N_dest]: the sums over sources are contiguous
+    reductions, and the parameter gradients are accumulated over all steps and unfolds in
+    [B, N, N] buffers that are reduced over the batch once, at the end.
     """
 
     @staticmethod
     def forward(ctx, num_s, den_s, cm_t, v0, g, a, w, we, sigma, mu, unfolds: int, eps: float):
         steps, batch, n = num_s.shape
-        sigma_t = sigma.t().unsqueeze(1).contiguous()  # [N_j, 1, N_i]
-        neg_sigma_mu_t = (-(sigma * mu)).t().unsqueeze(1).contiguous()
-        k = torch.stack([we.t(), w.t()], dim=-1).contiguous()  # [N_j, N_i, 2]
+        neg_sigma_mu = -(sigma * mu)
         base_num = num_s + a
         base_den = den_s + cm_t + g + eps
         vs = v0.new_empty(steps, unfolds + 1, batch, n)
@@ -58,29 +54,30 @@ class LTCRecurrence(torch.autograd.Function):
         for t in range(steps):
             vs[t, 0] = v
             for u in range(unfolds):
-                r = torch.bmm(_synapse_activation(v, neg_sigma_mu_t, sigma_t), k)  # [N, B, 2]
-                num = torch.addcmul(base_num[t], cm_t[t], v).add_(r[..., 0].t())
-                den = torch.add(base_den[t], r[..., 1].t())
+                s = _synapse_activation(v, sigma, neg_sigma_mu)
+                den = torch.add(base_den[t], (s * w).sum(1))
+                num = torch.addcmul(base_num[t], cm_t[t], v).add_(s.mul_(we).sum(1))
                 v = num.div_(den)
                 vs[t, u + 1] = v
                 dens[t, u] = den
             out[t] = v
-        ctx.save_for_backward(cm_t, vs, dens, k, sigma, mu, sigma_t, neg_sigma_mu_t)
+        ctx.save_for_backward(cm_t, vs, dens, w, we, sigma, mu)
         ctx.unfolds = unfolds
         return out
 
     @staticmethod
     def backward(ctx, grad_out):
-        cm_t, vs, dens, k, sigma, mu, sigma_t, neg_sigma_mu_t = ctx.saved_tensors
+        cm_t, vs, dens, w, we, sigma, mu = ctx.saved_tensors
         unfolds = ctx.unfolds
         steps, batch, n = grad_out.shape
+        neg_sigma_mu = -(sigma * mu)
         grad_num_s = torch.empty_like(grad_out)
         grad_den_s = torch.empty_like(grad_out)
         grad_cm_t = torch.empty_like(grad_out)
-        grad_k = torch.zeros_like(k)  # [N_j, N_i, 2]
-        acc_dx = grad_out.new_zeros(n, batch, n)  # sum of dL/dx over steps and unfolds
-        acc_dx_v = grad_out.new_zeros(n, batch, n)  # sum of dL/dx * v_i
-        k_t = k.transpose(1, 2)  # [N_j, 2, N_i]
+        acc_s_p = grad_out.new_zeros(batch, n, n)  # sum of s_ij P_j       -> dL/dWE
+        acc_s_pv = torch.zeros_like(acc_s_p)  # sum of s_ij P_j v'_j  -> -dL/dW
+        acc_dx = torch.zeros_like(acc_s_p)  # sum of dL/dx_ij
+        acc_dx_v = torch.zeros_like(acc_s_p)  # sum of dL/dx_ij v_i
         g = torch.zeros_like(grad_out[0])
         for t in range(steps - 1, -1, -1):
             g = g + grad_out[t]
@@ -95,23 +92,23 @@ class LTCRecurrence(torch.autograd.Function):
                 d_num += p
                 d_den -= pv
                 d_cm.addcmul_(p, v_in)  # the cm_t v term of num; den's cm_t is added below
-                d_r = torch.stack([p.t(), -pv.t()], dim=-1)  # [N_j, B, 2]
-                s = _synapse_activation(v_in, neg_sigma_mu_t, sigma_t)  # [N_j, B, N_i]
-                grad_k.baddbmm_(s.transpose(1, 2), d_r)
-                dx = torch.bmm(d_r, k_t)  # dL/ds
-                dx.mul_(torch.addcmul(s, s, s, value=-1.0))  # * s (1 - s)
+                s = _synapse_activation(v_in, sigma, neg_sigma_mu)
+                p3, pv3 = p.unsqueeze(1), pv.unsqueeze(1)
+                acc_s_p.addcmul_(s, p3)
+                acc_s_pv.addcmul_(s, pv3)
+                ds = torch.addcmul(torch.mul(we, p3), w, pv3, value=-1.0)  # dL/ds
+                dx = ds.mul_(torch.addcmul(s, s, s, value=-1.0))  # * s (1 - s)
                 acc_dx += dx
-                acc_dx_v.addcmul_(dx, v_in.unsqueeze(0))
-                g = torch.addcmul((dx * sigma_t).sum(0), p, cm)
+                acc_dx_v.addcmul_(dx, v_in.unsqueeze(2))
+                g = torch.addcmul(dx.mul_(sigma).sum(2), p, cm)
             grad_num_s[t] = d_num
             grad_den_s[t] = d_den
             grad_cm_t[t] = d_cm
-        sum_dx = acc_dx.sum(1).t()  # [N_i, N_j]
-        sum_dx_v = acc_dx_v.sum(1).t()
-        grad_sigma = sum_dx_v - mu * sum_dx
+        sum_dx = acc_dx.sum(0)
+        grad_sigma = acc_dx_v.sum(0) - mu * sum_dx
         grad_mu = -sigma * sum_dx
-        grad_we = grad_k[..., 0].t()
-        grad_w = grad_k[..., 1].t()
+        grad_we = acc_s_p.sum(0)
+        grad_w = -acc_s_pv.sum(0)
         grad_g = grad_den_s.sum((0, 1))
         grad_a = grad_num_s.sum((0, 1))
         grad_cm_t = grad_cm_t + grad_den_s
