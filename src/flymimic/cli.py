@@ -15,6 +15,7 @@ import sys
 SUBCOMMAND_MODULES: dict[str, str] = {
     "demo": "flymimic.demo",
     "models": "flymimic.nn.summary",
+    "flies": "flymimic.flies.cli",
 }
 
 

@@ -1,0 +1,129 @@
+"""``flymimic flies simulate | import | show``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+_EPILOG = """examples:
+  flymimic flies simulate --arenas 100 --steps 2000 --seed 0 --out data/flies.h5
+  flymimic flies import movie-track.mat other/trx.mat --out data/real.h5
+  flymimic flies show data/flies.h5 --png runs/flies.png
+"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("flies", help="the fly world: simulate, import, show",
+                              epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="flies_command", metavar="SUBCOMMAND")
+    p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
+
+    s = sub.add_parser("simulate", help="demonstrations from the reference fly -> HDF5")
+    s.add_argument("--arenas", type=int, required=True, help="number of dishes N")
+    s.add_argument("--steps", type=int, required=True, help="frames per dish T")
+    s.add_argument("--behaviour", default="default", help="preset name or YAML/JSON file")
+    s.add_argument("--arena-radius", type=float, default=65.0, help="dish radius in px")
+    s.add_argument("--flies", type=int, default=2, help="flies per dish")
+    s.add_argument("--seed", type=int, required=True)
+    s.add_argument("--window", type=int, default=200, help="steps per training window")
+    s.add_argument("--out", type=Path, required=True, help="output .h5 (must not exist)")
+    s.set_defaults(run=run_simulate)
+
+    i = sub.add_parser("import", help="FlyTracker *-track.mat / JAABA trx files -> HDF5")
+    i.add_argument("paths", nargs="+", type=Path, help="track files, one dish each")
+    i.add_argument("--max-interp", type=int, default=5, help="longest gap (frames) to interpolate")
+    i.add_argument("--min-length", type=int, default=200, help="shortest stretch kept (frames)")
+    i.add_argument("--window", type=int, default=200)
+    i.add_argument("--seed", type=int, default=0, help="seed of the train/val/test split")
+    i.add_argument("--out", type=Path, required=True)
+    i.set_defaults(run=run_import)
+
+    w = sub.add_parser("show", help="tracks in the dish and both flies' vision -> PNG")
+    w.add_argument("path", type=Path)
+    w.add_argument("--seq", type=int, default=0)
+    w.add_argument("--frame", type=int, default=None)
+    w.add_argument("--steps", type=int, default=300, help="track length drawn")
+    w.add_argument("--png", type=Path, default=None, help="default: PATH with .png")
+    w.set_defaults(run=run_show)
+
+
+def _refuse_existing(out: Path) -> int | None:
+    if out.exists():
+        print(f"error: {out} exists; choose another --out or remove it first")
+        return 2
+    return None
+
+
+def _one_thread() -> None:
+    # Batched world tensors are small; intra-op threads cost more than they give (see bench).
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from flymimic.flies.arena import Arena
+    from flymimic.flies.dataset import sequences_from_recording, write_dataset
+    from flymimic.flies.simulate import simulate
+
+    if (rc := _refuse_existing(args.out)) is not None:
+        return rc
+    _one_thread()
+    with tqdm(total=args.steps, desc="simulate", unit="step") as bar:
+        rec = simulate(args.arenas, args.steps, args.behaviour, Arena(radius=args.arena_radius),
+                       args.seed, args.flies, progress=lambda k: bar.update(1))
+    counts = write_dataset(args.out, sequences_from_recording(rec), rec.meta,
+                           window=args.window, seed=args.seed)
+    print(json.dumps({"out": str(args.out), "windows": counts,
+                      "clipped_fraction": rec.clipped_fraction}))
+    return 0
+
+
+def run_import(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from flymimic.flies.dataset import sequences_from_tracks, write_dataset
+    from flymimic.flies.formats import GapPolicy, TrackFormatError, load_tracks
+
+    if (rc := _refuse_existing(args.out)) is not None:
+        return rc
+    _one_thread()
+    policy = GapPolicy(max_interp=args.max_interp, min_length=args.min_length)
+    seqs, reports, arena = [], {}, None
+    for k, p in enumerate(tqdm(args.paths, desc="import", unit="file")):
+        try:
+            tracks = load_tracks(p)
+        except TrackFormatError as e:
+            print(f"error: {e}")
+            return 2
+        s, rep = sequences_from_tracks(tracks, arena_id=k, gaps=policy)
+        seqs += s
+        reports[str(p)] = {**rep, **tracks.report}
+        arena = arena or tracks.arena
+    if not seqs:
+        print("error: no stretch long enough survived the gap policy; lower --min-length")
+        return 2
+    assert arena is not None
+    meta = {"source": "import", "files": [str(p) for p in args.paths], "gaps": reports,
+            "gap_policy": {"max_interp": args.max_interp, "min_length": args.min_length},
+            "arena_radius": arena.radius, "ppm": arena.ppm, "fps": arena.fps, "units": "px",
+            "vision": "inverse"}
+    counts = write_dataset(args.out, seqs, meta, window=args.window, seed=args.seed)
+    print(json.dumps({"out": str(args.out), "windows": counts, "gaps": reports}))
+    return 0
+
+
+def run_show(args: argparse.Namespace) -> int:
+    from flymimic.flies.show import draw
+
+    png = args.png or args.path.with_suffix(".png")
+    try:
+        out = draw(args.path, png, seq=args.seq, frame=args.frame, steps=args.steps)
+    except (ValueError, OSError) as e:
+        print(f"error: {e}")
+        return 2
+    print(out)
+    return 0
