@@ -1,0 +1,171 @@
+"""``flymimic demo``: train every sequence model briefly on a small continuous-time task.
+
+The task: a damped oscillator driven by a piecewise-constant 2-d input, observed at irregular
+times. Inputs are the drive and the elapsed time between samples: continuous-time models get
+it as ``timespans``, discrete-time ones (LSTM, GRU, TCN) as a third input feature, so every
+model sees the same information. The target is the oscillator's position; a model has to
+learn the dynamics, not a lookup.
+
+Each model trains for ``--steps`` Adam steps on fresh batches and is scored by its MSE on
+held-out sequences against two references: predicting zero, and the best linear map of the
+current input. The table is printed and written to ``runs/demo/results.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import torch
+
+from flymimic.nn import available, build, model_class
+
+# small sizes so that the whole zoo trains in about a minute on a laptop CPU
+DEMO_SIZES = {
+    "cfc": {"units": 24, "backbone_units": 32, "backbone_layers": 1, "backbone_dropout": 0.0},
+    "sparse_cfc": {"inter_neurons": 10, "command_neurons": 8, "sensory_fanout": 4,
+                   "inter_fanout": 3, "motor_fanin": 4},
+    "ctrnn": {"units": 32},
+    "gruode": {"units": 32},
+    "ltc": {"units": 16},
+    "ncp": {"inter_neurons": 10, "command_neurons": 8, "sensory_fanout": 4, "inter_fanout": 3,
+            "motor_fanin": 4},
+    "lstm": {"units": 32, "dropout": 0.0},
+    "gru": {"units": 32},
+    "tcn": {"filters": 24, "dilations": [1, 2, 4, 8], "dropout": 0.0},
+}
+
+
+def oscillator_batch(
+    batch: int, steps: int, generator: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Driven damped oscillator x'' = -w^2 x - 2 z w x' + (u_1 - 0.5 u_2), irregular sampling.
+
+    Returns inputs [B, T, 2] (the drive), timespans [B, T] (0.1..0.5 s) and targets [B, T, 1]
+    (the position after each interval, scaled to unit size).
+    """
+    omega, zeta = 2.0, 0.25
+    hold = torch.randint(3, 9, (batch,), generator=generator)
+    levels = torch.randn(batch, steps, 2, generator=generator)
+    index = (torch.arange(steps).unsqueeze(0) // hold.unsqueeze(1)).clamp(max=steps - 1)
+    u = torch.gather(levels, 1, index.unsqueeze(-1).expand(-1, -1, 2))
+    dt = 0.1 + 0.4 * torch.rand(batch, steps, generator=generator)
+    x = torch.zeros(batch)
+    v = torch.zeros(batch)
+    positions = []
+    substeps = 20
+    for t in range(steps):
+        force = u[:, t, 0] - 0.5 * u[:, t, 1]
+        h = dt[:, t] / substeps
+        for _ in range(substeps):  # semi-implicit Euler, accurate at this step size
+            v = v + h * (force - omega**2 * x - 2 * zeta * omega * v)
+            x = x + h * v
+        positions.append(x)
+    y = torch.stack(positions, 1).unsqueeze(-1) * 2.0
+    return u, dt, y
+
+
+def linear_baseline_mse(u: torch.Tensor, y: torch.Tensor, u_test: torch.Tensor, y_test: torch.Tensor) -> float:
+    """MSE of the least-squares affine map from the current input to the target."""
+    a = torch.cat([u.reshape(-1, 2), torch.ones(u.shape[0] * u.shape[1], 1)], 1)
+    coef = torch.linalg.lstsq(a, y.reshape(-1, 1)).solution
+    a_test = torch.cat([u_test.reshape(-1, 2), torch.ones(u_test.shape[0] * u_test.shape[1], 1)], 1)
+    return float(((a_test @ coef - y_test.reshape(-1, 1)) ** 2).mean())
+
+
+def train_one(name: str, steps: int, batch: int, length: int, seed: int, test) -> dict:
+    torch.manual_seed(seed)
+    generator = torch.Generator().manual_seed(seed)
+    continuous = model_class(name).continuous_time
+    model = build(name, 2 if continuous else 3, 1, **DEMO_SIZES.get(name, {}))
+
+    def run(u: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
+        if continuous:
+            return model(u, timespans=dt)[0]
+        return model(torch.cat([u, dt.unsqueeze(-1)], -1))[0]
+
+    optimiser = torch.optim.Adam(model.parameters(), lr=1e-2)
+    u_test, dt_test, y_test = test
+    first_loss = last_loss = math.nan
+    start = time.perf_counter()
+    model.train()
+    for step in range(steps):
+        u, dt, y = oscillator_batch(batch, length, generator)
+        pred = run(u, dt)
+        loss = torch.nn.functional.mse_loss(pred, y)
+        optimiser.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        optimiser.step()
+        if hasattr(model, "apply_weight_constraints"):
+            model.apply_weight_constraints()
+        if step == 0:
+            first_loss = loss.item()
+        last_loss = loss.item()
+    seconds = time.perf_counter() - start
+    model.eval()
+    with torch.no_grad():
+        pred = run(u_test, dt_test)
+        test_mse = float(torch.nn.functional.mse_loss(pred, y_test))
+    return {
+        "model": name,
+        "parameters": sum(p.numel() for p in model.parameters() if p.requires_grad),
+        "elapsed_time_as": "timespans" if continuous else "input",
+        "first_train_mse": first_loss,
+        "last_train_mse": last_loss,
+        "test_mse": test_mse,
+        "ms_per_step": 1000 * seconds / max(steps, 1),
+    }
+
+
+def run_demo(models: list[str], steps: int, batch: int, length: int, seed: int, out: Path | None) -> list[dict]:
+    test = oscillator_batch(64, length, torch.Generator().manual_seed(10_000 + seed))
+    train_ref = oscillator_batch(256, length, torch.Generator().manual_seed(20_000 + seed))
+    zero_mse = float((test[2] ** 2).mean())
+    linear_mse = linear_baseline_mse(train_ref[0], train_ref[2], test[0], test[2])
+    rows = []
+    print(f"Driven damped oscillator, irregular sampling: {steps} Adam steps of {batch} x {length}, "
+          f"seed {seed}")
+    print(f"references on the test set: predict zero {zero_mse:.4f}, "
+          f"best affine map of the current input {linear_mse:.4f}")
+    print(f"{'model':<11} {'params':>7} {'dt as':>9} {'train mse':>19} {'test mse':>9} {'ms/step':>8}")
+    for name in models:
+        r = train_one(name, steps, batch, length, seed, test)
+        rows.append(r)
+        print(f"{r['model']:<11} {r['parameters']:>7,} {r['elapsed_time_as']:>9} "
+              f"{r['first_train_mse']:>8.4f} -> {r['last_train_mse']:<7.4f} {r['test_mse']:>9.4f} "
+              f"{r['ms_per_step']:>8.1f}")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        summary = {"task": "driven damped oscillator", "steps": steps, "batch": batch,
+                   "length": length, "seed": seed, "zero_mse": zero_mse,
+                   "linear_mse": linear_mse, "rows": rows}
+        (out / "results.json").write_text(json.dumps(summary, indent=2))
+        print(f"wrote {out / 'results.json'}")
+    return rows
+
+
+def _run(args: argparse.Namespace) -> int:
+    torch.set_num_threads(args.threads)
+    unknown = sorted(set(args.models) - set(available()))
+    if unknown:
+        raise SystemExit(f"unknown model(s) {', '.join(unknown)}; available: {', '.join(available())}")
+    run_demo(args.models, args.steps, args.batch, args.length, args.seed, Path(args.out))
+    return 0
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "demo", help="train every sequence model briefly on a small continuous-time task"
+    )
+    parser.add_argument("--models", nargs="+", default=available(), help="models to train")
+    parser.add_argument("--steps", type=int, default=150, help="Adam steps per model")
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--length", type=int, default=48, help="sequence length")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    parser.add_argument("--out", default="runs/demo", help="folder for results.json")
+    parser.set_defaults(run=_run)
