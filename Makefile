@@ -20,7 +20,10 @@ bench: $(STAMP)
 
 # torch first and pinned: the CPU wheel lies on this machine's disk; a bare `torch`
 # would pull a multi-GB CUDA build.
+# scripts/system-deps.sh adds Debian's EGL/Mesa for the drone renderer; without them the
+# renderer falls back to pybullet, so its failure is reported but does not stop the setup.
 $(STAMP): pyproject.toml
+	bash scripts/system-deps.sh || echo "warning: EGL/Mesa not installed; the drone world will use its slower fallback renderer"
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e '.[dev]'

@@ -16,6 +16,7 @@ SUBCOMMAND_MODULES: dict[str, str] = {
     "demo": "flymimic.demo",
     "models": "flymimic.nn.summary",
     "flies": "flymimic.flies.cli",
+    "drone": "flymimic.drone.cli",
 }
 
 

@@ -4,11 +4,11 @@ import math
 
 import pytest
 import torch
-from conftest import make_state, random_state
 
 from flymimic.flies import Arena, FlyState, apply_actions, encode_actions
 from flymimic.flies.codec import apply_actions_clipped
 from flymimic.flies.state import STATE_FIELDS, wrap_angle
+from tests.flies.fly_states import make_state, random_state
 
 
 def _random_track(g: torch.Generator, B: int, F: int, T: int) -> list[FlyState]:

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import make_state, random_state
 
 from flymimic.flies import Arena, perceive
 from flymimic.flies.perception import N_SLICES, SLICE_WIDTH, fly_distances, wall_distances
+from tests.flies.fly_states import make_state, random_state
 
 R = 65.0
 

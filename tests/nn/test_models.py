@@ -157,3 +157,20 @@ def test_load_refuses_what_is_not_a_checkpoint(tmp_path):
     (tmp_path / "config.json").write_text('{"format_version": 99}')
     with pytest.raises(ValueError, match="format_version 99 is not supported"):
         flymimic.load(tmp_path)
+
+
+@pytest.mark.parametrize("name", ["ltc", "ncp", "sparse_cfc"])
+def test_inference_cache_follows_parameter_updates(name):
+    """Derived parameter tensors are cached without autograd; an optimiser step must refresh them."""
+    model = _model(name)
+    x = torch.randn(2, 4, IN)
+    with torch.no_grad():
+        before = model(x)[0]
+    optimiser = torch.optim.SGD(model.parameters(), lr=0.5)
+    model(x)[0].sum().backward()
+    optimiser.step()
+    with torch.no_grad():
+        after = model(x)[0]
+    reference = model(x)[0].detach()  # grad enabled: computed from scratch, no cache
+    assert not torch.allclose(before, after)
+    assert torch.allclose(after, reference, atol=1e-6)

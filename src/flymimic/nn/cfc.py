@@ -32,7 +32,8 @@ import torch
 from torch import nn
 
 from flymimic.nn.base import SequenceModel, State, register, split_lstm_state
-from flymimic.nn.cfc_fused import CfCSequence, heads_forward
+from flymimic.nn.cfc_fused import CfCSequence, cfc_unroll, heads_forward
+from flymimic.nn.inference_cache import InferenceCache
 from flymimic.nn.mixed_memory import MemoryCell
 from flymimic.nn.wirings import NCP, Wiring
 
@@ -119,8 +120,13 @@ class CfCLayer(nn.Module):
         else:
             self.mask = None
         self.in_features = in_features
+        self._cache = InferenceCache()
 
     def _weights(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The first map's (input, recurrent) weights, masked for a wired layer."""
+        return self._cache.get(self, self._masked_weights)
+
+    def _masked_weights(self) -> tuple[torch.Tensor, torch.Tensor]:
         w_in, w_rec = self.input_map.weight, self.recurrent_map.weight
         if self.mask is not None:
             w_in = w_in * self.mask[:, : self.in_features]
@@ -157,14 +163,9 @@ class CfCLayer(nn.Module):
         w_rec = self._weights()[1]
         if fused:
             steps = x.shape[1]
-            if ts is None:
-                ts_t = pre.new_ones(steps, 1, 1)
-            else:
-                ts_t = ts.t().unsqueeze(-1)  # [T, B, 1]
-            hidden = [p for lin in self.backbone for p in (lin.weight, lin.bias)]
-            spec = (self.mode, self.activation_name, self.dropout.p, self.training)
-            hs = CfCSequence.apply(
-                spec,
+            ts_t = pre.new_ones(steps, 1, 1) if ts is None else ts.t().unsqueeze(-1)  # [T, B, 1]
+            args = (
+                (self.mode, self.activation_name, self.dropout.p, self.training),
                 pre.transpose(0, 1),
                 h,
                 ts_t.expand(steps, x.shape[0], 1),
@@ -173,8 +174,12 @@ class CfCLayer(nn.Module):
                 None if self.heads is None else self.heads.bias,
                 getattr(self, "A", None),
                 getattr(self, "w_tau", None),
-                *hidden,
             )
+            hidden = [p for lin in self.backbone for p in (lin.weight, lin.bias)]
+            if torch.is_grad_enabled():
+                hs = CfCSequence.apply(*args, *hidden)
+            else:  # no autograd node needed: the bare loop, recording nothing
+                hs = cfc_unroll(*args, hidden)[0][1:]
             return hs.transpose(0, 1)
         outs = []
         for t in range(x.shape[1]):

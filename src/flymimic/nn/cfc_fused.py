@@ -73,6 +73,46 @@ def heads_forward(mode: str, q: torch.Tensor, t: torch.Tensor, a_pure, w_tau) ->
     return torch.lerp(f[:, :n], f[:, n:], gate)
 
 
+def cfc_unroll(spec, pre, h0, ts, w_rec, w_heads, b_heads, a_pure, w_tau, hidden, record=False):
+    """The forward loop; returns hs [T + 1, B, H] (h0 first) and, with ``record``, the
+    pre-activations, layer inputs, dropout masks and head outputs the backward needs."""
+    mode, act, p_drop, training = spec
+    steps = pre.shape[0]
+    backbone = w_heads is not None
+    layers = [(hidden[i], hidden[i + 1]) for i in range(0, len(hidden), 2)]
+    drop = training and p_drop > 0 and backbone
+    n_maps = 1 + len(layers) if backbone else 0
+    z_pre = [torch.empty_like(pre) for _ in range(n_maps)] if record else []
+    a_in = [torch.empty_like(pre) for _ in range(n_maps)] if record else []  # inputs of W_l, W_q
+    masks = (
+        [torch.empty_like(pre).bernoulli_(1 - p_drop).div_(1 - p_drop) for _ in range(n_maps)]
+        if drop
+        else None
+    )
+    qs = pre.new_empty(steps, pre.shape[1], (w_heads if backbone else w_rec).shape[0]) if record else None
+    hs = h0.new_empty(steps + 1, *h0.shape)
+    hs[0] = h0
+    h = h0
+    for t in range(steps):
+        z = torch.addmm(pre[t], h, w_rec.t())
+        if backbone:
+            for i in range(n_maps):
+                if record:
+                    z_pre[i][t] = z
+                a = activation(act, z)
+                if drop:
+                    a = a.mul_(masks[i][t])
+                if record:
+                    a_in[i][t] = a
+                w, b = layers[i] if i < len(layers) else (w_heads, b_heads)
+                z = torch.addmm(b, a, w.t())
+        if record:
+            qs[t] = z
+        h = heads_forward(mode, z, ts[t], a_pure, w_tau)
+        hs[t + 1] = h
+    return hs, (z_pre, a_in, masks, qs)
+
+
 class CfCSequence(torch.autograd.Function):
     """H = CfCSequence.apply(spec, pre, h0, ts, w_rec, w_heads, b_heads, A, w_tau, *hidden).
 
@@ -84,42 +124,12 @@ class CfCSequence(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, spec, pre, h0, ts, w_rec, w_heads, b_heads, a_pure, w_tau, *hidden):
-        mode, act, p_drop, training = spec
-        steps = pre.shape[0]
-        backbone = w_heads is not None
-        layers = [(hidden[i], hidden[i + 1]) for i in range(0, len(hidden), 2)]
-        drop = training and p_drop > 0 and backbone
-        n_maps = 1 + len(layers) if backbone else 0
-        z_pre = [torch.empty_like(pre)] + [
-            pre.new_empty(steps, *pre.shape[1:]) for _ in layers
-        ] if backbone else []
-        a_in = [pre.new_empty(steps, *pre.shape[1:]) for _ in range(n_maps)]  # inputs of W_l, W_q
-        masks = [
-            torch.empty_like(pre).bernoulli_(1 - p_drop).div_(1 - p_drop) for _ in range(n_maps)
-        ] if drop else None
-        qs = pre.new_empty(steps, pre.shape[1], (w_heads if backbone else w_rec).shape[0])
-        hs = h0.new_empty(steps + 1, *h0.shape)
-        hs[0] = h0
-        h = h0
-        for t in range(steps):
-            z = torch.addmm(pre[t], h, w_rec.t())
-            if backbone:
-                for i in range(n_maps):
-                    z_pre[i][t] = z
-                    a = activation(act, z)
-                    if drop:
-                        a = a.mul_(masks[i][t])
-                    a_in[i][t] = a
-                    if i < len(layers):
-                        w, b = layers[i]
-                        z = torch.addmm(b, a, w.t())
-                    else:
-                        z = torch.addmm(b_heads, a, w_heads.t())
-            qs[t] = z
-            h = heads_forward(mode, z, ts[t], a_pure, w_tau)
-            hs[t + 1] = h
+        hs, record = cfc_unroll(
+            spec, pre, h0, ts, w_rec, w_heads, b_heads, a_pure, w_tau, hidden, record=True
+        )
         ctx.spec = spec
-        ctx.n_layers = len(layers)
+        ctx.n_layers = len(hidden) // 2
+        z_pre, a_in, masks, qs = record
         ctx.save_for_backward(
             ts, hs, qs, w_rec, w_heads, a_pure, w_tau, *hidden, *z_pre, *a_in, *(masks or [])
         )

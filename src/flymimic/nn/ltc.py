@@ -34,7 +34,13 @@ import torch
 from torch import nn
 
 from flymimic.nn.base import SequenceModel, State, register, split_lstm_state
-from flymimic.nn.ltc_fused import LTCRecurrence, SparseLTCRecurrence
+from flymimic.nn.inference_cache import InferenceCache
+from flymimic.nn.ltc_fused import (
+    LTCRecurrence,
+    SparseLTCRecurrence,
+    dense_unfolds,
+    sparse_unfolds,
+)
 from flymimic.nn.mixed_memory import MemoryCell
 from flymimic.nn.wirings import NCP, FullyConnected, Wiring
 
@@ -121,6 +127,7 @@ class LTC(SequenceModel):
         self.memory = (
             MemoryCell(input_size, self.units, config.forget_bias) if config.mixed_memory else None
         )
+        self._cache = InferenceCache()
 
     def _make_wiring(self) -> Wiring:
         c = self.config
@@ -193,26 +200,17 @@ class LTC(SequenceModel):
 
     def _forward(self, x, state, timespans):
         c = self.config
-        softplus = c.implicit_param_constraints
+        p = self._cache.get(self, self._derived_tensors)
         u = x
         if self.input_w is not None:
             u = u * self.input_w
         if self.input_b is not None:
             u = u + self.input_b
-        num_s, den_s = self._sensory_terms(u, softplus)
+        num_s, den_s = self._sensory_terms(u, p)
         dt = 1.0 if timespans is None else timespans.unsqueeze(-1)  # [B, T, 1]
-        cm_t = _positive(self.cm, softplus) / (dt / c.ode_unfolds)
-        cm_t = cm_t.expand_as(num_s)
-        gleak = _positive(self.gleak, softplus)
-        params = (
-            gleak,
-            gleak * self.vleak,
-            _positive(self.w, softplus) * self.sparsity_mask,
-            self.sigma,
-            self.mu,
-        )
+        cm_t = (p["cm"] / (dt / c.ode_unfolds)).expand_as(num_s)
         if self.memory is None:
-            v = self._recurrence(num_s, den_s, cm_t, state, params)
+            v = self._recurrence(num_s, den_s, cm_t, state, p)
             new_state: State = v[:, -1]
         else:
             h, cell = split_lstm_state(state, self.name)
@@ -220,7 +218,7 @@ class LTC(SequenceModel):
             for t in range(x.shape[1]):
                 h, cell = self.memory(x[:, t], (h, cell))
                 sl = slice(t, t + 1)
-                h = self._recurrence(num_s[:, sl], den_s[:, sl], cm_t[:, sl], h, params)[:, 0]
+                h = self._recurrence(num_s[:, sl], den_s[:, sl], cm_t[:, sl], h, p)[:, 0]
                 outs.append(h)
             v = torch.stack(outs, 1)
             new_state = (h, cell)
@@ -232,7 +230,41 @@ class LTC(SequenceModel):
         return y, new_state
 
     # ------------------------------------------------------------------ pieces
-    def _sensory_terms(self, u: torch.Tensor, softplus: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    def _derived_tensors(self) -> dict[str, torch.Tensor]:
+        """Positive, masked and (for sparse wirings) per-synapse parameter tensors."""
+        softplus = self.config.implicit_param_constraints
+        gleak = _positive(self.gleak, softplus)
+        w = _positive(self.w, softplus) * self.sparsity_mask
+        p = {
+            "cm": _positive(self.cm, softplus),
+            "gleak": gleak,
+            "a": gleak * self.vleak,
+            "w": w,
+            "we": w * self.erev,
+        }
+        if self.sparse_recurrent:
+            src, dst = self.synapse_src, self.synapse_dst
+            for key, dense in (("w", w), ("we", p["we"]), ("sigma", self.sigma), ("mu", self.mu)):
+                p[key + "_e"] = dense[src, dst]
+        ws = _positive(self.sensory_w, softplus) * self.sensory_sparsity_mask  # [I, N]
+        if self.sparse_sensory:
+            src, dst = self.sensory_src, self.sensory_dst
+            sigma = self.sensory_sigma[src, dst]
+            onehot = nn.functional.one_hot(dst, self.units).to(ws.dtype)
+            w_e = ws[src, dst]
+            p["s_sigma"] = sigma
+            p["s_neg_sigma_mu"] = -(sigma * self.sensory_mu[src, dst])
+            # [E, 2N]: the sums over incoming synapses as one matmul
+            p["s_fan_in"] = torch.cat(
+                [onehot * (w_e * self.sensory_erev[src, dst]).unsqueeze(1), onehot * w_e.unsqueeze(1)], 1
+            )
+        else:
+            p["s_k"] = torch.stack([ws * self.sensory_erev, ws], dim=-1).transpose(0, 1)  # [N, I, 2]
+            p["s_sigma"] = self.sensory_sigma.t().unsqueeze(1)  # [N, 1, I]
+            p["s_neg_sigma_mu"] = (-(self.sensory_sigma * self.sensory_mu)).t().unsqueeze(1)
+        return p
+
+    def _sensory_terms(self, u: torch.Tensor, p: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """Input synapses for all steps at once: (sum_i w s E, sum_i w s), each [B, T, N].
 
         Sparse wirings (the NCP keeps 768 of 128 x 34 sensory synapses) work on the list of
@@ -240,77 +272,46 @@ class LTC(SequenceModel):
         """
         batch, steps, n_in = u.shape
         rows = u.reshape(batch * steps, n_in)
-        w = _positive(self.sensory_w, softplus) * self.sensory_sparsity_mask  # [I, N]
         if self.sparse_sensory:
-            src, dst = self.sensory_src, self.sensory_dst
-            onehot = nn.functional.one_hot(dst, self.units).to(u.dtype)
-            sigma = self.sensory_sigma[src, dst]
-            s = torch.addcmul(-(sigma * self.sensory_mu[src, dst]), sigma, rows[:, src]).sigmoid()
-            w_e = w[src, dst]
-            fan_in = torch.cat([onehot * (w_e * self.sensory_erev[src, dst]).unsqueeze(1),
-                                onehot * w_e.unsqueeze(1)], dim=1)  # [E, 2N]
-            r = (s @ fan_in).reshape(batch, steps, 2 * self.units)
+            x = rows.index_select(1, self.sensory_src)
+            s = torch.addcmul(p["s_neg_sigma_mu"], p["s_sigma"], x).sigmoid()
+            r = (s @ p["s_fan_in"]).reshape(batch, steps, 2 * self.units)
             return r[..., : self.units], r[..., self.units :]
-        k = torch.stack([w * self.sensory_erev, w], dim=-1).transpose(0, 1)  # [N, I, 2]
-        sigma_t = self.sensory_sigma.t().unsqueeze(1)  # [N, 1, I]
-        neg_sigma_mu_t = (-(self.sensory_sigma * self.sensory_mu)).t().unsqueeze(1)
         chunk = max(1, _SENSORY_CHUNK // (self.units * n_in))
         parts = []
         for start in range(0, rows.shape[0], chunk):
-            s = torch.addcmul(neg_sigma_mu_t, sigma_t, rows[start : start + chunk].unsqueeze(0))
-            parts.append(torch.bmm(s.sigmoid_(), k))  # [N, rows, 2]
+            s = torch.addcmul(p["s_neg_sigma_mu"], p["s_sigma"], rows[start : start + chunk].unsqueeze(0))
+            parts.append(torch.bmm(s.sigmoid_(), p["s_k"]))  # [N, rows, 2]
         r = torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
         num = r[..., 0].t().reshape(batch, steps, self.units)
         den = r[..., 1].t().reshape(batch, steps, self.units)
         return num, den
 
-    def _recurrence(self, num_s, den_s, cm_t, v0, params) -> torch.Tensor:
+    def _recurrence(self, num_s, den_s, cm_t, v0, p) -> torch.Tensor:
         """States after each step, [B, T, N], from the sensory terms and cm_t ([B, T, N])."""
-        gleak, a, w, sigma, mu = params
         c = self.config
-        we = w * self.erev
-        if c.fused and self.sparse_recurrent:
-            src, dst = self.synapse_src, self.synapse_dst
-            v = SparseLTCRecurrence.apply(
-                num_s.transpose(0, 1),
-                den_s.transpose(0, 1),
-                cm_t.transpose(0, 1),
-                v0,
-                gleak,
-                a,
-                w[src, dst],
-                we[src, dst],
-                sigma[src, dst],
-                mu[src, dst],
-                src,
-                dst,
-                c.ode_unfolds,
-                c.epsilon,
-            )
-            return v.transpose(0, 1)
         if c.fused:
-            v = LTCRecurrence.apply(
-                num_s.transpose(0, 1),
-                den_s.transpose(0, 1),
-                cm_t.transpose(0, 1),
-                v0,
-                gleak,
-                a,
-                w,
-                we,
-                sigma,
-                mu,
-                c.ode_unfolds,
-                c.epsilon,
-            )
+            args = (num_s.transpose(0, 1), den_s.transpose(0, 1), cm_t.transpose(0, 1), v0)
+            if self.sparse_recurrent:
+                edges = (p["w_e"], p["we_e"], p["sigma_e"], p["mu_e"], self.synapse_src, self.synapse_dst)
+                if torch.is_grad_enabled():
+                    v = SparseLTCRecurrence.apply(*args, p["gleak"], p["a"], *edges, c.ode_unfolds, c.epsilon)
+                else:
+                    v = sparse_unfolds(*args, p["gleak"], p["a"], *edges, c.ode_unfolds, c.epsilon)[0]
+            else:
+                dense = (p["w"], p["we"], self.sigma, self.mu)
+                if torch.is_grad_enabled():
+                    v = LTCRecurrence.apply(*args, p["gleak"], p["a"], *dense, c.ode_unfolds, c.epsilon)
+                else:
+                    v = dense_unfolds(*args, p["gleak"], p["a"], *dense, c.ode_unfolds, c.epsilon)[0]
             return v.transpose(0, 1)
         outs = []
         v = v0
         for t in range(num_s.shape[1]):
             for _ in range(c.ode_unfolds):
-                s = torch.sigmoid(sigma * (v.unsqueeze(-1) - mu))  # [B, N_i, N_j]
-                num = cm_t[:, t] * v + a + (s * we).sum(1) + num_s[:, t]
-                den = cm_t[:, t] + gleak + (s * w).sum(1) + den_s[:, t]
+                s = torch.sigmoid(self.sigma * (v.unsqueeze(-1) - self.mu))  # [B, N_i, N_j]
+                num = cm_t[:, t] * v + p["a"] + (s * p["we"]).sum(1) + num_s[:, t]
+                den = cm_t[:, t] + p["gleak"] + (s * p["w"]).sum(1) + den_s[:, t]
                 v = num / (den + c.epsilon)
             outs.append(v)
         return torch.stack(outs, 1)

@@ -31,6 +31,65 @@ def _synapse_activation(v: torch.Tensor, sigma: torch.Tensor, neg_sigma_mu: torc
     return torch.addcmul(neg_sigma_mu, sigma, v.unsqueeze(2)).sigmoid_()
 
 
+def dense_unfolds(num_s, den_s, cm_t, v0, g, a, w, we, sigma, mu, unfolds, eps, record=False):
+    """The forward recurrence on dense [B, N, N] synapse tensors; returns (V, vs, dens).
+
+    With ``record`` the state before each unfold (vs: [T, K + 1, B, N]) and each denominator
+    (dens: [T, K, B, N]) are kept for the backward; without, only V: [T, B, N].
+    """
+    steps, batch, n = num_s.shape
+    neg_sigma_mu = -(sigma * mu)
+    base_num = num_s + a
+    base_den = den_s + cm_t + g + eps
+    vs = v0.new_empty(steps, unfolds + 1, batch, n) if record else None
+    dens = v0.new_empty(steps, unfolds, batch, n) if record else None
+    out = v0.new_empty(steps, batch, n)
+    v = v0
+    for t in range(steps):
+        if record:
+            vs[t, 0] = v
+        for u in range(unfolds):
+            s = _synapse_activation(v, sigma, neg_sigma_mu)
+            den = torch.add(base_den[t], (s * w).sum(1))
+            num = torch.addcmul(base_num[t], cm_t[t], v).add_(s.mul_(we).sum(1))
+            v = num.div_(den)
+            if record:
+                vs[t, u + 1] = v
+                dens[t, u] = den
+        out[t] = v
+    return out, vs, dens
+
+
+def sparse_unfolds(
+    num_s, den_s, cm_t, v0, g, a, w_e, we_e, sigma_e, mu_e, src, dst, unfolds, eps, record=False
+):
+    """The forward recurrence on the synapse list; returns (V, vs, dens, fan_in)."""
+    steps, batch, n = num_s.shape
+    onehot_dst = torch.nn.functional.one_hot(dst, n).to(v0.dtype)  # [E, N]
+    fan_in = torch.cat([onehot_dst * we_e.unsqueeze(1), onehot_dst * w_e.unsqueeze(1)], 1)
+    neg_sigma_mu = -(sigma_e * mu_e)
+    base_num = num_s + a
+    base_den = den_s + cm_t + g + eps
+    vs = v0.new_empty(steps, unfolds + 1, batch, n) if record else None
+    dens = v0.new_empty(steps, unfolds, batch, n) if record else None
+    out = v0.new_empty(steps, batch, n)
+    v = v0
+    for t in range(steps):
+        if record:
+            vs[t, 0] = v
+        for u in range(unfolds):
+            s = torch.addcmul(neg_sigma_mu, sigma_e, v.index_select(1, src)).sigmoid_()
+            r = s @ fan_in  # [B, 2N]
+            num = torch.addcmul(base_num[t], cm_t[t], v).add_(r[:, :n])
+            den = torch.add(base_den[t], r[:, n:])
+            v = num.div_(den)
+            if record:
+                vs[t, u + 1] = v
+                dens[t, u] = den
+        out[t] = v
+    return out, vs, dens, fan_in
+
+
 class LTCRecurrence(torch.autograd.Function):
     """V = LTCRecurrence.apply(numS, denS, cm_t, v0, g, a, W, WE, sigma, mu, unfolds, eps).
 
@@ -43,24 +102,9 @@ class LTCRecurrence(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, num_s, den_s, cm_t, v0, g, a, w, we, sigma, mu, unfolds: int, eps: float):
-        steps, batch, n = num_s.shape
-        neg_sigma_mu = -(sigma * mu)
-        base_num = num_s + a
-        base_den = den_s + cm_t + g + eps
-        vs = v0.new_empty(steps, unfolds + 1, batch, n)
-        dens = v0.new_empty(steps, unfolds, batch, n)
-        out = v0.new_empty(steps, batch, n)
-        v = v0
-        for t in range(steps):
-            vs[t, 0] = v
-            for u in range(unfolds):
-                s = _synapse_activation(v, sigma, neg_sigma_mu)
-                den = torch.add(base_den[t], (s * w).sum(1))
-                num = torch.addcmul(base_num[t], cm_t[t], v).add_(s.mul_(we).sum(1))
-                v = num.div_(den)
-                vs[t, u + 1] = v
-                dens[t, u] = den
-            out[t] = v
+        out, vs, dens = dense_unfolds(
+            num_s, den_s, cm_t, v0, g, a, w, we, sigma, mu, unfolds, eps, record=True
+        )
         ctx.save_for_backward(cm_t, vs, dens, w, we, sigma, mu)
         ctx.unfolds = unfolds
         return out
@@ -143,27 +187,10 @@ class SparseLTCRecurrence(torch.autograd.Function):
     def forward(
         ctx, num_s, den_s, cm_t, v0, g, a, w_e, we_e, sigma_e, mu_e, src, dst, unfolds, eps
     ):
-        steps, batch, n = num_s.shape
-        onehot_dst = torch.nn.functional.one_hot(dst, n).to(v0.dtype)  # [E, N]
-        fan_in = torch.cat([onehot_dst * we_e.unsqueeze(1), onehot_dst * w_e.unsqueeze(1)], 1)
-        neg_sigma_mu = -(sigma_e * mu_e)
-        base_num = num_s + a
-        base_den = den_s + cm_t + g + eps
-        vs = v0.new_empty(steps, unfolds + 1, batch, n)
-        dens = v0.new_empty(steps, unfolds, batch, n)
-        out = v0.new_empty(steps, batch, n)
-        v = v0
-        for t in range(steps):
-            vs[t, 0] = v
-            for u in range(unfolds):
-                s = torch.addcmul(neg_sigma_mu, sigma_e, v.index_select(1, src)).sigmoid_()
-                r = s @ fan_in  # [B, 2N]
-                num = torch.addcmul(base_num[t], cm_t[t], v).add_(r[:, :n])
-                den = torch.add(base_den[t], r[:, n:])
-                v = num.div_(den)
-                vs[t, u + 1] = v
-                dens[t, u] = den
-            out[t] = v
+        out, vs, dens, fan_in = sparse_unfolds(
+            num_s, den_s, cm_t, v0, g, a, w_e, we_e, sigma_e, mu_e, src, dst, unfolds, eps,
+            record=True,
+        )
         ctx.save_for_backward(cm_t, vs, dens, fan_in, sigma_e, mu_e, src, dst)
         ctx.unfolds = unfolds
         return out

@@ -1,0 +1,126 @@
+"""``flymimic drone collect`` and ``flymimic drone fly``.
+
+    flymimic drone collect --env training_woods --flights 100 --out data/
+    flymimic drone fly --policy expert --env urban_patio --flights 20 --out runs/expert_patio
+    flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from flymimic.drone.scene import available_scenes
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("drone", help="the simulated drone world: collect demonstrations, fly the closed-loop protocol")
+    sub = p.add_subparsers(dest="drone_command", metavar="SUBCOMMAND")
+    envs = ", ".join(available_scenes())
+
+    c = sub.add_parser("collect", help="record expert demonstrations (long runs over the five targets + per-target slices)")
+    c.add_argument("--env", default="training_woods", help=f"preset ({envs}) or scene .yaml")
+    c.add_argument("--flights", type=int, default=100, help="number of long runs (the thesis has ~100)")
+    c.add_argument("--out", type=Path, default=Path("data/drone"), help="output folder; runs go to OUT/ENV/run_NNNN[_target]")
+    c.add_argument("--seed", type=int, default=0, help="run i uses seed SEED + i")
+    c.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
+    c.set_defaults(run=run_collect)
+
+    f = sub.add_parser("fly", help="fly a policy under the closed-loop test protocol (Tables 5.1 / 5.2)")
+    f.add_argument("--policy", required=True, help="'expert', 'hover', or a trained policy folder (drone-policies work)")
+    f.add_argument("--env", default="training_woods", help=f"preset ({envs}) or scene .yaml")
+    f.add_argument("--flights", type=int, default=20, help="flights per start distance (Table 5.1: 20)")
+    f.add_argument("--distances", type=float, nargs="+", default=[10.0], help="start distances in m (range test: 10 20 30 45)")
+    f.add_argument("--out", type=Path, default=None, help="results folder (default runs/fly/POLICY_ENV)")
+    f.add_argument("--seed", type=int, default=0, help="flight i uses seed SEED + i")
+    f.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    f.add_argument("--video", action="store_true", help="write an MP4 (or GIF) per flight: camera beside a top-down map")
+    f.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
+    f.set_defaults(run=run_fly)
+    p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
+
+
+def run_collect(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from flymimic.drone.collect import collect_run
+    from flymimic.drone.world import FlyWorld, WorldConfig
+
+    world = FlyWorld(args.env, WorldConfig(renderer=args.renderer))
+    root = Path(args.out) / world.spec.name
+    root.mkdir(parents=True, exist_ok=True)
+    held = total = 0
+    try:
+        for i in tqdm(range(args.flights), desc=f"collecting {world.spec.name}", unit="run"):
+            run = root / f"run_{args.seed + i:04d}"
+            meta = collect_run(world, args.seed + i, run)
+            held += sum(s["held"] for s in meta["segments"])
+            total += len(meta["segments"])
+    finally:
+        world.close()
+    print(f"wrote {args.flights} runs and {total} per-target slices to {root} ({held}/{total} targets held)")
+    return 0
+
+
+def _policy_factory(name: str):  # noqa: ANN202
+    from flymimic.drone.expert import ExpertFactory
+
+    if name == "expert":
+        return ExpertFactory()
+    if name == "hover":
+        return _Hover()
+    path = Path(name)
+    if path.exists():
+        raise SystemExit(
+            f"flymimic drone fly: {path} exists, but loading a trained drone policy arrives with the "
+            "drone-policies work; for now --policy takes 'expert' or 'hover' (any object with "
+            "reset() and act(frame, dt) can be flown from Python via flymimic.drone.protocol.run_flights)"
+        )
+    raise SystemExit(f"flymimic drone fly: --policy {name!r} is neither 'expert', 'hover' nor an existing folder")
+
+
+class _Hover:
+    """Picklable factory of hover policies (a do-nothing baseline: scores timeout)."""
+
+    def __call__(self, seed: int):  # noqa: ANN204
+        from flymimic.drone.policy import HoverPolicy
+
+        return HoverPolicy()
+
+
+def run_fly(args: argparse.Namespace) -> int:
+    from flymimic.drone.protocol import (
+        balanced_flights,
+        run_flights,
+        summarise,
+        summary_table,
+        write_results,
+    )
+    from flymimic.drone.world import WorldConfig
+
+    factory = _policy_factory(args.policy)
+    name = Path(args.policy).name
+    out = args.out or Path("runs") / "fly" / f"{name}_{Path(args.env).stem}"
+    flights = [f for d in args.distances for f in balanced_flights(args.flights, args.seed, d)]
+    results = run_flights(
+        args.env,
+        factory,
+        flights,
+        world_cfg=WorldConfig(renderer=args.renderer),
+        workers=args.workers,
+        video_dir=Path(out) / "videos" if args.video else None,
+        progress=True,
+    )
+    summary = summarise(results, Path(args.env).stem, name)
+    path = write_results(out, results, summary)
+    print(summary_table(summary))
+    print(f"results: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="flymimic")
+    register(parser.add_subparsers(dest="command"))
+    a = parser.parse_args()
+    sys.exit(a.run(a))

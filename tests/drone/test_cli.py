@@ -1,0 +1,39 @@
+import argparse
+import json
+
+import pytest
+
+from flymimic.drone.cli import register
+from flymimic.drone.recording import list_runs, load_run
+
+
+def _run(argv):
+    parser = argparse.ArgumentParser(prog="flymimic")
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    return args.run(args)
+
+
+def test_fly_expert_writes_summary_with_success_rate(tmp_path):
+    out = tmp_path / "fly"
+    assert _run(["drone", "fly", "--policy", "expert", "--env", "urban_lawn", "--flights", "2", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["flights"] == 2 and s["success_rate"] == 1.0
+    assert [f["outcome"] for f in s["per_flight"]] == ["success", "success"]
+    flight = json.loads(next((out / "flights").glob("*.json")).read_text())
+    assert flight["path"] and flight["outcome"] == "success"
+
+
+def test_fly_learned_policy_path_gives_a_clear_error(tmp_path):
+    with pytest.raises(SystemExit, match="drone-policies"):
+        _run(["drone", "fly", "--policy", str(tmp_path), "--flights", "1", "--out", str(tmp_path / "o")])
+
+
+@pytest.mark.slow
+def test_collect_writes_long_run_and_five_slices(tmp_path):
+    assert _run(["drone", "collect", "--env", "training_woods", "--flights", "1", "--out", str(tmp_path)]) == 0
+    runs = list_runs(tmp_path)
+    assert len(runs) == 6
+    long = load_run(runs[0], frames=False)
+    assert long.meta["order"] and len(long.meta["segments"]) == 5
+    assert sum(len(load_run(r, frames=False).actions) for r in runs[1:]) == len(long.actions)

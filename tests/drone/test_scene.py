@@ -1,0 +1,63 @@
+import numpy as np
+import pytest
+
+from flymimic.drone.scene import available_scenes, instantiate, load_scene, scene_from_dict
+
+PRESETS = ["alternative_woods", "training_woods", "urban_lawn", "urban_patio"]
+
+
+def test_four_thesis_environments_are_presets():
+    assert available_scenes() == PRESETS
+
+
+def test_training_woods_has_the_three_seasons():
+    spec = load_scene("training_woods")
+    assert sorted(spec.variants) == ["fall", "summer", "winter"]
+    winter = instantiate(spec, 0, variant="winter")
+    assert winter.ground.material == "snow"
+    assert {instantiate(spec, s).variant for s in range(12)} == {"fall", "summer", "winter"}
+
+
+def test_same_seed_same_world_and_fixed_layout_is_shared_between_flights():
+    spec = load_scene("training_woods")
+    a, b = instantiate(spec, 4, variant="summer"), instantiate(spec, 4, variant="summer")
+    assert a.primitives == b.primitives
+    trees = lambda inst: {(round(x, 3), round(y, 3)) for k, x, y, _ in inst.footprints if k == "tree"}  # noqa: E731
+    assert trees(instantiate(spec, 1, variant="summer")) == trees(instantiate(spec, 2, variant="summer"))
+
+
+def test_corridor_is_kept_clear_of_objects():
+    spec = load_scene("alternative_woods")
+    start = np.array([-12.0, 0.0])
+    inst = instantiate(spec, 0, corridors=[(start, np.zeros(2))])
+    for kind, x, y, _ in inst.footprints:
+        if kind == "tree":
+            # distance to the segment from start to target (the x axis from -12 to 0)
+            d = np.hypot(x - np.clip(x, -12, 0), y)
+            assert d > 2.9
+
+
+def test_patio_has_red_distractor_chairs_near_the_target():
+    inst = instantiate(load_scene("urban_patio"), 0)
+    chairs = [(x, y) for k, x, y, _ in inst.footprints if k == "chair"]
+    assert len(chairs) >= 3
+    assert all(np.hypot(x, y) < 7 for x, y in chairs)
+    assert "red_camping_chair" in inst.targets
+
+
+def test_unknown_keys_kinds_and_targets_are_refused_by_name():
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['colour_typo'\]"):
+        scene_from_dict({"name": "x", "colour_typo": 1})
+    with pytest.raises(ValueError, match=r"groups\[0\].kind: 'spaceship'"):
+        scene_from_dict({"name": "x", "groups": [{"kind": "spaceship"}]})
+    with pytest.raises(ValueError, match="target 'blue_bag'"):
+        scene_from_dict({"name": "x", "target": "blue_bag"})
+    with pytest.raises(ValueError, match="unknown environment 'moon'"):
+        load_scene("moon")
+
+
+def test_a_new_environment_is_a_yaml_file(tmp_path):
+    f = tmp_path / "beach.yaml"
+    f.write_text("name: beach\nground: {material: matte, colour: [0.9, 0.85, 0.6]}\ngroups:\n  - {kind: rock, count: 5, ring: [4, 10]}\n")
+    inst = instantiate(load_scene(f), 0)
+    assert sum(k == "rock" for k, *_ in inst.footprints) == 5
