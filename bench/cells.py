@@ -2,8 +2,9 @@
 
 Forward + backward on batch 32 x sequence 64 x input 128 at the thesis sizes (Table 4.1),
 and single-step closed-loop inference at batch 1, with torch.set_num_threads(2); the median
-of repeats after warm-up. Peers get the same weights (``from_ncps``) and the script checks
-that their outputs agree. Writes bench/cells.json and prints a table with the ratios.
+of repeats after warm-up, ours and the peer timed in alternation so that both see the same
+machine load. Peers get the same weights (``from_ncps``) and the script checks that their
+outputs agree. Writes bench/cells.json and prints a table with the ratios.
 
     python bench/cells.py [--repeats 7] [--models ncp cfc]
 """
@@ -44,15 +45,35 @@ def ncps_peer(name: str):
     return None
 
 
-def median_time(fn, repeats: int, warmup: int = 2) -> float:
+class LSTMWithReadout(torch.nn.Module):
+    """torch.nn.LSTM + a linear readout: the plain-PyTorch peer of flymimic's `lstm`."""
+
+    def __init__(self):
+        super().__init__()
+        self.lstm = torch.nn.LSTM(INPUT, 193, batch_first=True)
+        self.readout = torch.nn.Linear(193, OUTPUT)
+
+    def forward(self, x, state=None):
+        y, state = self.lstm(x, state)
+        return self.readout(y), state
+
+
+def interleaved_medians(first, second, repeats: int, warmup: int = 2) -> tuple[float, float]:
+    """Median seconds of two callables timed in alternation, so both see the same load."""
     for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+        first()
+        if second is not None:
+            second()
+    times_a, times_b = [], []
+    for i in range(repeats):
+        pair = [(first, times_a), (second, times_b)]
+        for fn, times in pair if i % 2 == 0 else pair[::-1]:
+            if fn is None:
+                continue
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+    return statistics.median(times_a), statistics.median(times_b) if times_b else float("nan")
 
 
 def train_step(module, x):
@@ -83,8 +104,8 @@ def measure(name: str, repeats: int) -> dict:
         peer_name = f"ncps.torch.{type(peer).__name__}"
     else:
         ours = build(name, INPUT, OUTPUT)
-        peer = torch.nn.LSTM(INPUT, 193, batch_first=True) if name == "lstm" else None
-        peer_name = "torch.nn.LSTM" if peer is not None else None
+        peer = LSTMWithReadout() if name == "lstm" else None
+        peer_name = "torch.nn.LSTM + Linear" if peer is not None else None
     x = torch.randn(BATCH, STEPS, INPUT)
     row = {"model": name, "peer": peer_name}
     if peer is not None and peer_name.startswith("ncps"):
@@ -92,21 +113,29 @@ def measure(name: str, repeats: int) -> dict:
         with torch.no_grad():
             row["max_abs_output_diff"] = float((peer(x)[0] - ours(x)[0]).abs().max())
     ours.train()
-    row["train_ms"] = 1000 * median_time(train_step(ours, x), repeats)
-    x_t = torch.randn(1, INPUT)
-    ours.eval()
-    row["step_ms"] = 1000 * median_time(inference_step(ours, x_t, ours.initial_state(1), False), 5 * repeats)
     if peer is not None:
         peer.train()
-        row["peer_train_ms"] = 1000 * median_time(train_step(peer, x), repeats)
+    a, b = interleaved_medians(
+        train_step(ours, x), train_step(peer, x) if peer is not None else None, repeats
+    )
+    row["train_ms"], row["peer_train_ms"] = 1000 * a, 1000 * b
+    ours.eval()
+    x_t = torch.randn(1, INPUT)
+    peer_step = None
+    if peer is not None:
         peer.eval()
         if peer_name.startswith("ncps"):
-            state = torch.zeros(1, peer.state_size)
-            peer_step = inference_step(peer, x_t, state, True)
+            peer_step = inference_step(peer, x_t, torch.zeros(1, peer.state_size), True)
         else:
             h0 = (torch.zeros(1, 1, 193), torch.zeros(1, 1, 193))
             peer_step = inference_step(peer, x_t, h0, True)
-        row["peer_step_ms"] = 1000 * median_time(peer_step, 5 * repeats)
+    a, b = interleaved_medians(
+        inference_step(ours, x_t, ours.initial_state(1), False), peer_step, 20 * repeats
+    )
+    row["step_ms"], row["peer_step_ms"] = 1000 * a, 1000 * b
+    if peer is None:
+        del row["peer_train_ms"], row["peer_step_ms"]
+    else:
         row["train_speedup"] = row["peer_train_ms"] / row["train_ms"]
         row["step_speedup"] = row["peer_step_ms"] / row["step_ms"]
     return row

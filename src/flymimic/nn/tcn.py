@@ -36,6 +36,17 @@ class _CausalConv(nn.Module):
         self.conv = nn.Conv1d(c_in, c_out, kernel_size, dilation=dilation)
         self.history = (kernel_size - 1) * dilation
 
+    def step(self, x: torch.Tensor, buffer: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One frame x: [B, C] -> y [B, C_out]: the k taps (k - 1) d apart as one matmul."""
+        kernel, dilation = self.conv.kernel_size[0], self.conv.dilation[0]
+        taps = [buffer[:, :, self.history - (kernel - 1 - j) * dilation] for j in range(kernel - 1)]
+        taps = torch.stack([*taps, x], dim=2)  # [B, C, k], matching the weight's layout
+        w = self.conv.weight.reshape(self.conv.out_channels, -1)
+        y = torch.addmm(self.conv.bias, taps.reshape(x.shape[0], -1), w.t())
+        if self.history:
+            buffer = torch.cat([buffer[:, :, 1:], x.unsqueeze(2)], dim=2)
+        return y, buffer
+
     def forward(self, x: torch.Tensor, buffer: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x: [B, C, T]; buffer: [B, C, history] (the inputs before x) -> y [B, C_out, T], buffer."""
         full = torch.cat([buffer, x], dim=2)
@@ -93,3 +104,23 @@ class TCN(SequenceModel):
             h = torch.relu(y + shortcut(h))
             buffers += [buf1, buf2]
         return self.readout(h.transpose(1, 2)), tuple(buffers)
+
+    def step(self, x_t, state=None, timespan=None):
+        """One frame in O(1): each convolution reads its taps from its ring buffer."""
+        if x_t.dim() != 2 or x_t.shape[1] != self.input_size:
+            raise ValueError(
+                f"tcn.step: expected x_t of shape [B, {self.input_size}], got {tuple(x_t.shape)}"
+            )
+        if state is None:
+            state = self.initial_state(x_t.shape[0], device=x_t.device, dtype=x_t.dtype)
+        h = x_t
+        buffers = []
+        for b, shortcut in enumerate(self.shortcuts):
+            y, buf1 = self.convs[2 * b].step(h, state[2 * b])
+            y = self.dropout(torch.relu(y))
+            y, buf2 = self.convs[2 * b + 1].step(y, state[2 * b + 1])
+            y = self.dropout(torch.relu(y))
+            skip = h if isinstance(shortcut, nn.Identity) else shortcut(h.unsqueeze(2))[:, :, 0]
+            h = torch.relu(y + skip)
+            buffers += [buf1, buf2]
+        return self.readout(h), tuple(buffers)
