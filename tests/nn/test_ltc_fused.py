@@ -63,3 +63,18 @@ def test_fused_solver_equals_autograd_solver(name, hparams):
     assert torch.allclose(results[True][0], results[False][0], atol=1e-12)
     for n, grad in results[True][1].items():
         assert torch.allclose(grad, results[False][1][n], atol=1e-10), n
+
+
+def test_dense_synapse_sums_gradcheck_across_chunks():
+    from flymimic.nn.ltc_fused import DenseSynapseSums
+
+    g = torch.Generator().manual_seed(3)
+    u = torch.randn(7, 4, generator=g, dtype=torch.double, requires_grad=True)
+    w = torch.rand(4, 3, generator=g, dtype=torch.double, requires_grad=True)
+    we = (torch.rand(4, 3, generator=g, dtype=torch.double) * 2 - 1).requires_grad_()
+    sigma = (torch.rand(4, 3, generator=g, dtype=torch.double) * 5 + 3).requires_grad_()
+    mu = (torch.rand(4, 3, generator=g, dtype=torch.double) * 0.5 + 0.3).requires_grad_()
+    # chunk of 3 rows: 7 rows exercise full and partial blocks
+    assert torch.autograd.gradcheck(
+        lambda *a: DenseSynapseSums.apply(*a, 3), (u, w, we, sigma, mu), eps=1e-6, atol=1e-6
+    )

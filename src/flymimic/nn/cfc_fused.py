@@ -18,9 +18,11 @@ and the backward is, with G = dL/dh',
 then back through the backbone (da_{l-1} = (da_l m_l act'(z_l)) W_l) to dz_0 and dh = dz_0 W_rec.
 
 Why: autograd's per-node bookkeeping on 64 steps of small matmuls dominates a CfC's training
-step. Here the forward keeps no graph; the backward runs only the three per-step matmuls that
-the recurrence needs (dq W_q, dz W_l, dz_0 W_rec) and computes every weight gradient as one
-large matmul over all T x B rows at the end.
+step. Here the forward keeps no graph. The backward first computes, for all steps at once,
+every factor that does not depend on the incoming gradient (the bracketed terms above and
+m_l act'(z_l)), so that its loop over time is only the matmuls the recurrence needs
+(dq W_q, dz W_l, dz_0 W_rec) and one multiply each; every weight gradient is then one large
+matmul over all T x B rows.
 """
 
 from __future__ import annotations
@@ -62,55 +64,64 @@ def activation_grad(name: str, z: torch.Tensor) -> torch.Tensor:
     raise ValueError(f"unknown activation {name!r}")
 
 
-def heads_forward(mode: str, q: torch.Tensor, t: torch.Tensor, a_pure, w_tau) -> torch.Tensor:
+def heads_forward(mode: str, q: torch.Tensor, t: torch.Tensor, a_pure, w_tau, out=None) -> torch.Tensor:
+    """h' from the head outputs q: [B, heads * H] and the elapsed time t: [B, 1].
+
+    out: optional (h', tanh(q1 | q2), gate) tensors to write into (the fused forward keeps
+    the last two for its backward).
+    """
     n = q.shape[1] // (1 if mode == "pure" else 4)
+    h_out, f_out, gate_out = out if out is not None else (None, None, None)
     if mode == "pure":
-        return a_pure - a_pure * torch.exp(-t * (w_tau.abs() + q.abs())) * q
-    f = torch.tanh(q[:, : 2 * n])
-    gate = torch.sigmoid(torch.addcmul(q[:, 3 * n :], q[:, 2 * n : 3 * n], t))
+        h = a_pure - a_pure * torch.exp(-t * (w_tau.abs() + q.abs())) * q
+        return h if h_out is None else h_out.copy_(h)
+    f = torch.tanh(q[:, : 2 * n], out=f_out)
+    gate = torch.sigmoid(torch.addcmul(q[:, 3 * n :], q[:, 2 * n : 3 * n], t), out=gate_out)
     if mode == "no_gate":
-        return torch.addcmul(f[:, :n], gate, f[:, n:])
-    return torch.lerp(f[:, :n], f[:, n:], gate)
+        return torch.addcmul(f[:, :n], gate, f[:, n:], out=h_out)
+    return torch.lerp(f[:, :n], f[:, n:], gate, out=h_out)
 
 
 def cfc_unroll(spec, pre, h0, ts, w_rec, w_heads, b_heads, a_pure, w_tau, hidden, record=False):
-    """The forward loop; returns hs [T + 1, B, H] (h0 first) and, with ``record``, the
-    pre-activations, layer inputs, dropout masks and head outputs the backward needs."""
+    """The forward loop; returns hs [T + 1, B, H] (h0 first) and, with ``record``, what the
+    backward needs: pre-activations, layer inputs, dropout masks, head outputs, tanh and gate
+    values. Results are written straight into those buffers (``out=``), not copied."""
     mode, act, p_drop, training = spec
-    steps = pre.shape[0]
+    steps, batch = pre.shape[0], pre.shape[1]
+    n = h0.shape[1]
     backbone = w_heads is not None
     layers = [(hidden[i], hidden[i + 1]) for i in range(0, len(hidden), 2)]
+    layers.append((w_heads, b_heads))
+    n_maps = len(layers) if backbone else 0
     drop = training and p_drop > 0 and backbone
-    n_maps = 1 + len(layers) if backbone else 0
+    keep = 1.0 - p_drop
+    # uniform-and-compare draws the same Bernoulli(keep) masks twice as fast as bernoulli_
+    masks = [torch.empty_like(pre).uniform_().lt_(keep).div_(keep) for _ in range(n_maps)] if drop else None
     z_pre = [torch.empty_like(pre) for _ in range(n_maps)] if record else []
     a_in = [torch.empty_like(pre) for _ in range(n_maps)] if record else []  # inputs of W_l, W_q
-    masks = (
-        [torch.empty_like(pre).bernoulli_(1 - p_drop).div_(1 - p_drop) for _ in range(n_maps)]
-        if drop
-        else None
-    )
-    qs = pre.new_empty(steps, pre.shape[1], (w_heads if backbone else w_rec).shape[0]) if record else None
+    width = (w_heads if backbone else w_rec).shape[0]
+    qs = pre.new_empty(steps, batch, width) if record else None
+    pure = mode == "pure"
+    fs = pre.new_empty(steps, batch, 2 * n) if record and not pure else None
+    gates = pre.new_empty(steps, batch, n) if record and not pure else None
     hs = h0.new_empty(steps + 1, *h0.shape)
     hs[0] = h0
     h = h0
     for t in range(steps):
-        z = torch.addmm(pre[t], h, w_rec.t())
-        if backbone:
-            for i in range(n_maps):
-                if record:
-                    z_pre[i][t] = z
-                a = activation(act, z)
-                if drop:
-                    a = a.mul_(masks[i][t])
-                if record:
-                    a_in[i][t] = a
-                w, b = layers[i] if i < len(layers) else (w_heads, b_heads)
-                z = torch.addmm(b, a, w.t())
-        if record:
-            qs[t] = z
-        h = heads_forward(mode, z, ts[t], a_pure, w_tau)
-        hs[t + 1] = h
-    return hs, (z_pre, a_in, masks, qs)
+        last_out = qs[t] if record and not backbone else (z_pre[0][t] if record and backbone else None)
+        z = torch.addmm(pre[t], h, w_rec.t(), out=last_out)
+        for i in range(n_maps):
+            a = activation(act, z)
+            if drop:
+                a = torch.mul(a, masks[i][t], out=a_in[i][t] if record else None)
+            elif record:
+                a_in[i][t] = a
+            w, b = layers[i]
+            target = (z_pre[i + 1][t] if i + 1 < n_maps else qs[t]) if record else None
+            z = torch.addmm(b, a, w.t(), out=target)
+        out = (hs[t + 1], fs[t] if fs is not None else None, gates[t] if gates is not None else None)
+        h = heads_forward(mode, z, ts[t], a_pure, w_tau, out=out)
+    return hs, (z_pre, a_in, masks, qs, fs, gates)
 
 
 class CfCSequence(torch.autograd.Function):
@@ -129,9 +140,10 @@ class CfCSequence(torch.autograd.Function):
         )
         ctx.spec = spec
         ctx.n_layers = len(hidden) // 2
-        z_pre, a_in, masks, qs = record
+        z_pre, a_in, masks, qs, fs, gates = record
         ctx.save_for_backward(
-            ts, hs, qs, w_rec, w_heads, a_pure, w_tau, *hidden, *z_pre, *a_in, *(masks or [])
+            ts, hs, qs, fs, gates, w_rec, w_heads, a_pure, w_tau,
+            *hidden, *z_pre, *a_in, *(masks or []),
         )
         return hs[1:].clone()
 
@@ -139,8 +151,8 @@ class CfCSequence(torch.autograd.Function):
     def backward(ctx, grad_h):
         mode, act, p_drop, training = ctx.spec
         saved = list(ctx.saved_tensors)
-        ts, hs, qs, w_rec, w_heads, a_pure, w_tau = saved[:7]
-        rest = saved[7:]
+        ts, hs, qs, fs, gates, w_rec, w_heads, a_pure, w_tau = saved[:9]
+        rest = saved[9:]
         n_layers = ctx.n_layers
         hidden = rest[: 2 * n_layers]
         rest = rest[2 * n_layers :]
@@ -150,41 +162,38 @@ class CfCSequence(torch.autograd.Function):
         drop = len(masks) > 0
         weights = [hidden[2 * i] for i in range(n_layers)] + ([w_heads] if backbone else [])
         steps, batch, n = grad_h.shape
-        dq_all = torch.empty_like(qs)
+        # Everything that does not depend on the incoming gradient, for all steps at once:
+        # dq = G * C (per head) and dz_l = da_l * D_l, so the loop below is matmuls only.
+        if mode == "pure":
+            e = torch.exp(-ts * (w_tau.abs() + qs.abs()))
+            local = (-a_pure * e * (1 - ts * qs.abs())).unsqueeze(2)  # [T, B, 1, H]
+        else:
+            f1, f2 = fs[..., :n], fs[..., n:]
+            gate_slope = gates * (1 - gates)
+            if mode == "no_gate":
+                c1, c_gate = 1 - f1 * f1, f2 * gate_slope
+            else:
+                c1, c_gate = (1 - gates) * (1 - f1 * f1), (f2 - f1) * gate_slope
+            c2 = gates * (1 - f2 * f2)
+            local = torch.stack([c1, c2, c_gate * ts, c_gate], dim=2)  # [T, B, 4, H]
+        slopes = [activation_grad(act, z) for z in z_pre]
+        if drop:
+            slopes = [d.mul_(m) for d, m in zip(slopes, masks, strict=True)]
+        dq_all = torch.empty_like(local)
         dz_all = [torch.empty_like(z) for z in z_pre]  # grads of the pre-activations
-        d_a_pure = torch.zeros_like(grad_h[0]) if mode == "pure" else None
-        d_w_tau = torch.zeros_like(grad_h[0]) if mode == "pure" else None
+        g_all = torch.empty_like(grad_h) if mode == "pure" else None
         carry = torch.zeros_like(grad_h[0])
         for t in range(steps - 1, -1, -1):
-            g = grad_h[t] + carry
-            q, tt = qs[t], ts[t]
-            if mode == "pure":
-                e = torch.exp(-tt * (w_tau.abs() + q.abs()))
-                dq = -g * a_pure * e * (1 - tt * q.abs())
-                d_a_pure += g * (1 - e * q)
-                d_w_tau += g * a_pure * q * e * tt * torch.sign(w_tau)
-            else:
-                f = torch.tanh(q[:, : 2 * n])
-                f1, f2 = f[:, :n], f[:, n:]
-                gate = torch.sigmoid(torch.addcmul(q[:, 3 * n :], q[:, 2 * n : 3 * n], tt))
-                if mode == "no_gate":
-                    dq1 = g * (1 - f1 * f1)
-                    d_gate = g * f2
-                else:
-                    dq1 = g * (1 - gate) * (1 - f1 * f1)
-                    d_gate = g * (f2 - f1)
-                dq2 = g * gate * (1 - f2 * f2)
-                dq4 = d_gate * gate * (1 - gate)
-                dq = torch.cat([dq1, dq2, dq4 * tt, dq4], 1)
-            dq_all[t] = dq
-            dz = dq
+            g = torch.add(grad_h[t], carry, out=g_all[t] if g_all is not None else None)
+            dz = torch.mul(local[t], g.unsqueeze(1), out=dq_all[t]).view(batch, -1)
             for i in range(n_maps - 1, -1, -1):
-                da = dz @ weights[i]
-                if drop:
-                    da = da.mul_(masks[i][t])
-                dz = da.mul_(activation_grad(act, z_pre[i][t]))
-                dz_all[i][t] = dz
+                dz = torch.mm(dz, weights[i], out=dz_all[i][t]).mul_(slopes[i][t])
             carry = dz @ w_rec
+        dq_all = dq_all.view(steps, batch, -1)
+        d_a_pure = d_w_tau = None
+        if mode == "pure":
+            d_a_pure = (g_all * (1 - e * qs)).sum((0, 1)).unsqueeze(0)
+            d_w_tau = (g_all * a_pure * qs * e * ts).sum((0, 1)).unsqueeze(0) * torch.sign(w_tau)
         rows = steps * batch
 
         def outer(grad: torch.Tensor, inputs: torch.Tensor) -> torch.Tensor:
@@ -197,9 +206,6 @@ class CfCSequence(torch.autograd.Function):
             d_hidden += [outer(dz_all[i + 1], a_in[i]), dz_all[i + 1].sum((0, 1))]
         d_w_heads = outer(dq_all, a_in[-1]) if backbone else None
         d_b_heads = dq_all.sum((0, 1)) if backbone else None
-        if mode == "pure":
-            d_a_pure = d_a_pure.sum(0, keepdim=True)
-            d_w_tau = d_w_tau.sum(0, keepdim=True)
         return (
             None,
             d_pre,

@@ -36,8 +36,10 @@ from torch import nn
 from flymimic.nn.base import SequenceModel, State, register, split_lstm_state
 from flymimic.nn.inference_cache import InferenceCache
 from flymimic.nn.ltc_fused import (
+    DenseSynapseSums,
     LTCRecurrence,
     SparseLTCRecurrence,
+    dense_synapse_sums,
     dense_unfolds,
     sparse_unfolds,
 )
@@ -57,7 +59,7 @@ _INIT_RANGES = {
     "sensory_mu": (0.3, 0.8),
 }
 _MAPPINGS = ("affine", "linear", "none")
-# the sensory synapse tensor [N, rows, I] is built in chunks of at most this many elements:
+# the sensory synapse tensor [rows, I, N] is built in chunks of at most this many elements:
 # 1 MB blocks stay in cache and avoid the page faults of large fresh allocations (2x here)
 _SENSORY_CHUNK = 1 << 18
 # below this fraction of present synapses the input synapses are computed as an edge list
@@ -259,16 +261,15 @@ class LTC(SequenceModel):
                 [onehot * (w_e * self.sensory_erev[src, dst]).unsqueeze(1), onehot * w_e.unsqueeze(1)], 1
             )
         else:
-            p["s_k"] = torch.stack([ws * self.sensory_erev, ws], dim=-1).transpose(0, 1)  # [N, I, 2]
-            p["s_sigma"] = self.sensory_sigma.t().unsqueeze(1)  # [N, 1, I]
-            p["s_neg_sigma_mu"] = (-(self.sensory_sigma * self.sensory_mu)).t().unsqueeze(1)
+            p["s_w"] = ws
+            p["s_we"] = ws * self.sensory_erev
         return p
 
     def _sensory_terms(self, u: torch.Tensor, p: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """Input synapses for all steps at once: (sum_i w s E, sum_i w s), each [B, T, N].
 
         Sparse wirings (the NCP keeps 768 of 128 x 34 sensory synapses) work on the list of
-        present synapses, dense ones on [N, rows, I] blocks reduced by a batched matmul.
+        present synapses, dense ones on cache-sized [rows, I, N] blocks (``DenseSynapseSums``).
         """
         batch, steps, n_in = u.shape
         rows = u.reshape(batch * steps, n_in)
@@ -278,14 +279,12 @@ class LTC(SequenceModel):
             r = (s @ p["s_fan_in"]).reshape(batch, steps, 2 * self.units)
             return r[..., : self.units], r[..., self.units :]
         chunk = max(1, _SENSORY_CHUNK // (self.units * n_in))
-        parts = []
-        for start in range(0, rows.shape[0], chunk):
-            s = torch.addcmul(p["s_neg_sigma_mu"], p["s_sigma"], rows[start : start + chunk].unsqueeze(0))
-            parts.append(torch.bmm(s.sigmoid_(), p["s_k"]))  # [N, rows, 2]
-        r = torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
-        num = r[..., 0].t().reshape(batch, steps, self.units)
-        den = r[..., 1].t().reshape(batch, steps, self.units)
-        return num, den
+        args = (rows, p["s_w"], p["s_we"], self.sensory_sigma, self.sensory_mu, chunk)
+        if torch.is_grad_enabled():
+            num, den = DenseSynapseSums.apply(*args)
+        else:
+            num, den = dense_synapse_sums(*args)
+        return num.reshape(batch, steps, self.units), den.reshape(batch, steps, self.units)
 
     def _recurrence(self, num_s, den_s, cm_t, v0, p) -> torch.Tensor:
         """States after each step, [B, T, N], from the sensory terms and cm_t ([B, T, N])."""

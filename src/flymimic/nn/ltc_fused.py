@@ -260,3 +260,65 @@ class SparseLTCRecurrence(torch.autograd.Function):
             None,
             None,
         )
+
+
+def dense_synapse_sums(u, w, we, sigma, mu, chunk: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(sum_i s_ij WE_ij, sum_i s_ij W_ij) for every row of u: [R, I] -> two [R, N].
+
+    s_ij = sigmoid(sigma_ij (u_i - mu_ij)) is built in blocks of ``chunk`` rows ([chunk, I, N])
+    small enough to stay in cache.
+    """
+    rows, n = u.shape[0], w.shape[1]
+    neg_sigma_mu = -(sigma * mu)
+    num = u.new_empty(rows, n)
+    den = u.new_empty(rows, n)
+    for start in range(0, rows, chunk):
+        s = _synapse_activation(u[start : start + chunk], sigma, neg_sigma_mu)
+        den[start : start + chunk] = (s * w).sum(1)
+        num[start : start + chunk] = s.mul_(we).sum(1)
+    return num, den
+
+
+class DenseSynapseSums(torch.autograd.Function):
+    """(num, den) = DenseSynapseSums.apply(u, W, WE, sigma, mu, chunk): the input synapses of a
+    dense wiring for all steps at once, u: [R, I], parameters [I, N].
+
+    The backward recomputes s block by block (nothing of size [R, I, N] is kept) with
+
+        dL/ds_ij = dnum_j WE_ij + dden_j W_ij,  dL/dx_ij = dL/ds_ij s_ij (1 - s_ij),
+        dL/du_i = sum_j dL/dx_ij sigma_ij,
+    and the parameter gradients summed over rows as in ``LTCRecurrence``.
+    """
+
+    @staticmethod
+    def forward(ctx, u, w, we, sigma, mu, chunk: int):
+        ctx.save_for_backward(u, w, we, sigma, mu)
+        ctx.chunk = chunk
+        return dense_synapse_sums(u, w, we, sigma, mu, chunk)
+
+    @staticmethod
+    def backward(ctx, grad_num, grad_den):
+        u, w, we, sigma, mu = ctx.saved_tensors
+        chunk = ctx.chunk
+        neg_sigma_mu = -(sigma * mu)
+        grad_u = torch.empty_like(u)
+        grad_w = torch.zeros_like(w)
+        grad_we = torch.zeros_like(w)
+        sum_dx = torch.zeros_like(w)
+        sum_dx_u = torch.zeros_like(w)
+        for start in range(0, u.shape[0], chunk):
+            rows = slice(start, start + chunk)
+            u_c = u[rows].unsqueeze(2)
+            s = torch.addcmul(neg_sigma_mu, sigma, u_c).sigmoid_()
+            g_num = grad_num[rows].unsqueeze(1)  # [r, 1, N]
+            g_den = grad_den[rows].unsqueeze(1)
+            grad_we += (s * g_num).sum(0)
+            grad_w += (s * g_den).sum(0)
+            dx = torch.addcmul(we * g_num, w, g_den)  # dL/ds
+            dx.mul_(torch.addcmul(s, s, s, value=-1.0))  # * s (1 - s)
+            sum_dx += dx.sum(0)
+            sum_dx_u += (dx * u_c).sum(0)
+            grad_u[rows] = dx.mul_(sigma).sum(2)
+        grad_sigma = sum_dx_u - mu * sum_dx
+        grad_mu = -sigma * sum_dx
+        return grad_u, grad_w, grad_we, grad_sigma, grad_mu, None
