@@ -174,3 +174,19 @@ def test_inference_cache_follows_parameter_updates(name):
     reference = model(x)[0].detach()  # grad enabled: computed from scratch, no cache
     assert not torch.allclose(before, after)
     assert torch.allclose(after, reference, atol=1e-6)
+
+
+def test_inference_cache_follows_a_dtype_change():
+    model = _model("ncp")
+    x = torch.randn(1, 3, IN)
+    with torch.no_grad():
+        model(x)
+        model.double()
+        y = model(x.double())[0]
+    assert y.dtype == torch.float64
+
+
+def test_step_refuses_a_wrong_input_size():
+    for name in ("cfc", "tcn", "ltc"):
+        with pytest.raises(ValueError, match=r"step: expected x_t of shape \[B, 4\]"):
+            _model(name).step(torch.zeros(1, 5))

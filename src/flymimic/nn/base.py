@@ -142,17 +142,20 @@ class SequenceModel(nn.Module):
         timespan: torch.Tensor | float | None = None,
     ) -> tuple[torch.Tensor, State]:
         """One time step: x_t [B, input_size] -> y_t [B, output_size]; timespan [B] or a number."""
-        if x_t.dim() != 2:
-            raise ValueError(
-                f"{self.name}.step: expected x_t of shape [B, {self.input_size}], "
-                f"got {tuple(x_t.shape)}"
-            )
+        self._check_step_input(x_t)
         if isinstance(timespan, torch.Tensor):
             timespan = timespan.reshape(-1, 1)
         y, state = self.forward(x_t.unsqueeze(1), state, timespan)
         return y[:, 0], state
 
     # ----------------------------------------------------------------- checks
+    def _check_step_input(self, x_t: torch.Tensor) -> None:
+        if x_t.dim() != 2 or x_t.shape[1] != self.input_size:
+            raise ValueError(
+                f"{self.name}.step: expected x_t of shape [B, {self.input_size}], "
+                f"got {tuple(x_t.shape)}"
+            )
+
     def _check_input(self, x: torch.Tensor) -> None:
         if x.dim() != 3 or x.shape[-1] != self.input_size:
             raise ValueError(

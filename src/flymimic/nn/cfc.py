@@ -32,12 +32,18 @@ import torch
 from torch import nn
 
 from flymimic.nn.base import SequenceModel, State, register, split_lstm_state
-from flymimic.nn.cfc_fused import CfCSequence, cfc_unroll, heads_forward
+from flymimic.nn.cfc_fused import CfCSequence, activation, cfc_unroll, heads_forward
 from flymimic.nn.inference_cache import InferenceCache
 from flymimic.nn.mixed_memory import MemoryCell
 from flymimic.nn.wirings import NCP, Wiring
 
 MODES = ("default", "no_gate", "pure")
+
+
+def _step_timespan(timespan: torch.Tensor | float, x_t: torch.Tensor) -> torch.Tensor:
+    if isinstance(timespan, torch.Tensor):
+        return timespan.reshape(-1, 1).to(x_t.dtype)
+    return torch.full((1, 1), float(timespan), dtype=x_t.dtype, device=x_t.device)
 
 
 class LeCunTanh(nn.Module):
@@ -124,7 +130,9 @@ class CfCLayer(nn.Module):
 
     def _weights(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The first map's (input, recurrent) weights, masked for a wired layer."""
-        return self._cache.get(self, self._masked_weights)
+        return self._cache.get(
+            self._masked_weights, self.input_map.weight, self.recurrent_map.weight, self.mask
+        )
 
     def _masked_weights(self) -> tuple[torch.Tensor, torch.Tensor]:
         w_in, w_rec = self.input_map.weight, self.recurrent_map.weight
@@ -133,9 +141,15 @@ class CfCLayer(nn.Module):
             w_rec = w_rec * self.mask[:, self.in_features :]
         return w_in, w_rec
 
-    def input_part(self, x: torch.Tensor) -> torch.Tensor:
+    def input_part(self, x: torch.Tensor, w_in: torch.Tensor | None = None) -> torch.Tensor:
         """The x half of the first linear map for all steps: [B, T, in] -> [B, T, width]."""
-        return nn.functional.linear(x, self._weights()[0], self.input_map.bias)
+        w_in = self._weights()[0] if w_in is None else w_in
+        return nn.functional.linear(x, w_in, self.input_map.bias)
+
+    def step(self, x: torch.Tensor, h: torch.Tensor, t: torch.Tensor | float) -> torch.Tensor:
+        """One step from the raw input x: [B, in] -> h' [B, hidden]."""
+        w_in, w_rec = self._weights()
+        return self.cell_step(self.input_part(x, w_in), h, t, w_rec)
 
     def cell_step(
         self,
@@ -147,10 +161,13 @@ class CfCLayer(nn.Module):
         """pre: [B, width] from ``input_part``; h: [B, hidden]; t: [B, 1] or a number."""
         z = torch.addmm(pre, h, w_rec.t())
         if self.backbone_layers > 0:
-            z = self.dropout(self.activation(z))
+            # functional calls: at batch 1 the module-call overhead is a sizeable part of a step
+            p, training = self.dropout.p, self.training
+            z = nn.functional.dropout(activation(self.activation_name, z), p, training)
             for lin in self.backbone:
-                z = self.dropout(self.activation(lin(z)))
-            z = self.heads(z)
+                z = nn.functional.linear(z, lin.weight, lin.bias)
+                z = nn.functional.dropout(activation(self.activation_name, z), p, training)
+            z = nn.functional.linear(z, self.heads.weight, self.heads.bias)
         if not isinstance(t, torch.Tensor):
             t = torch.full((1, 1), float(t), dtype=z.dtype, device=z.device)
         return heads_forward(self.mode, z, t, getattr(self, "A", None), getattr(self, "w_tau", None))
@@ -159,8 +176,8 @@ class CfCLayer(nn.Module):
         self, x: torch.Tensor, h: torch.Tensor, ts: torch.Tensor | None, fused: bool = True
     ) -> torch.Tensor:
         """All steps: x [B, T, in], h [B, hidden], ts [B, T] or None -> states [B, T, hidden]."""
-        pre = self.input_part(x)
-        w_rec = self._weights()[1]
+        w_in, w_rec = self._weights()
+        pre = self.input_part(x, w_in)
         if fused:
             steps = x.shape[1]
             ts_t = pre.new_ones(steps, 1, 1) if ts is None else ts.t().unsqueeze(-1)  # [T, B, 1]
@@ -235,6 +252,16 @@ class CfC(SequenceModel):
         ref = self.cell.input_map.weight
         h = torch.zeros(batch_size, self.units, device=device or ref.device, dtype=dtype or ref.dtype)
         return (h, torch.zeros_like(h)) if self.memory is not None else h
+
+    def step(self, x_t, state=None, timespan=None):
+        """One frame without the sequence machinery (closed-loop control at batch 1)."""
+        if self.memory is not None:
+            return super().step(x_t, state, timespan)
+        self._check_step_input(x_t)
+        h = self.initial_state(x_t.shape[0], x_t.device, x_t.dtype) if state is None else state
+        t = 1.0 if timespan is None else _step_timespan(timespan, x_t)
+        h = self.cell.step(x_t, h, t)
+        return self.readout(h), h
 
     def _forward(self, x, state, timespans):
         if self.memory is None:
@@ -332,6 +359,20 @@ class SparseCfC(SequenceModel):
         ref = self.layers[0].input_map.weight
         h = torch.zeros(batch_size, self.units, device=device or ref.device, dtype=dtype or ref.dtype)
         return (h, torch.zeros_like(h)) if self.memory is not None else h
+
+    def step(self, x_t, state=None, timespan=None):
+        """One frame without the sequence machinery (closed-loop control at batch 1)."""
+        if self.memory is not None:
+            return super().step(x_t, state, timespan)
+        self._check_step_input(x_t)
+        if state is None:
+            state = self.initial_state(x_t.shape[0], x_t.device, x_t.dtype)
+        t = 1.0 if timespan is None else _step_timespan(timespan, x_t)
+        inputs, new = x_t, []
+        for layer, h in zip(self.layers, state.split(self.layer_sizes, dim=1), strict=True):
+            inputs = layer.step(inputs, h, t)
+            new.append(inputs)
+        return inputs, torch.cat(new, dim=1)
 
     def _forward(self, x, state, timespans):
         if self.memory is None:

@@ -13,20 +13,21 @@ from collections.abc import Callable
 from typing import Any
 
 import torch
-from torch import nn
 
 
 class InferenceCache:
+    """``cache.get(compute, *tensors)``: ``compute()``, reused while ``tensors`` are unchanged."""
+
     def __init__(self) -> None:
         self._key: tuple | None = None
         self._value: Any = None
 
-    def get(self, module: nn.Module, compute: Callable[[], Any]) -> Any:
+    def get(self, compute: Callable[[], Any], *tensors: torch.Tensor | None) -> Any:
         if torch.is_grad_enabled():
             return compute()
+        # identity, storage (moves and dtype casts change it) and in-place version
         key = tuple(
-            (id(t), t._version, t.dtype, t.device)
-            for t in (*module.parameters(), *module.buffers())
+            (id(t), t.data_ptr(), t._version) if t is not None else None for t in tensors
         )
         if key != self._key:
             self._value = compute()

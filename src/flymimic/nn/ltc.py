@@ -202,7 +202,12 @@ class LTC(SequenceModel):
 
     def _forward(self, x, state, timespans):
         c = self.config
-        p = self._cache.get(self, self._derived_tensors)
+        p = self._cache.get(
+            self._derived_tensors,
+            *(self.gleak, self.vleak, self.cm, self.w, self.sigma, self.mu, self.erev),
+            *(self.sensory_w, self.sensory_sigma, self.sensory_mu, self.sensory_erev),
+            *(self.sparsity_mask, self.sensory_sparsity_mask),
+        )
         u = x
         if self.input_w is not None:
             u = u * self.input_w

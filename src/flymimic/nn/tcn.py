@@ -107,10 +107,7 @@ class TCN(SequenceModel):
 
     def step(self, x_t, state=None, timespan=None):
         """One frame in O(1): each convolution reads its taps from its ring buffer."""
-        if x_t.dim() != 2 or x_t.shape[1] != self.input_size:
-            raise ValueError(
-                f"tcn.step: expected x_t of shape [B, {self.input_size}], got {tuple(x_t.shape)}"
-            )
+        self._check_step_input(x_t)
         if state is None:
             state = self.initial_state(x_t.shape[0], device=x_t.device, dtype=x_t.dtype)
         h = x_t
