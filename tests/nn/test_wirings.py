@@ -75,3 +75,29 @@ def test_bad_wirings_are_refused_with_the_reason():
     bad["adjacency"] = [[1, 0]]
     with pytest.raises(ValueError, match="adjacency has shape"):
         Wiring.from_dict(bad)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    inter=st.integers(2, 12),
+    command=st.integers(2, 10),
+    motor=st.integers(1, 5),
+    inputs=st.integers(1, 20),
+    seed=st.integers(0, 2**31 - 1),
+    data=st.data(),
+)
+def test_any_ncp_matches_ncps_for_any_seed(inter, command, motor, inputs, seed, data):
+    sensory_fanout = data.draw(st.integers(1, inter))
+    inter_fanout = data.draw(st.integers(1, command))
+    motor_fanin = data.draw(st.integers(1, command))
+    recurrent = data.draw(st.integers(0, 2 * command))
+    args = (inter, command, motor, sensory_fanout, inter_fanout, recurrent, motor_fanin)
+    ours, theirs = NCP(*args, seed=seed), ncps_wirings.NCP(*args, seed=seed)
+    ours.build(inputs)
+    theirs.build(inputs)
+    _same_matrices(ours, theirs)
+    assert Wiring.from_dict(json.loads(json.dumps(ours.to_dict()))) == ours
