@@ -103,13 +103,27 @@ class SequenceModel(nn.Module):
         return dataclasses.asdict(self.config)
 
     # ----------------------------------------------------------------- interface
+    @property
+    def state_is_pair(self) -> bool:
+        """True when the state is (h, c): an LSTM, or a cell with an LSTM memory in front."""
+        return getattr(self, "memory", None) is not None
+
+    def zeros(
+        self, *shape: int, device: torch.device | str | None = None, dtype: torch.dtype | None = None
+    ) -> torch.Tensor:
+        """Zeros on the model's device and dtype unless told otherwise."""
+        ref = next(self.parameters())
+        return torch.zeros(*shape, device=device or ref.device, dtype=dtype or ref.dtype)
+
     def initial_state(
         self,
         batch_size: int,
         device: torch.device | str | None = None,
         dtype: torch.dtype | None = None,
     ) -> State:
-        raise NotImplementedError
+        """Zeros [B, units], or a pair of them when ``state_is_pair``."""
+        h = self.zeros(batch_size, self.units, device=device, dtype=dtype)
+        return (h, torch.zeros_like(h)) if self.state_is_pair else h
 
     def _forward(
         self, x: torch.Tensor, state: State, timespans: torch.Tensor | None

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from flymimic.nn.base import SequenceModel, State, register, split_lstm_state
+from flymimic.nn.base import SequenceModel, register, split_lstm_state
 from flymimic.nn.cfc_fused import CfCSequence, activation, cfc_unroll, heads_forward
 from flymimic.nn.inference_cache import InferenceCache
 from flymimic.nn.mixed_memory import MemoryCell
@@ -248,11 +248,6 @@ class CfC(SequenceModel):
             MemoryCell(input_size, c.units, c.forget_bias) if c.mixed_memory else None
         )
 
-    def initial_state(self, batch_size, device=None, dtype=None) -> State:
-        ref = self.cell.input_map.weight
-        h = torch.zeros(batch_size, self.units, device=device or ref.device, dtype=dtype or ref.dtype)
-        return (h, torch.zeros_like(h)) if self.memory is not None else h
-
     def step(self, x_t, state=None, timespan=None):
         """One frame without the sequence machinery (closed-loop control at batch 1)."""
         if self.memory is not None:
@@ -354,11 +349,6 @@ class SparseCfC(SequenceModel):
         hp = super().hparams()
         hp["wiring"] = self.wiring.to_dict()
         return hp
-
-    def initial_state(self, batch_size, device=None, dtype=None) -> State:
-        ref = self.layers[0].input_map.weight
-        h = torch.zeros(batch_size, self.units, device=device or ref.device, dtype=dtype or ref.dtype)
-        return (h, torch.zeros_like(h)) if self.memory is not None else h
 
     def step(self, x_t, state=None, timespan=None):
         """One frame without the sequence machinery (closed-loop control at batch 1)."""

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from flymimic.nn.base import SequenceModel, State, register
+from flymimic.nn.base import SequenceModel, register
 from flymimic.nn.readout import make_readout
 
 SOLVERS = ("euler", "rk4")
@@ -50,10 +50,6 @@ class CTRNN(SequenceModel):
         nn.init.zeros_(self.kernel.bias)
         nn.init.orthogonal_(self.recurrent_kernel.weight)
         self.readout = make_readout(n, output_size)
-
-    def initial_state(self, batch_size, device=None, dtype=None) -> State:
-        ref = self.scale
-        return torch.zeros(batch_size, self.units, device=device or ref.device, dtype=dtype or ref.dtype)
 
     def _dhdt(self, h: torch.Tensor, drive: torch.Tensor) -> torch.Tensor:
         f = self.scale * torch.tanh(drive + self.recurrent_kernel(h))

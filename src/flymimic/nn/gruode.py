@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from flymimic.nn.base import SequenceModel, State, register
+from flymimic.nn.base import SequenceModel, register
 from flymimic.nn.readout import make_readout
 
 
@@ -45,10 +45,6 @@ class GRUODE(SequenceModel):
         nn.init.orthogonal_(self.recurrent_gates.weight)
         nn.init.orthogonal_(self.recurrent_candidate.weight)
         self.readout = make_readout(n, output_size)
-
-    def initial_state(self, batch_size, device=None, dtype=None) -> State:
-        ref = self.input_map.weight
-        return torch.zeros(batch_size, self.units, device=device or ref.device, dtype=dtype or ref.dtype)
 
     def _forward(self, x, state, timespans):
         n, unfolds = self.units, self.config.unfolds

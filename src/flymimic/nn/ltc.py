@@ -187,12 +187,6 @@ class LTC(SequenceModel):
         return hp
 
     # ------------------------------------------------------------------ interface
-    def initial_state(self, batch_size, device=None, dtype=None) -> State:
-        dtype = dtype or self.gleak.dtype
-        device = device or self.gleak.device
-        h = torch.zeros(batch_size, self.units, device=device, dtype=dtype)
-        return (h, torch.zeros_like(h)) if self.memory is not None else h
-
     @torch.no_grad()
     def apply_weight_constraints(self) -> None:
         """Clip w, sensory_w, cm and gleak at 0 (only needed without the softplus)."""

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from flymimic.nn.base import SequenceModel, State, register, split_lstm_state
+from flymimic.nn.base import SequenceModel, register, split_lstm_state
 from flymimic.nn.readout import make_readout
 
 
@@ -39,9 +39,6 @@ class _TorchRNN(SequenceModel):
         self.dropout = nn.Dropout(dropout)
         self.readout = make_readout(units, self.output_size)
 
-    def _zeros(self, batch_size, device, dtype) -> torch.Tensor:
-        ref = self.rnn.weight_hh_l0
-        return torch.zeros(batch_size, self.units, device=device or ref.device, dtype=dtype or ref.dtype)
 
 
 @register("lstm")
@@ -55,9 +52,7 @@ class LSTM(_TorchRNN):
             n = config.units
             self.rnn.bias_ih_l0[n : 2 * n] += config.forget_bias  # gates are i | f | g | o
 
-    def initial_state(self, batch_size, device=None, dtype=None) -> State:
-        h = self._zeros(batch_size, device, dtype)
-        return (h, torch.zeros_like(h))
+    state_is_pair = True
 
     def _forward(self, x, state, timespans):
         h, c = split_lstm_state(state, self.name)
@@ -72,9 +67,6 @@ class GRU(_TorchRNN):
     def __init__(self, input_size: int, output_size: int, config: GRUConfig):
         super().__init__(input_size, output_size, config)
         self._setup(nn.GRU(input_size, config.units, batch_first=True), config.units, config.dropout)
-
-    def initial_state(self, batch_size, device=None, dtype=None) -> State:
-        return self._zeros(batch_size, device, dtype)
 
     def _forward(self, x, state, timespans):
         if not isinstance(state, torch.Tensor):

@@ -79,15 +79,8 @@ class TCN(SequenceModel):
         self.readout = nn.Linear(c.filters, output_size)
 
     def initial_state(self, batch_size, device=None, dtype=None) -> State:
-        ref = self.readout.weight
         return tuple(
-            torch.zeros(
-                batch_size,
-                conv.conv.in_channels,
-                conv.history,
-                device=device or ref.device,
-                dtype=dtype or ref.dtype,
-            )
+            self.zeros(batch_size, conv.conv.in_channels, conv.history, device=device, dtype=dtype)
             for conv in self.convs
         )
 
