@@ -38,8 +38,15 @@ def ncps_peer(name: str):
     if name == "ncp":
         return LTC(INPUT, thesis_ncp())
     if name == "cfc":
-        return CfC(INPUT, 193, proj_size=OUTPUT, activation="silu", backbone_units=147,
-                   backbone_layers=2, backbone_dropout=0.1)
+        return CfC(
+            INPUT,
+            193,
+            proj_size=OUTPUT,
+            activation="silu",
+            backbone_units=147,
+            backbone_layers=2,
+            backbone_dropout=0.1,
+        )
     if name == "sparse_cfc":
         return CfC(INPUT, thesis_ncp())
     return None
@@ -149,20 +156,35 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(2)
     rows = [measure(name, args.repeats) for name in args.models]
-    print(f"B={BATCH} T={STEPS} I={INPUT}, thesis sizes, {torch.get_num_threads()} threads, "
-          f"torch {torch.__version__}; median of {args.repeats}")
-    print(f"{'model':<11} {'train ms':>9} {'peer ms':>9} {'speedup':>8} {'step ms':>8} "
-          f"{'peer step':>9} {'speedup':>8}  peer (max |dy|)")
+    print(
+        f"B={BATCH} T={STEPS} I={INPUT}, thesis sizes, {torch.get_num_threads()} threads, "
+        f"torch {torch.__version__}; median of {args.repeats}"
+    )
+    print(
+        f"{'model':<11} {'train ms':>9} {'peer ms':>9} {'speedup':>8} {'step ms':>8} "
+        f"{'peer step':>9} {'speedup':>8}  peer (max |dy|)"
+    )
     for r in rows:
+
         def f(key, fmt, r=r):
             return format(r[key], fmt) if key in r else "-"
+
         diff = f" ({r['max_abs_output_diff']:.1e})" if "max_abs_output_diff" in r else ""
-        print(f"{r['model']:<11} {f('train_ms', '9.1f')} {f('peer_train_ms', '9.1f'):>9} "
-              f"{f('train_speedup', '7.2f'):>7}x {f('step_ms', '8.3f')} {f('peer_step_ms', '9.3f'):>9} "
-              f"{f('step_speedup', '7.2f'):>7}x  {r['peer'] or '-'}{diff}")
-    meta = {"batch": BATCH, "steps": STEPS, "input": INPUT, "threads": torch.get_num_threads(),
-            "torch": torch.__version__, "machine": platform.machine(), "processor": platform.processor(),
-            "repeats": args.repeats}
+        print(
+            f"{r['model']:<11} {f('train_ms', '9.1f')} {f('peer_train_ms', '9.1f'):>9} "
+            f"{f('train_speedup', '7.2f'):>7}x {f('step_ms', '8.3f')} {f('peer_step_ms', '9.3f'):>9} "
+            f"{f('step_speedup', '7.2f'):>7}x  {r['peer'] or '-'}{diff}"
+        )
+    meta = {
+        "batch": BATCH,
+        "steps": STEPS,
+        "input": INPUT,
+        "threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "repeats": args.repeats,
+    }
     Path(args.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
 
 

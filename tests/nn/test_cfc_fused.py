@@ -14,11 +14,23 @@ def _grads(model, x, ts):
 
 
 @pytest.mark.parametrize("mode", ["default", "no_gate", "pure"])
-@pytest.mark.parametrize("layers, activation", [(0, "lecun_tanh"), (1, "silu"), (2, "lecun_tanh"), (2, "gelu"), (3, "relu"), (1, "tanh")])
+@pytest.mark.parametrize(
+    "layers, activation",
+    [(0, "lecun_tanh"), (1, "silu"), (2, "lecun_tanh"), (2, "gelu"), (3, "relu"), (1, "tanh")],
+)
 def test_fused_cfc_equals_autograd(mode, layers, activation):
     torch.manual_seed(0)
-    model = build("cfc", 5, 3, units=6, mode=mode, backbone_layers=layers, backbone_units=7,
-                  backbone_activation=activation, backbone_dropout=0.0).double()
+    model = build(
+        "cfc",
+        5,
+        3,
+        units=6,
+        mode=mode,
+        backbone_layers=layers,
+        backbone_units=7,
+        backbone_activation=activation,
+        backbone_dropout=0.0,
+    ).double()
     x = torch.randn(2, 6, 5, dtype=torch.double)
     ts = torch.rand(2, 6, dtype=torch.double) + 0.2
     model.config.fused = True
@@ -33,8 +45,17 @@ def test_fused_cfc_equals_autograd(mode, layers, activation):
 @pytest.mark.parametrize("mode", ["default", "pure"])
 def test_fused_sparse_cfc_equals_autograd(mode):
     torch.manual_seed(1)
-    model = build("sparse_cfc", 8, 2, inter_neurons=5, command_neurons=4, sensory_fanout=2,
-                  inter_fanout=2, motor_fanin=2, mode=mode).double()
+    model = build(
+        "sparse_cfc",
+        8,
+        2,
+        inter_neurons=5,
+        command_neurons=4,
+        sensory_fanout=2,
+        inter_fanout=2,
+        motor_fanin=2,
+        mode=mode,
+    ).double()
     x = torch.randn(3, 5, 8, dtype=torch.double)
     ts = torch.rand(3, 5, dtype=torch.double) + 0.2
     model.config.fused = True
@@ -49,8 +70,11 @@ def test_fused_sparse_cfc_equals_autograd(mode):
 def test_fused_cfc_gradcheck_with_dropout():
     """Dropout masks are drawn inside the node; reseeding makes each call draw the same ones."""
     torch.manual_seed(2)
-    model = build("cfc", 3, 2, units=4, backbone_layers=2, backbone_units=5,
-                  backbone_dropout=0.3).double().train()
+    model = (
+        build("cfc", 3, 2, units=4, backbone_layers=2, backbone_units=5, backbone_dropout=0.3)
+        .double()
+        .train()
+    )
     x = torch.randn(2, 4, 3, dtype=torch.double, requires_grad=True)
     h0 = torch.randn(2, 4, dtype=torch.double, requires_grad=True)
 

@@ -11,7 +11,9 @@ def _inputs(n=4, batch=2, steps=3, seed=0):
     g = torch.Generator().manual_seed(seed)
 
     def r(*shape, low=0.0, high=1.0):
-        return (torch.rand(*shape, generator=g, dtype=torch.double) * (high - low) + low).requires_grad_()
+        return (
+            torch.rand(*shape, generator=g, dtype=torch.double) * (high - low) + low
+        ).requires_grad_()
 
     return dict(
         num_s=r(steps, batch, n, low=-1, high=1),

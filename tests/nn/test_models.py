@@ -15,9 +15,21 @@ SMALL = {
     "gruode": {"units": 6},
     "tcn": {"filters": 5, "dilations": [1, 2, 4]},
     "ltc": {"units": 6},
-    "ncp": {"inter_neurons": 5, "command_neurons": 4, "sensory_fanout": 2, "inter_fanout": 2, "motor_fanin": 2},
+    "ncp": {
+        "inter_neurons": 5,
+        "command_neurons": 4,
+        "sensory_fanout": 2,
+        "inter_fanout": 2,
+        "motor_fanin": 2,
+    },
     "cfc": {"units": 6, "backbone_units": 5},
-    "sparse_cfc": {"inter_neurons": 5, "command_neurons": 4, "sensory_fanout": 2, "inter_fanout": 2, "motor_fanin": 2},
+    "sparse_cfc": {
+        "inter_neurons": 5,
+        "command_neurons": 4,
+        "sensory_fanout": 2,
+        "inter_fanout": 2,
+        "motor_fanin": 2,
+    },
 }
 IN, OUT = 4, 3
 
@@ -106,7 +118,9 @@ def test_save_load_round_trips_bit_for_bit(name, tmp_path):
     flymimic.save(model, tmp_path / "ckpt")
     loaded = flymimic.load(tmp_path / "ckpt").eval()
     assert type(loaded) is type(model)
-    for (k, a), (k2, b) in zip(model.state_dict().items(), loaded.state_dict().items(), strict=True):
+    for (k, a), (k2, b) in zip(
+        model.state_dict().items(), loaded.state_dict().items(), strict=True
+    ):
         assert k == k2 and torch.equal(a, b), k
     x = torch.randn(2, 5, IN)
     with torch.no_grad():
@@ -123,7 +137,9 @@ def test_wired_models_keep_their_wiring_through_a_checkpoint(tmp_path):
 
 
 def test_dropout_is_applied_in_training_and_not_in_eval():
-    model = build("cfc", IN, OUT, units=6, backbone_units=32, backbone_layers=1, backbone_dropout=0.5)
+    model = build(
+        "cfc", IN, OUT, units=6, backbone_units=32, backbone_layers=1, backbone_dropout=0.5
+    )
     x = torch.randn(2, 5, IN)
     model.train()
     assert not torch.equal(model(x)[0], model(x)[0])

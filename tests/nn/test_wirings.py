@@ -16,11 +16,26 @@ def _same_matrices(ours, theirs):
 @pytest.mark.parametrize(
     "make_ours, make_theirs",
     [
-        (lambda: FullyConnected(7, 3, erev_init_seed=5), lambda: ncps_wirings.FullyConnected(7, 3, erev_init_seed=5)),
-        (lambda: FullyConnected(5, self_connections=False), lambda: ncps_wirings.FullyConnected(5, self_connections=False)),
-        (lambda: Random(9, 2, sparsity_level=0.6, random_seed=3), lambda: ncps_wirings.Random(9, 2, sparsity_level=0.6, random_seed=3)),
-        (lambda: NCP(18, 12, 4, 6, 4, 4, 6, seed=22224), lambda: ncps_wirings.NCP(18, 12, 4, 6, 4, 4, 6, seed=22224)),
-        (lambda: AutoNCP(20, 4, sparsity_level=0.3, seed=9), lambda: ncps_wirings.AutoNCP(20, 4, sparsity_level=0.3, seed=9)),
+        (
+            lambda: FullyConnected(7, 3, erev_init_seed=5),
+            lambda: ncps_wirings.FullyConnected(7, 3, erev_init_seed=5),
+        ),
+        (
+            lambda: FullyConnected(5, self_connections=False),
+            lambda: ncps_wirings.FullyConnected(5, self_connections=False),
+        ),
+        (
+            lambda: Random(9, 2, sparsity_level=0.6, random_seed=3),
+            lambda: ncps_wirings.Random(9, 2, sparsity_level=0.6, random_seed=3),
+        ),
+        (
+            lambda: NCP(18, 12, 4, 6, 4, 4, 6, seed=22224),
+            lambda: ncps_wirings.NCP(18, 12, 4, 6, 4, 4, 6, seed=22224),
+        ),
+        (
+            lambda: AutoNCP(20, 4, sparsity_level=0.3, seed=9),
+            lambda: ncps_wirings.AutoNCP(20, 4, sparsity_level=0.3, seed=9),
+        ),
     ],
 )
 def test_same_seed_gives_the_ncps_adjacency(make_ours, make_theirs):
@@ -42,7 +57,9 @@ def test_thesis_ncp_synapse_counts():
     assert wiring.synapse_count < 34 * 34 / 5  # sparse: ~100 of 1156
 
 
-@pytest.mark.parametrize("wiring", [FullyConnected(6, 2), Random(6, 3, 0.5), NCP(5, 4, 2, 2, 2, 3, 2), AutoNCP(12, 3)])
+@pytest.mark.parametrize(
+    "wiring", [FullyConnected(6, 2), Random(6, 3, 0.5), NCP(5, 4, 2, 2, 2, 3, 2), AutoNCP(12, 3)]
+)
 def test_wiring_round_trips_exactly_through_json(wiring):
     wiring.build(4)
     rebuilt = Wiring.from_dict(json.loads(json.dumps(wiring.to_dict())))

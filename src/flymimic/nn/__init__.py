@@ -1,8 +1,8 @@
 """Task-agnostic sequence models, selected by name.
 
-    model = flymimic.nn.build("cfc", input_size=128, output_size=4, units=64)
-    y, state = model(x)                     # x: [B, T, 128] -> y: [B, T, 4]
-    y_t, state = model.step(x_t, state)     # one step for closed-loop control
+model = flymimic.nn.build("cfc", input_size=128, output_size=4, units=64)
+y, state = model(x)                     # x: [B, T, 128] -> y: [B, T, 4]
+y_t, state = model.step(x_t, state)     # one step for closed-loop control
 """
 
 from flymimic.nn import cfc, ctrnn, gruode, ltc, rnn, tcn  # noqa: F401  (registers the models)

@@ -109,7 +109,10 @@ class SequenceModel(nn.Module):
         return getattr(self, "memory", None) is not None
 
     def zeros(
-        self, *shape: int, device: torch.device | str | None = None, dtype: torch.dtype | None = None
+        self,
+        *shape: int,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
     ) -> torch.Tensor:
         """Zeros on the model's device and dtype unless told otherwise."""
         ref = next(self.parameters())

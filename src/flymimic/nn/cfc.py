@@ -32,7 +32,7 @@ import torch
 from torch import nn
 
 from flymimic.nn.base import SequenceModel, register, split_lstm_state
-from flymimic.nn.cfc_fused import CfCSequence, activation, cfc_unroll, heads_forward
+from flymimic.nn.cfc_fused import ACTIVATIONS, CfCSequence, activation, cfc_unroll, heads_forward
 from flymimic.nn.inference_cache import InferenceCache
 from flymimic.nn.mixed_memory import MemoryCell
 from flymimic.nn.wirings import NCP, Wiring
@@ -44,20 +44,6 @@ def _step_timespan(timespan: torch.Tensor | float, x_t: torch.Tensor) -> torch.T
     if isinstance(timespan, torch.Tensor):
         return timespan.reshape(-1, 1).to(x_t.dtype)
     return torch.full((1, 1), float(timespan), dtype=x_t.dtype, device=x_t.device)
-
-
-class LeCunTanh(nn.Module):
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return 1.7159 * torch.tanh(0.666 * x)
-
-
-ACTIVATIONS = {
-    "lecun_tanh": LeCunTanh,
-    "silu": nn.SiLU,
-    "relu": nn.ReLU,
-    "tanh": nn.Tanh,
-    "gelu": nn.GELU,
-}
 
 
 class CfCLayer(nn.Module):
@@ -104,7 +90,6 @@ class CfCLayer(nn.Module):
             self.input_map.weight.copy_(full[:, :in_features])
             self.recurrent_map.weight.copy_(full[:, in_features:])
         self.backbone_layers = backbone_layers
-        self.activation = ACTIVATIONS[activation]()
         self.activation_name = activation
         self.dropout = nn.Dropout(dropout)
         self.backbone = nn.ModuleList(
@@ -170,7 +155,9 @@ class CfCLayer(nn.Module):
             z = nn.functional.linear(z, self.heads.weight, self.heads.bias)
         if not isinstance(t, torch.Tensor):
             t = torch.full((1, 1), float(t), dtype=z.dtype, device=z.device)
-        return heads_forward(self.mode, z, t, getattr(self, "A", None), getattr(self, "w_tau", None))
+        return heads_forward(
+            self.mode, z, t, getattr(self, "A", None), getattr(self, "w_tau", None)
+        )
 
     def run(
         self, x: torch.Tensor, h: torch.Tensor, ts: torch.Tensor | None, fused: bool = True
@@ -244,9 +231,7 @@ class CfC(SequenceModel):
                 f"cfc: readout=False needs units == output_size, got {c.units} and {output_size}"
             )
         self.readout = nn.Linear(c.units, output_size) if c.readout else nn.Identity()
-        self.memory = (
-            MemoryCell(input_size, c.units, c.forget_bias) if c.mixed_memory else None
-        )
+        self.memory = MemoryCell(input_size, c.units, c.forget_bias) if c.mixed_memory else None
 
     def step(self, x_t, state=None, timespan=None):
         """One frame without the sequence machinery (closed-loop control at batch 1)."""
@@ -341,9 +326,7 @@ class SparseCfC(SequenceModel):
                 CfCLayer(in_features, len(neurons), c.mode, 0, 0, "lecun_tanh", 0.0, mask)
             )
             in_features = len(neurons)
-        self.memory = (
-            MemoryCell(input_size, self.units, c.forget_bias) if c.mixed_memory else None
-        )
+        self.memory = MemoryCell(input_size, self.units, c.forget_bias) if c.mixed_memory else None
 
     def hparams(self) -> dict[str, Any]:
         hp = super().hparams()

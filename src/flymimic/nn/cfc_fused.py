@@ -31,6 +31,8 @@ import math
 
 import torch
 
+ACTIVATIONS = ("lecun_tanh", "silu", "relu", "tanh", "gelu")
+
 
 def activation(name: str, z: torch.Tensor) -> torch.Tensor:
     if name == "lecun_tanh":
@@ -64,7 +66,9 @@ def activation_grad(name: str, z: torch.Tensor) -> torch.Tensor:
     raise ValueError(f"unknown activation {name!r}")
 
 
-def heads_forward(mode: str, q: torch.Tensor, t: torch.Tensor, a_pure, w_tau, out=None) -> torch.Tensor:
+def heads_forward(
+    mode: str, q: torch.Tensor, t: torch.Tensor, a_pure, w_tau, out=None
+) -> torch.Tensor:
     """h' from the head outputs q: [B, heads * H] and the elapsed time t: [B, 1].
 
     out: optional (h', tanh(q1 | q2), gate) tensors to write into (the fused forward keeps
@@ -96,7 +100,11 @@ def cfc_unroll(spec, pre, h0, ts, w_rec, w_heads, b_heads, a_pure, w_tau, hidden
     drop = training and p_drop > 0 and backbone
     keep = 1.0 - p_drop
     # uniform-and-compare draws the same Bernoulli(keep) masks twice as fast as bernoulli_
-    masks = [torch.empty_like(pre).uniform_().lt_(keep).div_(keep) for _ in range(n_maps)] if drop else None
+    masks = (
+        [torch.empty_like(pre).uniform_().lt_(keep).div_(keep) for _ in range(n_maps)]
+        if drop
+        else None
+    )
     z_pre = [torch.empty_like(pre) for _ in range(n_maps)] if record else []
     a_in = [torch.empty_like(pre) for _ in range(n_maps)] if record else []  # inputs of W_l, W_q
     width = (w_heads if backbone else w_rec).shape[0]
@@ -108,7 +116,9 @@ def cfc_unroll(spec, pre, h0, ts, w_rec, w_heads, b_heads, a_pure, w_tau, hidden
     hs[0] = h0
     h = h0
     for t in range(steps):
-        last_out = qs[t] if record and not backbone else (z_pre[0][t] if record and backbone else None)
+        last_out = (
+            qs[t] if record and not backbone else (z_pre[0][t] if record and backbone else None)
+        )
         z = torch.addmm(pre[t], h, w_rec.t(), out=last_out)
         for i in range(n_maps):
             a = activation(act, z)
@@ -119,7 +129,11 @@ def cfc_unroll(spec, pre, h0, ts, w_rec, w_heads, b_heads, a_pure, w_tau, hidden
             w, b = layers[i]
             target = (z_pre[i + 1][t] if i + 1 < n_maps else qs[t]) if record else None
             z = torch.addmm(b, a, w.t(), out=target)
-        out = (hs[t + 1], fs[t] if fs is not None else None, gates[t] if gates is not None else None)
+        out = (
+            hs[t + 1],
+            fs[t] if fs is not None else None,
+            gates[t] if gates is not None else None,
+        )
         h = heads_forward(mode, z, ts[t], a_pure, w_tau, out=out)
     return hs, (z_pre, a_in, masks, qs, fs, gates)
 
@@ -142,8 +156,19 @@ class CfCSequence(torch.autograd.Function):
         ctx.n_layers = len(hidden) // 2
         z_pre, a_in, masks, qs, fs, gates = record
         ctx.save_for_backward(
-            ts, hs, qs, fs, gates, w_rec, w_heads, a_pure, w_tau,
-            *hidden, *z_pre, *a_in, *(masks or []),
+            ts,
+            hs,
+            qs,
+            fs,
+            gates,
+            w_rec,
+            w_heads,
+            a_pure,
+            w_tau,
+            *hidden,
+            *z_pre,
+            *a_in,
+            *(masks or []),
         )
         return hs[1:].clone()
 

@@ -26,9 +26,7 @@ class InferenceCache:
         if torch.is_grad_enabled():
             return compute()
         # identity, storage (moves and dtype casts change it) and in-place version
-        key = tuple(
-            (id(t), t.data_ptr(), t._version) if t is not None else None for t in tensors
-        )
+        key = tuple((id(t), t.data_ptr(), t._version) if t is not None else None for t in tensors)
         if key != self._key:
             self._value = compute()
             self._key = key

@@ -14,7 +14,13 @@ from torch import nn
 from flymimic.nn.base import SequenceModel, build
 from flymimic.nn.wirings import Wiring
 
-_ACTIVATION_NAMES = {"LeCun": "lecun_tanh", "SiLU": "silu", "ReLU": "relu", "Tanh": "tanh", "GELU": "gelu"}
+_ACTIVATION_NAMES = {
+    "LeCun": "lecun_tanh",
+    "SiLU": "silu",
+    "ReLU": "relu",
+    "Tanh": "tanh",
+    "GELU": "gelu",
+}
 
 
 def from_ncps(module: nn.Module) -> SequenceModel:

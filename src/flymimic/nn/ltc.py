@@ -257,7 +257,11 @@ class LTC(SequenceModel):
             p["s_neg_sigma_mu"] = -(sigma * self.sensory_mu[src, dst])
             # [E, 2N]: the sums over incoming synapses as one matmul
             p["s_fan_in"] = torch.cat(
-                [onehot * (w_e * self.sensory_erev[src, dst]).unsqueeze(1), onehot * w_e.unsqueeze(1)], 1
+                [
+                    onehot * (w_e * self.sensory_erev[src, dst]).unsqueeze(1),
+                    onehot * w_e.unsqueeze(1),
+                ],
+                1,
             )
         else:
             p["s_w"] = ws
@@ -291,17 +295,32 @@ class LTC(SequenceModel):
         if c.fused:
             args = (num_s.transpose(0, 1), den_s.transpose(0, 1), cm_t.transpose(0, 1), v0)
             if self.sparse_recurrent:
-                edges = (p["w_e"], p["we_e"], p["sigma_e"], p["mu_e"], self.synapse_src, self.synapse_dst)
+                edges = (
+                    p["w_e"],
+                    p["we_e"],
+                    p["sigma_e"],
+                    p["mu_e"],
+                    self.synapse_src,
+                    self.synapse_dst,
+                )
                 if torch.is_grad_enabled():
-                    v = SparseLTCRecurrence.apply(*args, p["gleak"], p["a"], *edges, c.ode_unfolds, c.epsilon)
+                    v = SparseLTCRecurrence.apply(
+                        *args, p["gleak"], p["a"], *edges, c.ode_unfolds, c.epsilon
+                    )
                 else:
-                    v = sparse_unfolds(*args, p["gleak"], p["a"], *edges, c.ode_unfolds, c.epsilon)[0]
+                    v = sparse_unfolds(*args, p["gleak"], p["a"], *edges, c.ode_unfolds, c.epsilon)[
+                        0
+                    ]
             else:
                 dense = (p["w"], p["we"], self.sigma, self.mu)
                 if torch.is_grad_enabled():
-                    v = LTCRecurrence.apply(*args, p["gleak"], p["a"], *dense, c.ode_unfolds, c.epsilon)
+                    v = LTCRecurrence.apply(
+                        *args, p["gleak"], p["a"], *dense, c.ode_unfolds, c.epsilon
+                    )
                 else:
-                    v = dense_unfolds(*args, p["gleak"], p["a"], *dense, c.ode_unfolds, c.epsilon)[0]
+                    v = dense_unfolds(*args, p["gleak"], p["a"], *dense, c.ode_unfolds, c.epsilon)[
+                        0
+                    ]
             return v.transpose(0, 1)
         outs = []
         v = v0

@@ -26,7 +26,9 @@ from __future__ import annotations
 import torch
 
 
-def _synapse_activation(v: torch.Tensor, sigma: torch.Tensor, neg_sigma_mu: torch.Tensor) -> torch.Tensor:
+def _synapse_activation(
+    v: torch.Tensor, sigma: torch.Tensor, neg_sigma_mu: torch.Tensor
+) -> torch.Tensor:
     """s[b, i, j] = sigmoid(sigma_ij (v_bi - mu_ij)) for v: [B, N]; returns [B, N, N]."""
     return torch.addcmul(neg_sigma_mu, sigma, v.unsqueeze(2)).sigmoid_()
 
@@ -188,7 +190,20 @@ class SparseLTCRecurrence(torch.autograd.Function):
         ctx, num_s, den_s, cm_t, v0, g, a, w_e, we_e, sigma_e, mu_e, src, dst, unfolds, eps
     ):
         out, vs, dens, fan_in = sparse_unfolds(
-            num_s, den_s, cm_t, v0, g, a, w_e, we_e, sigma_e, mu_e, src, dst, unfolds, eps,
+            num_s,
+            den_s,
+            cm_t,
+            v0,
+            g,
+            a,
+            w_e,
+            we_e,
+            sigma_e,
+            mu_e,
+            src,
+            dst,
+            unfolds,
+            eps,
             record=True,
         )
         ctx.save_for_backward(cm_t, vs, dens, fan_in, sigma_e, mu_e, src, dst)

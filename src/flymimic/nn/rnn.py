@@ -40,14 +40,15 @@ class _TorchRNN(SequenceModel):
         self.readout = make_readout(units, self.output_size)
 
 
-
 @register("lstm")
 class LSTM(_TorchRNN):
     Config = LSTMConfig
 
     def __init__(self, input_size: int, output_size: int, config: LSTMConfig):
         super().__init__(input_size, output_size, config)
-        self._setup(nn.LSTM(input_size, config.units, batch_first=True), config.units, config.dropout)
+        self._setup(
+            nn.LSTM(input_size, config.units, batch_first=True), config.units, config.dropout
+        )
         with torch.no_grad():
             n = config.units
             self.rnn.bias_ih_l0[n : 2 * n] += config.forget_bias  # gates are i | f | g | o
@@ -66,7 +67,9 @@ class GRU(_TorchRNN):
 
     def __init__(self, input_size: int, output_size: int, config: GRUConfig):
         super().__init__(input_size, output_size, config)
-        self._setup(nn.GRU(input_size, config.units, batch_first=True), config.units, config.dropout)
+        self._setup(
+            nn.GRU(input_size, config.units, batch_first=True), config.units, config.dropout
+        )
 
     def _forward(self, x, state, timespans):
         if not isinstance(state, torch.Tensor):

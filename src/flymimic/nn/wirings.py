@@ -373,7 +373,9 @@ class AutoNCP(NCP):
 
     kind = "AutoNCP"
 
-    def __init__(self, units: int, output_size: int, sparsity_level: float = 0.5, seed: int = 22222):
+    def __init__(
+        self, units: int, output_size: int, sparsity_level: float = 0.5, seed: int = 22222
+    ):
         if output_size >= units - 2:
             raise ValueError(
                 f"output_size must be less than units - 2 (got {units} units, {output_size} outputs)"
