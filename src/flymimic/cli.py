@@ -17,6 +17,9 @@ SUBCOMMAND_MODULES: dict[str, str] = {
     "models": "flymimic.nn.summary",
     "flies": "flymimic.flies.cli",
     "drone": "flymimic.drone.cli",
+    "train": "flymimic.train.cli",
+    "tune": "flymimic.train.tune",
+    "runs": "flymimic.train.runs",
 }
 
 

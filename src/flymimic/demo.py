@@ -22,6 +22,7 @@ from pathlib import Path
 import torch
 
 from flymimic.nn import available, build, model_class
+from flymimic.train.synthetic import oscillator_batch
 
 # small sizes so that the whole zoo trains in about a minute on a laptop CPU
 DEMO_SIZES = {
@@ -37,35 +38,6 @@ DEMO_SIZES = {
     "gru": {"units": 32},
     "tcn": {"filters": 24, "dilations": [1, 2, 4, 8], "dropout": 0.0},
 }
-
-
-def oscillator_batch(
-    batch: int, steps: int, generator: torch.Generator
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Driven damped oscillator x'' = -w^2 x - 2 z w x' + (u_1 - 0.5 u_2), irregular sampling.
-
-    Returns inputs [B, T, 2] (the drive), timespans [B, T] (0.1..0.5 s) and targets [B, T, 1]
-    (the position after each interval, scaled to unit size).
-    """
-    omega, zeta = 2.0, 0.25
-    hold = torch.randint(3, 9, (batch,), generator=generator)
-    levels = torch.randn(batch, steps, 2, generator=generator)
-    index = (torch.arange(steps).unsqueeze(0) // hold.unsqueeze(1)).clamp(max=steps - 1)
-    u = torch.gather(levels, 1, index.unsqueeze(-1).expand(-1, -1, 2))
-    dt = 0.1 + 0.4 * torch.rand(batch, steps, generator=generator)
-    x = torch.zeros(batch)
-    v = torch.zeros(batch)
-    positions = []
-    substeps = 20
-    for t in range(steps):
-        force = u[:, t, 0] - 0.5 * u[:, t, 1]
-        h = dt[:, t] / substeps
-        for _ in range(substeps):  # semi-implicit Euler, accurate at this step size
-            v = v + h * (force - omega**2 * x - 2 * zeta * omega * v)
-            x = x + h * v
-        positions.append(x)
-    y = torch.stack(positions, 1).unsqueeze(-1) * 2.0
-    return u, dt, y
 
 
 def linear_baseline_mse(u: torch.Tensor, y: torch.Tensor, u_test: torch.Tensor, y_test: torch.Tensor) -> float:

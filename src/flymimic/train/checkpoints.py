@@ -1,0 +1,191 @@
+"""Training checkpoints: a model folder (DESIGN.md) plus what resuming needs, swapped in atomically.
+
+    checkpoints/last/
+        config.json, model.safetensors     flymimic.nn.checkpoint: rebuilds the model
+        normalisation.json                  statistics of the training data (data.Normaliser)
+        training_state/
+            state.json                      step, epoch, counters, Python/NumPy RNG, optimiser groups
+            tensors.safetensors             optimiser moments, torch RNG state
+
+Nothing is unpickled: JSON and safetensors only. A checkpoint is first written complete into
+a hidden sibling folder, then renamed into place; the folder it replaces is renamed aside
+first and deleted last. A crash at any moment therefore leaves either the new or the previous
+checkpoint under its name, or (between the two renames) the previous one aside, which
+:func:`resolve` finds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from flymimic.nn import checkpoint as model_checkpoint
+from flymimic.train.data import Normaliser
+
+STATE_DIR = "training_state"
+
+
+def _optimiser_flat(name: str, optimiser: torch.optim.Optimizer) -> tuple[dict, dict]:
+    sd = optimiser.state_dict()
+    tensors, scalars = {}, {}
+    for index, entry in sd["state"].items():
+        for key, value in entry.items():
+            if isinstance(value, torch.Tensor):
+                tensors[f"optimiser/{name}/{index}/{key}"] = value.detach().contiguous().cpu()
+            else:
+                scalars[f"{index}/{key}"] = value
+    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
+
+
+def _optimiser_state(name: str, meta: dict, tensors: dict[str, torch.Tensor]) -> dict:
+    state: dict[int, dict[str, Any]] = {}
+    prefix = f"optimiser/{name}/"
+    for key, value in tensors.items():
+        if key.startswith(prefix):
+            index, field = key[len(prefix):].split("/", 1)
+            state.setdefault(int(index), {})[field] = value
+    for key, value in meta["scalars"].items():
+        index, field = key.split("/", 1)
+        state.setdefault(int(index), {})[field] = value
+    groups = [{k: tuple(v) if k == "betas" else v for k, v in g.items()} for g in meta["param_groups"]]
+    return {"state": state, "param_groups": groups}
+
+
+def rng_state() -> tuple[dict, dict[str, torch.Tensor]]:
+    np_state = np.random.get_state()
+    meta = {
+        "python": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
+        "numpy": [np_state[0], np_state[2], np_state[3], np_state[4]],
+    }
+    tensors = {"rng/torch": torch.get_rng_state(),
+               "rng/numpy_keys": torch.from_numpy(np_state[1].astype(np.int64))}
+    return meta, tensors
+
+
+def set_rng_state(meta: dict, tensors: dict[str, torch.Tensor]) -> None:
+    version, internal, gauss = meta["python"]
+    random.setstate((version, tuple(internal), gauss))
+    kind, pos, has_gauss, cached = meta["numpy"]
+    np.random.set_state((kind, tensors["rng/numpy_keys"].numpy().astype(np.uint32), pos, has_gauss,
+                         cached))
+    torch.set_rng_state(tensors["rng/torch"])
+
+
+def _write(folder: Path, model: torch.nn.Module, normaliser: Normaliser,
+           optimisers: dict[str, torch.optim.Optimizer] | None, state: dict | None) -> None:
+    model_checkpoint.save(model, folder)
+    (folder / Normaliser.FILE).write_text(normaliser.to_json())
+    if optimisers is None:
+        return
+    (folder / STATE_DIR).mkdir()
+    tensors: dict[str, torch.Tensor] = {}
+    groups = {}
+    for name, optimiser in optimisers.items():
+        t, meta = _optimiser_flat(name, optimiser)
+        tensors.update(t)
+        groups[name] = meta
+    rng_meta, rng_tensors = rng_state()
+    tensors.update(rng_tensors)
+    save_file(tensors, str(folder / STATE_DIR / "tensors.safetensors"))
+    payload = {"format_version": 1, "trainer": state or {}, "optimisers": groups, "rng": rng_meta}
+    (folder / STATE_DIR / "state.json").write_text(json.dumps(payload, indent=1))
+
+
+def save(folder: str | Path, model: torch.nn.Module, normaliser: Normaliser,
+         optimisers: dict[str, torch.optim.Optimizer] | None = None,
+         state: dict | None = None) -> Path:
+    """Write a checkpoint folder at ``folder`` atomically (see the module docstring)."""
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = folder.with_name(f".{folder.name}.tmp-{os.getpid()}")
+    aside = folder.with_name(f".{folder.name}.old-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        _write(tmp, model, normaliser, optimisers, state)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if folder.exists():
+        shutil.rmtree(aside, ignore_errors=True)
+        os.replace(folder, aside)
+    os.replace(tmp, folder)
+    shutil.rmtree(aside, ignore_errors=True)
+    return folder
+
+
+def resolve(folder: str | Path) -> Path:
+    """``folder`` if it exists, else the previous version a crash between renames left aside."""
+    folder = Path(folder)
+    if folder.is_dir():
+        return folder
+    aside = sorted(folder.parent.glob(f".{folder.name}.old-*"), key=lambda p: p.stat().st_mtime)
+    if aside:
+        return aside[-1]
+    raise FileNotFoundError(f"no checkpoint at {folder}")
+
+
+def load_training_state(folder: str | Path) -> tuple[dict, dict[str, torch.Tensor]]:
+    """(state.json contents, tensors) of a checkpoint that has a training_state/ folder."""
+    state_dir = resolve(folder) / STATE_DIR
+    if not (state_dir / "state.json").is_file():
+        raise FileNotFoundError(f"{state_dir}: no training state to resume from")
+    meta = json.loads((state_dir / "state.json").read_text())
+    if meta.get("format_version") != 1:
+        raise ValueError(f"{state_dir / 'state.json'}: unsupported format_version "
+                         f"{meta.get('format_version')!r}")
+    return meta, load_file(str(state_dir / "tensors.safetensors"))
+
+
+def restore(folder: str | Path, model: torch.nn.Module,
+            optimisers: dict[str, torch.optim.Optimizer]) -> dict:
+    """Load weights, optimiser and RNG states into the given objects; return the trainer state."""
+    path = resolve(folder)
+    meta, tensors = load_training_state(path)
+    weights = load_file(str(path / model_checkpoint.WEIGHTS_FILE))
+    model.load_state_dict(weights, strict=True)
+    missing = sorted(set(optimisers) - set(meta["optimisers"]))
+    if missing:
+        raise ValueError(f"{path}: no saved state for optimiser(s) {', '.join(missing)}")
+    for name, optimiser in optimisers.items():
+        optimiser.load_state_dict(_optimiser_state(name, meta["optimisers"][name], tensors))
+    set_rng_state(meta["rng"], tensors)
+    return meta["trainer"]
+
+
+class TrainedModel(torch.nn.Module):
+    """A trained sequence model with its data normalisation re-applied.
+
+    ``y, state = trained(x, state, timespans)`` takes raw inputs and, for a model trained on
+    normalised targets (MSE), returns outputs in the targets' raw units.
+    """
+
+    def __init__(self, model: torch.nn.Module, normaliser: Normaliser):
+        super().__init__()
+        self.model = model
+        self.normaliser = normaliser
+
+    def forward(self, x, state=None, timespans=None):
+        y, state = self.model(self.normaliser.normalise_inputs(x), state, timespans)
+        return self.normaliser.denormalise_targets(y), state
+
+    def step(self, x_t, state=None, timespan=None):
+        y, state = self.model.step(self.normaliser.normalise_inputs(x_t), state, timespan)
+        return self.normaliser.denormalise_targets(y), state
+
+
+def load_trained(folder: str | Path) -> TrainedModel:
+    """Rebuild a model from a checkpoint folder (or a run folder: its checkpoints/best)."""
+    folder = Path(folder)
+    if (folder / "checkpoints").is_dir():
+        folder = folder / "checkpoints" / "best"
+    path = resolve(folder)
+    return TrainedModel(model_checkpoint.load(path), Normaliser.read(path)).eval()

@@ -1,0 +1,71 @@
+"""Multi-seed selection (Algorithm 2): train one configuration with S seeds, keep the best.
+
+``runs/<name>/seed-<k>/`` is a full run folder per seed; ``runs/<name>/summary.json`` records
+every seed's figures and which seed was selected by ``train.select_by`` (the thesis: lowest
+training loss of 5 runs). ``runs/<name>/checkpoints/best`` is a copy of the chosen seed's best
+checkpoint, so a multi-seed run loads like a single one. Finished seeds are skipped on resume.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from flymimic.train.config import RunConfig, dump_yaml
+from flymimic.train.tasks import TaskData
+from flymimic.train.trainer import _atomic_text, train
+
+
+def pick_best(figures: list[dict[str, Any]], select_by: str) -> int:
+    """Index of the lowest ``<select_by>_loss`` (NaN never wins)."""
+    key = f"{select_by}_loss"
+    values = [f.get(key, math.nan) for f in figures]
+    finite = [i for i, v in enumerate(values) if not math.isnan(v)]
+    if not finite:
+        raise ValueError(f"no seed has a finite {key}")
+    return min(finite, key=lambda i: values[i])
+
+
+def train_seeds(config: RunConfig, run_dir: str | Path, resume: bool = False,
+                task: TaskData | None = None) -> dict[str, Any]:
+    run_dir = Path(run_dir)
+    if config.seeds < 1:
+        raise ValueError(f"seeds: expected at least 1, got {config.seeds}")
+    if not resume and (run_dir / "config.yaml").exists():
+        raise FileExistsError(f"{run_dir} holds a run already; resume it (--resume) or choose "
+                              "another name (--name)")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _atomic_text(run_dir / "config.yaml", dump_yaml(config))
+    seeds = []
+    for k in range(config.seeds):
+        seed = config.seed + k
+        seed_dir = run_dir / f"seed-{seed}"
+        seed_config = replace(config, seed=seed, seeds=1, name=f"{config.name}/seed-{seed}")
+        summary_file = seed_dir / "summary.json"
+        done = summary_file.is_file() and json.loads(summary_file.read_text())["status"] != "running"
+        if not done:
+            train(seed_config, seed_dir, resume=resume and (seed_dir / "checkpoints").is_dir(),
+                  task=task)
+        s = json.loads(summary_file.read_text())
+        seeds.append({"seed": seed, "folder": seed_dir.name, "best_epoch": s["best_epoch"],
+                      "status": s["status"], **s["best"]})
+    chosen = pick_best(seeds, config.train.select_by)
+    best_src = run_dir / seeds[chosen]["folder"] / "checkpoints" / "best"
+    tmp = run_dir / "checkpoints" / f".best.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(best_src, tmp)
+    if (run_dir / "checkpoints" / "best").exists():
+        shutil.rmtree(run_dir / "checkpoints" / "best")
+    os.replace(tmp, run_dir / "checkpoints" / "best")
+    summary = {"name": config.name, "model": config.model.name, "task": config.data.task,
+               "status": "finished", "select_by": config.train.select_by,
+               "selected_seed": seeds[chosen]["seed"], "best": {k: seeds[chosen][k] for k in
+                                                                ("train_loss", "val_loss", "sum_loss")},
+               "best_epoch": seeds[chosen]["best_epoch"], "seeds": seeds}
+    _atomic_text(run_dir / "summary.json", json.dumps(summary, indent=2))
+    return summary

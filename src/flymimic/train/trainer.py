@@ -1,0 +1,303 @@
+"""The training loop (Algorithm 3): Adam, decayed learning rate, evaluation every epoch,
+checkpoint selection, exact resume. It reads top to bottom; there are no callbacks except
+``on_epoch`` (tuning reports to Optuna through it).
+
+Run folder ``runs/<name>/``::
+
+    config.yaml         the full resolved configuration
+    metrics.csv         one row per evaluated epoch
+    summary.json        status and the best figures so far (what `flymimic runs` shows)
+    checkpoints/best/   lowest selection figure (train loss by default, the thesis's choice)
+    checkpoints/last/   the latest epoch (and the last step when a step budget ends mid-epoch)
+
+Exact resume: the batch order is a function of (seed, epoch) and the learning rate a function
+of (epoch, step), so the saved step, epoch, batch position, optimiser moments and RNG states
+are all that a resumed run needs to take bit-for-bit the steps an uninterrupted one takes.
+Evaluation runs under a forked RNG, so evaluating (or not) never changes training.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm import tqdm
+
+from flymimic.nn import build
+from flymimic.train import checkpoints
+from flymimic.train.config import ConfigError, RunConfig, dump_yaml, from_dict, read_file
+from flymimic.train.data import Normaliser, WindowDataset, make_loader, split_episodes
+from flymimic.train.objectives import Objective, make_objective
+from flymimic.train.tasks import TaskData, load_task
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    best_epoch: int
+    best: dict[str, float]  # train_loss, val_loss, sum_loss of the selected epoch
+    selection: float  # the select_by figure of checkpoints/best
+    step: int
+    epochs: int
+    status: str  # finished | early_stopped | step_budget
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def learning_rate(config: RunConfig, epoch: int, step: int) -> float:
+    """lr * decay^epoch, or the staircase lr * decay^floor(step / decay_steps)."""
+    t = config.train
+    exponent = epoch if t.decay_steps is None else step // t.decay_steps
+    return t.lr * t.lr_decay**exponent
+
+
+def selection_figure(row: dict[str, float], select_by: str) -> float:
+    return {"train": row["train_loss"], "val": row["val_loss"], "sum": row["sum_loss"]}[select_by]
+
+
+@dataclass
+class Prepared:
+    """Everything built from a config before the first step."""
+
+    task: TaskData
+    train_set: WindowDataset
+    val_set: WindowDataset | None
+    normaliser: Normaliser
+    objective: Objective
+
+
+def prepare_data(config: RunConfig, task: TaskData | None = None) -> Prepared:
+    d = config.data
+    task = task if task is not None else load_task(d.task, d.options)
+    objective = make_objective(config.objective.name)
+    if config.objective.name == "categorical_nll":
+        objective.classes = task.classes
+        if d.normalise_targets:
+            raise ConfigError("data.normalise_targets: class-index targets cannot be normalised")
+    train_eps, val_eps = split_episodes(task.sources, d.validation_split, d.train_only_sources,
+                                        d.split_seed)
+    normaliser = Normaliser.fit(train_eps, d.normalise_inputs, d.normalise_targets)
+    train_set = WindowDataset(train_eps, d.window, d.shift, d.stride, d.short_episodes, normaliser)
+    val_set = (WindowDataset(val_eps, d.window, d.shift, d.stride, d.short_episodes, normaliser)
+               if val_eps else None)
+    if len(train_set) == 0:
+        raise ValueError(f"no training windows: {train_set.report}; shorten data.window or set "
+                         "data.short_episodes to pad")
+    if val_set is not None and len(val_set) == 0:
+        val_set = None
+    if val_set is None and config.train.select_by != "train":
+        raise ConfigError(f"train.select_by: {config.train.select_by!r} needs a validation set, "
+                          "but data.validation_split left none; allowed here: 'train'")
+    return Prepared(task, train_set, val_set, normaliser, objective)
+
+
+def build_model(config: RunConfig, prepared: Prepared) -> torch.nn.Module:
+    try:
+        return build(config.model.name, prepared.task.input_size,
+                     prepared.objective.output_size(prepared.task.target_size),
+                     **config.model.hparams)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"model.hparams: {e}") from None
+
+
+@torch.no_grad()
+def evaluate(model: torch.nn.Module, objective: Objective, dataset: WindowDataset,
+             batch_size: int, num_workers: int = 0) -> dict[str, float]:
+    """Frame-weighted mean of every term over ``dataset``, in eval mode, without touching the
+    global RNG."""
+    was_training = model.training
+    model.eval()
+    sums: dict[str, float] = {}
+    frames = 0.0
+    with torch.random.fork_rng(devices=[]):
+        for batch in make_loader(dataset, batch_size, shuffle=False, num_workers=num_workers):
+            n = float(batch["mask"].sum())
+            for k, v in objective(model, batch).items():
+                sums[k] = sums.get(k, 0.0) + float(v) * n
+            frames += n
+    model.train(was_training)
+    return {k: v / max(frames, 1.0) for k, v in sums.items()}
+
+
+def _write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
+    buffer = io.StringIO()
+    columns: list[str] = []
+    for row in rows:
+        columns += [k for k in row if k not in columns]
+    writer = csv.DictWriter(buffer, fieldnames=columns)
+    writer.writeheader()
+    writer.writerows(rows)
+    _atomic_text(path, buffer.getvalue())
+
+
+def read_metrics(path: Path) -> list[dict[str, Any]]:
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return [{k: (float(v) if v not in ("", None) else math.nan) for k, v in row.items()}
+                for row in csv.DictReader(f)]
+
+
+def _tensorboard(run_dir: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard is optional
+        return None
+    return SummaryWriter(str(run_dir / "tensorboard"))
+
+
+def train(
+    config: RunConfig,
+    run_dir: str | Path,
+    resume: bool = False,
+    task: TaskData | None = None,
+    on_epoch: Callable[[int, dict[str, float]], None] | None = None,
+) -> TrainResult:
+    """Train one model as ``config`` says, in ``run_dir``; ``resume`` continues its last
+    checkpoint. ``on_epoch(epoch_number, row)`` is called after each evaluation (it may raise
+    to stop the run, as an Optuna pruner does)."""
+    run_dir = Path(run_dir)
+    t = config.train
+    torch.set_num_threads(t.threads)
+    last_dir, best_dir = run_dir / "checkpoints" / "last", run_dir / "checkpoints" / "best"
+    if resume:
+        checkpoints.resolve(last_dir)  # fail early, with the path, if there is nothing to resume
+    elif (run_dir / "config.yaml").exists():
+        raise FileExistsError(f"{run_dir} holds a run already; resume it (--resume) or choose "
+                              "another name (--name)")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _atomic_text(run_dir / "config.yaml", dump_yaml(config))
+
+    prepared = prepare_data(config, task)
+    torch.manual_seed(config.seed)
+    model = build_model(config, prepared)
+    objective = prepared.objective
+    groups = objective.optimisers(model)
+    optimisers = {name: torch.optim.Adam(params, lr=t.lr, weight_decay=t.weight_decay)
+                  for name, (params, _) in groups.items()}
+    state = {"step": 0, "epoch": 0, "batch": 0, "sums": {}, "batches": 0, "best": math.inf,
+             "best_epoch": -1, "best_row": {}, "stale_epochs": 0}
+    rows = read_metrics(run_dir / "metrics.csv") if resume else []
+    if resume:
+        state = checkpoints.restore(last_dir, model, optimisers)
+        rows = [r for r in rows if r["step"] <= state["step"]]  # drop rows a crash left ahead
+
+    steps_per_epoch = len(make_loader(prepared.train_set, config.data.batch_size, True))
+    total = t.steps if t.steps is not None else t.epochs * steps_per_epoch
+    writer = _tensorboard(run_dir)
+    bar = tqdm(total=total, initial=state["step"], disable=not t.progress, unit="step",
+               desc=config.name, dynamic_ncols=True, leave=True)
+    status = "finished"
+    model.train()
+    try:
+        while state["step"] < total and state["epoch"] < (t.epochs if t.steps is None else 10**12):
+            epoch, started = state["epoch"], time.perf_counter()
+            loader = make_loader(prepared.train_set, config.data.batch_size, shuffle=True,
+                                 seed=config.seed, epoch=epoch, skip=state["batch"],
+                                 num_workers=config.data.num_workers)
+            for batch in loader:
+                lr = learning_rate(config, epoch, state["step"])
+                for opt in optimisers.values():
+                    opt.zero_grad(set_to_none=True)
+                    for g in opt.param_groups:
+                        g["lr"] = lr
+                terms = objective(model, batch)
+                named = list(groups.values())
+                for i, (params, term) in enumerate(named):
+                    terms[term].backward(inputs=list(params), retain_graph=i < len(named) - 1)
+                if t.grad_clip is not None:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip)
+                for opt in optimisers.values():
+                    opt.step()
+                if hasattr(model, "apply_weight_constraints"):
+                    model.apply_weight_constraints()
+                for k, v in terms.items():
+                    state["sums"][k] = state["sums"].get(k, 0.0) + float(v.detach())
+                state["batches"] += 1
+                state["batch"] += 1
+                state["step"] += 1
+                bar.update(1)
+                bar.set_postfix(epoch=epoch + 1, loss=f"{float(terms['loss'].detach()):.4g}")
+                if state["step"] >= total:
+                    break
+            finished_epoch = state["batch"] >= steps_per_epoch
+            row: dict[str, Any] = {"epoch": epoch + 1, "step": state["step"], "lr": lr,
+                                   "complete": int(finished_epoch)}
+            row.update({f"train_{k}": v / max(state["batches"], 1) for k, v in state["sums"].items()})
+            if prepared.val_set is not None:
+                val = evaluate(model, objective, prepared.val_set, config.data.batch_size,
+                               config.data.num_workers)
+                row.update({f"val_{k}": v for k, v in val.items()})
+            else:
+                row["val_loss"] = math.nan
+            row["sum_loss"] = row["train_loss"] + row["val_loss"]
+            row["seconds"] = time.perf_counter() - started
+            figure = selection_figure(row, t.select_by)
+            improved = figure < state["best"]
+            if improved:
+                state.update(best=figure, best_epoch=epoch + 1, stale_epochs=0,
+                             best_row={k: row[k] for k in ("train_loss", "val_loss", "sum_loss")})
+            else:
+                state["stale_epochs"] += 1
+            row["best"] = int(improved)
+            rows.append(row)
+            if finished_epoch:
+                state.update(epoch=epoch + 1, batch=0, sums={}, batches=0)
+            _write_metrics(run_dir / "metrics.csv", rows)
+            if improved:
+                checkpoints.save(best_dir, model, prepared.normaliser, optimisers, state)
+            checkpoints.save(last_dir, model, prepared.normaliser, optimisers, state)
+            if writer is not None:
+                for k, v in row.items():
+                    writer.add_scalar(k, v, state["step"])
+            _write_summary(run_dir, config, state, "running", len(rows))
+            if on_epoch is not None:
+                on_epoch(epoch + 1, row)
+            if t.early_stop_patience is not None and state["stale_epochs"] >= t.early_stop_patience:
+                status = "early_stopped"
+                break
+        else:
+            status = "step_budget" if t.steps is not None else "finished"
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
+    _write_summary(run_dir, config, state, status, len(rows))
+    return TrainResult(run_dir, state["best_epoch"], state["best_row"], state["best"],
+                       state["step"], state["epoch"], status, rows)
+
+
+def _write_summary(run_dir: Path, config: RunConfig, state: dict, status: str, epochs: int) -> None:
+    summary = {"name": config.name, "model": config.model.name, "task": config.data.task,
+               "seed": config.seed, "status": status, "epochs": epochs, "step": state["step"],
+               "select_by": config.train.select_by, "best_epoch": state["best_epoch"],
+               "best": state["best_row"]}
+    _atomic_text(run_dir / "summary.json", json.dumps(summary, indent=2))
+
+
+def read_run_config(run_dir: str | Path) -> RunConfig:
+    path = Path(run_dir) / "config.yaml"
+    try:
+        return from_dict(RunConfig, read_file(path))
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+
+
+def with_overrides(config: RunConfig, **sections: dict[str, Any]) -> RunConfig:
+    """A copy of ``config`` with fields of its sections replaced: with_overrides(c, train={...})."""
+    changes = {name: replace(getattr(config, name), **fields) for name, fields in sections.items()}
+    return replace(config, **changes)

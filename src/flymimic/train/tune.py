@@ -1,0 +1,243 @@
+"""``flymimic tune CONFIG``: TPE hyperparameter search with Optuna ("Hyperparameter Tuning").
+
+The thesis: a TPE sampler, a median pruner that prunes nothing in the first 3 trials and
+checks from the 10th epoch, and the objective "lowest train+validation loss" of a trial, over
+40 trials per model. Search spaces per model cover the parameters of Table 4.1 (learning rate,
+decay, units, backbone units/layers, dropout, forget bias, weight decay, NCP connection seed);
+``tune.space`` in the config replaces or adds entries, keyed by the dotted config key:
+
+    tune:
+      space:
+        model.hparams.units: {type: int, low: 8, high: 32}
+        train.lr: {type: float, low: 1.0e-4, high: 1.0e-2, log: true}
+
+Storage is a SQLite file ``runs/<name>/study.db`` unless ``tune.storage``/``--storage`` gives
+an Optuna RDB URL (PostgreSQL for many machines): every worker started on the same study
+shares its trials. Trial numbers are handed out by the storage, so workers never repeat one;
+a worker stops when the study has ``tune.trials`` trials numbered below that budget (a trial
+asked for beyond it is marked FAIL with user attribute ``over_budget`` and never trained).
+Each trial is a run folder ``runs/<name>/trials/trial-NNNN/``.
+
+``--report`` prints the best trials and writes ``report/history.png`` and
+``report/importance.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from flymimic.train.config import (
+    ConfigError,
+    RunConfig,
+    apply_overrides,
+    from_dict,
+    load_config,
+    parse_overrides,
+    to_dict,
+)
+from flymimic.train.trainer import _atomic_text, train
+
+LR = {"type": "float", "low": 1e-4, "high": 1e-2, "log": True}
+DECAY = {"type": "float", "low": 0.8, "high": 1.0}
+UNITS = {"type": "int", "low": 32, "high": 256}
+SEED = {"type": "int", "low": 0, "high": 2**15}
+DROPOUT = {"type": "float", "low": 0.0, "high": 0.3}
+COMMON = {"train.lr": LR, "train.lr_decay": DECAY}
+# what was tuned for each model in Table 4.1 (the rest was fixed ahead of time)
+SPACES: dict[str, dict[str, dict[str, Any]]] = {
+    "ncp": {**COMMON, "model.hparams.seed": SEED},
+    "sparse_cfc": {**COMMON},  # wiring and seed fixed to the NCP's (Table 4.1 (c))
+    "cfc": {**COMMON, "model.hparams.units": UNITS,
+            "model.hparams.backbone_units": {"type": "int", "low": 32, "high": 256},
+            "model.hparams.backbone_layers": {"type": "int", "low": 1, "high": 3},
+            "model.hparams.forget_bias": {"type": "float", "low": 0.5, "high": 5.0},
+            "train.weight_decay": {"type": "float", "low": 1e-9, "high": 1e-4, "log": True}},
+    "ctrnn": {**COMMON, "model.hparams.units": UNITS},
+    "gruode": {**COMMON, "model.hparams.units": UNITS},
+    "ltc": {**COMMON, "model.hparams.units": {"type": "int", "low": 16, "high": 128}},
+    "lstm": {**COMMON, "model.hparams.units": UNITS, "model.hparams.dropout": DROPOUT},
+    "gru": {**COMMON, "model.hparams.units": UNITS},
+    "tcn": {**COMMON, "model.hparams.filters": UNITS, "model.hparams.dropout": DROPOUT},
+}
+
+
+def search_space(config: RunConfig) -> dict[str, dict[str, Any]]:
+    space = dict(SPACES.get(config.model.name, COMMON))
+    space.update(config.tune.space)
+    for key, spec in space.items():
+        kind = spec.get("type")
+        if kind == "categorical":
+            if not spec.get("choices"):
+                raise ConfigError(f"tune.space.{key}: categorical needs a non-empty 'choices'")
+        elif kind in ("int", "float"):
+            if not {"low", "high"} <= set(spec):
+                raise ConfigError(f"tune.space.{key}: needs 'low' and 'high'")
+        else:
+            raise ConfigError(f"tune.space.{key}.type: expected one of int, float, categorical; "
+                              f"got {kind!r}")
+    return space
+
+
+def suggest(trial, space: dict[str, dict[str, Any]]) -> list[tuple[str, Any]]:
+    values = []
+    for key, spec in space.items():
+        if spec["type"] == "int":
+            v = trial.suggest_int(key, int(spec["low"]), int(spec["high"]), log=spec.get("log", False))
+        elif spec["type"] == "float":
+            v = trial.suggest_float(key, float(spec["low"]), float(spec["high"]),
+                                    log=spec.get("log", False))
+        else:
+            v = trial.suggest_categorical(key, spec["choices"])
+        values.append((key, v))
+    return values
+
+
+def open_study(config: RunConfig, run_dir: Path, storage: str | None = None, create: bool = True):
+    import optuna
+
+    url = storage or config.tune.storage or f"sqlite:///{(run_dir / 'study.db').resolve()}"
+    engine_kwargs = {"connect_args": {"timeout": 120}} if url.startswith("sqlite") else {}
+    rdb = optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs)
+    sampler = optuna.samplers.TPESampler(seed=config.tune.sampler_seed, constant_liar=True)
+    pruner = optuna.pruners.MedianPruner(n_startup_trials=config.tune.startup_trials,
+                                         n_warmup_steps=config.tune.warmup_epochs)
+    if not create:
+        return optuna.load_study(study_name=config.name, storage=rdb, sampler=sampler, pruner=pruner)
+    return optuna.create_study(study_name=config.name, storage=rdb, sampler=sampler, pruner=pruner,
+                               direction="minimize", load_if_exists=True)
+
+
+def run_trial(config: RunConfig, run_dir: Path, trial) -> float:
+    """Train one sampled configuration; its value is the lowest train+validation loss."""
+    import optuna
+
+    params = suggest(trial, search_space(config))
+    data = apply_overrides(to_dict(config), params)
+    data["name"] = f"{config.name}/trial-{trial.number:04d}"
+    data["seeds"] = 1
+    trial_config = from_dict(RunConfig, data)
+
+    def report(epoch: int, row: dict[str, float]) -> None:
+        value = row["sum_loss"] if not math.isnan(row["sum_loss"]) else row["train_loss"]
+        trial.report(value, epoch)
+        if trial.should_prune():
+            raise optuna.TrialPruned(f"pruned at epoch {epoch}")
+
+    result = train(trial_config, run_dir / "trials" / f"trial-{trial.number:04d}", on_epoch=report)
+    figures = [r["sum_loss"] if not math.isnan(r["sum_loss"]) else r["train_loss"]
+               for r in result.history]
+    return min(figures)
+
+
+def tune(config: RunConfig, run_dir: str | Path, storage: str | None = None) -> int:
+    """Run trials until the study holds ``tune.trials`` of them; return how many this worker ran."""
+    import optuna
+    from optuna.trial import TrialState
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if not (run_dir / "config.yaml").exists():
+        from flymimic.train.config import dump_yaml
+
+        _atomic_text(run_dir / "config.yaml", dump_yaml(config))
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = open_study(config, run_dir, storage)
+    ran = 0
+    while True:
+        trial = study.ask()
+        if trial.number >= config.tune.trials:
+            trial.set_user_attr("over_budget", True)
+            study.tell(trial, state=TrialState.FAIL)
+            return ran
+        try:
+            value = run_trial(config, run_dir, trial)
+        except optuna.TrialPruned:
+            study.tell(trial, state=TrialState.PRUNED)
+            print(f"trial {trial.number}: pruned")
+        except Exception:
+            study.tell(trial, state=TrialState.FAIL)
+            raise
+        else:
+            study.tell(trial, value)
+            print(f"trial {trial.number}: train+val {value:.4g}")
+        ran += 1
+
+
+def report(config: RunConfig, run_dir: str | Path, storage: str | None = None, top: int = 5) -> str:
+    """The best trials as text; history and importance plots as PNG under run_dir/report/."""
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    warnings.filterwarnings("ignore", message=".*is experimental", module="optuna")
+    import matplotlib.pyplot as plt
+    import optuna
+    from optuna.trial import TrialState
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+    run_dir = Path(run_dir)
+    study = open_study(config, run_dir, storage, create=False)
+    done = [t for t in study.get_trials(deepcopy=False)
+            if t.state == TrialState.COMPLETE]
+    pruned = sum(t.state == TrialState.PRUNED for t in study.get_trials(deepcopy=False))
+    lines = [f"study {study.study_name}: {len(done)} complete, {pruned} pruned"]
+    for t in sorted(done, key=lambda t: t.value)[:top]:
+        params = ", ".join(f"{k.split('.')[-1]}={v:.4g}" if isinstance(v, float) else
+                           f"{k.split('.')[-1]}={v}" for k, v in t.params.items())
+        lines.append(f"  trial {t.number:>4}  train+val {t.value:.4g}  {params}")
+    out = run_dir / "report"
+    out.mkdir(exist_ok=True)
+    if done:
+        optuna.visualization.matplotlib.plot_optimization_history(study)
+        plt.gcf().savefig(out / "history.png", dpi=100, bbox_inches="tight")
+        plt.close("all")
+        lines.append(f"wrote {out / 'history.png'}")
+    if len(done) >= 2:
+        try:
+            optuna.visualization.matplotlib.plot_param_importances(study)
+            plt.gcf().savefig(out / "importance.png", dpi=100, bbox_inches="tight")
+            lines.append(f"wrote {out / 'importance.png'}")
+        except (RuntimeError, ValueError) as e:  # e.g. a parameter that never varied
+            lines.append(f"no importance plot: {e}")
+        plt.close("all")
+    text = "\n".join(lines)
+    _atomic_text(out / "best_trials.txt", text + "\n")
+    return text
+
+
+def _run(args: argparse.Namespace) -> int:
+    from flymimic.train.cli import own_options
+
+    own_options(args, ("report",), ("storage", "runs"))
+    try:
+        config = load_config(args.config, parse_overrides(args.overrides))
+    except ConfigError as e:
+        raise SystemExit(f"flymimic tune: {e}") from None
+    run_dir = Path(args.runs) / config.name
+    if args.report:
+        print(report(config, run_dir, args.storage))
+        return 0
+    try:
+        ran = tune(config, run_dir, args.storage)
+    except ConfigError as e:
+        raise SystemExit(f"flymimic tune: {e}") from None
+    print(f"this worker ran {ran} trial(s); `flymimic tune {args.config} --report` summarises")
+    return 0
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "tune", help="tune hyperparameters with Optuna TPE (many workers may share a study)",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("config", help="YAML or JSON file")
+    parser.add_argument("overrides", nargs=argparse.REMAINDER, help="dotted overrides")
+    parser.add_argument("--storage", help="Optuna RDB URL (default: sqlite in the run folder)")
+    parser.add_argument("--report", action="store_true", help="print best trials, write plots")
+    parser.add_argument("--runs", default="runs", help="folder of run folders")
+    parser.set_defaults(run=_run)

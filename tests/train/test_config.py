@@ -1,0 +1,50 @@
+import pytest
+
+from flymimic.train.config import ConfigError, load_config, parse_overrides
+from flymimic.train.trainer import build_model, prepare_data
+
+
+def test_defaults_are_table_4_4():
+    c = load_config()
+    assert (c.data.window, c.data.shift, c.data.stride, c.data.batch_size) == (64, 16, 1, 128)
+    assert (c.data.validation_split, c.train.epochs, c.train.select_by) == (0.05, 100, "train")
+
+
+def test_yaml_file_and_dotted_overrides(tmp_path):
+    f = tmp_path / "run.yaml"
+    f.write_text("name: x\nmodel: {name: lstm, hparams: {units: 8}}\ntrain: {lr: 1e-3}\n")
+    c = load_config(f, ["--train.lr", "3e-4", "model.hparams.units=16", "--data.window=8"])
+    assert (c.name, c.model.name, c.train.lr) == ("x", "lstm", 3e-4)
+    assert c.model.hparams == {"units": 16} and c.data.window == 8
+    assert parse_overrides(["a.b=null", "--c", "[1, 2]"]) == [("a.b", None), ("c", [1, 2])]
+
+
+def test_unknown_key_is_refused_with_its_name_and_the_allowed_keys(tmp_path):
+    with pytest.raises(ConfigError, match=r"train\.lrr: unknown key; allowed: epochs, steps, lr"):
+        load_config(None, ["train.lrr=1"])
+    f = tmp_path / "bad.json"
+    f.write_text('{"dataa": {}}')
+    with pytest.raises(ConfigError, match=r"bad\.json: dataa: unknown key; allowed: name, seed"):
+        load_config(f)
+
+
+def test_wrong_types_and_choices_are_refused_naming_the_key():
+    with pytest.raises(ConfigError, match=r"data\.window: expected an integer, got 'long'"):
+        load_config(None, ["data.window=long"])
+    with pytest.raises(ConfigError, match=r"train\.select_by: expected one of 'train', 'val', 'sum'"):
+        load_config(None, ["train.select_by=best"])
+    with pytest.raises(ConfigError, match=r"train\.grad_clip: expected a number or null"):
+        load_config(None, ["train.grad_clip=[1]"])
+    with pytest.raises(ConfigError, match=r"train\.progress: expected true or false"):
+        load_config(None, ["train.progress=3"])
+
+
+def test_unknown_model_hyperparameter_names_the_allowed_ones(tiny_config):
+    config = tiny_config("model.hparams={unitz: 3}")
+    with pytest.raises(ConfigError, match="model.hparams: .*unitz.*allowed: units"):
+        build_model(config, prepare_data(config))
+
+
+def test_unknown_task_option_is_named(tiny_config):
+    with pytest.raises(ValueError, match=r"data\.options\.epsiodes: unknown option.*episodes"):
+        prepare_data(tiny_config("data.options={epsiodes: 3}"))

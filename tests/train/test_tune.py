@@ -1,0 +1,55 @@
+import subprocess
+import sys
+
+from flymimic.train.config import dump_yaml, load_config
+
+from .conftest import TINY
+
+SPACE = {"model.hparams.units": {"type": "int", "low": 4, "high": 8},
+         "model.hparams.backbone_units": {"type": "int", "low": 4, "high": 8},
+         "model.hparams.backbone_layers": {"type": "int", "low": 1, "high": 1},
+         "train.weight_decay": {"type": "float", "low": 0.0, "high": 0.0}}
+
+
+def write_config(path, trials):
+    config = load_config(None, [*TINY, "name=study", f"tune.trials={trials}",
+                                "tune.warmup_epochs=1", "tune.startup_trials=1"])
+    config.tune.space = SPACE  # small models, so that a trial takes a fraction of a second
+    path.write_text(dump_yaml(config))
+    return path
+
+
+def test_two_workers_share_one_sqlite_study_without_losing_or_repeating_trials(tmp_path):
+    import optuna
+    from optuna.trial import TrialState
+
+    cfg = write_config(tmp_path / "tune.yaml", trials=6)
+    cmd = [sys.executable, "-m", "flymimic.cli", "tune", str(cfg), "--runs", str(tmp_path)]
+    workers = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+               for _ in range(2)]
+    outputs = [w.communicate(timeout=240) for w in workers]
+    assert all(w.returncode == 0 for w in workers), outputs
+    study = optuna.load_study(study_name="study", storage=f"sqlite:///{tmp_path}/study/study.db")
+    trials = [t for t in study.get_trials() if not t.user_attrs.get("over_budget")]
+    assert sorted(t.number for t in trials) == list(range(6))  # none lost, none repeated
+    assert all(t.state in (TrialState.COMPLETE, TrialState.PRUNED) for t in trials)
+    folders = sorted(p.name for p in (tmp_path / "study" / "trials").iterdir())
+    assert folders == [f"trial-{i:04d}" for i in range(6)]
+    ran = [int(o.split("this worker ran ")[1].split()[0]) for o, _ in outputs]
+    assert sum(ran) == 6 and min(ran) >= 1  # both workers took part
+
+    from flymimic.cli import main
+
+    assert main(["tune", str(cfg), "--runs", str(tmp_path), "--report"]) == 0
+    assert (tmp_path / "study" / "report" / "history.png").stat().st_size > 1000
+    assert (tmp_path / "study" / "report" / "best_trials.txt").read_text().startswith("study study")
+
+
+def test_the_pruner_follows_the_thesis():
+    from flymimic.train.tune import SPACES
+
+    config = load_config()
+    assert (config.tune.trials, config.tune.startup_trials, config.tune.warmup_epochs) == (40, 3, 10)
+    assert {"train.lr", "train.lr_decay", "model.hparams.seed"} <= set(SPACES["ncp"])
+    assert {"model.hparams.backbone_units", "model.hparams.forget_bias",
+            "train.weight_decay"} <= set(SPACES["cfc"])
