@@ -48,3 +48,13 @@ def test_unknown_model_hyperparameter_names_the_allowed_ones(tiny_config):
 def test_unknown_task_option_is_named(tiny_config):
     with pytest.raises(ValueError, match=r"data\.options\.epsiodes: unknown option.*episodes"):
         prepare_data(tiny_config("data.options={epsiodes: 3}"))
+
+
+def test_objective_names_come_from_the_registry():
+    from flymimic.train.config import ConfigError, RunConfig, from_dict
+    from flymimic.train.objectives import OBJECTIVES
+
+    for name in OBJECTIVES:
+        assert from_dict(RunConfig, {"objective": {"name": name}}).objective.name == name
+    with pytest.raises(ConfigError, match="objective.name: expected one of 'mse'.*got 'l1'"):
+        from_dict(RunConfig, {"objective": {"name": "l1"}})

@@ -22,9 +22,11 @@ WEIGHTS_FILE = "model.safetensors"
 
 def model_config(model: Any) -> dict[str, Any]:
     """The JSON description of a sequence model: name, sizes and hyperparameters."""
+    if hasattr(model, "head_config"):  # CNN head + sequence model, nn/cnn_head.py
+        return conv_sequence_config(model)
     return {
         "format_version": FORMAT_VERSION,
-        "kind": "sequence_model",
+        "kind": getattr(model, "checkpoint_kind", "sequence_model"),  # stochastic_policy: nn/policies.py
         "name": model.name,
         "input_size": model.input_size,
         "output_size": model.output_size,
@@ -77,11 +79,45 @@ def load(path: str | Path, map_location: str | torch.device = "cpu") -> Any:
 
     path = Path(path)
     config = read_config(path)
-    if config["kind"] != "sequence_model":
+    if config["kind"] == "conv_sequence_model":
+        model = build_conv_sequence(config, path)
+    elif config["kind"] == "stochastic_policy":  # vrnn, srnn (nn/policies.py)
+        from flymimic.nn import build_policy
+
+        model = build_policy(config["name"], config["input_size"], config["output_size"],
+                             **config["hparams"])
+    elif config["kind"] != "sequence_model":
         raise ValueError(f"{path / CONFIG_FILE}: unknown checkpoint kind {config['kind']!r}")
-    model = build(config["name"], config["input_size"], config["output_size"], **config["hparams"])
+    else:
+        model = build(config["name"], config["input_size"], config["output_size"], **config["hparams"])
     weights_file = path / WEIGHTS_FILE
     if not weights_file.is_file():
         raise FileNotFoundError(f"{path}: {WEIGHTS_FILE} is missing")
     model.load_state_dict(load_file(str(weights_file), device=str(map_location)), strict=True)
     return model.to(map_location)
+
+
+# ------------------------------------------------ kind "conv_sequence_model": CNN head + core
+def conv_sequence_config(model: Any) -> dict[str, Any]:
+    """A :class:`flymimic.nn.cnn_head.ConvSequenceModel`: the core's fields plus ``head``
+    (the CNN head's config; its pixel mean and variance are buffers in the weights)."""
+    return {
+        "format_version": FORMAT_VERSION,
+        "kind": "conv_sequence_model",
+        "name": model.core.name,
+        "input_size": model.core.input_size,
+        "output_size": model.core.output_size,
+        "hparams": model.core.hparams(),
+        "head": model.head_config(),
+    }
+
+
+def build_conv_sequence(config: dict[str, Any], path: Path) -> Any:
+    from flymimic.nn.cnn_head import ConvSequenceModel
+
+    if "head" not in config:
+        raise ValueError(f"{path / CONFIG_FILE}: missing field 'head' (kind conv_sequence_model)")
+    try:
+        return ConvSequenceModel.build(config["name"], config["output_size"], head=config["head"], **config["hparams"])
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{path / CONFIG_FILE}: {e}") from None

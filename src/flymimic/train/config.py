@@ -61,9 +61,21 @@ class DataSection:
 
 @dataclass
 class ObjectiveSection:
-    name: Literal["mse", "gaussian_nll", "categorical_nll"] = "mse"
-    """mse: behaviour cloning (the drone); gaussian_nll: output = [mean | log variance];
-    categorical_nll: output = logits, target = class index"""
+    name: str = "mse"
+    """a name in flymimic.train.objectives.OBJECTIVES: mse (behaviour cloning, the drone);
+    gaussian_nll (output = [mean | log variance]); categorical_nll (output = logits, target =
+    class index); and the stochastic-policy objectives of flymimic.train.rws"""
+    options: dict[str, Any] = field(default_factory=dict)
+    """keyword arguments of the objective, e.g. {particles: 16, ess_threshold: 0.5}"""
+
+    def __post_init__(self) -> None:
+        from flymimic.train.objectives import OBJECTIVES  # the registry decides, not a copy
+
+        if self.name not in OBJECTIVES:
+            raise ConfigError(
+                f"objective.name: expected one of {', '.join(map(repr, OBJECTIVES))}, "
+                f"got {self.name!r}"
+            )
 
 
 @dataclass

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from typing import Any
 
 import torch
 from torch import nn
@@ -106,9 +107,21 @@ class CategoricalNLL(Objective):
 OBJECTIVES: dict[str, type[Objective]] = {c.name: c for c in (MSE, GaussianNLL, CategoricalNLL)}
 
 
-def make_objective(name: str) -> Objective:
+def make_objective(name: str, **options: Any) -> Objective:
+    """The objective registered as ``name``, built with ``options`` (e.g. particles=16)."""
     try:
-        return OBJECTIVES[name]()
+        cls = OBJECTIVES[name]
     except KeyError:
         raise ValueError(f"objective.name: unknown objective {name!r}; available: "
                          f"{', '.join(OBJECTIVES)}") from None
+    try:
+        return cls(**options)
+    except TypeError as e:
+        raise ValueError(f"objective.options: {e}") from None
+
+
+# stochastic policies (fly-policies issue): reweighted wake-sleep (IWAE, SMC), relaxed bounds,
+# exact NLL; imported here, at the end, because rws.py builds on Objective above
+from flymimic.train.rws import STOCHASTIC_OBJECTIVES  # noqa: E402
+
+OBJECTIVES.update({c.name: c for c in STOCHASTIC_OBJECTIVES})

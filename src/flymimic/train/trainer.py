@@ -13,7 +13,15 @@ Run folder ``runs/<name>/``::
 Exact resume: the batch order is a function of (seed, epoch) and the learning rate a function
 of (epoch, step), so the saved step, epoch, batch position, optimiser moments and RNG states
 are all that a resumed run needs to take bit-for-bit the steps an uninterrupted one takes.
-Evaluation runs under a forked RNG, so evaluating (or not) never changes training.
+Evaluation runs under a forked RNG, so evaluating (or not) never changes training. A resumed
+run normalises with the statistics stored in its checkpoint (``normalisation.json``), never
+refitted ones, even if the data have changed since: the checkpoint is the record of what the
+weights were trained on (see :func:`stored_normaliser`).
+
+Optimisers: one Adam per entry of ``objective.optimisers(model)``, each on its own parameters
+(no parameter in two), stepped on the gradient of its own term; gradient clipping applies to
+each optimiser's gradient separately. ``train_loss``/``val_loss``/``sum_loss`` (selection,
+early stop, tuning) are the objective's ``selection_term``; every term is logged.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ import json
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -32,7 +41,7 @@ from typing import Any
 import torch
 from tqdm import tqdm
 
-from flymimic.nn import build
+from flymimic.nn import build_any
 from flymimic.train import checkpoints
 from flymimic.train.config import ConfigError, RunConfig, dump_yaml, from_dict, read_file
 from flymimic.train.data import Normaliser, WindowDataset, make_loader, split_episodes
@@ -80,17 +89,24 @@ class Prepared:
     objective: Objective
 
 
-def prepare_data(config: RunConfig, task: TaskData | None = None) -> Prepared:
+def prepare_data(config: RunConfig, task: TaskData | None = None,
+                 normaliser: Normaliser | None = None) -> Prepared:
+    """Load, split and slice the task's data. ``normaliser``: use these statistics (a resumed
+    run's, read from its checkpoint) instead of fitting them on the training episodes."""
     d = config.data
     task = task if task is not None else load_task(d.task, d.options)
-    objective = make_objective(config.objective.name)
+    try:
+        objective = make_objective(config.objective.name, **config.objective.options)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     if config.objective.name == "categorical_nll":
         objective.classes = task.classes
         if d.normalise_targets:
             raise ConfigError("data.normalise_targets: class-index targets cannot be normalised")
     train_eps, val_eps = split_episodes(task.sources, d.validation_split, d.train_only_sources,
                                         d.split_seed)
-    normaliser = Normaliser.fit(train_eps, d.normalise_inputs, d.normalise_targets)
+    if normaliser is None:
+        normaliser = Normaliser.fit(train_eps, d.normalise_inputs, d.normalise_targets)
     train_set = WindowDataset(train_eps, d.window, d.shift, d.stride, d.short_episodes, normaliser)
     val_set = (WindowDataset(val_eps, d.window, d.shift, d.stride, d.short_episodes, normaliser)
                if val_eps else None)
@@ -107,7 +123,7 @@ def prepare_data(config: RunConfig, task: TaskData | None = None) -> Prepared:
 
 def build_model(config: RunConfig, prepared: Prepared) -> torch.nn.Module:
     try:
-        return build(config.model.name, prepared.task.input_size,
+        return build_any(config.model.name, prepared.task.input_size,
                      prepared.objective.output_size(prepared.task.target_size),
                      **config.model.hparams)
     except (TypeError, ValueError) as e:
@@ -152,10 +168,64 @@ def read_metrics(path: Path) -> list[dict[str, Any]]:
                 for row in csv.DictReader(f)]
 
 
+def optimiser_groups(objective: Objective, model: torch.nn.Module
+                     ) -> dict[str, tuple[list[torch.nn.Parameter], str]]:
+    """``objective.optimisers(model)`` with each parameter iterable made a list (it is used
+    for the optimiser and again for every backward pass, so a generator would be spent), and
+    checked: at least one optimiser, none empty, no parameter in two of them."""
+    groups = {name: (list(params), term)
+              for name, (params, term) in objective.optimisers(model).items()}
+    if not groups:
+        raise ValueError(f"objective {objective.name!r}: optimisers() returned no optimiser")
+    owner: dict[int, str] = {}
+    for name, (params, _) in groups.items():
+        if not params:
+            raise ValueError(f"objective {objective.name!r}: optimiser {name!r} has no parameters")
+        for p in params:
+            if id(p) in owner and owner[id(p)] != name:
+                raise ValueError(f"objective {objective.name!r}: a parameter is in optimisers "
+                                 f"{owner[id(p)]!r} and {name!r}; each may belong to one only")
+            owner[id(p)] = name
+    return groups
+
+
+def _missing_term(objective: Objective, terms: dict, term: str, what: str) -> KeyError:
+    return KeyError(f"objective {objective.name!r}: {what} {term!r} is not among the terms it "
+                    f"returned ({', '.join(terms)})")
+
+
+def stored_normaliser(config: RunConfig, checkpoint: Path) -> Normaliser:
+    """The normalisation a run was trained with, read from its checkpoint (the record).
+
+    A resumed run keeps these statistics even if the data have changed since (refitting
+    would shift every input the trained weights see); it refuses a checkpoint without them,
+    or whose statistics contradict ``data.normalise_inputs`` / ``data.normalise_targets``.
+    """
+    file = checkpoint / Normaliser.FILE
+    if not file.is_file():
+        raise FileNotFoundError(f"{file}: missing; cannot resume without the normalisation "
+                                "statistics the run was trained with")
+    stored = Normaliser.read(checkpoint)
+    for key, wanted, have in (
+        ("data.normalise_inputs", config.data.normalise_inputs, stored.input_mean is not None),
+        ("data.normalise_targets", config.data.normalise_targets, stored.target_mean is not None),
+    ):
+        if wanted != have:
+            raise ConfigError(f"{key}: is {str(wanted).lower()}, but the run was trained "
+                              f"{'with' if have else 'without'} it ({file}); resume with "
+                              f"{key}={str(have).lower()} or start a new run")
+    return stored
+
+
 def _tensorboard(run_dir: Path):
+    """A SummaryWriter, or None where TensorBoard is not installed (it is optional) or its
+    installation does not import (then with a warning: training goes on without it)."""
     try:
         from torch.utils.tensorboard import SummaryWriter
-    except ImportError:  # tensorboard is optional
+    except ImportError:
+        return None
+    except Exception as e:  # a broken optional extra must not stop training
+        warnings.warn(f"TensorBoard logging is off: importing it failed ({e!r})", stacklevel=2)
         return None
     return SummaryWriter(str(run_dir / "tensorboard"))
 
@@ -182,11 +252,14 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     _atomic_text(run_dir / "config.yaml", dump_yaml(config))
 
-    prepared = prepare_data(config, task)
+    # a resumed run normalises with the statistics its checkpoint stored, not refitted ones
+    stored = stored_normaliser(config, checkpoints.resolve(last_dir)) if resume else None
+    prepared = prepare_data(config, task, stored)
     torch.manual_seed(config.seed)
     model = build_model(config, prepared)
     objective = prepared.objective
-    groups = objective.optimisers(model)
+    groups = optimiser_groups(objective, model)
+    selected = objective.selection_term
     optimisers = {name: torch.optim.Adam(params, lr=t.lr, weight_decay=t.weight_decay)
                   for name, (params, _) in groups.items()}
     state = {"step": 0, "epoch": 0, "batch": 0, "sums": {}, "batches": 0, "best": math.inf,
@@ -218,9 +291,12 @@ def train(
                 terms = objective(model, batch)
                 named = list(groups.values())
                 for i, (params, term) in enumerate(named):
-                    terms[term].backward(inputs=list(params), retain_graph=i < len(named) - 1)
-                if t.grad_clip is not None:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip)
+                    if term not in terms:
+                        raise _missing_term(objective, terms, term, "optimised term")
+                    terms[term].backward(inputs=params, retain_graph=i < len(named) - 1)
+                if t.grad_clip is not None:  # each optimiser's gradient (of its own term) apart
+                    for params, _ in named:
+                        torch.nn.utils.clip_grad_norm_(params, t.grad_clip)
                 for opt in optimisers.values():
                     opt.step()
                 if hasattr(model, "apply_weight_constraints"):
@@ -231,17 +307,21 @@ def train(
                 state["batch"] += 1
                 state["step"] += 1
                 bar.update(1)
-                bar.set_postfix(epoch=epoch + 1, loss=f"{float(terms['loss'].detach()):.4g}")
+                if selected not in terms:
+                    raise _missing_term(objective, terms, selected, "selection_term")
+                bar.set_postfix(epoch=epoch + 1, loss=f"{float(terms[selected].detach()):.4g}")
                 if state["step"] >= total:
                     break
             finished_epoch = state["batch"] >= steps_per_epoch
             row: dict[str, Any] = {"epoch": epoch + 1, "step": state["step"], "lr": lr,
                                    "complete": int(finished_epoch)}
             row.update({f"train_{k}": v / max(state["batches"], 1) for k, v in state["sums"].items()})
+            row["train_loss"] = row[f"train_{selected}"]  # train/val/sum_loss: the selection term
             if prepared.val_set is not None:
                 val = evaluate(model, objective, prepared.val_set, config.data.batch_size,
                                config.data.num_workers)
                 row.update({f"val_{k}": v for k, v in val.items()})
+                row["val_loss"] = row[f"val_{selected}"]
             else:
                 row["val_loss"] = math.nan
             row["sum_loss"] = row["train_loss"] + row["val_loss"]

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -95,12 +96,27 @@ def suggest(trial, space: dict[str, dict[str, Any]]) -> list[tuple[str, Any]]:
     return values
 
 
+def _open_storage(optuna, url: str, engine_kwargs: dict, attempts: int = 5):
+    """RDBStorage(url), retried: workers started together race to create the schema, and the
+    loser gets an IntegrityError/OperationalError for a table or row the winner just made."""
+    from sqlalchemy.exc import IntegrityError, OperationalError
+
+    for attempt in range(attempts):
+        try:
+            return optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs)
+        except (IntegrityError, OperationalError):
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.2 * (attempt + 1))
+    raise AssertionError("unreachable")
+
+
 def open_study(config: RunConfig, run_dir: Path, storage: str | None = None, create: bool = True):
     import optuna
 
     url = storage or config.tune.storage or f"sqlite:///{(run_dir / 'study.db').resolve()}"
     engine_kwargs = {"connect_args": {"timeout": 120}} if url.startswith("sqlite") else {}
-    rdb = optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs)
+    rdb = _open_storage(optuna, url, engine_kwargs)
     sampler = optuna.samplers.TPESampler(seed=config.tune.sampler_seed, constant_liar=True)
     pruner = optuna.pruners.MedianPruner(n_startup_trials=config.tune.startup_trials,
                                          n_warmup_steps=config.tune.warmup_epochs)

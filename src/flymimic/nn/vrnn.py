@@ -1,0 +1,549 @@
+"""VRNN-PI: a variational RNN with perceptual inputs, the flies paper's stochastic policy (section 3.2).
+
+Per agent and step t (paper's symbols -> this module's names)::
+
+    h_t  = γ_ψ(h_{t-1}, [x_t, y_{t-1}, z_{t-1}])      self.recurrence  (any flymimic.nn model)
+    z_t  ~ p_θ1(z_t | h_t)                             self.prior       -> LatentSpace params
+    y_t  ~ p_θ2(y_t | h_t, z_t)                        self.decoder     -> ActionDecoder params
+    q_φ(z_t | h_t, x_t, y_t)                           self.proposal    -> LatentSpace params
+
+    log p(y_{1:T} | x_{1:T}) = log E_q[ Π_t p(z_t|h_t) p(y_t|h_t,z_t) / q(z_t|h_t,x_t,y_t) ]   (eq. 8, 9)
+
+**The proposal sees y_t.** The paper's eq. 9 writes q(z_t | h_t, x_t); a proposal that cannot
+see the action it has to explain can do no better than the prior, so ours reads y_t too.
+
+**Recurrence.** γ is built as ``flymimic.nn.build(recurrence, x + y + z_enc, hidden_size,
+**recurrence_hparams)`` and h_t is its output (for ``gru`` with ``units == hidden_size``, the
+default, the readout is the identity and h_t is the GRU state, as in the paper). CfC, LTC,
+NCP or LSTM work the same way, which gives stochastic *liquid* policies; continuous-time
+recurrences get the timespans.
+
+**Latents** (``latent``; sizes from section 4, chosen so every variant feeds γ 120 numbers):
+
+* ``gaussian``: a diagonal Gaussian of ``gaussian_size`` (120) dimensions;
+* ``discrete``: ``discrete_size`` (60) variables of ``discrete_classes`` (2) classes, one-hot
+  encoded. ``discrete_kind="bernoulli"`` (needs 2 classes) has one logit a per variable
+  (categorical logits [0, a]); ``"categorical"`` has one logit per class (K-way groups);
+* ``mixed``: a 60-d Gaussian and 30 binary variables.
+
+**Action decoder** (``decoder``): a diagonal Gaussian, or a mixture of
+``mixture_components`` diagonal Gaussians.
+
+On top of the step interface of every ``flymimic.nn`` model this adds:
+
+* ``step`` / ``forward`` / ``sample``: ancestral sampling from the prior (the policy acting);
+* ``propose``: one teacher-forced step with z_t drawn from (or given to) q, returning
+  log p(z_t|h_t), log p(y_t|h_t,z_t), log q(z_t|...);
+* ``bound``: the importance-sampling (IWAE, eq. 5) or SMC estimate of log p(y_{1:T}|x_{1:T})
+  with K particles, the wake-φ surrogate (eq. 6-7) and the effective sample sizes. The
+  training objectives of ``flymimic.train.rws`` are thin wrappers around it, and the same pass
+  filters the latent state through q to seed a closed-loop continuation.
+
+Built by ``flymimic.nn.build_policy("vrnn", input_size=|x|, output_size=|y|, **Config fields)``
+(the stochastic-policy registry, ``flymimic.nn.policies``); checkpoints have kind
+``stochastic_policy`` and ``flymimic.load`` rebuilds them. ``theta_parameters()`` (ψ and θ:
+γ, prior, decoder) and ``phi_parameters()`` (the proposal) split the parameters for the two
+optimisers of reweighted wake-sleep. γ counts as θ: the paper's γ_ψ belongs to the generative
+model, and q only reads h_t (through a stop-gradient in wake-sleep, see ``propose``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal, NamedTuple
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from flymimic.nn.base import SequenceModel, State, build
+from flymimic.nn.policies import gumbel, map_state, normal, register_policy, uniform
+
+LOG_2PI = math.log(2 * math.pi)
+
+
+# ----------------------------------------------------------------------------- config
+@dataclass
+class VRNNConfig:
+    recurrence: str = "gru"  # section 3.2: γ is a GRU
+    """the recurrence γ: any flymimic.nn model name (gru, lstm, cfc, ltc, ncp, ...)"""
+    recurrence_hparams: dict[str, Any] = field(default_factory=dict)
+    """fields of that model's Config (e.g. {units: 128})"""
+    hidden_size: int = 128  # not given in the paper; the GRU's default width
+    """size of h_t, γ's output"""
+    latent: Literal["gaussian", "discrete", "mixed"] = "mixed"  # section 4: mixed is best
+    gaussian_size: int | None = None
+    """Gaussian latent dimensions; None: 120 (gaussian) or 60 (mixed), section 4"""
+    discrete_size: int | None = None
+    """discrete latent variables; None: 60 (discrete) or 30 (mixed), section 4"""
+    discrete_classes: int = 2  # section 4: binary variables, one-hot encoded
+    discrete_kind: Literal["bernoulli", "categorical"] = "bernoulli"
+    """bernoulli: one logit per (binary) variable; categorical: one logit per class"""
+    decoder: Literal["gaussian", "mixture"] = "gaussian"
+    mixture_components: int = 5
+    """components of the mixture-of-Gaussians action decoder"""
+    head_units: int = 128
+    """width of the hidden layers of the prior, proposal and decoder networks"""
+    head_layers: int = 1
+    """hidden layers of each of those networks (0: a linear map)"""
+    min_std: float = 1e-3
+    """floor added to every standard deviation (softplus(raw) + min_std)"""
+
+
+# ----------------------------------------------------------------------------- distributions
+def _std(raw: torch.Tensor, min_std: float) -> torch.Tensor:
+    return F.softplus(raw) + min_std
+
+
+def _gaussian_log_prob(z: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """Σ over the last axis of log N(z; mean, std²)."""
+    return (-0.5 * ((z - mean) / std) ** 2 - std.log() - 0.5 * LOG_2PI).sum(-1)
+
+
+def exp_concrete_log_prob(value: torch.Tensor, logits: torch.Tensor, temperature: float
+                          ) -> torch.Tensor:
+    """log density of the ExpConcrete (log-space Gumbel-softmax) distribution, summed over groups.
+
+    value, logits: [..., groups, classes]; value lies on the log-simplex (logsumexp = 0).
+    Maddison et al. (2017), appendix: log (K-1)! + (K-1) log τ + Σ_k (α_k - τ v_k)
+    - K logsumexp_k(α_k - τ v_k), with α = log-softmax(logits).
+    """
+    k = logits.shape[-1]
+    a = logits.log_softmax(-1) - temperature * value
+    log_p = math.lgamma(k) + (k - 1) * math.log(temperature) + a.sum(-1) - k * a.logsumexp(-1)
+    return log_p.sum(-1)
+
+
+class LatentSpace:
+    """The latent z_t: [gaussian part | discrete part one-hot encoded], and its distributions.
+
+    Parameters (what prior and proposal output), per row: [mean G | raw std G | logits], with
+    D logits (bernoulli) or D*C logits (categorical). The encoding fed to γ and the decoder is
+    [z_gauss G | one-hot D*C]. A Bernoulli variable with logit a is the 2-class categorical with
+    logits [0, a], so sampling, densities and the Concrete relaxation share one code path.
+    """
+
+    def __init__(self, gaussian: int, discrete: int, classes: int, kind: str, min_std: float):
+        if gaussian < 0 or discrete < 0 or gaussian + discrete == 0:
+            raise ValueError(f"vrnn: the latent needs at least one variable, got "
+                             f"gaussian_size={gaussian}, discrete_size={discrete}")
+        if discrete and classes < 2:
+            raise ValueError(f"vrnn: discrete_classes must be >= 2, got {classes}")
+        if kind == "bernoulli" and discrete and classes != 2:
+            raise ValueError(f"vrnn: discrete_kind 'bernoulli' needs discrete_classes=2, got "
+                             f"{classes}; use discrete_kind 'categorical' for K-way groups")
+        self.gaussian, self.discrete, self.classes, self.kind = gaussian, discrete, classes, kind
+        self.min_std = min_std
+        logits = discrete if kind == "bernoulli" else discrete * classes
+        self.param_size = 2 * gaussian + logits
+        self.size = gaussian + discrete * classes
+
+    def _split(self, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        g = self.gaussian
+        mean, std = params[..., :g], _std(params[..., g:2 * g], self.min_std)
+        logits = params[..., 2 * g:]
+        if self.kind == "bernoulli":
+            logits = torch.stack([torch.zeros_like(logits), logits], -1)
+        else:
+            logits = logits.reshape(*logits.shape[:-1], self.discrete, self.classes)
+        return mean, std, logits
+
+    def _one_hot(self, z: torch.Tensor) -> torch.Tensor:
+        return z[..., self.gaussian:].reshape(*z.shape[:-1], self.discrete, self.classes)
+
+    def sample(self, params: torch.Tensor, generator: torch.Generator | None = None
+               ) -> torch.Tensor:
+        """An exact (not reparameterised) sample, encoded: [N, size]; no gradient flows."""
+        mean, std, logits = self._split(params.detach())
+        parts = []
+        if self.gaussian:
+            parts.append(mean + std * normal(mean.shape, mean, generator))
+        if self.discrete:
+            index = (logits + gumbel(logits.shape, logits, generator)).argmax(-1)
+            parts.append(F.one_hot(index, self.classes).to(params.dtype).flatten(-2))
+        return torch.cat(parts, -1)
+
+    def log_prob(self, params: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """log density (Gaussian part) times mass (discrete part) of encoded z: [N]."""
+        mean, std, logits = self._split(params)
+        total = params.new_zeros(params.shape[:-1])
+        if self.gaussian:
+            total = total + _gaussian_log_prob(z[..., :self.gaussian], mean, std)
+        if self.discrete:
+            total = total + (self._one_hot(z) * logits.log_softmax(-1)).sum((-1, -2))
+        return total
+
+    def relaxed_sample(self, params: torch.Tensor, temperature: float,
+                       generator: torch.Generator | None = None
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised sample: (encoded z [N, size], the value its density is of).
+
+        The Gaussian part is mean + std ε; each discrete group is the Gumbel-softmax
+        softmax((logits + g) / τ), whose density is taken in log space (ExpConcrete) on
+        v = log_softmax((logits + g) / τ), the stable form of Maddison et al. (2017).
+        value: [N, G + D*C] = [z_gauss | v].
+        """
+        mean, std, logits = self._split(params)
+        parts = []
+        if self.gaussian:
+            parts.append(mean + std * normal(mean.shape, mean, generator))
+        if self.discrete:
+            g = gumbel(logits.shape, logits, generator)
+            parts.append(((logits + g) / temperature).log_softmax(-1).flatten(-2))
+        value = torch.cat(parts, -1)
+        z = torch.cat([value[..., :self.gaussian], value[..., self.gaussian:].exp()], -1)
+        return z, value
+
+    def relaxed_log_prob(self, params: torch.Tensor, value: torch.Tensor, temperature: float
+                         ) -> torch.Tensor:
+        """log density of a ``relaxed_sample`` value under these parameters: [N]."""
+        mean, std, logits = self._split(params)
+        total = params.new_zeros(params.shape[:-1])
+        if self.gaussian:
+            total = total + _gaussian_log_prob(value[..., :self.gaussian], mean, std)
+        if self.discrete:
+            v = value[..., self.gaussian:].reshape(logits.shape)
+            total = total + exp_concrete_log_prob(v, logits, temperature)
+        return total
+
+
+class ActionDecoder:
+    """p(y_t | h_t, z_t): a diagonal Gaussian [mean D | raw std D], or a mixture of M of them
+    [logits M | means M*D | raw stds M*D]."""
+
+    def __init__(self, size: int, kind: str, components: int, min_std: float):
+        if kind == "mixture" and components < 1:
+            raise ValueError(f"vrnn: mixture_components must be >= 1, got {components}")
+        self.size, self.kind, self.min_std = size, kind, min_std
+        self.components = components if kind == "mixture" else 1
+        self.param_size = 2 * size if kind == "gaussian" else components * (1 + 2 * size)
+
+    def _split(self, params: torch.Tensor):
+        if self.kind == "gaussian":
+            mean, raw = params.chunk(2, -1)
+            return params.new_zeros(*params.shape[:-1], 1), mean.unsqueeze(-2), \
+                _std(raw, self.min_std).unsqueeze(-2)
+        m, d = self.components, self.size
+        logits = params[..., :m]
+        mean = params[..., m:m + m * d].reshape(*params.shape[:-1], m, d)
+        std = _std(params[..., m + m * d:], self.min_std).reshape(*params.shape[:-1], m, d)
+        return logits, mean, std
+
+    def log_prob(self, params: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """log p(y): [N] for params [N, param_size], y [N, size]."""
+        logits, mean, std = self._split(params)
+        per_component = _gaussian_log_prob(y.unsqueeze(-2), mean, std)  # [N, M]
+        return (logits.log_softmax(-1) + per_component).logsumexp(-1)
+
+    def mean(self, params: torch.Tensor) -> torch.Tensor:
+        logits, mean, _ = self._split(params)
+        return (logits.softmax(-1).unsqueeze(-1) * mean).sum(-2)
+
+    def sample(self, params: torch.Tensor, generator: torch.Generator | None = None
+               ) -> torch.Tensor:
+        logits, mean, std = self._split(params.detach())
+        if self.components > 1:
+            k = (logits + gumbel(logits.shape, logits, generator)).argmax(-1)
+            index = k[..., None, None].expand(*k.shape, 1, self.size)
+            mean, std = mean.gather(-2, index), std.gather(-2, index)
+        mean, std = mean[..., 0, :], std[..., 0, :]
+        return mean + std * normal(mean.shape, mean, generator)
+
+
+def _mlp(inputs: int, outputs: int, units: int, layers: int) -> nn.Module:
+    modules: list[nn.Module] = []
+    for _ in range(layers):
+        modules += [nn.Linear(inputs, units), nn.ELU()]
+        inputs = units
+    modules.append(nn.Linear(inputs, outputs))
+    return nn.Sequential(*modules)
+
+
+# ----------------------------------------------------------------------------- state helpers
+class VRNNState(NamedTuple):
+    """What step t needs from step t-1: γ's state, z_{t-1} (encoded) and y_{t-1}."""
+
+    recurrent: State
+    z: torch.Tensor
+    y: torch.Tensor
+
+
+@dataclass
+class ParticleEstimate:
+    """What :meth:`VRNN.bound` returns, per sequence (B rows) unless said otherwise."""
+
+    log_marginal: torch.Tensor
+    """[B] the estimate log Ẑ of log p(y_{1:T} | x_{1:T}): IWAE (eq. 5) or SMC; a lower bound
+    in expectation; differentiable in θ (and in φ for the relaxed objective)"""
+    wake_phi: torch.Tensor
+    """[B] Σ w̄ log q: the wake-φ surrogate (eq. 6-7) with the weights w̄ detached"""
+    log_weights: torch.Tensor
+    """[B, K] final (unnormalised) log weights, detached"""
+    ess: torch.Tensor
+    """[B, T] effective sample size / K of the normalised weights after each step"""
+    resampled: torch.Tensor
+    """[B, T] 1 where the particles were resampled after that step"""
+    state: VRNNState
+    """state of all B*K particles after the last step (rows b*K .. b*K+K-1 belong to row b)"""
+    latents: torch.Tensor | None = None
+    """[B, K, T, z_enc] the sampled z of each step (before resampling), if asked"""
+
+    @property
+    def final_ess(self) -> torch.Tensor:
+        """[B] ESS / K of the final weights (for IWAE: of the whole-trajectory weights)."""
+        w = self.log_weights.softmax(-1)
+        return 1.0 / (w**2).sum(-1) / w.shape[-1]
+
+
+def normalised_ess(log_w: torch.Tensor) -> torch.Tensor:
+    """ESS / K = 1 / (K Σ w̄²) of log weights [B, K]."""
+    w = log_w.softmax(-1)
+    return 1.0 / (w**2).sum(-1) / w.shape[-1]
+
+
+def systematic_resample(log_w: torch.Tensor, generator: torch.Generator | None = None
+                        ) -> torch.Tensor:
+    """Ancestor indices [B, K] by systematic resampling of the normalised weights of log_w."""
+    b, k = log_w.shape
+    cdf = log_w.softmax(-1).cumsum(-1)
+    cdf[:, -1] = 1.0
+    u = (uniform((b, 1), log_w, generator) + torch.arange(k, device=log_w.device,
+                                                           dtype=log_w.dtype)) / k
+    return torch.searchsorted(cdf.contiguous(), u.contiguous()).clamp_max(k - 1)
+
+
+# ----------------------------------------------------------------------------- model
+@register_policy("vrnn")
+class VRNN(SequenceModel):
+    Config = VRNNConfig
+
+    def __init__(self, input_size: int, output_size: int, config: VRNNConfig):
+        super().__init__(input_size, output_size, config)
+        c = config
+        gaussian = {"gaussian": 120, "discrete": 0, "mixed": 60}[c.latent]
+        discrete = {"gaussian": 0, "discrete": 60, "mixed": 30}[c.latent]
+        if c.gaussian_size is not None:
+            if c.latent == "discrete" and c.gaussian_size:
+                raise ValueError("vrnn: a 'discrete' latent has no Gaussian part; "
+                                 "use latent 'mixed' or leave gaussian_size unset")
+            gaussian = c.gaussian_size if c.latent != "discrete" else 0
+        if c.discrete_size is not None:
+            if c.latent == "gaussian" and c.discrete_size:
+                raise ValueError("vrnn: a 'gaussian' latent has no discrete part; "
+                                 "use latent 'mixed' or leave discrete_size unset")
+            discrete = c.discrete_size if c.latent != "gaussian" else 0
+        self.latent = LatentSpace(gaussian, discrete, c.discrete_classes, c.discrete_kind,
+                                  c.min_std)
+        self.action = ActionDecoder(output_size, c.decoder, c.mixture_components, c.min_std)
+        self.units = c.hidden_size
+        z = self.latent.size
+        self.recurrence = build(c.recurrence, input_size + output_size + z, c.hidden_size,
+                                **c.recurrence_hparams)
+        self.continuous_time = self.recurrence.continuous_time
+        self.prior = _mlp(c.hidden_size, self.latent.param_size, c.head_units, c.head_layers)
+        self.decoder = _mlp(c.hidden_size + z, self.action.param_size, c.head_units,
+                            c.head_layers)
+        self.proposal = _mlp(c.hidden_size + input_size + output_size, self.latent.param_size,
+                             c.head_units, c.head_layers)
+
+    # ----------------------------------------------------------------- parameter groups
+    def phi_parameters(self) -> list[nn.Parameter]:
+        """φ: the proposal network q_φ."""
+        return list(self.proposal.parameters())
+
+    def theta_parameters(self) -> list[nn.Parameter]:
+        """θ (and ψ): the recurrence γ, the prior and the action decoder."""
+        phi = {id(p) for p in self.phi_parameters()}
+        return [p for p in self.parameters() if id(p) not in phi]
+
+    def apply_weight_constraints(self) -> None:
+        """Pass the trainer's after-step hook on to γ (LTC-type recurrences clip there)."""
+        hook = getattr(self.recurrence, "apply_weight_constraints", None)
+        if hook is not None:
+            hook()
+
+    # ----------------------------------------------------------------- state
+    def initial_state(self, batch_size, device=None, dtype=None) -> VRNNState:
+        return VRNNState(self.recurrence.initial_state(batch_size, device=device, dtype=dtype),
+                         self.zeros(batch_size, self.latent.size, device=device, dtype=dtype),
+                         self.zeros(batch_size, self.output_size, device=device, dtype=dtype))
+
+    def _state(self, state: VRNNState | None, x: torch.Tensor) -> VRNNState:
+        if state is None:
+            return self.initial_state(x.shape[0], device=x.device, dtype=x.dtype)
+        if not isinstance(state, VRNNState):
+            state = VRNNState(*state)
+        return state
+
+    def _advance(self, x_t: torch.Tensor, state: VRNNState, timespan) -> tuple[torch.Tensor, State]:
+        """h_t = γ(h_{t-1}, [x_t, y_{t-1}, z_{t-1}])."""
+        inputs = torch.cat([x_t, state.y, state.z], -1)
+        if not self.continuous_time:
+            timespan = None
+        return self.recurrence.step(inputs, state.recurrent, timespan)
+
+    # ----------------------------------------------------------------- generation
+    def step(self, x_t: torch.Tensor, state: VRNNState | None = None,
+             timespan: torch.Tensor | float | None = None,
+             generator: torch.Generator | None = None) -> tuple[torch.Tensor, VRNNState]:
+        """The policy acting: z_t ~ p(z_t | h_t), y_t ~ p(y_t | h_t, z_t); x_t [B, input_size]
+        -> y_t [B, output_size]. ``generator`` fixes the draws (None: the global RNG)."""
+        self._check_step_input(x_t)
+        state = self._state(state, x_t)
+        h, recurrent = self._advance(x_t, state, timespan)
+        z = self.latent.sample(self.prior(h), generator)
+        y = self.action.sample(self.decoder(torch.cat([h, z], -1)), generator)
+        return y, VRNNState(recurrent, z, y)
+
+    def forward(self, x: torch.Tensor, state: VRNNState | None = None,
+                timespans: torch.Tensor | float | None = None,
+                generator: torch.Generator | None = None) -> tuple[torch.Tensor, VRNNState]:
+        """Sample actions for a given perception sequence (open loop): x [B, T, input_size] ->
+        y [B, T, output_size]; the same draws as ``step`` T times with the same generator."""
+        self._check_input(x)
+        state = self._state(state, x)
+        timespans = self._check_timespans(timespans, x.shape[0], x.shape[1], x)
+        ys = []
+        for t in range(x.shape[1]):
+            dt = None if timespans is None else timespans[:, t]
+            y, state = self.step(x[:, t], state, dt, generator)
+            ys.append(y)
+        return torch.stack(ys, 1), state
+
+    sample = forward
+
+    # ----------------------------------------------------------------- inference
+    def propose(self, x_t: torch.Tensor, y_t: torch.Tensor, state: VRNNState,
+                timespan: torch.Tensor | float | None = None, z: torch.Tensor | None = None,
+                generator: torch.Generator | None = None, detach_proposal_input: bool = True,
+                relaxed_temperature: float | None = None
+                ) -> tuple[VRNNState, dict[str, torch.Tensor]]:
+        """One teacher-forced step: z_t ~ q(z_t | h_t, x_t, y_t) (or the given ``z``), scored.
+
+        Returns the next state and [N] tensors ``log_prior`` = log p(z_t|h_t), ``log_lik`` =
+        log p(y_t|h_t,z_t), ``log_q`` = log q(z_t|h_t,x_t,y_t) and ``z`` [N, z_enc].
+
+        ``detach_proposal_input``: q reads h_t through a stop-gradient, so that θ (which owns
+        γ) gets exactly the wake-θ gradient Σ w̄ ∇θ log p_θ(z, y) and nothing through log q.
+        ``relaxed_temperature``: draw z by the reparameterised Concrete relaxation and score
+        it with relaxed densities (the relaxed ELBO/IWAE); otherwise z is an exact sample with
+        no gradient (reweighted wake-sleep needs none).
+        """
+        h, recurrent = self._advance(x_t, state, timespan)
+        h_q = h.detach() if detach_proposal_input else h
+        q_params = self.proposal(torch.cat([h_q, x_t, y_t], -1))
+        p_params = self.prior(h)
+        if relaxed_temperature is not None:
+            if z is not None:
+                raise ValueError("vrnn.propose: a given z cannot be scored by relaxed densities")
+            z, value = self.latent.relaxed_sample(q_params, relaxed_temperature, generator)
+            log_q = self.latent.relaxed_log_prob(q_params, value, relaxed_temperature)
+            log_prior = self.latent.relaxed_log_prob(p_params, value, relaxed_temperature)
+        else:
+            if z is None:
+                z = self.latent.sample(q_params, generator)
+            log_q = self.latent.log_prob(q_params, z)
+            log_prior = self.latent.log_prob(p_params, z)
+        log_lik = self.action.log_prob(self.decoder(torch.cat([h, z], -1)), y_t)
+        terms = {"log_prior": log_prior, "log_lik": log_lik, "log_q": log_q, "z": z}
+        return VRNNState(recurrent, z, y_t), terms
+
+    def bound(self, x: torch.Tensor, y: torch.Tensor, particles: int = 8,
+              resample: Literal["never", "ess", "always"] = "never",
+              ess_threshold: float = 0.5, mask: torch.Tensor | None = None,
+              timespans: torch.Tensor | float | None = None, state: VRNNState | None = None,
+              generator: torch.Generator | None = None, detach_proposal_input: bool = True,
+              relaxed_temperature: float | None = None, return_latents: bool = False
+              ) -> ParticleEstimate:
+        """Estimate log p(y_{1:T} | x_{1:T}) with K = ``particles`` proposals per sequence.
+
+        x [B, T, input_size], y [B, T, output_size], mask [B, T] (0 on padding: that step's
+        weight is 1). Incremental log weight of particle k at step t:
+
+            log w_t^k = log p(z_t^k|h_t^k) + log p(y_t|h_t^k,z_t^k) - log q(z_t^k|h_t^k,x_t,y_t)
+
+        ``resample="never"``: importance sampling, log Ẑ = log (1/K) Σ_k Π_t w_t^k (IWAE,
+        eq. 5; K = 1 is the ELBO). wake_phi = Σ_k w̄^k Σ_t log q(z_t^k) with the normalised
+        trajectory weights w̄ (eq. 6-7).
+
+        ``resample="ess"`` (SMC): the weights accumulate, and after any step whose ESS / K
+        falls below ``ess_threshold`` that row's particles are resampled (systematic) and its
+        weights reset; log Ẑ = Σ over the segments between resamplings of
+        log (1/K) Σ_k W^k (unbiased for p(y) in Ẑ). Over 200 steps the trajectory weights
+        degenerate, so here wake_phi uses the filtering weights of each step:
+        Σ_t Σ_k w̄_t^k log q(z_t^k | ...), w̄_t ∝ W_{t-1}^k w_t^k — each q(z_t|...) is fitted to
+        p(z_t | z_{<t}, y_{≤t}), the best a proposal that sees y_t but not the future can do.
+        ``"always"`` resamples after every step. Gradients of log Ẑ hold the resampling
+        indices fixed (the usual biased-but-low-variance choice).
+
+        ``relaxed_temperature`` (only with resample "never"): the relaxed ELBO/IWAE, see
+        :meth:`propose`. All weights in ``wake_phi`` are detached; no score-function term.
+        """
+        if particles < 1:
+            raise ValueError(f"vrnn.bound: particles must be >= 1, got {particles}")
+        if resample not in ("never", "ess", "always"):
+            raise ValueError(f"vrnn.bound: resample must be never, ess or always, got {resample!r}")
+        if relaxed_temperature is not None and resample != "never":
+            raise ValueError("vrnn.bound: the relaxed bound is an IWAE bound; use resample='never'")
+        self._check_input(x)
+        b, steps, k = x.shape[0], x.shape[1], particles
+        if y.shape != (b, steps, self.output_size):
+            raise ValueError(f"vrnn.bound: expected y of shape [{b}, {steps}, "
+                             f"{self.output_size}], got {tuple(y.shape)}")
+        mask = x.new_ones(b, steps) if mask is None else mask.to(x.dtype)
+        timespans = self._check_timespans(timespans, b, steps, x)
+        rep = lambda t: t.repeat_interleave(k, 0)  # noqa: E731  row b -> rows b*K..b*K+K-1
+        state = map_state(rep, self._state(state, x))
+        xs, ys = rep(x), rep(y)
+        offsets = torch.arange(b, device=x.device).unsqueeze(1) * k
+
+        log_w = x.new_zeros(b, k)  # accumulated since the last resampling
+        log_z = x.new_zeros(b)
+        log_q_path = x.new_zeros(b, k)
+        wake_phi = x.new_zeros(b)
+        ess, resampled, latents = [], [], []
+        for t in range(steps):
+            dt = None if timespans is None else rep(timespans[:, t])
+            state, terms = self.propose(xs[:, t], ys[:, t], state, dt, generator=generator,
+                                        detach_proposal_input=detach_proposal_input,
+                                        relaxed_temperature=relaxed_temperature)
+            m = mask[:, t:t + 1]
+            incr = (terms["log_prior"] + terms["log_lik"] - terms["log_q"]).view(b, k) * m
+            log_q = terms["log_q"].view(b, k) * m
+            if return_latents:
+                latents.append(terms["z"].view(b, k, -1))
+            log_w = log_w + incr
+            if resample == "never":
+                log_q_path = log_q_path + log_q
+                ess.append(normalised_ess(log_w.detach()))
+                resampled.append(torch.zeros_like(log_z))
+                continue
+            wake_phi = wake_phi + (log_w.detach().softmax(-1) * log_q).sum(-1)
+            step_ess = normalised_ess(log_w.detach())
+            ess.append(step_ess)
+            if resample == "always":
+                now = torch.ones_like(step_ess, dtype=torch.bool)
+            else:
+                now = step_ess < ess_threshold
+            now = now & (m[:, 0] > 0)
+            resampled.append(now.to(x.dtype))
+            if t < steps - 1 and bool(now.any()):
+                log_z = log_z + torch.where(now, log_w.logsumexp(-1) - math.log(k),
+                                            torch.zeros_like(log_z))
+                ancestors = systematic_resample(log_w.detach(), generator)
+                keep = torch.arange(k, device=x.device).expand(b, k)
+                ancestors = torch.where(now.unsqueeze(1), ancestors, keep)
+                flat = (ancestors + offsets).reshape(-1)
+                state = map_state(lambda s, i=flat: s.index_select(0, i), state)
+                log_w = torch.where(now.unsqueeze(1), torch.zeros_like(log_w), log_w)
+            elif t == steps - 1:
+                # the final segment is closed below; undo the flag for what did not happen
+                resampled[-1] = torch.zeros_like(resampled[-1])
+        log_z = log_z + log_w.logsumexp(-1) - math.log(k)
+        if resample == "never":
+            wake_phi = (log_w.detach().softmax(-1) * log_q_path).sum(-1)
+        return ParticleEstimate(
+            log_marginal=log_z, wake_phi=wake_phi, log_weights=log_w.detach(),
+            ess=torch.stack(ess, 1), resampled=torch.stack(resampled, 1), state=state,
+            latents=torch.stack(latents, 2) if return_latents else None)
