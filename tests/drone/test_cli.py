@@ -25,7 +25,7 @@ def test_fly_expert_writes_summary_with_success_rate(tmp_path):
 
 
 def test_fly_learned_policy_path_gives_a_clear_error(tmp_path):
-    with pytest.raises(SystemExit, match="drone-policies"):
+    with pytest.raises(SystemExit, match="config.json is missing"):
         _run(["drone", "fly", "--policy", str(tmp_path), "--flights", "1", "--out", str(tmp_path / "o")])
 
 

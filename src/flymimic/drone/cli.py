@@ -3,6 +3,7 @@
     flymimic drone collect --env training_woods --flights 100 --out data/
     flymimic drone fly --policy expert --env urban_patio --flights 20 --out runs/expert_patio
     flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
+    flymimic drone synthesize --data data/ --out synthetic/
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.set_defaults(run=run_collect)
 
     f = sub.add_parser("fly", help="fly a policy under the closed-loop test protocol (Tables 5.1 / 5.2)")
-    f.add_argument("--policy", required=True, help="'expert', 'hover', or a trained policy folder (drone-policies work)")
+    f.add_argument("--policy", required=True, help="'expert', 'hover', or a trained policy: a run folder or a checkpoint folder")
     f.add_argument("--env", default="training_woods", help=f"preset ({envs}) or scene .yaml")
     f.add_argument("--flights", type=int, default=20, help="flights per start distance (Table 5.1: 20)")
     f.add_argument("--distances", type=float, nargs="+", default=[10.0], help="start distances in m (range test: 10 20 30 45)")
@@ -38,6 +39,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     f.add_argument("--video", action="store_true", help="write an MP4 (or GIF) per flight: camera beside a top-down map")
     f.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
     f.set_defaults(run=run_fly)
+
+    y = sub.add_parser("synthesize", help="closed-loop synthetic sequences from recordings (Algorithm 1), training-only")
+    y.add_argument("--data", type=Path, default=Path("data/drone"), help="folder of run folders (searched recursively)")
+    y.add_argument("--out", type=Path, default=Path("data/synthetic"), help="output folder: OUT/ENV/syn_RUN_K, summary.json, crops.png (Figure 4-1E)")
+    y.add_argument("--per-run", type=int, default=2, help="sequences per run")
+    y.add_argument("--target", default=None, help="only frames of this target (the fine-tuning set, e.g. red_camping_chair)")
+    y.add_argument("--boxes", type=Path, default=None, help="CSV of target boxes for real recordings: run,frame,x0,y0,x1,y1 (default: each run's boxes.csv, else the simulator's meta)")
+    y.add_argument("--seed", type=int, default=0)
+    y.set_defaults(run=run_synthesize)
     p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
 
 
@@ -72,11 +82,13 @@ def _policy_factory(name: str):  # noqa: ANN202
         return _Hover()
     path = Path(name)
     if path.exists():
-        raise SystemExit(
-            f"flymimic drone fly: {path} exists, but loading a trained drone policy arrives with the "
-            "drone-policies work; for now --policy takes 'expert' or 'hover' (any object with "
-            "reset() and act(frame, dt) can be flown from Python via flymimic.drone.protocol.run_flights)"
-        )
+        from flymimic.drone.learned_policy import PolicyFactory, load_policy
+
+        try:
+            load_policy(path)  # fail here, with the file named, rather than in a worker
+        except (OSError, ValueError) as err:
+            raise SystemExit(f"flymimic drone fly: --policy {name}: {err}") from None
+        return PolicyFactory(path)
     raise SystemExit(f"flymimic drone fly: --policy {name!r} is neither 'expert', 'hover' nor an existing folder")
 
 
@@ -116,6 +128,19 @@ def run_fly(args: argparse.Namespace) -> int:
     path = write_results(out, results, summary)
     print(summary_table(summary))
     print(f"results: {path}")
+    return 0
+
+
+def run_synthesize(args: argparse.Namespace) -> int:
+    from flymimic.drone.recording import RecordingError
+    from flymimic.drone.synthetic import synthesize
+
+    try:
+        s = synthesize(args.data, args.out, per_run=args.per_run, seed=args.seed, target=args.target, boxes=args.boxes, progress=True)
+    except (RecordingError, FileExistsError) as err:
+        raise SystemExit(f"flymimic drone synthesize: {err}") from None
+    b = s["balance"]
+    print(f"wrote {s['sequences']} synthetic sequences ({s['frames']} frames) from {s['runs']} runs to {args.out}; mean yaw {b['yaw_mean']:+.4f} rad/s, mean throttle {b['throttle_mean']:+.4f} m/s; crops: {args.out / 'crops.png'}")
     return 0
 
 
