@@ -54,9 +54,10 @@ class CameraConfig:
 
 def camera_axes(yaw: float, tilt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Forward, right, up unit vectors [3] each, world frame."""
-    f = np.array([np.cos(yaw) * np.cos(tilt), np.sin(yaw) * np.cos(tilt), np.sin(tilt)])
-    r = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
-    u = np.cross(r, f)
+    cy, sy, ct, st = np.cos(yaw), np.sin(yaw), np.cos(tilt), np.sin(tilt)
+    f = np.array([cy * ct, sy * ct, st])
+    r = np.array([sy, -cy, 0.0])
+    u = np.array([-cy * st, -sy * st, ct])  # r x f, written out (called once per rendered frame)
     return f, r, u
 
 
@@ -75,9 +76,11 @@ def project(points: np.ndarray, eye: np.ndarray, yaw: float, cam: CameraConfig) 
     return np.stack([col, row], axis=1), z
 
 
-def view_matrix(eye: np.ndarray, yaw: float, cam: CameraConfig) -> np.ndarray:
-    """World -> OpenGL eye coordinates (x right, y up, looking down -z): [4, 4]."""
-    f, r, u = camera_axes(yaw, np.deg2rad(cam.tilt_deg))
+def view_matrix(eye: np.ndarray, yaw: float, cam: CameraConfig, axes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """World -> OpenGL eye coordinates (x right, y up, looking down -z): [4, 4].
+
+    ``axes``: :func:`camera_axes` for this yaw and the camera's tilt, when already computed."""
+    f, r, u = axes if axes is not None else camera_axes(yaw, np.deg2rad(cam.tilt_deg))
     m = np.eye(4)
     m[0, :3], m[1, :3], m[2, :3] = r, u, -f
     m[:3, 3] = -m[:3, :3] @ eye

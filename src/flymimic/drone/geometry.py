@@ -181,22 +181,34 @@ def mesh_vertices(prims: list[Primitive], lod: int = 0) -> np.ndarray:
     """Interleaved vertex array for a list of primitives, in list order.
 
     Returns float32 [V, 10]: position (3), normal (3), colour (3), material id (1);
-    every three rows are one triangle.
+    every three rows are one triangle. Same triangles as :func:`primitive_triangles`,
+    transformed a whole kind at a time (a flight's scene has hundreds of primitives).
     """
     if not prims:
         return np.zeros((0, 10), dtype=np.float32)
-    blocks = []
-    for prim in prims:
-        pos, nrm = primitive_triangles(prim, lod)
-        n = len(pos)
-        blocks.append(
-            np.hstack(
-                [
-                    pos,
-                    nrm,
-                    np.broadcast_to(np.asarray(prim.colour, dtype=np.float64), (n, 3)),
-                    np.full((n, 1), MATERIALS[prim.material], dtype=np.float64),
-                ]
-            )
-        )
-    return np.vstack(blocks).astype(np.float32)
+    counts = vertex_counts(prims, lod)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    out = np.empty((int(counts.sum()), 10), dtype=np.float64)
+    kinds = np.array([p.kind for p in prims])
+    for kind in np.unique(kinds):
+        ids = np.flatnonzero(kinds == kind)
+        pos0, nrm0 = _UNIT[lod][str(kind)]
+        size = np.array([prims[i].size for i in ids], dtype=np.float64)[:, None, :]  # [M, 1, 3]
+        anchor = np.array([prims[i].anchor for i in ids], dtype=np.float64)[:, None, :]
+        yaw = np.array([prims[i].yaw for i in ids], dtype=np.float64)
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+
+        def turn(v: np.ndarray, c: np.ndarray = c, s: np.ndarray = s) -> np.ndarray:
+            # Rz(yaw) applied to [M, V, 3]
+            return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1], v[..., 2]], axis=-1)
+
+        pos = turn(pos0[None] * size) + anchor
+        nrm = turn(nrm0[None] / np.maximum(size, 1e-9))
+        nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+        colour = np.array([prims[i].colour for i in ids], dtype=np.float64)[:, None, :]
+        material = np.array([MATERIALS[prims[i].material] for i in ids], dtype=np.float64)[:, None, None]
+        m, v = len(ids), len(pos0)
+        block = np.concatenate([pos, nrm, np.broadcast_to(colour, (m, v, 3)), np.broadcast_to(material, (m, v, 1))], axis=-1)
+        rows = (first[ids][:, None] + np.arange(v)[None]).ravel()
+        out[rows] = block.reshape(-1, 10)
+    return out.astype(np.float32)
