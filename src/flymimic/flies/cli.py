@@ -1,4 +1,4 @@
-"""``flymimic flies simulate | import | show``."""
+"""``flymimic flies simulate | import | show | continue | evaluate``."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ _EPILOG = """examples:
   flymimic flies simulate --arenas 100 --steps 2000 --seed 0 --out data/flies.h5
   flymimic flies import movie-track.mat other/trx.mat --out data/real.h5
   flymimic flies show data/flies.h5 --png runs/flies.png
+  flymimic flies continue --model runs/vrnn --data data/flies.h5 --seed-steps 50 --out runs/vrnn/cont
+  flymimic flies evaluate --model runs/vrnn --data data/flies.h5 --out runs/vrnn/eval
 """
 
 
@@ -46,6 +48,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     w.add_argument("--steps", type=int, default=300, help="track length drawn")
     w.add_argument("--png", type=Path, default=None, help="default: PATH with .png")
     w.set_defaults(run=run_show)
+
+    c = sub.add_parser("continue", help="closed-loop continuations of held-out seeds -> tracks, PNG")
+    _model_args(c)
+    c.add_argument("--seed-steps", type=int, default=50, help="true steps S that seed the policy")
+    c.add_argument("--steps", type=int, default=200, help="sampled steps after the seed")
+    c.add_argument("--samples", type=int, default=100, help="continuations per seed sequence")
+    c.set_defaults(run=run_continue)
+
+    e = sub.add_parser("evaluate", help="Table 1 histogram L1 + held-out NLL vs the floor")
+    _model_args(e)
+    e.add_argument("--seed-steps", type=int, default=50)
+    e.add_argument("--steps", type=int, default=200)
+    e.add_argument("--samples", type=int, default=8, help="continuations per seed sequence")
+    e.add_argument("--particles", type=int, default=256, help="VRNN: particles of the bound")
+    e.add_argument("--max-windows", type=int, default=None, help="score at most this many")
+    e.set_defaults(run=run_evaluate)
+
+
+def _model_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", required=True,
+                   help="run folder or checkpoint (vrnn, srnn, gaussian_nll zoo model), "
+                        "or 'reference' for the data's own reference fly")
+    p.add_argument("--data", type=Path, required=True, help="dataset .h5 (simulate/import)")
+    p.add_argument("--split", default="test", help="held-out split (falls back if empty)")
+    p.add_argument("--arenas", type=int, default=4, help="seed sequences (one per arena)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="output folder")
 
 
 def _refuse_existing(out: Path) -> int | None:
@@ -126,4 +155,56 @@ def run_show(args: argparse.Namespace) -> int:
         print(f"error: {e}")
         return 2
     print(out)
+    return 0
+
+
+def _actor(model: str, meta: dict, particles: int = 256):
+    from flymimic.flies.behaviour import BehaviourConfig
+    from flymimic.flies.continuation import ReferenceActor, actor_from_run
+
+    if model == "reference":
+        if "behaviour" not in meta:
+            raise ValueError("--model reference needs a simulated dataset (meta has no behaviour)")
+        return ReferenceActor(BehaviourConfig.from_dict(meta["behaviour"]))
+    return actor_from_run(model, particles=particles)
+
+
+def run_continue(args: argparse.Namespace) -> int:
+    from flymimic.flies.arena import Arena
+    from flymimic.flies.continuation import continue_sequences, draw_continuation
+    from flymimic.flies.evaluate import held_out
+
+    _one_thread()
+    try:
+        seqs, _, _, meta = held_out(args.data, args.split)
+        actor = _actor(args.model, meta)
+        arena = Arena(radius=float(meta.get("arena_radius", 65.0)),
+                      margin=float(meta.get("arena_margin", 1.0)))
+        c = continue_sequences(actor, seqs[: args.arenas], args.seed_steps, args.steps,
+                               args.samples, args.seed, arena, str(meta.get("vision", "inverse")))
+    except (ValueError, OSError) as e:
+        print(f"error: {e}")
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    c.meta.update({"model": str(args.model), "data": str(args.data),
+                   "split": meta["evaluated_split"]})
+    tracks = c.save(args.out / "tracks.npz")
+    png = draw_continuation(c, args.out / "continuation.png")
+    print(json.dumps({"tracks": str(tracks), "png": str(png), "shape": list(c.state.shape)}))
+    return 0
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    from flymimic.flies.evaluate import evaluate, held_out
+
+    _one_thread()
+    try:
+        meta = held_out(args.data, args.split)[3]
+        actor = _actor(args.model, meta, args.particles)
+        result = evaluate(actor, args.data, args.out, args.seed_steps, args.steps, args.samples,
+                          args.arenas, args.seed, args.split, args.max_windows)
+    except (ValueError, OSError) as e:
+        print(f"error: {e}")
+        return 2
+    print(json.dumps(result, indent=2))
     return 0
