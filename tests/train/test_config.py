@@ -58,3 +58,11 @@ def test_objective_names_come_from_the_registry():
         assert from_dict(RunConfig, {"objective": {"name": name}}).objective.name == name
     with pytest.raises(ConfigError, match="objective.name: expected one of 'mse'.*got 'l1'"):
         from_dict(RunConfig, {"objective": {"name": "l1"}})
+
+
+def test_task_objectives_resolve_lazily_by_name():
+    """train/ imports no task package: a task's objective is found by name on first use."""
+    from flymimic.train.objectives import make_objective
+
+    objective = make_objective("drone_mse")
+    assert type(objective).__name__ == "DroneMSE"

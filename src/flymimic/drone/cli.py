@@ -4,6 +4,7 @@
     flymimic drone fly --policy expert --env urban_patio --flights 20 --out runs/expert_patio
     flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
     flymimic drone synthesize --data data/ --out synthetic/
+    flymimic drone train --model ncp --profile quick --data data/ --out runs/drone/ncp_quick
 """
 
 from __future__ import annotations
@@ -48,6 +49,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     y.add_argument("--boxes", type=Path, default=None, help="CSV of target boxes for real recordings: run,frame,x0,y0,x1,y1 (default: each run's boxes.csv, else the simulator's meta)")
     y.add_argument("--seed", type=int, default=0)
     y.set_defaults(run=run_synthesize)
+
+    t = sub.add_parser("train", help="train a policy from pixels (Algorithm 2): all runs + synthetic, fine-tune on one target, best of S seeds")
+    t.add_argument("--model", default="ncp", help="sequence model of the zoo after the CNN head (ncp, cfc, sparse_cfc, ltc, ctrnn, gruode, lstm, tcn)")
+    t.add_argument("--profile", default="quick", choices=["quick", "paper"], help="quick: 72x128, few epochs and seeds; paper: Tables 4.3/4.4")
+    t.add_argument("--data", type=Path, default=Path("data/drone"), help="folder of recorded runs (long runs + per-target slices)")
+    t.add_argument("--synthetic", type=Path, default=None, help="synthetic runs for the first phase (default: generate OUT/synthetic)")
+    t.add_argument("--target", default="red_camping_chair", help="the fine-tuning target")
+    t.add_argument("--out", type=Path, default=None, help="run folder (default runs/drone/MODEL_PROFILE)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--epochs", type=int, default=None, help="first-phase epochs (default: the profile's)")
+    t.add_argument("--finetune-epochs", type=int, default=None, help="fine-tuning epochs (default: the profile's)")
+    t.add_argument("--seeds", type=int, default=None, help="fine-tuning seeds S, lowest training loss kept (default: the profile's)")
+    t.add_argument("overrides", nargs="*", help="dotted config overrides for both phases, e.g. data.batch_size=8 train.threads=1")
+    t.set_defaults(run=run_train)
     p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
 
 
@@ -141,6 +156,23 @@ def run_synthesize(args: argparse.Namespace) -> int:
         raise SystemExit(f"flymimic drone synthesize: {err}") from None
     b = s["balance"]
     print(f"wrote {s['sequences']} synthetic sequences ({s['frames']} frames) from {s['runs']} runs to {args.out}; mean yaw {b['yaw_mean']:+.4f} rad/s, mean throttle {b['throttle_mean']:+.4f} m/s; crops: {args.out / 'crops.png'}")
+    return 0
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from flymimic.drone.recording import RecordingError
+    from flymimic.drone.training import train_drone_policy
+    from flymimic.train.config import ConfigError
+
+    out = args.out or Path("runs") / "drone" / f"{args.model}_{args.profile}"
+    try:
+        s = train_drone_policy(args.model, args.data, out, args.profile, synthetic=args.synthetic, target=args.target, seed=args.seed,
+                               overrides=args.overrides, epochs=args.epochs, finetune_epochs=args.finetune_epochs, seeds=args.seeds)
+    except (RecordingError, ConfigError, FileExistsError, ValueError) as err:
+        raise SystemExit(f"flymimic drone train: {err}") from None
+    f = s["finetune"]
+    print(f"trained {args.model} ({args.profile}) in {s['seconds']:.0f} s: pretrain train loss {s['pretrain']['train_loss']:.4f}; fine-tuned seed {f['selected_seed']} train loss {f['best']['train_loss']:.4f}")
+    print(f"policy: {out} (flymimic drone fly --policy {out})")
     return 0
 
 

@@ -189,6 +189,12 @@ class ConvSequenceModel(nn.Module):
         b, t = frames.shape[:2]
         return self.head(frames.reshape(b * t, *frames.shape[2:])).reshape(b, t, -1)
 
+    def apply_weight_constraints(self) -> None:
+        """The core's constraints (LTC/NCP conductances >= 0 without the softplus), if any."""
+        constrain = getattr(self.core, "apply_weight_constraints", None)
+        if constrain is not None:
+            constrain()
+
     def forward(
         self,
         frames: torch.Tensor,

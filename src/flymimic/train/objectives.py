@@ -14,6 +14,7 @@ short episode.
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Iterable
 from typing import Any
@@ -104,7 +105,11 @@ class CategoricalNLL(Objective):
                 "accuracy": masked_mean(accuracy, batch["mask"]).detach()}
 
 
-OBJECTIVES: dict[str, type[Objective]] = {c.name: c for c in (MSE, GaussianNLL, CategoricalNLL)}
+OBJECTIVES: dict[str, type[Objective] | str] = {
+    **{c.name: c for c in (MSE, GaussianNLL, CategoricalNLL)},
+    # a task's own objectives, as "module:Class" imported on first use (train/ imports no task)
+    "drone_mse": "flymimic.drone.task:DroneMSE",
+}
 
 
 def make_objective(name: str, **options: Any) -> Objective:
@@ -114,6 +119,9 @@ def make_objective(name: str, **options: Any) -> Objective:
     except KeyError:
         raise ValueError(f"objective.name: unknown objective {name!r}; available: "
                          f"{', '.join(OBJECTIVES)}") from None
+    if isinstance(cls, str):
+        module, _, attr = cls.partition(":")
+        cls = getattr(importlib.import_module(module), attr)
     try:
         return cls(**options)
     except TypeError as e:

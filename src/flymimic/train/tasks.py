@@ -31,12 +31,16 @@ class TaskData:
     """number of classes for categorical targets"""
 
 
-TASKS: dict[str, TaskLoader] = {"oscillator": oscillator_task}
+# a "module:function" string is imported on first use, so train/ does not import task packages
+TASKS: dict[str, TaskLoader | str] = {"oscillator": oscillator_task,
+                                      "flies": "flymimic.flies.task:flies_task",
+                                      "drone": "flymimic.drone.task:drone_task"}
 
 
 def register_task(name: str) -> Callable[[TaskLoader], TaskLoader]:
     def add(loader: TaskLoader) -> TaskLoader:
-        if name in TASKS and TASKS[name] is not loader:
+        # a lazy "module:function" entry is replaced by the loader it names
+        if name in TASKS and TASKS[name] is not loader and not isinstance(TASKS[name], str):
             raise ValueError(f"task {name!r} is registered twice")
         TASKS[name] = loader
         return loader
@@ -46,7 +50,8 @@ def register_task(name: str) -> Callable[[TaskLoader], TaskLoader]:
 
 def resolve_task(name: str) -> TaskLoader:
     if name in TASKS:
-        return TASKS[name]
+        loader = TASKS[name]
+        return resolve_task(loader) if isinstance(loader, str) else loader
     if ":" in name:
         module, _, attr = name.partition(":")
         try:

@@ -42,6 +42,7 @@ import torch
 from tqdm import tqdm
 
 from flymimic.nn import build_any
+from flymimic.nn.cnn_head import ConvSequenceModel
 from flymimic.train import checkpoints
 from flymimic.train.config import ConfigError, RunConfig, dump_yaml, from_dict, read_file
 from flymimic.train.data import Normaliser, WindowDataset, make_loader, split_episodes
@@ -122,12 +123,24 @@ def prepare_data(config: RunConfig, task: TaskData | None = None,
 
 
 def build_model(config: RunConfig, prepared: Prepared) -> torch.nn.Module:
+    """The zoo model ``model.name``; with ``hparams.head`` the CNN head of Table 4.3 before it
+    (pixel inputs, the drone); ``hparams.init_from``: start from a checkpoint's weights (the
+    fine-tuning step of Algorithm 2)."""
+    hparams = dict(config.model.hparams)
+    init_from = hparams.pop("init_from", None)
+    output_size = prepared.objective.output_size(prepared.task.target_size)
     try:
-        return build_any(config.model.name, prepared.task.input_size,
-                     prepared.objective.output_size(prepared.task.target_size),
-                     **config.model.hparams)
+        if "head" in hparams:
+            model = ConvSequenceModel.build(
+                config.model.name, output_size, head=hparams.pop("head"), **hparams
+            )
+        else:
+            model = build_any(config.model.name, prepared.task.input_size, output_size, **hparams)
     except (TypeError, ValueError) as e:
         raise ConfigError(f"model.hparams: {e}") from None
+    if init_from is not None:
+        model.load_state_dict(checkpoints.load_trained(init_from).model.state_dict())
+    return model
 
 
 @torch.no_grad()

@@ -1,0 +1,155 @@
+"""The drone's training task: recorded runs (+ synthetic runs) -> episodes of frames and commands.
+
+    data.task: flymimic.drone.task:drone_task
+    data.options: {data: data/drone, synthetic: data/synthetic, height: 72, width: 128}
+    data.train_only_sources: [synthetic]
+    objective.name: drone_mse
+
+Episodes (thesis chapter 4, Data Preparation; Algorithm 2):
+
+    recorded    every run folder under ``data`` that is not synthetic: the long runs and their
+                per-target slices (``target``: only the slices of that target, the fine-tuning set)
+    synthetic   every run under ``synthetic`` marked ``"synthetic": true`` (Algorithm 1); a
+                train-only source, never in validation
+
+Inputs are the frames, read from disk only when a window asks for them and resized to
+``height`` x ``width`` with :func:`flymimic.drone.learned_policy.resize_frames` (the same
+resize a policy applies in flight); targets are the four commands vx, vy, vz, omega_z;
+timespans are the recorded seconds between frames (continuous-time cores see them in flight
+too). The windows are Table 4.4's (64 frames, shift 16, stride 1: the trainer's defaults).
+
+Photometric augmentation (per sequence, :mod:`flymimic.drone.augment`) is the objective's:
+``drone_mse`` augments each window of a batch with its own draw while the model trains, and
+never when it is evaluated, so validation windows are the recorded frames. Its seeds come
+from torch's global generator, which the trainer seeds and checkpoints, so a run is
+reproducible and every epoch sees new draws.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from PIL import Image
+
+from flymimic.drone.augment import PhotometricConfig, augment_batch
+from flymimic.drone.learned_policy import OUTPUTS, resize_frames
+from flymimic.drone.recording import check_run, list_runs
+from flymimic.train.data import Episode, LazyFrames
+from flymimic.train.objectives import MSE, OBJECTIVES
+from flymimic.train.tasks import TaskData, register_task
+
+
+class ResizedFrameReader:
+    """path -> float32 [height, width, 3] pixels 0-255 (picklable, for DataLoader workers).
+
+    ``cache``: keep each resized frame in memory (float16: 0.06 of a grey level at most) after
+    its first read; slices share frames with their long run, which the cache does not know.
+    """
+
+    def __init__(self, height: int, width: int, cache: bool = False) -> None:
+        self.height, self.width, self.cache = height, width, cache
+        self._frames: dict[str, np.ndarray] = {}
+
+    def __call__(self, path: str | Path) -> np.ndarray:
+        key = str(path)
+        if key in self._frames:
+            return self._frames[key].astype(np.float32)
+        with Image.open(path) as im:
+            frame = torch.from_numpy(np.asarray(im.convert("RGB")).copy()).unsqueeze(0)
+        out = resize_frames(frame, self.height, self.width)[0].to(torch.float32).numpy()
+        if self.cache:
+            self._frames[key] = out.astype(np.float16)
+        return out
+
+
+def _meta(run: Path) -> dict[str, Any]:
+    file = run / "meta.json"
+    return json.loads(file.read_text()) if file.is_file() else {}
+
+
+def run_episode(run: Path, reader: ResizedFrameReader, meta: dict[str, Any], default_dt: float = 0.1) -> Episode:
+    """One run folder as an episode: lazily read frames, commands [T, 4], timespans [T]."""
+    files, actions, times, _ = check_run(run)
+    if times is None:
+        dt = np.full(len(actions), default_dt, dtype=np.float32)
+    else:
+        dt = np.diff(times, prepend=times[0] - default_dt).astype(np.float32) if len(times) else np.zeros(0, np.float32)
+    return Episode(LazyFrames(files, reader), np.asarray(actions, np.float32), dt,
+                   {"id": str(run), "target": meta.get("target"), "synthetic": bool(meta.get("synthetic"))})
+
+
+def recorded_runs(data: str | Path | list[str], target: str | None = None) -> list[tuple[Path, dict[str, Any]]]:
+    """(run, meta) of the non-synthetic runs under ``data``; with ``target``, only its slices."""
+    roots = [data] if isinstance(data, str | Path) else list(data)
+    runs = []
+    for root in roots:
+        for run in list_runs(root):
+            meta = _meta(run)
+            if meta.get("synthetic"):
+                continue
+            if target is not None and meta.get("target") != target:
+                continue  # a long run (no single target) or another target's slice
+            runs.append((run, meta))
+    return runs
+
+
+def synthetic_runs(synthetic: str | Path | list[str], target: str | None = None) -> list[tuple[Path, dict[str, Any]]]:
+    roots = [synthetic] if isinstance(synthetic, str | Path) else list(synthetic)
+    runs = []
+    for root in roots:
+        for run in list_runs(root):
+            meta = _meta(run)
+            if meta.get("synthetic") and (target is None or meta.get("target") == target):
+                runs.append((run, meta))
+    return runs
+
+
+@register_task("drone")
+def drone_task(
+    data: str | list[str],
+    synthetic: str | list[str] | None = None,
+    target: str | None = None,
+    height: int = 144,
+    width: int = 256,
+    cache: bool = False,
+) -> TaskData:
+    """Episodes of the runs under ``data`` (source ``recorded``) and ``synthetic`` (source
+    ``synthetic``, train-only), frames resized to ``height`` x ``width`` (Table 4.3: 144x256).
+    ``target``: only that target's slices and synthetic sequences (Algorithm 2's fine-tuning)."""
+    reader = ResizedFrameReader(height, width, cache)
+    recorded = [run_episode(r, reader, m) for r, m in recorded_runs(data, target)]
+    if not recorded:
+        what = f"slices of target {target!r}" if target else "runs"
+        raise ValueError(f"data.options.data: no recorded {what} under {data}")
+    sources = {"recorded": recorded}
+    if synthetic is not None:
+        syn = [run_episode(r, reader, m) for r, m in synthetic_runs(synthetic, target)]
+        if not syn:
+            raise ValueError(f"data.options.synthetic: no synthetic runs{f' of {target!r}' if target else ''} under {synthetic}")
+        sources["synthetic"] = syn
+    return TaskData(sources, input_size=3, target_size=OUTPUTS)
+
+
+class DroneMSE(MSE):
+    """MSE behaviour cloning on photometrically augmented windows (per sequence, thesis ch. 4)
+    while the model trains; evaluation sees the frames as recorded. ``augment=False``: plain MSE."""
+
+    name = "drone_mse"
+
+    def __init__(self, augment: bool = True, noise_std: float = 0.05) -> None:
+        self.augment = augment
+        self.photometric = PhotometricConfig(noise_std=noise_std)
+
+    def __call__(self, model, batch):
+        if self.augment and model.training:
+            frames = batch["inputs"]
+            seeds = torch.randint(0, 2**62, (frames.shape[0],)).tolist()
+            batch = {**batch, "inputs": augment_batch(frames, seeds, self.photometric)}
+        return super().__call__(model, batch)
+
+
+OBJECTIVES.setdefault(DroneMSE.name, DroneMSE)

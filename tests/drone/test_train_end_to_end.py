@@ -1,0 +1,90 @@
+"""The tiny end-to-end profile of issue 7: collect -> synthesize -> train (Algorithm 2) -> fly."""
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from flymimic.drone import collect, training
+from flymimic.drone.cli import register
+from flymimic.drone.learned_policy import load_policy, pixel_policy_model
+from flymimic.drone.recording import write_run
+from flymimic.drone.task import DroneMSE, drone_task
+from flymimic.train.data import WindowDataset
+
+TINY = training.Profile(height=64, width=96, epochs=1, finetune_epochs=1, seeds=2, batch_size=8, synthetic_per_run=1, cache=True)
+
+
+def _run(argv):
+    parser = argparse.ArgumentParser(prog="flymimic")
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    return args.run(args)
+
+
+def _runs(root, n=2, length=40):
+    """Recorded-format runs: long runs, their red-chair slices, and one synthetic run."""
+    rng = np.random.default_rng(0)
+    for r in range(n):
+        frames = rng.integers(0, 255, (length, 144, 256, 3), dtype=np.uint8)
+        write_run(root / "data" / f"run_{r}", frames, rng.normal(size=(length, 4)), times=np.arange(length) * 0.1)
+        write_run(root / "data" / f"run_{r}_red_camping_chair", frames[:20], rng.normal(size=(20, 4)),
+                  meta={"target": "red_camping_chair", "slice_of": f"run_{r}"})
+    write_run(root / "syn" / "syn_0", frames[:30], np.zeros((30, 4)), meta={"synthetic": True, "target": "red_camping_chair"})
+
+
+def test_task_resizes_frames_and_keeps_synthetic_train_only(tmp_path):
+    _runs(tmp_path)
+    task = drone_task(str(tmp_path / "data"), str(tmp_path / "syn"), height=72, width=128)
+    assert [len(task.sources[k]) for k in ("recorded", "synthetic")] == [4, 1]
+    ep = task.sources["recorded"][0]
+    assert np.asarray(ep.inputs[0:3]).shape == (3, 72, 128, 3) and ep.targets.shape == (40, 4)
+    np.testing.assert_allclose(ep.timespans[1:], 0.1, atol=1e-6)
+    fine = drone_task(str(tmp_path / "data"), str(tmp_path / "syn"), target="red_camping_chair", height=72, width=128)
+    assert len(fine.sources["recorded"]) == 2 and all(e.meta["target"] == "red_camping_chair" for e in fine.sources["recorded"])
+
+
+def test_augmentation_only_while_training(tmp_path):
+    _runs(tmp_path)
+    task = drone_task(str(tmp_path / "data"), height=64, width=96)
+    batch = {k: v.unsqueeze(0) for k, v in WindowDataset(task.sources["recorded"][:1], 16, 16, 1)[0].items()}
+    model = pixel_policy_model("lstm", 64, 96, units=8)
+    seen = []
+    model.head.register_forward_pre_hook(lambda m, a: seen.append(a[0].clone()))
+    objective = DroneMSE()
+    model.train()
+    objective(model, batch)
+    model.eval()
+    objective(model, batch)
+    frames = batch["inputs"].reshape(-1, 64, 96, 3)
+    assert not torch.allclose(seen[0], frames) and torch.equal(seen[1], frames)
+
+
+def test_collect_synthesize_train_fly(tmp_path, monkeypatch):
+    monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 3.0)  # short flights: ~30 frames per target
+    monkeypatch.setitem(training.PROFILES, "quick", TINY)
+    data, out = tmp_path / "data", tmp_path / "policy"
+    assert _run(["drone", "collect", "--flights", "2", "--out", str(data), "--renderer", "tiny"]) == 0
+    assert _run(["drone", "synthesize", "--data", str(data), "--out", str(tmp_path / "syn"), "--per-run", "1"]) == 0
+    assert _run(["drone", "train", "--model", "ncp", "--data", str(data), "--synthetic", str(tmp_path / "syn"),
+                 "--out", str(out), "train.progress=false"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["finetune"]["selected_seed"] in (0, 1) and len(s["finetune"]["seeds"]) == 2
+    assert np.isfinite(s["pretrain"]["train_loss"]) and np.isfinite(s["finetune"]["best"]["train_loss"])
+    fine = yaml.safe_load((out / "finetune" / "config.yaml").read_text())  # phase 2 starts from phase 1
+    assert fine["model"]["hparams"]["init_from"] == str(out / "pretrain") and fine["data"]["options"]["target"] == "red_camping_chair"
+    policy = load_policy(out)
+    assert policy.model.head.config.height == 64 and policy.std is not None
+    fly = tmp_path / "fly"
+    assert _run(["drone", "fly", "--policy", str(out), "--flights", "2", "--out", str(fly), "--renderer", "tiny"]) == 0
+    flown = json.loads((fly / "summary.json").read_text())
+    assert flown["flights"] == 2 and len(flown["per_flight"]) == 2
+
+
+def test_unknown_target_is_refused(tmp_path):
+    _runs(tmp_path)
+    with pytest.raises(ValueError, match="no recorded slices of target 'red_bag'"):
+        drone_task(str(tmp_path / "data"), target="red_bag")
