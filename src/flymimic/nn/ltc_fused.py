@@ -92,6 +92,17 @@ def sparse_unfolds(
     return out, vs, dens, fan_in
 
 
+def _sigmoid_gradients(sum_dx, sum_dx_v, sigma, mu):
+    """dL/dsigma, dL/dmu from the sums of dL/dx and dL/dx * v_src, x = sigma (v_src - mu)."""
+    return sum_dx_v - mu * sum_dx, -sigma * sum_dx
+
+
+def _leak_gradients(grad_num_s, grad_den_s, grad_cm_t):
+    """dL/dg, dL/da and the full dL/dcm_t, since num = numS + a + cm_t v + ... and
+    den = denS + cm_t + g + eps + ...: every unit of den also reaches g and cm_t."""
+    return grad_den_s.sum((0, 1)), grad_num_s.sum((0, 1)), grad_cm_t + grad_den_s
+
+
 class LTCRecurrence(torch.autograd.Function):
     """V = LTCRecurrence.apply(numS, denS, cm_t, v0, g, a, W, WE, sigma, mu, unfolds, eps).
 
@@ -150,14 +161,10 @@ class LTCRecurrence(torch.autograd.Function):
             grad_num_s[t] = d_num
             grad_den_s[t] = d_den
             grad_cm_t[t] = d_cm
-        sum_dx = acc_dx.sum(0)
-        grad_sigma = acc_dx_v.sum(0) - mu * sum_dx
-        grad_mu = -sigma * sum_dx
+        grad_sigma, grad_mu = _sigmoid_gradients(acc_dx.sum(0), acc_dx_v.sum(0), sigma, mu)
         grad_we = acc_s_p.sum(0)
         grad_w = -acc_s_pv.sum(0)
-        grad_g = grad_den_s.sum((0, 1))
-        grad_a = grad_num_s.sum((0, 1))
-        grad_cm_t = grad_cm_t + grad_den_s
+        grad_g, grad_a, grad_cm_t = _leak_gradients(grad_num_s, grad_den_s, grad_cm_t)
         return (
             grad_num_s,
             grad_den_s,
@@ -251,14 +258,10 @@ class SparseLTCRecurrence(torch.autograd.Function):
             grad_den_s[t] = d_den
             grad_cm_t[t] = d_cm
         edges = torch.arange(src.numel(), device=src.device)
-        sum_dx = acc_dx.sum(0)
-        grad_sigma = acc_dx_v.sum(0) - mu_e * sum_dx
-        grad_mu = -sigma_e * sum_dx
+        grad_sigma, grad_mu = _sigmoid_gradients(acc_dx.sum(0), acc_dx_v.sum(0), sigma_e, mu_e)
         grad_we = grad_fan_in[edges, dst]
         grad_w = grad_fan_in[edges, dst + n]
-        grad_g = grad_den_s.sum((0, 1))
-        grad_a = grad_num_s.sum((0, 1))
-        grad_cm_t = grad_cm_t + grad_den_s
+        grad_g, grad_a, grad_cm_t = _leak_gradients(grad_num_s, grad_den_s, grad_cm_t)
         return (
             grad_num_s,
             grad_den_s,
