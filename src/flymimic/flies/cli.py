@@ -1,4 +1,4 @@
-"""``flymimic flies simulate | import | show | continue | evaluate``."""
+"""``flymimic flies simulate | import | show | continue | evaluate | benchmark``."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ _EPILOG = """examples:
   flymimic flies show data/flies.h5 --png runs/flies.png
   flymimic flies continue --model runs/vrnn --data data/flies.h5 --seed-steps 50 --out runs/vrnn/cont
   flymimic flies evaluate --model runs/vrnn --data data/flies.h5 --out runs/vrnn/eval
+  flymimic flies benchmark --profile quick --out runs/bench-quick
 """
 
 
@@ -64,6 +65,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--particles", type=int, default=256, help="VRNN: particles of the bound")
     e.add_argument("--max-windows", type=int, default=None, help="score at most this many")
     e.set_defaults(run=run_evaluate)
+
+    b = sub.add_parser("benchmark", help="train the paper's models on one dataset, evaluate "
+                                         "all -> metrics.json, report.md, figures")
+    b.add_argument("--profile", choices=("tiny", "quick", "paper"), default="quick",
+                   help="tiny: seconds (tests); quick: < 15 min on 2 cores; paper: its sizes")
+    b.add_argument("--data", type=Path, default=None,
+                   help="dataset .h5 (simulate/import) instead of generating one")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
+    b.set_defaults(run=run_benchmark)
 
 
 def _model_args(p: argparse.ArgumentParser) -> None:
@@ -207,4 +218,25 @@ def run_evaluate(args: argparse.Namespace) -> int:
         print(f"error: {e}")
         return 2
     print(json.dumps(result, indent=2))
+    return 0
+
+
+def run_benchmark(args: argparse.Namespace) -> int:
+    from flymimic.flies.benchmark import benchmark
+
+    if (rc := _refuse_existing(args.out)) is not None:
+        return rc
+    if args.data is not None and not args.data.is_file():
+        print(f"error: --data {args.data}: no such file")
+        return 2
+    try:
+        result = benchmark(args.profile, args.out, args.data, args.seed)
+    except (ValueError, OSError) as e:
+        print(f"error: {e}")
+        return 2
+    summary = {k: {"nll_per_step": m["nll_per_step"], "hist_l1_mean":
+                   sum(m["hist_l1"].values()) / max(len(m["hist_l1"]), 1)}
+               for k, m in result["models"].items()}
+    print(json.dumps({"out": str(args.out), "floor_nll_per_step": result["floor_nll_per_step"],
+                      "models": summary}, indent=2))
     return 0
