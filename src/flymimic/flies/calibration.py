@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from flymimic.flies.evaluate import HORIZONS, LEVELS
+from flymimic.flies.figures import save_figure
 
 
 def _positions(c, h: int) -> tuple[np.ndarray, np.ndarray] | None:
@@ -119,12 +120,7 @@ def draw_reliability(coverage: dict[str, dict[str, dict[str, float]]], out: str 
         ax.set_xlabel("nominal HDR level")
     axes[0, 0].set_ylabel("observed coverage")
     axes[0, 0].legend(fontsize=6)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def draw_kde_heatmaps(c, out: str | Path, arena: int = 0, horizons: tuple[int, ...] = HORIZONS,
@@ -175,9 +171,4 @@ def draw_kde_heatmaps(c, out: str | Path, arena: int = 0, horizons: tuple[int, .
                 ax.set_ylabel(f"fly {f}")
     fig.suptitle(f"{c.meta.get('policy', 'model')}: KDE of future positions, seed sequence "
                  f"{arena}", fontsize=10)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

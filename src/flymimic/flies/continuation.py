@@ -37,6 +37,7 @@ import torch
 
 from flymimic.flies.arena import Arena
 from flymimic.flies.behaviour import BehaviourConfig, ReferenceFly
+from flymimic.flies.figures import save_figure
 from flymimic.flies.state import FlyState
 from flymimic.flies.world import FlyWorld
 
@@ -398,9 +399,4 @@ def draw_continuation(c: Continuation, out: str | Path, sample: int = 0, columns
             if row == 0:
                 ax.set_title(f"seed sequence {a}", fontsize=9)
     fig.suptitle(f"{S} seed steps, {c.state.shape[3] - 1 - S} sampled steps", fontsize=10)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from flymimic.flies.continuation import Actor
+from flymimic.flies.figures import save_figure
 
 ANGLE_FEATURES = ("wing_l_ang", "wing_r_ang", "ang_speed")
 FEATURES: tuple[str, ...] = (
@@ -158,12 +159,7 @@ def draw_histograms(model_state: np.ndarray, truth_state: np.ndarray, arena_radi
     for ax in axes.ravel()[len(names):]:
         ax.axis("off")
     axes[0, 0].legend(fontsize=7)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 # ----------------------------------------------------------------------------- evaluate

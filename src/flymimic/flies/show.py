@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from flymimic.flies.dataset import Sequence, read_dataset
+from flymimic.flies.figures import save_figure
 from flymimic.flies.perception import N_SLICES, SLICE_WIDTH
 
 _COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:orange")
@@ -174,7 +175,6 @@ def draw(path: str | Path, out: str | Path, seq: int = 0, frame: int | None = No
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     seqs, meta = read_dataset(path)
     if not 0 <= seq < len(seqs):
@@ -185,8 +185,4 @@ def draw(path: str | Path, out: str | Path, seq: int = 0, frame: int | None = No
     if not 0 <= t < T:
         raise ValueError(f"{path}: sequence {seq} has {T} steps, asked for --frame {frame}")
     fig = figure(s, meta, t, steps)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, tight=False)
