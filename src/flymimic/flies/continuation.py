@@ -102,6 +102,12 @@ class _ModelActor(Actor):
         per_step = -float(np.log(np.asarray(std, dtype=np.float64)).sum())
         return observed.to(torch.float64).sum(-1) * per_step
 
+    @torch.no_grad()
+    def act(self, x_t, state, generator):
+        """One sampled action of a stochastic policy (vrnn, srnn) in raw units."""
+        y, state = self.model.step(self._x(x_t), state, generator=generator)
+        return self._y_raw(y), state
+
 
 class VRNNActor(_ModelActor):
     """VRNN-PI: seeded by SMC filtering through q; ``log_prob`` is the IWAE/SMC estimate."""
@@ -129,11 +135,6 @@ class VRNNActor(_ModelActor):
         return _map_state(lambda s: s.index_select(0, flat), est.state)
 
     @torch.no_grad()
-    def act(self, x_t, state, generator):
-        y, state = self.model.step(self._x(x_t), state, generator=generator)
-        return self._y_raw(y), state
-
-    @torch.no_grad()
     def log_prob(self, x, y, observed, generator=None):
         est = self.model.bound(self._x(x), self._y(y), particles=self.particles,
                                resample=self.resample, ess_threshold=self.ess_threshold,
@@ -153,11 +154,6 @@ class SRNNActor(_ModelActor):
             _, (s1, s2, _) = self.model.step(xs[:, t], state, generator=generator)
             state = (s1, s2, ys[:, t])  # feed the true action, not the sample
         return _map_state(lambda s: s.repeat_interleave(samples, 0), state)
-
-    @torch.no_grad()
-    def act(self, x_t, state, generator):
-        y, state = self.model.step(self._x(x_t), state, generator=generator)
-        return self._y_raw(y), state
 
     @torch.no_grad()
     def log_prob(self, x, y, observed, generator=None):

@@ -58,7 +58,7 @@ from collections.abc import Callable
 import torch
 
 from flymimic.flies.arena import Arena
-from flymimic.flies.state import FlyState
+from flymimic.flies.state import STATE_FIELDS, FlyState
 
 N_SLICES = 72
 SLICE_WIDTH = 2 * math.pi / N_SLICES  # Δ = 5°
@@ -69,13 +69,7 @@ BODY = slice(2 * N_SLICES, N_PERCEPTION)
 PERCEPTION_NAMES: tuple[str, ...] = (
     *(f"wall_{k}" for k in range(N_SLICES)),
     *(f"fly_{k}" for k in range(N_SLICES)),
-    "ori",
-    "wing_l_len",
-    "wing_l_ang",
-    "wing_r_len",
-    "wing_r_ang",
-    "major",
-    "minor",
+    *STATE_FIELDS[2:],  # ori, wings, body axes: the state without the position
 )
 
 Transform = Callable[[torch.Tensor], torch.Tensor]

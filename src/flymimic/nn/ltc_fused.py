@@ -33,14 +33,10 @@ def _synapse_activation(
     return torch.addcmul(neg_sigma_mu, sigma, v.unsqueeze(2)).sigmoid_()
 
 
-def dense_unfolds(num_s, den_s, cm_t, v0, g, a, w, we, sigma, mu, unfolds, eps, record=False):
-    """The forward recurrence on dense [B, N, N] synapse tensors; returns (V, vs, dens).
-
-    With ``record`` the state before each unfold (vs: [T, K + 1, B, N]) and each denominator
-    (dens: [T, K, B, N]) are kept for the backward; without, only V: [T, B, N].
-    """
+def _unfold(num_s, den_s, cm_t, v0, g, a, synapse_sums, unfolds, eps, record):
+    """The semi-implicit loop shared by both layouts; ``synapse_sums(v)`` gives the recurrent
+    (sum_i s WE, sum_i s W), each [B, N]. Returns (V, vs, dens) as ``dense_unfolds``."""
     steps, batch, n = num_s.shape
-    neg_sigma_mu = -(sigma * mu)
     base_num = num_s + a
     base_den = den_s + cm_t + g + eps
     vs = v0.new_empty(steps, unfolds + 1, batch, n) if record else None
@@ -51,9 +47,9 @@ def dense_unfolds(num_s, den_s, cm_t, v0, g, a, w, we, sigma, mu, unfolds, eps, 
         if record:
             vs[t, 0] = v
         for u in range(unfolds):
-            s = _synapse_activation(v, sigma, neg_sigma_mu)
-            den = torch.add(base_den[t], (s * w).sum(1))
-            num = torch.addcmul(base_num[t], cm_t[t], v).add_(s.mul_(we).sum(1))
+            num_r, den_r = synapse_sums(v)
+            den = torch.add(base_den[t], den_r)
+            num = torch.addcmul(base_num[t], cm_t[t], v).add_(num_r)
             v = num.div_(den)
             if record:
                 vs[t, u + 1] = v
@@ -62,33 +58,37 @@ def dense_unfolds(num_s, den_s, cm_t, v0, g, a, w, we, sigma, mu, unfolds, eps, 
     return out, vs, dens
 
 
+def dense_unfolds(num_s, den_s, cm_t, v0, g, a, w, we, sigma, mu, unfolds, eps, record=False):
+    """The forward recurrence on dense [B, N, N] synapse tensors; returns (V, vs, dens).
+
+    With ``record`` the state before each unfold (vs: [T, K + 1, B, N]) and each denominator
+    (dens: [T, K, B, N]) are kept for the backward; without, only V: [T, B, N].
+    """
+    neg_sigma_mu = -(sigma * mu)
+
+    def synapse_sums(v):
+        s = _synapse_activation(v, sigma, neg_sigma_mu)
+        den_r = (s * w).sum(1)
+        return s.mul_(we).sum(1), den_r
+
+    return _unfold(num_s, den_s, cm_t, v0, g, a, synapse_sums, unfolds, eps, record)
+
+
 def sparse_unfolds(
     num_s, den_s, cm_t, v0, g, a, w_e, we_e, sigma_e, mu_e, src, dst, unfolds, eps, record=False
 ):
     """The forward recurrence on the synapse list; returns (V, vs, dens, fan_in)."""
-    steps, batch, n = num_s.shape
+    n = num_s.shape[2]
     onehot_dst = torch.nn.functional.one_hot(dst, n).to(v0.dtype)  # [E, N]
     fan_in = torch.cat([onehot_dst * we_e.unsqueeze(1), onehot_dst * w_e.unsqueeze(1)], 1)
     neg_sigma_mu = -(sigma_e * mu_e)
-    base_num = num_s + a
-    base_den = den_s + cm_t + g + eps
-    vs = v0.new_empty(steps, unfolds + 1, batch, n) if record else None
-    dens = v0.new_empty(steps, unfolds, batch, n) if record else None
-    out = v0.new_empty(steps, batch, n)
-    v = v0
-    for t in range(steps):
-        if record:
-            vs[t, 0] = v
-        for u in range(unfolds):
-            s = torch.addcmul(neg_sigma_mu, sigma_e, v.index_select(1, src)).sigmoid_()
-            r = s @ fan_in  # [B, 2N]
-            num = torch.addcmul(base_num[t], cm_t[t], v).add_(r[:, :n])
-            den = torch.add(base_den[t], r[:, n:])
-            v = num.div_(den)
-            if record:
-                vs[t, u + 1] = v
-                dens[t, u] = den
-        out[t] = v
+
+    def synapse_sums(v):
+        s = torch.addcmul(neg_sigma_mu, sigma_e, v.index_select(1, src)).sigmoid_()
+        r = s @ fan_in  # [B, 2N]
+        return r[:, :n], r[:, n:]
+
+    out, vs, dens = _unfold(num_s, den_s, cm_t, v0, g, a, synapse_sums, unfolds, eps, record)
     return out, vs, dens, fan_in
 
 
