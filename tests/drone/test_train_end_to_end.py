@@ -13,6 +13,7 @@ from flymimic.drone.cli import register
 from flymimic.drone.learned_policy import load_policy, pixel_policy_model
 from flymimic.drone.recording import write_run
 from flymimic.drone.task import DroneMSE, drone_task
+from flymimic.train.config import ConfigError
 from flymimic.train.data import WindowDataset
 
 TINY = training.Profile(height=64, width=96, epochs=1, finetune_epochs=1, seeds=2, batch_size=8, synthetic_per_run=1, cache=True)
@@ -88,3 +89,33 @@ def test_unknown_target_is_refused(tmp_path):
     _runs(tmp_path)
     with pytest.raises(ValueError, match="no recorded slices of target 'red_bag'"):
         drone_task(str(tmp_path / "data"), target="red_bag")
+
+
+def test_head_from_trains_the_core_on_a_frozen_shared_head(tmp_path):
+    _runs(tmp_path)
+    data, syn = tmp_path / "data", tmp_path / "syn"
+    donor = training.train_drone_policy("gru", data, tmp_path / "donor", TINY, synthetic=syn, synthetic_target=syn,
+                                        seeds=1, progress=False)
+    assert donor["head_from"] is None
+    # a fresh head normalises with the training frames' statistics (at its resolution), not the thesis's
+    head = load_policy(tmp_path / "donor").model.head
+    task = drone_task(str(data), str(syn), height=TINY.height, width=TINY.width)
+    pixels = np.concatenate([np.asarray(e.inputs[0:len(e.targets)]) for eps in task.sources.values() for e in eps]) / 255.0
+    torch.testing.assert_close(head.mean, torch.tensor(pixels.mean((0, 1, 2)), dtype=torch.float32), atol=0.01, rtol=0)
+    torch.testing.assert_close(head.var, torch.tensor(pixels.var((0, 1, 2)), dtype=torch.float32), atol=0.002, rtol=0)
+    s = training.train_drone_policy("cfc", data, tmp_path / "cfc", TINY, synthetic=syn, synthetic_target=syn, seeds=1,
+                                    progress=False, head_from=tmp_path / "donor")
+    assert s["head_from"] == str(tmp_path / "donor")
+    mine, shared = load_policy(tmp_path / "cfc").model.head.state_dict(), head.state_dict()
+    assert all(torch.equal(mine[k], shared[k]) for k in shared)
+    with pytest.raises(ConfigError, match="head_from"):
+        training.train_drone_policy("cfc", data, tmp_path / "bad", training.Profile(height=72, width=128, epochs=1, finetune_epochs=1,
+                                    seeds=1, batch_size=8, synthetic_per_run=1), synthetic=syn, synthetic_target=syn,
+                                    progress=False, head_from=tmp_path / "donor")
+
+
+def test_no_closed_loop_augmentation_trains_on_recordings_only(tmp_path):
+    _runs(tmp_path)
+    s = training.train_drone_policy("gru", tmp_path / "data", tmp_path / "p", TINY, seeds=1, progress=False, closed_loop=False)
+    assert s["closed_loop"] is False and s["synthetic"] is None and s["synthetic_target"] is None
+    assert not (tmp_path / "p" / "synthetic").exists()

@@ -7,8 +7,6 @@ import numpy as np
 import pytest
 
 from flymimic.flies.benchmark import MODELS, PROFILES, model_spec
-from flymimic.flies.calibration import best_of_k_displacement, kde_log_scores
-from flymimic.flies.continuation import Continuation
 from flymimic.flies.evaluate import FEATURES
 
 
@@ -40,11 +38,15 @@ def test_tiny_benchmark_writes_metrics_in_the_issues_shape(bench):
     assert m["models"]["vrnn_mixed"]["objective"]["name"] == "rws_smc"
     assert m["models"]["srnn"]["likelihood"] == "exact"
     assert all(set(row["best_of_k_displacement"]) == horizons for row in m["models"].values())
+    for name, row in m["models"].items():
+        assert set(row["crps"]) == horizons, name
+        assert all(set(v) == {"x", "y"} and min(v.values()) >= 0 for v in row["crps"].values())
 
 
 def test_tiny_benchmark_writes_the_report_and_its_figures(bench):
     report = (bench / "report.md").read_text()
     assert "## Table 1" in report and "vrnn_mixed" in report and "floor" in report
+    assert "h=1 CRPS x / y" in report
     for name in (*MODELS, "reference"):
         for kind in ("continuation", "histograms", "kde"):
             png = bench / "figures" / f"{name}_{kind}.png"
@@ -65,49 +67,26 @@ def test_benchmark_refuses_an_existing_out_folder(bench, capsys):
 def test_paper_profile_uses_the_papers_latent_sizes():
     p = PROFILES["paper"]
     sizes = {n: model_spec(n, p)[1] for n in MODELS if n.startswith("vrnn_")}
-    assert (sizes["vrnn_gaussian"]["gaussian_size"], sizes["vrnn_discrete"]["discrete_size"]) == (120, 60)
+    assert (sizes["vrnn_gaussian"]["gaussian_size"], sizes["vrnn_discrete"]["discrete_size"]) == (
+        120,
+        60,
+    )
     assert (sizes["vrnn_mixed"]["gaussian_size"], sizes["vrnn_mixed"]["discrete_size"]) == (60, 30)
     assert p.window == 200 and p.samples == 100
     assert model_spec("srnn", p)[2]["name"] == "exact_nll"
 
 
-def _continuation(samples, truth):
-    # samples [N, M, 2] as one seed sequence of N flies; horizon 1 only
-    n, m, _ = samples.shape
-    state = np.zeros((1, m, n, 3, 9))
-    state[0, :, :, 2, :2] = samples.transpose(1, 0, 2)
-    t = np.zeros((1, n, 3, 9))
-    t[0, :, 2, :2] = truth
-    return Continuation(state, np.zeros((1, m, n, 2, 9)), np.zeros((1, m, n, 2), bool), t, 1)
+def test_demo_profile_reaches_every_horizon_within_its_dishes():
+    from flymimic.flies.evaluate import HORIZONS
+
+    p = PROFILES["demo"]
+    assert p.steps > max(HORIZONS) and p.seed_steps + p.steps < p.sim_steps
+    assert 2 * p.window < p.sim_steps  # two training windows per fly and dish
 
 
-def test_best_of_k_is_the_nearest_of_the_first_k_samples():
-    samples = np.array([[[3.0, 4.0], [0.0, 1.0], [0.0, 0.5]]])
-    c = _continuation(samples, np.zeros((1, 2)))
-    assert best_of_k_displacement(c, 1, (1,)) == {"1": 5.0}
-    assert best_of_k_displacement(c, 2, (1,)) == {"1": 1.0}
-    assert best_of_k_displacement(c, 3, (1,)) == {"1": 0.5}
+def test_headline_has_a_row_per_model_and_the_floor(bench):
+    from flymimic.flies.benchmark import headline
 
-
-def test_kde_log_score_prefers_a_truth_at_the_centre_of_the_cloud():
-    rng = np.random.default_rng(0)
-    samples = rng.normal(size=(2, 400, 2))
-    scores = kde_log_scores(samples, np.array([[0.0, 0.0], [4.0, 4.0]]))
-    # the standard normal's log density at 0 is −log 2π; the KDE widens it slightly
-    assert scores[0] == pytest.approx(-np.log(2 * np.pi), abs=0.3)
-    assert scores[1] < scores[0] - 10
-    flat = np.zeros((1, 10, 2))
-    assert np.isnan(kde_log_scores(flat, np.zeros((1, 2)))[0])
-
-
-def test_energy_score_of_a_point_ensemble_is_its_distance_to_the_truth():
-    pytest.importorskip("scoringrules")
-    from flymimic.flies.calibration import energy_score
-
-    samples = np.broadcast_to([3.0, 4.0], (2, 5, 2)).copy()
-    c = _continuation(samples, np.zeros((2, 2)))
-    assert energy_score(c, (1,))["1"] == pytest.approx(5.0)
-    rng = np.random.default_rng(0)
-    spread = _continuation(rng.normal(size=(2, 200, 2)), np.zeros((2, 2)))
-    wide = _continuation(10 * rng.normal(size=(2, 200, 2)), np.zeros((2, 2)))
-    assert energy_score(spread, (1,))["1"] < energy_score(wide, (1,))["1"]
+    text = headline(json.loads((bench / "metrics.json").read_text()))
+    assert all(name in text for name in (*MODELS, "reference", "floor"))
+    assert "CRPS@10" in text  # tiny reaches horizon 10

@@ -64,8 +64,9 @@ def data(tmp_path_factory):
 
 
 def test_the_reference_fly_on_its_own_data_is_exactly_the_floor(data, tmp_path):
-    result = evaluate(ReferenceActor("default"), data, tmp_path, seed_steps=10, steps=30,
-                      samples=2, arenas=1)
+    result = evaluate(
+        ReferenceActor("default"), data, tmp_path, seed_steps=10, steps=30, samples=2, arenas=1
+    )
     m = result["models"]["reference"]
     assert m["nll_per_step"] == result["floor_nll_per_step"]
     assert m["gap_nats_per_step"] == 0.0 and not m["above_floor"]
@@ -73,6 +74,8 @@ def test_the_reference_fly_on_its_own_data_is_exactly_the_floor(data, tmp_path):
     assert set(saved["models"]["reference"]["hist_l1"]) == set(FEATURES)
     assert all(0 <= v <= 2 for v in saved["models"]["reference"]["hist_l1"].values())
     assert set(saved["models"]["reference"]["coverage"]) == {"1", "10", "25"}
+    assert set(saved["models"]["reference"]["crps"]) == {"1", "10", "25"}
+    assert set(saved["models"]["reference"]["energy_score"]) == {"1", "10", "25"}
     assert (tmp_path / "histograms.png").stat().st_size > 1000
 
 
@@ -91,11 +94,14 @@ def train_tiny(path, root, model, hparams, objective, steps):
     windows, _, _ = read_windows(path, "train")
     episodes = [Episode(w[:, :151], w[:, 151:]) for w in windows]
     config = RunConfig(
-        name=model, model=ModelSection(model, hparams),
-        data=DataSection(window=60, shift=60, validation_split=0.0, normalise_targets=True,
-                         batch_size=16),
+        name=model,
+        model=ModelSection(model, hparams),
+        data=DataSection(
+            window=60, shift=60, validation_split=0.0, normalise_targets=True, batch_size=16
+        ),
         objective=ObjectiveSection(objective["name"], objective.get("options", {})),
-        train=TrainSection(epochs=1000, steps=steps, lr=1e-2, progress=False, threads=1))
+        train=TrainSection(epochs=1000, steps=steps, lr=1e-2, progress=False, threads=1),
+    )
     torch.manual_seed(0)
     train(config, root / model, task=TaskData({"demo": episodes}, 151, 9))
     return root / model
@@ -106,10 +112,20 @@ def trained(data, tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
     return {
         "gru": train_tiny(data, root, "gru", {"units": 16}, {"name": "gaussian_nll"}, 40),
-        "vrnn": train_tiny(data, root, "vrnn",
-                           {"hidden_size": 16, "head_units": 16, "gaussian_size": 2,
-                            "discrete_size": 3, "recurrence_hparams": {"units": 16}},
-                           {"name": "rws", "options": {"particles": 4}}, 15),
+        "vrnn": train_tiny(
+            data,
+            root,
+            "vrnn",
+            {
+                "hidden_size": 16,
+                "head_units": 16,
+                "gaussian_size": 2,
+                "discrete_size": 3,
+                "recurrence_hparams": {"units": 16},
+            },
+            {"name": "rws", "options": {"particles": 4}},
+            15,
+        ),
     }
 
 
@@ -148,16 +164,46 @@ def test_cli_continue_and_evaluate(data, trained, tmp_path, capsys):
 
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())
-    args = parser.parse_args(["flies", "continue", "--model", str(trained["vrnn"]), "--data",
-                              str(data), "--seed-steps", "10", "--steps", "20", "--samples",
-                              "3", "--out", str(tmp_path / "c")])
+    args = parser.parse_args(
+        [
+            "flies",
+            "continue",
+            "--model",
+            str(trained["vrnn"]),
+            "--data",
+            str(data),
+            "--seed-steps",
+            "10",
+            "--steps",
+            "20",
+            "--samples",
+            "3",
+            "--out",
+            str(tmp_path / "c"),
+        ]
+    )
     assert args.run(args) == 0
     z = np.load(tmp_path / "c" / "tracks.npz")
     assert z["state"].shape[1:] == (3, 2, 31, 9)
     assert (tmp_path / "c" / "continuation.png").exists()
-    args = parser.parse_args(["flies", "evaluate", "--model", str(trained["gru"]), "--data",
-                              str(data), "--seed-steps", "10", "--steps", "20", "--samples",
-                              "2", "--out", str(tmp_path / "e")])
+    args = parser.parse_args(
+        [
+            "flies",
+            "evaluate",
+            "--model",
+            str(trained["gru"]),
+            "--data",
+            str(data),
+            "--seed-steps",
+            "10",
+            "--steps",
+            "20",
+            "--samples",
+            "2",
+            "--out",
+            str(tmp_path / "e"),
+        ]
+    )
     assert args.run(args) == 0
     m = json.loads((tmp_path / "e" / "metrics.json").read_text())
     row = m["models"]["gru"]

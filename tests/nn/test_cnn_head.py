@@ -73,3 +73,21 @@ def test_plain_sequence_checkpoints_still_load(tmp_path):
     checkpoint.save(m, tmp_path / "seq")
     assert checkpoint.read_config(tmp_path / "seq")["kind"] == "sequence_model"
     assert type(checkpoint.load(tmp_path / "seq")) is type(m)
+
+
+def test_frozen_head_gets_no_gradient_and_keeps_eval_mode():
+    torch.manual_seed(0)
+    model = ConvSequenceModel.build("gru", 4, head={"height": 64, "width": 96}, units=8)
+    frames = torch.rand(2, 3, 64, 96, 3) * 255
+    model.eval()
+    before, _ = model(frames)
+    model.freeze_head()
+    model.train()  # the trainer calls this every epoch: the core trains, the head stays in eval
+    assert model.core.training and not model.head.training
+    y, _ = model(frames)
+    y.square().sum().backward()
+    assert all(p.grad is None for p in model.head.parameters())
+    assert all(p.grad is not None for p in model.core.parameters())
+    model.eval()
+    after, _ = model(frames)
+    torch.testing.assert_close(after, before)  # freezing changes nothing the model computes

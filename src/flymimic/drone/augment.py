@@ -19,8 +19,10 @@ as ``tf.image.adjust_saturation`` does. Each step clips to [0, 1] so the next se
 (HSV is undefined for negative ones). Noise is not clipped, so it stays zero-mean. Frames go in
 and come out on the 0-255 scale the CNN head takes, as float32.
 
-Seeded: the parameters of a sequence come from ``np.random.default_rng(seed)``, so a training
-loop passing (run seed, epoch, window) gets different but reproducible draws.
+Seeded: the parameters of a sequence, and the seed of its noise, come from
+``np.random.default_rng(seed)``, so a training loop passing (run seed, epoch, window) gets
+different but reproducible draws. A batch is augmented in one vectorised pass (0.4 s rather
+than 3.4 s for 16 x 64 frames at 72x128 when each sequence had its own numpy pass).
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ def photometric(frames: torch.Tensor, brightness: Any, contrast: Any, saturation
     """The deterministic part: frames [..., T, H, W, 3] in [0, 1] -> same shape, clipped to [0, 1].
 
     brightness, contrast, saturation: numbers or tensors of the leading shape [...] (one value
-    per sequence, broadcast over its T frames).
+    per sequence, broadcast over its T frames). ``frames`` is not modified.
     """
     lead = frames.shape[:-4]
 
@@ -66,16 +68,24 @@ def photometric(frames: torch.Tensor, brightness: Any, contrast: Any, saturation
         v = torch.as_tensor(v, dtype=frames.dtype, device=frames.device)
         return v.reshape(*v.shape, 1, 1, 1, 1).expand(*lead, 1, 1, 1, 1) if v.dim() else v
 
-    x = (frames + per_sequence(brightness)).clamp(0.0, 1.0)
+    # in place after the first op: a training batch is ~30M values, and each pass costs
+    x = (frames + per_sequence(brightness)).clamp_(0.0, 1.0)
     mean = x.mean(dim=(-3, -2), keepdim=True)  # per frame and channel, like tf.image.adjust_contrast
-    x = (mean + per_sequence(contrast) * (x - mean)).clamp(0.0, 1.0)
-    v = x.max(dim=-1, keepdim=True).values
-    spread = v - x.min(dim=-1, keepdim=True).values
-    # HSV saturation S = spread / V, scaled by s but not past 1 (the minimum channel reaches 0)
-    limit = torch.where(spread > 0, v / spread.clamp_min(1e-12), torch.full_like(v, torch.inf))
-    s = torch.minimum(per_sequence(saturation).expand_as(v), limit.clamp_min(0))
-    x = torch.where(v > 0, v - s * (v - x), x)
-    return x.clamp(0.0, 1.0)
+    x.sub_(mean).mul_(per_sequence(contrast)).add_(mean).clamp_(0.0, 1.0)
+    v = x.amax(dim=-1, keepdim=True)
+    spread = v - x.amin(dim=-1, keepdim=True)
+    # HSV saturation S = spread / V, scaled by s but not past 1 (the minimum channel reaches 0);
+    # grey pixels (spread 0) and black ones (V 0) have x = V, which the update leaves alone
+    limit = v / spread.clamp_min(1e-12)
+    s = torch.minimum(per_sequence(saturation).expand_as(v), limit)
+    x.sub_(v).mul_(s).add_(v)  # V + s (x - V) = V - s (V - x)
+    return x.clamp_(0.0, 1.0)
+
+
+def _noise_generator(rng: np.random.Generator) -> torch.Generator:
+    """A torch generator seeded from the sequence's numpy generator: torch draws the ~1M
+    noise values of a sequence several times faster than numpy does."""
+    return torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
 
 
 def augment_sequence(
@@ -85,15 +95,9 @@ def augment_sequence(
 ) -> tuple[torch.Tensor, SequenceParams]:
     """Augment one sequence: frames [T, H, W, 3] pixels 0-255 (uint8 or float) -> float32 [T, H,
     W, 3] on the 0-255 scale, and the parameters drawn for it."""
-    config = config or PhotometricConfig()
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    params = SequenceParams.draw(rng, config)
-    x = torch.as_tensor(np.asarray(frames)).to(torch.float32) / 255.0
-    x = photometric(x, params.brightness, params.contrast, params.saturation)
-    if config.noise_std > 0:
-        noise = rng.standard_normal(tuple(x.shape), dtype=np.float32) * np.float32(config.noise_std)
-        x = x + torch.from_numpy(noise)
-    return x * 255.0, params
+    x = torch.as_tensor(np.asarray(frames)).to(torch.float32)
+    out, params = _augment(x.unsqueeze(0), [seed], config or PhotometricConfig())
+    return out[0], params[0]
 
 
 def augment_batch(
@@ -105,4 +109,17 @@ def augment_batch(
     own parameters drawn from ``seeds[b]`` (the same result as :func:`augment_sequence` on it)."""
     if frames.dim() != 5 or len(seeds) != frames.shape[0]:
         raise ValueError(f"augment_batch: expected frames [B, T, H, W, 3] and B seeds, got {tuple(frames.shape)} and {len(seeds)}")
-    return torch.stack([augment_sequence(f, s, config)[0] for f, s in zip(frames, seeds, strict=True)])
+    return _augment(frames.to(torch.float32), seeds, config or PhotometricConfig())[0]
+
+
+def _augment(frames: torch.Tensor, seeds: list[Any], config: PhotometricConfig) -> tuple[torch.Tensor, list[SequenceParams]]:
+    """frames float [B, T, H, W, 3] 0-255: one photometric pass over the whole batch, then each
+    sequence's own noise."""
+    rngs = [s if isinstance(s, np.random.Generator) else np.random.default_rng(s) for s in seeds]
+    params = [SequenceParams.draw(rng, config) for rng in rngs]
+    x = photometric(frames / 255.0, *(torch.tensor([getattr(p, k) for p in params]) for k in ("brightness", "contrast", "saturation")))
+    if config.noise_std > 0:
+        for b, rng in enumerate(rngs):
+            noise = torch.randn(x.shape[1:], generator=_noise_generator(rng), dtype=x.dtype)
+            x[b].add_(noise, alpha=config.noise_std)
+    return x.mul_(255.0), params

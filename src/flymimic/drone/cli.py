@@ -5,6 +5,7 @@
     flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
     flymimic drone synthesize --data data/ --out synthetic/
     flymimic drone train --model ncp --profile quick --data data/ --out runs/drone/ncp_quick
+    flymimic drone benchmark --profile quick --out runs/drone_benchmark
 """
 
 from __future__ import annotations
@@ -63,6 +64,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--seeds", type=int, default=None, help="fine-tuning seeds S, lowest training loss kept (default: the profile's)")
     t.add_argument("overrides", nargs="*", help="dotted config overrides for both phases, e.g. data.batch_size=8 train.threads=1")
     t.set_defaults(run=run_train)
+
+    b = sub.add_parser("benchmark", help="chapter 5 end to end: train every architecture, Tables 5.1/5.2 (+ no-synthetic ablation), stress test, saliency, report")
+    b.add_argument("--profile", default="quick", choices=["tiny", "quick", "paper"], help="quick: this 2-core machine in under 90 min; paper: the thesis's sizes")
+    b.add_argument("--out", type=Path, default=Path("runs/drone_benchmark"), help="output folder (a stopped run resumes where it was)")
+    b.add_argument("--data", type=Path, default=None, help="recorded runs to train on (default: collect OUT/data)")
+    b.add_argument("--archs", nargs="+", default=None, help="only these architectures (default: all eight)")
+    b.add_argument("--seed", type=int, default=0)
+    b.set_defaults(run=run_benchmark)
     p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
 
 
@@ -173,6 +182,22 @@ def run_train(args: argparse.Namespace) -> int:
     f = s["finetune"]
     print(f"trained {args.model} ({args.profile}) in {s['seconds']:.0f} s: pretrain train loss {s['pretrain']['train_loss']:.4f}; fine-tuned seed {f['selected_seed']} train loss {f['best']['train_loss']:.4f}")
     print(f"policy: {out} (flymimic drone fly --policy {out})")
+    return 0
+
+
+def run_benchmark(args: argparse.Namespace) -> int:
+    from flymimic.drone.benchmark import benchmark
+    from flymimic.drone.recording import RecordingError
+    from flymimic.train.config import ConfigError
+
+    try:
+        r = benchmark(args.profile, args.out, data=args.data, seed=args.seed, archs=args.archs)
+    except (RecordingError, ConfigError, ValueError) as err:
+        raise SystemExit(f"flymimic drone benchmark: {err}") from None
+    env = r["config"]["profile"]["envs"][0]
+    for arch, row in r["closed_loop"].items():
+        print(f"{arch:>12}: {100 * row[env]['success_rate']:.0f}% in {env}")
+    print(f"report: {args.out / 'report.md'}")
     return 0
 
 

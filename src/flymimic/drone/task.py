@@ -28,6 +28,7 @@ reproducible and every epoch sees new draws.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -42,27 +43,33 @@ from flymimic.train.data import Episode, LazyFrames
 from flymimic.train.objectives import MSE, OBJECTIVES
 from flymimic.train.tasks import TaskData, register_task
 
+_FRAME_CACHE: dict[tuple[int, ...], np.ndarray] = {}  # (device, inode, mtime, height, width)
+
 
 class ResizedFrameReader:
     """path -> float32 [height, width, 3] pixels 0-255 (picklable, for DataLoader workers).
 
     ``cache``: keep each resized frame in memory (float16: 0.06 of a grey level at most) after
-    its first read; slices share frames with their long run, which the cache does not know.
+    its first read. The cache belongs to the process and is keyed by the file's inode, so a
+    slice's hard-linked frames are the long run's, and a benchmark that trains several
+    architectures on one collection decodes each PNG once.
     """
 
     def __init__(self, height: int, width: int, cache: bool = False) -> None:
         self.height, self.width, self.cache = height, width, cache
-        self._frames: dict[str, np.ndarray] = {}
 
     def __call__(self, path: str | Path) -> np.ndarray:
-        key = str(path)
-        if key in self._frames:
-            return self._frames[key].astype(np.float32)
+        key = None
+        if self.cache:
+            st = os.stat(path)
+            key = (st.st_dev, st.st_ino, st.st_mtime_ns, self.height, self.width)
+            if key in _FRAME_CACHE:
+                return _FRAME_CACHE[key].astype(np.float32)
         with Image.open(path) as im:
             frame = torch.from_numpy(np.asarray(im.convert("RGB")).copy()).unsqueeze(0)
         out = resize_frames(frame, self.height, self.width)[0].to(torch.float32).numpy()
-        if self.cache:
-            self._frames[key] = out.astype(np.float16)
+        if key is not None:
+            _FRAME_CACHE[key] = out.astype(np.float16)
         return out
 
 

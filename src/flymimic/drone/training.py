@@ -73,16 +73,22 @@ class Profile:
 PROFILES: dict[str, Profile] = {
     "paper": Profile(),
     "quick": Profile(height=72, width=128, epochs=3, finetune_epochs=2, seeds=2, batch_size=16, cache=True),
+    # the test suite's: seconds, learns nothing
+    "tiny": Profile(height=64, width=96, epochs=1, finetune_epochs=1, seeds=1, batch_size=4, synthetic_per_run=1, cache=True),
 }
 
 
 def phase_config(model: str, profile: Profile, name: str, seed: int, options: dict[str, Any], epochs: int,
-                 seeds: int, overrides: list[tuple[str, Any]], progress: bool, init_from: Path | None = None) -> RunConfig:
-    """The run configuration of one phase of Algorithm 2."""
+                 seeds: int, overrides: list[tuple[str, Any]], progress: bool, init_from: Path | None = None,
+                 head_from: Path | None = None) -> RunConfig:
+    """The run configuration of one phase of Algorithm 2 (``head_from``: a trained policy whose
+    CNN head this one starts from and keeps frozen)."""
     table = TABLE_4_1.get(model, {})
     hparams: dict[str, Any] = {"head": {"height": profile.height, "width": profile.width}}
     if init_from is not None:
         hparams["init_from"] = str(init_from)
+    if head_from is not None:
+        hparams.update(head_from=str(head_from), freeze_head=True)
     data = {
         "name": name, "seed": seed, "seeds": seeds,
         "model": {"name": model, "hparams": hparams},
@@ -110,14 +116,23 @@ def train_drone_policy(
     profile: str | Profile = "quick",
     synthetic: str | Path | None = None,
     target: str = FINETUNE_TARGET,
+    synthetic_target: str | Path | None = None,
     seed: int = 0,
     overrides: list[str] | None = None,
     epochs: int | None = None,
     finetune_epochs: int | None = None,
     seeds: int | None = None,
     progress: bool = True,
+    closed_loop: bool = True,
+    head_from: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Run Algorithm 2 into ``out`` (see the module docstring); returns ``out/summary.json``'s dict."""
+    """Run Algorithm 2 into ``out`` (see the module docstring); returns ``out/summary.json``'s dict.
+
+    ``synthetic`` / ``synthetic_target``: Algorithm 1 sequences made already (all targets / the
+    fine-tuning target), e.g. shared by every architecture of a benchmark; by default they are
+    made in ``out``. ``head_from``: train the core alone on the frozen CNN head of that trained
+    policy (both phases). ``closed_loop=False`` leaves Algorithm 1 out of both phases (the thesis's ablation: policies
+    trained on the recordings alone, "none of which flew")."""
     prof = PROFILES[profile] if isinstance(profile, str) else profile
     prof = replace(prof, **{k: v for k, v in (("epochs", epochs), ("finetune_epochs", finetune_epochs), ("seeds", seeds)) if v is not None})
     data, out = Path(data), Path(out)
@@ -129,17 +144,28 @@ def train_drone_policy(
     started = time.perf_counter()
 
     # 1-2: all runs + synthetic sequences of every target
-    syn = Path(synthetic) if synthetic is not None else _synthesize(data, out / "synthetic", prof.synthetic_per_run, seed, None)
+    if not closed_loop:
+        syn = None
+    elif synthetic is not None:
+        syn = Path(synthetic)
+    else:
+        syn = _synthesize(data, out / "synthetic", prof.synthetic_per_run, seed, None)
     options = {"data": str(data), **frames, **({"synthetic": str(syn)} if syn else {})}
-    pre = phase_config(model, prof, f"{out.name}/pretrain", seed, options, prof.epochs, 1, pairs, progress)
+    head = Path(head_from) if head_from is not None else None
+    pre = phase_config(model, prof, f"{out.name}/pretrain", seed, options, prof.epochs, 1, pairs, progress, head_from=head)
     pretrain = train(pre, out / "pretrain")
     t_pretrain = time.perf_counter() - started
 
     # 3-4: fresh synthetic sequences of the target only; its slices; S seeds from pi
-    syn_t = _synthesize(data, out / f"synthetic_{target}", prof.synthetic_per_run, seed + 1, target)
+    if not closed_loop:
+        syn_t = None
+    elif synthetic_target is not None:
+        syn_t = Path(synthetic_target)
+    else:
+        syn_t = _synthesize(data, out / f"synthetic_{target}", prof.synthetic_per_run, seed + 1, target)
     options = {"data": str(data), "target": target, **frames, **({"synthetic": str(syn_t)} if syn_t else {})}
     fine = phase_config(model, prof, f"{out.name}/finetune", seed, options, prof.finetune_epochs, prof.seeds, pairs,
-                        progress, init_from=out / "pretrain")
+                        progress, init_from=out / "pretrain", head_from=head)
     finetune = train_seeds(fine, out / "finetune")
     seconds = time.perf_counter() - started
 
@@ -152,6 +178,7 @@ def train_drone_policy(
     os.replace(tmp, best)
     summary = {
         "model": model, "profile": asdict(prof), "target": target, "seed": seed, "overrides": list(overrides or []),
+        "closed_loop": closed_loop, "head_from": str(head) if head is not None else None,
         "synthetic": str(syn) if syn else None, "synthetic_target": str(syn_t) if syn_t else None,
         "pretrain": {"best_epoch": pretrain.best_epoch, **pretrain.best, "epochs": pretrain.epochs,
                      "steps": pretrain.step, "seconds": round(t_pretrain, 1)},

@@ -10,8 +10,16 @@ h (t = S + h) over the N = A·F cases:
     best-of-K         (1/N) Σ min_{m ≤ K} ‖p^{(m)}_{a,f,t} − p_{a,f,t}‖         px, lower is better
     displacement      (minADE-style at one horizon: FlyBehaviorForecasting's "best of K")
     energy score      (1/N) Σ ES(p^{(1..M)}, p) = E‖P − p‖ − ½ E‖P − P'‖        px, lower is better
-                      (the multivariate CRPS; computed by ``scoringrules``, an optional
-                      dependency: without it :func:`energy_score` returns {})
+                      (the multivariate CRPS)
+    CRPS of x, of y   (1/N) Σ CRPS(x^{(1..M)}, x) = E|X − x| − ½ E|X − X'|        px, lower is better
+                      (each coordinate's marginal alone; the energy score of one dimension)
+
+The energy score and the CRPS are ``scoringrules``'s ensemble estimators (``es_ensemble`` and
+``crps_ensemble``), both the score of the empirical distribution of the M samples (not the
+"fair" estimator), so the CRPS of a cloud spread along one axis equals its energy score. The
+CRPS uses the quantile-decomposition estimator ("qd"): the same value as the energy form, in
+O(M log M) instead of O(M²) (scoringrules' NumPy backend without numba builds the M × M
+distances).
 
 A case whose sampled cloud is singular (a fly that stood still in every sample) has no 2-d
 KDE and is left out of the log score, as it is of the coverage. ``draw_reliability`` plots the
@@ -78,19 +86,34 @@ def best_of_k_displacement(c, k: int, horizons: tuple[int, ...] = HORIZONS) -> d
 
 
 def energy_score(c, horizons: tuple[int, ...] = HORIZONS) -> dict[str, float]:
-    """Mean energy score (px) of the sampled positions per horizon; {} without scoringrules."""
-    try:
-        import scoringrules
-    except ImportError:
-        return {}
-    # es_ensemble since scoringrules 0.10 (energy_score, its old name, is deprecated there)
-    score = getattr(scoringrules, "es_ensemble", None) or scoringrules.energy_score
+    """Mean energy score (px) of the sampled positions per horizon."""
+    import scoringrules
+
     out = {}
     for h in horizons:
         if (pair := _positions(c, h)) is None:
             continue
         samples, truth = pair
-        out[str(h)] = float(np.mean(score(truth, samples, m_axis=-2, v_axis=-1)))
+        es = scoringrules.es_ensemble(truth, samples, m_axis=-2, v_axis=-1, estimator="nrg")
+        out[str(h)] = float(np.mean(es))
+    return out
+
+
+def crps_per_coordinate(samples: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """CRPS [N, 2] of each case's x and y: truth [N, 2] under its samples [N, M, 2]."""
+    import scoringrules
+
+    return np.asarray(scoringrules.crps_ensemble(truth, samples, m_axis=-2, estimator="qd"))
+
+
+def crps(c, horizons: tuple[int, ...] = HORIZONS) -> dict[str, dict[str, float]]:
+    """Mean CRPS (px) of the sampled x and of the sampled y per horizon: h -> {"x", "y"}."""
+    out = {}
+    for h in horizons:
+        if (pair := _positions(c, h)) is None:
+            continue
+        mean = crps_per_coordinate(*pair).mean(axis=0)
+        out[str(h)] = {"x": float(mean[0]), "y": float(mean[1])}
     return out
 
 
@@ -104,8 +127,9 @@ def draw_reliability(coverage: dict[str, dict[str, dict[str, float]]], out: str 
     import matplotlib.pyplot as plt
 
     horizons = sorted({h for cov in coverage.values() for h in cov}, key=int)
-    fig, axes = plt.subplots(1, max(len(horizons), 1), figsize=(3.2 * max(len(horizons), 1), 3.3),
-                             squeeze=False, dpi=90)
+    fig, axes = plt.subplots(
+        1, max(len(horizons), 1), figsize=(3.2 * max(len(horizons), 1), 3.3), squeeze=False, dpi=90
+    )
     for ax, h in zip(axes[0], horizons, strict=False):
         ax.plot([0, 1], [0, 1], color="k", lw=0.8, ls="--")
         for name, cov in coverage.items():
@@ -123,8 +147,9 @@ def draw_reliability(coverage: dict[str, dict[str, dict[str, float]]], out: str 
     return save_figure(fig, out)
 
 
-def draw_kde_heatmaps(c, out: str | Path, arena: int = 0, horizons: tuple[int, ...] = HORIZONS,
-                      grid: int = 120) -> Path:
+def draw_kde_heatmaps(
+    c, out: str | Path, arena: int = 0, horizons: tuple[int, ...] = HORIZONS, grid: int = 120
+) -> Path:
     """Figure 5: per fly of seed sequence ``arena`` (rows) and horizon (columns), the KDE of
     the sampled positions around the true position (cross), the samples (dots) and the dish
     wall (dashed), each panel zoomed to the cloud."""
@@ -138,8 +163,9 @@ def draw_kde_heatmaps(c, out: str | Path, arena: int = 0, horizons: tuple[int, .
     R = float(c.meta.get("arena_radius", 65.0))
     hs = [h for h in horizons if _positions(c, h) is not None]
     F = c.state.shape[2]
-    fig, axes = plt.subplots(F, max(len(hs), 1), figsize=(3.0 * max(len(hs), 1), 3.0 * F),
-                             squeeze=False, dpi=90)
+    fig, axes = plt.subplots(
+        F, max(len(hs), 1), figsize=(3.0 * max(len(hs), 1), 3.0 * F), squeeze=False, dpi=90
+    )
     for col, h in enumerate(hs):
         t = c.seed_steps + h
         for f in range(F):
@@ -148,12 +174,14 @@ def draw_kde_heatmaps(c, out: str | Path, arena: int = 0, horizons: tuple[int, .
             # zoomed on the truth: the cloud of a few steps is a few px across in a 130 px dish
             half = max(5.0, 1.3 * float(np.linalg.norm(s - y, axis=-1).max()))
             half = min(half, R)
-            u, v = np.linspace(y[0] - half, y[0] + half, grid), np.linspace(y[1] - half, y[1] + half, grid)
+            u, v = (
+                np.linspace(y[0] - half, y[0] + half, grid),
+                np.linspace(y[1] - half, y[1] + half, grid),
+            )
             gx, gy = np.meshgrid(u, v)
             try:
                 dens = gaussian_kde(s.T)(np.stack([gx.ravel(), gy.ravel()])).reshape(grid, grid)
-                ax.imshow(dens, origin="lower", cmap="magma",
-                          extent=(u[0], u[-1], v[0], v[-1]))
+                ax.imshow(dens, origin="lower", cmap="magma", extent=(u[0], u[-1], v[0], v[-1]))
             except (np.linalg.LinAlgError, ValueError):
                 pass  # a singular cloud: samples only
             ax.plot(s[:, 0], s[:, 1], ".", color="w", ms=1.5, alpha=0.6)
@@ -169,6 +197,8 @@ def draw_kde_heatmaps(c, out: str | Path, arena: int = 0, horizons: tuple[int, .
                 ax.set_title(f"horizon {h} steps", fontsize=9)
             if col == 0:
                 ax.set_ylabel(f"fly {f}")
-    fig.suptitle(f"{c.meta.get('policy', 'model')}: KDE of future positions, seed sequence "
-                 f"{arena}", fontsize=10)
+    fig.suptitle(
+        f"{c.meta.get('policy', 'model')}: KDE of future positions, seed sequence {arena}",
+        fontsize=10,
+    )
     return save_figure(fig, out)

@@ -24,7 +24,9 @@ floor by more than 3 standard errors — a bug (a missing Jacobian, a leak of th
 
 **Calibration** (Figure 5 made quantitative): at horizons 1, 10, 25, 50 steps after the seed,
 the fraction of (seed sequence, fly) cases whose true position lies inside the 50/80/95 %
-highest-density region of a KDE over the sampled positions (:func:`hdr_coverage`).
+highest-density region of a KDE over the sampled positions (:func:`hdr_coverage`), and the
+energy score of the positions and the CRPS of each coordinate
+(:mod:`flymimic.flies.calibration`).
 """
 
 from __future__ import annotations
@@ -42,13 +44,30 @@ from flymimic.flies.figures import save_figure
 
 ANGLE_FEATURES = ("wing_l_ang", "wing_r_ang", "ang_speed")
 FEATURES: tuple[str, ...] = (
-    "major", "minor", "wing_l_ang", "wing_r_ang", "wing_l_len", "wing_r_len",
-    "speed", "ang_speed", "dist_wall", "dist_flies",
+    "major",
+    "minor",
+    "wing_l_ang",
+    "wing_r_ang",
+    "wing_l_len",
+    "wing_r_len",
+    "speed",
+    "ang_speed",
+    "dist_wall",
+    "dist_flies",
 )
 # Table 1: "equal bin sizes of 1": pixels for lengths, degrees for angles
 BIN_SIZES: dict[str, float] = {name: 1.0 for name in FEATURES}
-_COLUMN = {"x": 0, "y": 1, "ori": 2, "wing_l_len": 3, "wing_l_ang": 4, "wing_r_len": 5,
-           "wing_r_ang": 6, "major": 7, "minor": 8}
+_COLUMN = {
+    "x": 0,
+    "y": 1,
+    "ori": 2,
+    "wing_l_len": 3,
+    "wing_l_ang": 4,
+    "wing_r_len": 5,
+    "wing_r_ang": 6,
+    "major": 7,
+    "minor": 8,
+}
 
 
 def feature_values(state: np.ndarray, arena_radius: float) -> dict[str, np.ndarray]:
@@ -65,14 +84,18 @@ def feature_values(state: np.ndarray, arena_radius: float) -> dict[str, np.ndarr
     out["ang_speed"] = np.degrees(np.abs((d[..., 2] + math.pi) % (2 * math.pi) - math.pi)).ravel()
     out["dist_wall"] = (arena_radius - np.hypot(s[..., 0], s[..., 1])).ravel()
     F = s.shape[-3]
-    pairs = [np.hypot(s[..., i, :, 0] - s[..., j, :, 0], s[..., i, :, 1] - s[..., j, :, 1]).ravel()
-             for i in range(F) for j in range(i + 1, F)]
+    pairs = [
+        np.hypot(s[..., i, :, 0] - s[..., j, :, 0], s[..., i, :, 1] - s[..., j, :, 1]).ravel()
+        for i in range(F)
+        for j in range(i + 1, F)
+    ]
     out["dist_flies"] = np.concatenate(pairs) if pairs else np.zeros(0)
     return out
 
 
-def histogram_pair(a: np.ndarray, b: np.ndarray, bin_size: float = 1.0
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def histogram_pair(
+    a: np.ndarray, b: np.ndarray, bin_size: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(edges, p_a, p_b): normalised histograms of a and b on one grid of width ``bin_size``
     aligned to multiples of it."""
     a, b = np.asarray(a, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64).ravel()
@@ -93,8 +116,12 @@ def histogram_l1(a: np.ndarray, b: np.ndarray, bin_size: float = 1.0) -> float:
     return float(np.abs(pa - pb).sum())
 
 
-def histogram_distances(model_state: np.ndarray, truth_state: np.ndarray, arena_radius: float,
-                        bin_sizes: dict[str, float] | None = None) -> dict[str, float]:
+def histogram_distances(
+    model_state: np.ndarray,
+    truth_state: np.ndarray,
+    arena_radius: float,
+    bin_sizes: dict[str, float] | None = None,
+) -> dict[str, float]:
     """Table 1 (and the locomotion features) for tracks [..., F, T+1, 9] of each side."""
     bins = {**BIN_SIZES, **(bin_sizes or {})}
     fa = feature_values(model_state, arena_radius)
@@ -103,15 +130,16 @@ def histogram_distances(model_state: np.ndarray, truth_state: np.ndarray, arena_
 
 
 # ----------------------------------------------------------------------------- likelihood
-def log_likelihoods(actor: Actor, windows: np.ndarray, clipped: np.ndarray, batch: int = 64,
-                    seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def log_likelihoods(
+    actor: Actor, windows: np.ndarray, clipped: np.ndarray, batch: int = 64, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """(log p [W], observed steps [W]) of held-out ``windows`` [W, T, 160] (x then y) whose
     ``clipped`` [W, T] steps are left out."""
     g = torch.Generator().manual_seed(int(seed))
     lp, n = [], []
     for i in range(0, len(windows), batch):
-        w = torch.as_tensor(np.asarray(windows[i:i + batch], dtype=np.float64))
-        observed = ~torch.as_tensor(np.asarray(clipped[i:i + batch], dtype=bool))
+        w = torch.as_tensor(np.asarray(windows[i : i + batch], dtype=np.float64))
+        observed = ~torch.as_tensor(np.asarray(clipped[i : i + batch], dtype=bool))
         lp.append(actor.log_prob(w[..., :151], w[..., 151:], observed, g).numpy())
         n.append(observed.sum(-1).numpy())
     return np.concatenate(lp).astype(np.float64), np.concatenate(n).astype(np.float64)
@@ -121,12 +149,17 @@ def nll_summary(log_p: np.ndarray, steps: np.ndarray) -> tuple[float, float]:
     """(NLL per step, its standard error over windows)."""
     per_window = -log_p / np.maximum(steps, 1)
     mean = float(-log_p.sum() / max(steps.sum(), 1))
-    se = float(per_window.std(ddof=1) / math.sqrt(len(per_window))) if len(per_window) > 1 else math.nan
+    se = (
+        float(per_window.std(ddof=1) / math.sqrt(len(per_window)))
+        if len(per_window) > 1
+        else math.nan
+    )
     return mean, se
 
 
-def floor_gap(log_p: np.ndarray, floor_log_p: np.ndarray, steps: np.ndarray,
-              sigmas: float = 3.0) -> dict[str, Any]:
+def floor_gap(
+    log_p: np.ndarray, floor_log_p: np.ndarray, steps: np.ndarray, sigmas: float = 3.0
+) -> dict[str, Any]:
     """Gap of a model's NLL/step to the floor's on the same windows, paired standard error,
     and whether the model sits *above* the floor (higher log-likelihood) beyond ``sigmas``."""
     d = (floor_log_p - log_p) / np.maximum(steps, 1)  # > 0: the model is worse than the floor
@@ -136,8 +169,13 @@ def floor_gap(log_p: np.ndarray, floor_log_p: np.ndarray, steps: np.ndarray,
 
 
 # ----------------------------------------------------------------------------- figure 4
-def draw_histograms(model_state: np.ndarray, truth_state: np.ndarray, arena_radius: float,
-                    out: str | Path, label: str = "model") -> Path:
+def draw_histograms(
+    model_state: np.ndarray,
+    truth_state: np.ndarray,
+    arena_radius: float,
+    out: str | Path,
+    label: str = "model",
+) -> Path:
     """Figure 4: per feature, the rollouts' histogram over the held-out data's."""
     import matplotlib
 
@@ -148,15 +186,16 @@ def draw_histograms(model_state: np.ndarray, truth_state: np.ndarray, arena_radi
     fb = feature_values(truth_state, arena_radius)
     names = [n for n in FEATURES if fa[n].size and fb[n].size]
     cols = 5
-    fig, axes = plt.subplots(math.ceil(len(names) / cols), cols, figsize=(3.2 * cols, 5.5),
-                             squeeze=False, dpi=90)
+    fig, axes = plt.subplots(
+        math.ceil(len(names) / cols), cols, figsize=(3.2 * cols, 5.5), squeeze=False, dpi=90
+    )
     for ax, n in zip(axes.ravel(), names, strict=False):
         edges, pa, pb = histogram_pair(fa[n], fb[n], BIN_SIZES[n])
         ax.stairs(pb, edges, color="k", label="held-out data")
         ax.stairs(pa, edges, color="tab:purple", fill=True, alpha=0.5, label=label)
         unit = "deg" if n in ANGLE_FEATURES else "px"
         ax.set_title(f"{n} [{unit}]  L1={np.abs(pa - pb).sum():.2f}", fontsize=9)
-    for ax in axes.ravel()[len(names):]:
+    for ax in axes.ravel()[len(names) :]:
         ax.axis("off")
     axes[0, 0].legend(fontsize=7)
     return save_figure(fig, out)
@@ -180,14 +219,24 @@ def held_out(path: str | Path, split: str = "test") -> tuple[list, np.ndarray, n
     raise ValueError(f"{path}: no split with windows")
 
 
-def evaluate(actor: Actor, data: str | Path, out: str | Path, seed_steps: int = 50,
-             steps: int = 200, samples: int = 8, arenas: int = 8, seed: int = 0,
-             split: str = "test", max_windows: int | None = None) -> dict[str, Any]:
-    """Table 1, held-out NLL and HDR coverage (from the ``samples`` continuations of each of
-    ``arenas`` seed sequences) for one model on a dataset file; writes ``metrics.json`` and
+def evaluate(
+    actor: Actor,
+    data: str | Path,
+    out: str | Path,
+    seed_steps: int = 50,
+    steps: int = 200,
+    samples: int = 8,
+    arenas: int = 8,
+    seed: int = 0,
+    split: str = "test",
+    max_windows: int | None = None,
+) -> dict[str, Any]:
+    """Table 1, held-out NLL, HDR coverage, energy score and CRPS (from the ``samples``
+    continuations of each of ``arenas`` seed sequences) for one model on a dataset file; writes ``metrics.json`` and
     ``histograms.png`` (Figure 4) under ``out``; returns the metrics."""
     from flymimic.flies.arena import Arena
     from flymimic.flies.behaviour import BehaviourConfig
+    from flymimic.flies.calibration import crps, energy_score
     from flymimic.flies.continuation import ReferenceActor, continue_sequences
 
     out = Path(out)
@@ -195,11 +244,13 @@ def evaluate(actor: Actor, data: str | Path, out: str | Path, seed_steps: int = 
     seqs, windows, clipped, meta = held_out(data, split)
     if max_windows is not None:
         windows, clipped = windows[:max_windows], clipped[:max_windows]
-    arena = Arena(radius=float(meta.get("arena_radius", 65.0)),
-                  margin=float(meta.get("arena_margin", 1.0)))
+    arena = Arena(
+        radius=float(meta.get("arena_radius", 65.0)), margin=float(meta.get("arena_margin", 1.0))
+    )
     chosen = seqs[:arenas]
-    c = continue_sequences(actor, chosen, seed_steps, steps, samples, seed, arena,
-                           str(meta.get("vision", "inverse")))
+    c = continue_sequences(
+        actor, chosen, seed_steps, steps, samples, seed, arena, str(meta.get("vision", "inverse"))
+    )
     truth = np.concatenate([s.state for s in seqs], axis=1)  # all held-out frames [F, ΣT, 9]
     rollouts = c.state[:, :, :, seed_steps:]  # sampled part, from the last seed state
     hist = histogram_distances(rollouts, truth[None], arena.radius)
@@ -207,9 +258,15 @@ def evaluate(actor: Actor, data: str | Path, out: str | Path, seed_steps: int = 
 
     log_p, n = log_likelihoods(actor, windows, clipped, seed=seed)
     nll, se = nll_summary(log_p, n)
-    model: dict[str, Any] = {"hist_l1": hist, "nll_per_step": nll, "nll_stderr": se,
-                             "likelihood": "exact" if actor.exact else "particle estimate"}
+    model: dict[str, Any] = {
+        "hist_l1": hist,
+        "nll_per_step": nll,
+        "nll_stderr": se,
+        "likelihood": "exact" if actor.exact else "particle estimate",
+    }
     model["coverage"] = calibration(c)
+    model["energy_score"] = energy_score(c)
+    model["crps"] = crps(c)
     if not actor.exact:
         model["particles"] = getattr(actor, "particles", None)
         model["ess"] = getattr(actor, "last_ess", None)
@@ -219,10 +276,17 @@ def evaluate(actor: Actor, data: str | Path, out: str | Path, seed_steps: int = 
         floor_lp, _ = log_likelihoods(ref, windows, clipped)
         result["floor_nll_per_step"], result["floor_stderr"] = nll_summary(floor_lp, n)
         model.update(floor_gap(log_p, floor_lp, n))
-    result["config"] = {"data": str(data), "split": meta["evaluated_split"],
-                        "windows": int(len(windows)), "seed_steps": seed_steps, "steps": steps,
-                        "samples": samples, "arenas": len(chosen), "seed": seed,
-                        "bin_sizes": BIN_SIZES}
+    result["config"] = {
+        "data": str(data),
+        "split": meta["evaluated_split"],
+        "windows": int(len(windows)),
+        "seed_steps": seed_steps,
+        "steps": steps,
+        "samples": samples,
+        "arenas": len(chosen),
+        "seed": seed,
+        "bin_sizes": BIN_SIZES,
+    }
     (out / "metrics.json").write_text(json.dumps(result, indent=2))
     return result
 
@@ -232,8 +296,9 @@ HORIZONS = (1, 10, 25, 50)
 LEVELS = (0.5, 0.8, 0.95)
 
 
-def hdr_coverage(samples: np.ndarray, truth: np.ndarray, levels: tuple[float, ...] = LEVELS
-                 ) -> dict[str, float]:
+def hdr_coverage(
+    samples: np.ndarray, truth: np.ndarray, levels: tuple[float, ...] = LEVELS
+) -> dict[str, float]:
     """Coverage of the highest-density regions of a Gaussian KDE (scipy, Scott's bandwidth).
 
     samples [N, M, 2] (M sampled positions for each of N cases), truth [N, 2]. The truth lies

@@ -146,6 +146,20 @@ class ConvSequenceModel(nn.Module):
             )
         self.head = head
         self.core = core
+        self.head_frozen = False
+
+    def freeze_head(self) -> None:
+        """Train the core alone: the head's weights stop learning, and it runs in eval mode
+        (no dropout) without building a graph, a third of its training cost."""
+        self.head_frozen = True
+        self.head.requires_grad_(False)
+        self.head.eval()
+
+    def train(self, mode: bool = True) -> ConvSequenceModel:
+        super().train(mode)
+        if self.head_frozen:
+            self.head.eval()
+        return self
 
     @classmethod
     def build(
@@ -187,7 +201,8 @@ class ConvSequenceModel(nn.Module):
         if frames.dim() != 5:
             raise ValueError(f"expected frames [B, T, H, W, C], got {tuple(frames.shape)}")
         b, t = frames.shape[:2]
-        return self.head(frames.reshape(b * t, *frames.shape[2:])).reshape(b, t, -1)
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.head_frozen):
+            return self.head(frames.reshape(b * t, *frames.shape[2:])).reshape(b, t, -1)
 
     def apply_weight_constraints(self) -> None:
         """The core's constraints (LTC/NCP conductances >= 0 without the softplus), if any."""

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -125,9 +126,15 @@ def prepare_data(config: RunConfig, task: TaskData | None = None,
 def build_model(config: RunConfig, prepared: Prepared) -> torch.nn.Module:
     """The zoo model ``model.name``; with ``hparams.head`` the CNN head of Table 4.3 before it
     (pixel inputs, the drone); ``hparams.init_from``: start from a checkpoint's weights (the
-    fine-tuning step of Algorithm 2)."""
+    fine-tuning step of Algorithm 2); ``hparams.head_from``: only the CNN head's, from a trained
+    pixel model; ``hparams.freeze_head``: train the core alone (the drone's quick profile, which
+    shares one trained head between architectures)."""
     hparams = dict(config.model.hparams)
     init_from = hparams.pop("init_from", None)
+    head_from = hparams.pop("head_from", None)
+    freeze_head = bool(hparams.pop("freeze_head", False))
+    if (head_from is not None or freeze_head) and "head" not in hparams:
+        raise ConfigError("model.hparams: head_from / freeze_head need a CNN head (hparams.head)")
     output_size = prepared.objective.output_size(prepared.task.target_size)
     try:
         if "head" in hparams:
@@ -140,7 +147,38 @@ def build_model(config: RunConfig, prepared: Prepared) -> torch.nn.Module:
         raise ConfigError(f"model.hparams: {e}") from None
     if init_from is not None:
         model.load_state_dict(checkpoints.load_trained(init_from).model.state_dict())
+    if head_from is not None:
+        donor = checkpoints.load_trained(head_from).model
+        if not isinstance(donor, ConvSequenceModel) or donor.head.config != model.head.config:
+            raise ConfigError(f"model.hparams.head_from: {head_from} has no CNN head of this config "
+                              f"({model.head.config})")
+        model.head.load_state_dict(donor.head.state_dict())
+    if isinstance(model, ConvSequenceModel) and init_from is None and head_from is None:
+        model.head.set_normalisation(*pixel_statistics(prepared.train_set))
+    if freeze_head:
+        model.freeze_head()
     return model
+
+
+def pixel_statistics(dataset: WindowDataset, windows: int = 32) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-channel mean and variance of pixels scaled to [0, 1] over ``windows`` training
+    windows spread evenly through ``dataset`` (padding left out): what a fresh CNN head
+    normalises with (Table 4.3; the thesis's Keras Normalization layer was adapted to its
+    recordings the same way)."""
+    picks = np.unique(np.linspace(0, len(dataset) - 1, min(windows, len(dataset))).round().astype(int))
+    total = square = 0.0
+    count = 0
+    for i in picks:
+        w = dataset[int(i)]
+        x = w["inputs"][w["mask"] > 0].to(torch.float64) / 255.0  # [frames, H, W, C]
+        x = x.reshape(-1, x.shape[-1])
+        total = total + x.sum(0)
+        square = square + x.square().sum(0)
+        count += x.shape[0]
+    if count == 0:
+        raise ValueError("pixel_statistics: the training windows hold no frames")
+    mean = total / count
+    return mean.float(), (square / count - mean.square()).clamp_min(0).float()
 
 
 @torch.no_grad()
@@ -185,8 +223,9 @@ def optimiser_groups(objective: Objective, model: torch.nn.Module
                      ) -> dict[str, tuple[list[torch.nn.Parameter], str]]:
     """``objective.optimisers(model)`` with each parameter iterable made a list (it is used
     for the optimiser and again for every backward pass, so a generator would be spent), and
-    checked: at least one optimiser, none empty, no parameter in two of them."""
-    groups = {name: (list(params), term)
+    checked: at least one optimiser, none empty, no parameter in two of them. Frozen parameters
+    (``requires_grad`` off, e.g. a shared CNN head) are left out."""
+    groups = {name: ([p for p in params if p.requires_grad], term)
               for name, (params, term) in objective.optimisers(model).items()}
     if not groups:
         raise ValueError(f"objective {objective.name!r}: optimisers() returned no optimiser")

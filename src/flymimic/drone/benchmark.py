@@ -1,0 +1,454 @@
+"""``flymimic drone benchmark``: the thesis's chapter 5, end to end, on the simulated world.
+
+    flymimic drone benchmark --profile quick --out runs/drone_benchmark
+
+Stages (each is skipped when its output is on disk already, so a stopped run resumes):
+
+    data        expert demonstrations in training_woods (``collect_flights`` long runs + their
+                per-target slices) into OUT/data, or ``--data``
+    synthetic   Algorithm 1 once for every architecture: all targets (pretraining) and the
+                red camping chair (fine-tuning), OUT/synthetic and OUT/synthetic_<target>
+    train       Algorithm 2 per architecture, OUT/policies/<arch>; and the ablation without
+                Algorithm 1 (``closed_loop=False``), OUT/policies_no_synthetic/<arch>
+    fly         Table 5.1: the expert and every policy in the four environments, ``flights``
+                each from ~10 m; Table 5.2: the range test in training_woods from 10/20/30/45 m,
+                ``range_flights`` each (the thesis: n = 20 and n = 5); the no-synthetic
+                policies in the four environments. OUT/flights/<table>/<arch>/<env>/
+    stress      Figure 5-1 on the first 40 % of recorded chair slices (:mod:`.stress`)
+    saliency    VisualBackProp overlays and the saliency mass inside the target's true box
+                (:mod:`.attention`)
+    report      OUT/metrics.json (shape below), OUT/report.md, OUT/figures/, a few videos
+
+``metrics.json``::
+
+    {"closed_loop": {"<arch>": {"<env>": {"success_rate", "flights", "ci95", "outcomes"}}},
+     "range": {"<arch>": {"10": {...}, "20": ..., "30": ..., "45": ...}},
+     "no_synthetic": {same as closed_loop}, "stress": {...}, "saliency_in_target": {...},
+     "training": {"<arch>": {...}}, "config": {...}}
+
+``expert`` is one of the archs of ``closed_loop`` and ``range``. Success rates carry a 95 %
+Wilson score interval: with n = 20 an observed 50 % spans roughly 30-70 %, so differences of
+less than ~30 points between two rows are not evidence of anything.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from flymimic.drone.training import FINETUNE_TARGET, train_drone_policy
+from flymimic.drone.training import PROFILES as TRAIN_PROFILES
+
+ARCHS = ("lstm", "ctrnn", "gruode", "tcn", "ltc", "ncp", "cfc", "sparse_cfc")  # Table 5.1's rows + LTC
+ENVIRONMENTS = ("training_woods", "alternative_woods", "urban_lawn", "urban_patio")
+
+# Tables 5.1 and 5.2 of the thesis, for the report's side-by-side (CT-RNN is its "ODE-RNN";
+# it has no LTC row and its range test has only LSTM and NCP)
+THESIS_TABLE_5_1 = {
+    "lstm": (75, 90, 70, 25), "gruode": (25, 5, 35, 15), "ctrnn": (65, 80, 15, 15), "tcn": (15, 0, 0, 0),
+    "cfc": (95, 85, 65, 5), "sparse_cfc": (50, 90, 95, 65), "ncp": (100, 90, 55, 55),
+}
+THESIS_TABLE_5_2 = {"lstm": (80, 80, 20, 0), "ncp": (100, 100, 60, 100)}
+
+
+@dataclass
+class BenchmarkProfile:
+    """One benchmark size; every field is recorded under ``config.profile`` of metrics.json."""
+
+    name: str
+    collect_flights: int = 100  # long runs (the thesis: ~100)
+    train: str = "paper"  # a profile of flymimic.drone.training
+    train_overrides: list[str] = field(default_factory=list)
+    epochs: int | None = None  # None: the training profile's
+    finetune_epochs: int | None = None
+    seeds: int | None = None
+    head_epochs: int | None = None  # the shared head's own training (None: epochs / finetune_epochs)
+    head_finetune_epochs: int | None = None
+    head_overrides: list[str] = field(default_factory=list)  # after train_overrides, for the shared head
+    shared_head: str | None = None
+    """None: every architecture trains its own CNN head end to end (the thesis). A zoo name: a
+    policy with that core is trained end to end once (with and once without Algorithm 1), and
+    every architecture trains its core on that policy's frozen head, which costs a third as much"""
+    archs: tuple[str, ...] = ARCHS
+    no_synthetic_archs: tuple[str, ...] = ARCHS
+    envs: tuple[str, ...] = ENVIRONMENTS
+    flights: int = 20  # Table 5.1: n = 20
+    range_env: str = "training_woods"
+    range_distances: tuple[float, ...] = (10.0, 20.0, 30.0, 45.0)
+    range_flights: int = 5  # Table 5.2: n = 5
+    stress_runs: int = 5  # recorded chair slices perturbed
+    stress_repeats: int = 10  # draws per perturbation and severity (Figure 5-1: 10 runs)
+    saliency_steps: int = 40  # frames of the expert sequence per environment
+    videos: int = 1  # flight videos per environment of the best architecture
+    workers: int = 2  # flight worker processes
+
+
+PROFILES: dict[str, BenchmarkProfile] = {
+    "paper": BenchmarkProfile("paper"),
+    # measured here: the head's loss sits at its start for ~200 steps of batch 8, then falls, so
+    # it gets ~1000 steps; the cores learn on its frozen features in far fewer
+    "quick": BenchmarkProfile(
+        "quick", collect_flights=6, train="quick", train_overrides=["data.window=32", "data.batch_size=8", "train.lr=1e-3"],
+        epochs=6, finetune_epochs=4, seeds=1, shared_head="gru", head_epochs=16, head_finetune_epochs=8,
+        head_overrides=["train.lr=2e-3"], flights=20, range_flights=5, stress_runs=3, stress_repeats=10,
+    ),
+    # the test suite's end-to-end run: one architecture, a flight or two everywhere
+    "tiny": BenchmarkProfile(
+        "tiny", collect_flights=1, train="tiny", train_overrides=["data.window=16"],
+        archs=("cfc",), no_synthetic_archs=("cfc",), shared_head="gru",
+        envs=("training_woods", "urban_patio"), flights=1, range_distances=(10.0, 20.0), range_flights=1,
+        stress_runs=1, stress_repeats=2, saliency_steps=3, videos=0, workers=1,
+    ),
+}
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial proportion (sensible at 0 % and 100 %, unlike
+    the normal approximation); (0, 1) when n is 0."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+# ---------------------------------------------------------------- stages
+
+
+def collect_data(out: Path, flights: int, seed: int) -> Path:
+    """Expert long runs + slices in training_woods under ``out`` (kept if complete)."""
+    from flymimic.drone.collect import collect_run
+    from flymimic.drone.world import FlyWorld
+
+    done = out / "collected.json"
+    if done.is_file():
+        return out
+    world = FlyWorld("training_woods")
+    try:
+        for i in range(flights):
+            collect_run(world, seed + i, out / "training_woods" / f"run_{seed + i:04d}")
+    finally:
+        world.close()
+    done.write_text(json.dumps({"flights": flights, "seed": seed}))
+    return out
+
+
+def _synthetic(data: Path, out: Path, seed: int, target: str | None, per_run: int) -> Path | None:
+    from flymimic.drone.synthetic import synthesize
+
+    if not (out / "summary.json").is_file():
+        synthesize(data, out, per_run=per_run, seed=seed, target=target)
+    return out if json.loads((out / "summary.json").read_text())["sequences"] > 0 else None
+
+
+def train_policies(p: BenchmarkProfile, data: Path, out: Path, archs: tuple[str, ...], closed_loop: bool, seed: int,
+                   synthetic: Path | None, synthetic_target: Path | None, log: Any, head_from: Path | None = None,
+                   epochs: int | None = None, finetune_epochs: int | None = None,
+                   overrides: list[str] | None = None) -> dict[str, dict[str, Any]]:
+    """Algorithm 2 for each arch into ``out/<arch>`` (an arch with a summary is reused)."""
+    figures = {}
+    for arch in archs:
+        run = out / arch
+        if not (run / "summary.json").is_file():
+            head = f", frozen head of {head_from}" if head_from is not None else ""
+            log(f"training {arch} ({'with' if closed_loop else 'without'} Algorithm 1{head})")
+            if run.exists():  # a run stopped part-way: start it again
+                import shutil
+
+                shutil.rmtree(run)
+            train_drone_policy(arch, data, run, p.train, synthetic=synthetic, synthetic_target=synthetic_target, seed=seed,
+                               overrides=p.train_overrides + list(overrides or []), epochs=epochs or p.epochs, finetune_epochs=finetune_epochs or p.finetune_epochs,
+                               seeds=p.seeds, progress=False, closed_loop=closed_loop, head_from=head_from)
+        s = json.loads((run / "summary.json").read_text())
+        figures[arch] = {"seconds": s["seconds"], "pretrain_train_loss": s["pretrain"].get("train_loss"),
+                         "finetune_train_loss": s["finetune"]["best"].get("train_loss"),
+                         "selected_seed": s["finetune"]["selected_seed"], "closed_loop": closed_loop,
+                         "head_from": s.get("head_from")}
+    return figures
+
+
+def fly_cell(factory: Any, env: str, flights: list[Any], out: Path, workers: int, video: bool = False) -> dict[str, Any]:
+    """One table cell: fly, write OUT/summary.json, return rate, n, 95 % interval, outcomes."""
+    from flymimic.drone.protocol import run_flights, summarise, write_results
+
+    file = out / "summary.json"
+    if not file.is_file():
+        results = run_flights(env, factory, flights, workers=workers, video_dir=out / "videos" if video else None)
+        write_results(out, results, summarise(results, env, out.parent.name))
+    s = json.loads(file.read_text())
+    k = s["outcomes"]["success"]
+    return {"success_rate": s["success_rate"], "flights": s["flights"], "ci95": list(wilson_interval(k, s["flights"])),
+            "outcomes": s["outcomes"], "mean_time_s": s["mean_time_s"]}
+
+
+def _factory(policy: Path | None) -> Any:
+    """A picklable policy maker for the flight workers; None: the expert."""
+    if policy is None:
+        from flymimic.drone.expert import ExpertFactory
+
+        return ExpertFactory()
+    from flymimic.drone.learned_policy import PolicyFactory
+
+    return PolicyFactory(policy)
+
+
+def closed_loop_table(p: BenchmarkProfile, rows: dict[str, Path | None], out: Path, seed: int, log: Any) -> dict[str, Any]:
+    """Table 5.1: each row (name -> policy folder; None: the expert) in every environment."""
+    from flymimic.drone.protocol import balanced_flights
+
+    table: dict[str, Any] = {}
+    for name, policy in rows.items():
+        table[name] = {}
+        for env in p.envs:
+            log(f"flying {name} in {env}")
+            table[name][env] = fly_cell(_factory(policy), env, balanced_flights(p.flights, seed), out / name / env, p.workers)
+    return table
+
+
+def range_table(p: BenchmarkProfile, rows: dict[str, Path | None], out: Path, seed: int, log: Any) -> dict[str, Any]:
+    """Table 5.2: each row from every start distance in ``range_env``."""
+    from flymimic.drone.protocol import balanced_flights
+
+    table: dict[str, Any] = {}
+    for name, policy in rows.items():
+        table[name] = {}
+        for d in p.range_distances:
+            log(f"range test: {name} from {d:g} m")
+            table[name][f"{d:g}"] = fly_cell(_factory(policy), p.range_env, balanced_flights(p.range_flights, seed, d),
+                                             out / name / f"{d:g}m", p.workers)
+    return table
+
+
+def _videos(p: BenchmarkProfile, arch: str, policies: Path, out: Path, seed: int) -> list[str]:
+    """A few flight videos of one architecture, one environment after another."""
+    from flymimic.drone.protocol import balanced_flights
+
+    paths: list[str] = []
+    for env in p.envs:
+        cell = out / arch / env
+        if not list(cell.glob("videos/*")):
+            fly_cell(_factory(policies / arch), env, balanced_flights(p.videos, seed), cell, 1, video=True)
+        paths += sorted(str(v) for v in cell.glob("videos/*"))
+    return paths
+
+
+def _chair_slices(data: Path, n: int) -> list[Path]:
+    from flymimic.drone.task import recorded_runs
+
+    return [run for run, _ in recorded_runs(data, FINETUNE_TARGET)][:n]
+
+
+# ---------------------------------------------------------------- the whole benchmark
+
+
+def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path | None = None, seed: int = 0,
+              archs: list[str] | None = None, progress: bool = True) -> dict[str, Any]:
+    """Run every stage into ``out`` (see the module docstring); returns metrics.json's dict."""
+    p = PROFILES[profile] if isinstance(profile, str) else profile
+    if archs:
+        unknown = sorted(set(archs) - set(ARCHS))
+        if unknown:
+            raise ValueError(f"unknown architectures {unknown}; choose from {', '.join(ARCHS)}")
+        p = replace(p, archs=tuple(archs), no_synthetic_archs=tuple(a for a in archs if a in p.no_synthetic_archs))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    stages: dict[str, float] = {}
+
+    def log(msg: str) -> None:
+        if progress:
+            print(f"[{time.perf_counter() - started:7.0f} s] {msg}", flush=True)
+
+    def stage(name: str, t0: float) -> None:
+        stages[name] = round(stages.get(name, 0.0) + time.perf_counter() - t0, 1)
+
+    t0 = time.perf_counter()
+    if data is None:
+        log(f"collecting {p.collect_flights} expert runs in training_woods")
+        data = collect_data(out / "data", p.collect_flights, seed)
+    data = Path(data)
+    per_run = TRAIN_PROFILES[p.train].synthetic_per_run
+    syn = _synthetic(data, out / "synthetic", seed, None, per_run)
+    syn_t = _synthetic(data, out / f"synthetic_{FINETUNE_TARGET}", seed + 1, FINETUNE_TARGET, per_run)
+    stage("data", t0)
+
+    t0 = time.perf_counter()
+    heads: dict[str, Any] = {}
+    head = head_no_syn = None
+    if p.shared_head:
+        heads["closed_loop"] = train_policies(p, data, out / "heads" / "closed_loop", (p.shared_head,), True, seed, syn, syn_t, log,
+                                              epochs=p.head_epochs, finetune_epochs=p.head_finetune_epochs, overrides=p.head_overrides)
+        head = out / "heads" / "closed_loop" / p.shared_head
+    training = train_policies(p, data, out / "policies", p.archs, True, seed, syn, syn_t, log, head_from=head)
+    stage("train", t0)
+    t0 = time.perf_counter()
+    rows: dict[str, Path | None] = {"expert": None, **{a: out / "policies" / a for a in p.archs}}
+    if head is not None:
+        rows[f"{p.shared_head}_head"] = head  # the end-to-end policy whose head the others share
+    closed = closed_loop_table(p, rows, out / "flights" / "closed_loop", seed, log)
+    ranges = range_table(p, rows, out / "flights" / "range", seed, log)
+    stage("fly", t0)
+
+    t0 = time.perf_counter()
+    if p.shared_head:
+        heads["no_synthetic"] = train_policies(p, data, out / "heads" / "no_synthetic", (p.shared_head,), False, seed, None, None, log,
+                                               epochs=p.head_epochs, finetune_epochs=p.head_finetune_epochs, overrides=p.head_overrides)
+        head_no_syn = out / "heads" / "no_synthetic" / p.shared_head
+    ablation = train_policies(p, data, out / "policies_no_synthetic", p.no_synthetic_archs, False, seed, None, None, log,
+                              head_from=head_no_syn)
+    stage("train", t0)
+    t0 = time.perf_counter()
+    rows = {a: out / "policies_no_synthetic" / a for a in p.no_synthetic_archs}
+    if head_no_syn is not None:
+        rows[f"{p.shared_head}_head"] = head_no_syn
+    no_syn = closed_loop_table(p, rows, out / "flights" / "no_synthetic", seed, log)
+    stage("fly", t0)
+
+    from flymimic.drone.learned_policy import load_policy
+
+    t0 = time.perf_counter()
+    log("stress test (Figure 5-1)")
+    stress = _stress(p, data, {a: load_policy(out / "policies" / a) for a in p.archs}, out / "figures", seed)
+    stage("stress", t0)
+    t0 = time.perf_counter()
+    log("saliency (VisualBackProp)")
+    saliency = _saliency(p, {a: load_policy(out / "policies" / a) for a in p.archs}, out / "figures", seed)
+    stage("saliency", t0)
+
+    best = max(p.archs, key=lambda a: (closed[a][p.envs[0]]["success_rate"], sum(c["success_rate"] for c in closed[a].values())))
+    videos = _videos(p, best, out / "policies", out / "flights" / "videos", seed + 1000) if p.videos else []
+
+    result = {
+        "closed_loop": closed, "range": ranges, "no_synthetic": no_syn, "stress": stress,
+        "saliency_in_target": {a: v for a, v in saliency.items() if a != "figure"},
+        "training": {"closed_loop": training, "no_synthetic": ablation, "shared_heads": heads},
+        "best": best, "videos": [str(Path(v).relative_to(out)) for v in videos],
+        "figures": {"stress": "figures/stress.png", "saliency": saliency.get("figure")},
+        "config": {"profile": asdict(p), "seed": seed, "data": str(data), "target": FINETUNE_TARGET,
+                   "train_profile": asdict(TRAIN_PROFILES[p.train]),
+                   "machine": {"platform": platform.platform(), "cpus": torch.get_num_threads(), "torch": torch.__version__},
+                   "seconds": {**stages, "total": round(time.perf_counter() - started, 1)}},
+    }
+    (out / "metrics.json").write_text(json.dumps(result, indent=2))
+    (out / "report.md").write_text(render_report(result))
+    log(f"wrote {out / 'report.md'} and {out / 'metrics.json'}")
+    return result
+
+
+def _stress(p: BenchmarkProfile, data: Path, policies: dict[str, Any], figures: Path, seed: int) -> dict[str, Any]:
+    from flymimic.drone.stress import stress_figure, stress_test
+
+    result = stress_test(policies, _chair_slices(data, p.stress_runs), repeats=p.stress_repeats, seed=seed, progress=False)
+    stress_figure(result, figures / "stress.png")
+    return result
+
+
+def _saliency(p: BenchmarkProfile, policies: dict[str, Any], figures: Path, seed: int) -> dict[str, Any]:
+    from flymimic.drone.attention import saliency_report
+
+    result = saliency_report(policies, list(p.envs), figures, steps=p.saliency_steps, seed=seed)
+    result["figure"] = str(Path(result["figure"]).relative_to(figures.parent))
+    return result
+
+
+# ---------------------------------------------------------------- report
+
+
+def _cell(c: dict[str, Any]) -> str:
+    lo, hi = c["ci95"]
+    return f"{100 * c['success_rate']:.0f}% [{100 * lo:.0f}–{100 * hi:.0f}]"
+
+
+def _rate_table(table: dict[str, Any], columns: list[str], header: list[str], thesis: dict[str, tuple[int, ...]] | None = None) -> list[str]:
+    lines = ["| policy | " + " | ".join(header) + " |", "|---|" + "---:|" * len(header)]
+    for arch, row in table.items():
+        lines.append(f"| {arch} | " + " | ".join(_cell(row[c]) for c in columns) + " |")
+    if thesis:
+        lines += ["", "The thesis (real drone, same protocol): ", "",
+                  "| policy | " + " | ".join(header) + " |", "|---|" + "---:|" * len(header)]
+        lines += [f"| {a} | " + " | ".join(f"{v}%" for v in vals) + " |" for a, vals in thesis.items() if a in table]
+    return lines
+
+
+def render_report(r: dict[str, Any]) -> str:
+    p = r["config"]["profile"]
+    tp = r["config"]["train_profile"]
+    envs = list(p["envs"])
+    dists = [f"{d:g}" for d in p["range_distances"]]
+    sec = r["config"]["seconds"]
+    lines = [
+        f"# Drone benchmark ({p['name']} profile)",
+        "",
+        f"Trained on {p['collect_flights']} expert long runs in training_woods (+ their per-target slices) with the "
+        f"`{p['train']}` training profile ({tp['height']}x{tp['width']} frames; overrides {p['train_overrides'] or 'none'}; "
+        f"epochs {p['epochs'] or tp['epochs']} + {p['finetune_epochs'] or tp['finetune_epochs']}, seeds {p['seeds'] or tp['seeds']}), "
+        f"fine-tuned on the {r['config']['target']}. "
+        + (f"Every architecture trains its core on the frozen CNN head of one `{p['shared_head']}` policy trained end to end "
+           f"({p['head_epochs']} + {p['head_finetune_epochs']} epochs, overrides {p['head_overrides']}; row `{p['shared_head']}_head`; "
+           "one head with and one without Algorithm 1), so the architectures differ only in their cores here, and their "
+           "saliency maps are the shared head's. " if p["shared_head"] else "Every architecture trains its own CNN head end to end. ")
+        + f"Success rates with 95 % Wilson intervals; n = {p['flights']} flights per cell "
+        f"({p['range_flights']} per distance in the range test) is small: intervals of two rows that overlap do "
+        "not separate them. Seconds per stage: " + ", ".join(f"{k} {v:.0f}" for k, v in sec.items()) + ".",
+        "",
+        "## Table 5.1: closed-loop success from ~10 m",
+        "",
+        *_rate_table(r["closed_loop"], envs, envs, {a: v for a, v in THESIS_TABLE_5_1.items()} if envs == list(ENVIRONMENTS) else None),
+        "",
+        f"## Table 5.2: range test in {p['range_env']}",
+        "",
+        *_rate_table(r["range"], dists, [f"{d} m" for d in dists], THESIS_TABLE_5_2 if dists == ["10", "20", "30", "45"] else None),
+        "",
+        "## Without closed-loop augmentation (Algorithm 1 left out of training)",
+        "",
+        *_rate_table(r["no_synthetic"], envs, envs),
+        "",
+        "## Outcomes (Table 5.1 flights)",
+        "",
+        "| policy | env | success | lost target | timeout | crash |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for arch, row in r["closed_loop"].items():
+        for env, c in row.items():
+            o = c["outcomes"]
+            lines.append(f"| {arch} | {env} | {o['success']} | {o['lost_target']} | {o['timeout']} | {o['crash']} |")
+    lines += ["", "## Training", "", "| policy | closed-loop aug. | seconds | pretrain loss | fine-tune loss |", "|---|---|---:|---:|---:|"]
+    trained = [(f"{a}_head", t) for kind in ("closed_loop", "no_synthetic") for a, t in r["training"]["shared_heads"].get(kind, {}).items()]
+    trained += [(a, t) for kind in ("closed_loop", "no_synthetic") for a, t in r["training"][kind].items()]
+    for arch, t in trained:
+        lines.append(f"| {arch} | {'yes' if t['closed_loop'] else 'no'} | {t['seconds']:.0f} | {t['pretrain_train_loss']:.4f} | {t['finetune_train_loss']:.4f} |")
+    lines += ["", "## Stress test (Figure 5-1)", "", _stress_table(r["stress"]), "", f"![stress test]({r['figures']['stress']})", ""]
+    lines += ["## Saliency inside the target's box (VisualBackProp)", "",
+              "Fraction of saliency mass inside the target's true screen box, with the box's share of the image "
+              "(what a uniform map would score) in brackets.", "",
+              "| policy | " + " | ".join(envs) + " |", "|---|" + "---:|" * len(envs)]
+    for arch, row in r["saliency_in_target"].items():
+        lines.append(f"| {arch} | " + " | ".join(f"{row[e]['in_box']:.3f} [{row[e]['box_area']:.3f}]" for e in envs) + " |")
+    if r["figures"].get("saliency"):
+        lines += ["", f"![saliency]({r['figures']['saliency']})"]
+    if r["videos"]:
+        lines += ["", f"## Flight videos ({r['best']})", ""] + [f"- [{Path(v).name}]({v})" for v in r["videos"]]
+    return "\n".join(lines) + "\n"
+
+
+def _stress_table(stress: dict[str, Any]) -> str:
+    """Final-position divergence (m) at each perturbation's largest severity, per architecture."""
+    # keys are severity_key strings ("0.5", "3.25"): compare them as numbers
+    archs = [a for a in stress if a != "config"]
+    if not archs:
+        return "(no architectures)"
+    kinds = list(stress[archs[0]])
+    top = {k: max(stress[archs[0]][k], key=float) for k in kinds}
+    lines = ["| policy | " + " | ".join(f"{k} @ {top[k]}" for k in kinds) + " |", "|---|" + "---:|" * len(kinds)]
+    for a in archs:
+        lines.append(f"| {a} | " + " | ".join(f"{stress[a][k][top[k]]['mean']:.3g} ± {stress[a][k][top[k]]['std']:.2g}" for k in kinds) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,72 @@
+"""flymimic drone benchmark: Wilson intervals, and the tiny profile end to end (every stage, every table)."""
+
+import argparse
+import json
+
+import pytest
+
+from flymimic.drone import benchmark, collect
+from flymimic.drone.cli import register
+
+
+@pytest.mark.parametrize(("k", "n", "lo", "hi"), [
+    (0, 20, 0.0, 0.1611), (20, 20, 0.8389, 1.0), (10, 20, 0.2993, 0.7007), (1, 5, 0.0362, 0.6245),
+])
+def test_wilson_interval_matches_published_values(k, n, lo, hi):
+    # values of the Wilson score interval at z = 1.96 (e.g. statsmodels proportion_confint(method="wilson"))
+    got = benchmark.wilson_interval(k, n)
+    assert got == pytest.approx((lo, hi), abs=1e-4)
+
+
+def test_wilson_interval_contains_the_estimate_and_narrows_with_n():
+    for n in (5, 20, 100):
+        for k in range(n + 1):
+            lo, hi = benchmark.wilson_interval(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0
+    assert benchmark.wilson_interval(0, 0) == (0.0, 1.0)
+    widths = [(lambda c: c[1] - c[0])(benchmark.wilson_interval(n // 2, n)) for n in (10, 40, 160)]
+    assert widths[0] > widths[1] > widths[2]
+
+
+def _run(argv):
+    parser = argparse.ArgumentParser(prog="flymimic")
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    return args.run(args)
+
+
+def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
+    monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 3.0)  # short demonstrations
+    out = tmp_path / "bench"
+    assert _run(["drone", "benchmark", "--profile", "tiny", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    p = benchmark.PROFILES["tiny"]
+    envs = list(p.envs)
+    assert set(m["closed_loop"]) == {"expert", "cfc", "gru_head"} and set(m["no_synthetic"]) == {"cfc", "gru_head"}
+    for table in (m["closed_loop"], m["no_synthetic"]):
+        for row in table.values():
+            assert list(row) == envs
+            for cell in row.values():
+                assert cell["flights"] == p.flights and 0 <= cell["success_rate"] <= 1
+                assert cell["ci95"][0] <= cell["success_rate"] <= cell["ci95"][1]
+                assert sum(cell["outcomes"].values()) == p.flights
+    assert list(m["range"]["cfc"]) == ["10", "20"] and m["range"]["expert"]["10"]["flights"] == 1
+    assert m["training"]["closed_loop"]["cfc"]["closed_loop"] is True
+    assert m["training"]["no_synthetic"]["cfc"]["closed_loop"] is False
+    no_syn = json.loads((out / "policies_no_synthetic" / "cfc" / "summary.json").read_text())
+    assert no_syn["synthetic"] is None and no_syn["synthetic_target"] is None
+    assert set(m["stress"]["cfc"]) == {"noise", "brightness", "contrast", "saturation"}
+    assert set(m["saliency_in_target"]["cfc"]) == set(envs)
+    assert (out / m["figures"]["stress"]).is_file() and (out / m["figures"]["saliency"]).is_file()
+    report = (out / "report.md").read_text()
+    assert "Table 5.1" in report and "Table 5.2" in report and "Without closed-loop augmentation" in report
+    # a second run finds every stage's output and only rewrites the report
+    mtime = (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns
+    assert _run(["drone", "benchmark", "--profile", "tiny", "--out", str(out)]) == 0
+    assert (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns == mtime
+    assert json.loads((out / "metrics.json").read_text())["closed_loop"] == m["closed_loop"]
+
+
+def test_unknown_architecture_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="unknown architectures"):
+        benchmark.benchmark("tiny", tmp_path, archs=["transformer"])

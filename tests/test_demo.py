@@ -1,0 +1,43 @@
+"""``flymimic demo``'s flies part: a small benchmark into a folder the demo owns."""
+
+import json
+
+import pytest
+
+from flymimic.cli import main
+from flymimic.demo import DEMO_MARK, run_flies_demo
+
+
+def test_flies_demo_replaces_its_own_folder_and_prints_the_headline(tmp_path, capsys):
+    out = tmp_path / "flies"
+    out.mkdir()
+    (out / DEMO_MARK).write_text("a previous demo")
+    (out / "stale.txt").write_text("from the previous demo")
+    result = run_flies_demo(out, "tiny", models=("srnn",))  # one model: a few seconds
+    assert not (out / "stale.txt").exists() and (out / DEMO_MARK).is_file()
+    assert set(json.loads((out / "metrics.json").read_text())["models"]) == {"srnn"}
+    assert (out / "report.md").is_file() and "srnn" in result["models"]
+    printed = capsys.readouterr().out
+    assert "srnn" in printed and "reference" in printed and "floor" in printed
+
+
+def test_flies_demo_leaves_a_folder_it_did_not_write_alone(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "results.txt").write_text("a user's")
+    with pytest.raises(SystemExit, match="not written by `flymimic demo`"):
+        run_flies_demo(out, "tiny")
+    assert (out / "results.txt").read_text() == "a user's"
+
+
+def test_demo_refuses_an_unknown_flies_profile():
+    with pytest.raises(SystemExit, match="--flies-profile 'huge'"):
+        main(["demo", "--models", "--flies-profile", "huge"])
+
+
+def test_demo_refuses_a_foreign_flies_folder_before_training_anything(tmp_path):
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "a.txt").write_text("a user's")
+    with pytest.raises(SystemExit, match="not written by"):
+        main(["demo", "--out", str(tmp_path / "demo"), "--flies-out", str(tmp_path / "mine")])
+    assert not (tmp_path / "demo").exists()  # the oscillator part did not start
