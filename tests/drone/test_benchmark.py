@@ -50,6 +50,7 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
                 assert cell["flights"] == p.flights and 0 <= cell["success_rate"] <= 1
                 assert cell["ci95"][0] <= cell["success_rate"] <= cell["ci95"][1]
                 assert sum(cell["outcomes"].values()) == p.flights
+                assert cell["outcomes"]["success"] <= cell["reached_radius"] <= p.flights  # success needs the radius
     assert list(m["range"]["cfc"]) == ["10", "20"] and m["range"]["expert"]["10"]["flights"] == 1
     assert m["training"]["closed_loop"]["cfc"]["closed_loop"] is True
     assert m["training"]["no_synthetic"]["cfc"]["closed_loop"] is False
@@ -60,11 +61,14 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
     assert (out / m["figures"]["stress"]).is_file() and (out / m["figures"]["saliency"]).is_file()
     report = (out / "report.md").read_text()
     assert "Table 5.1" in report and "Table 5.2" in report and "Without closed-loop augmentation" in report
+    assert all(c["reached_radius"] == p.flights for c in m["closed_loop"]["expert"].values())
     # a second run finds every stage's output and only rewrites the report
     mtime = (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns
     assert _run(["drone", "benchmark", "--profile", "tiny", "--out", str(out)]) == 0
     assert (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns == mtime
-    assert json.loads((out / "metrics.json").read_text())["closed_loop"] == m["closed_loop"]
+    again = json.loads((out / "metrics.json").read_text())
+    assert again["closed_loop"] == m["closed_loop"] and again["stress"] == m["stress"]
+    assert again["config"]["invocations"] == 2
 
 
 def test_unknown_architecture_is_refused(tmp_path):

@@ -24,6 +24,20 @@ def test_fly_expert_writes_summary_with_success_rate(tmp_path):
     assert flight["path"] and flight["outcome"] == "success"
 
 
+def test_fly_accepts_a_scene_file_nobody_shipped(tmp_path):
+    """A held-out environment written by someone else: a YAML spec by path, here a beach with
+    rocks and the red chair (issue 7, item 9)."""
+    scene = tmp_path / "beach.yaml"
+    scene.write_text("name: beach\nground: {material: matte, colour: [0.9, 0.85, 0.6]}\n"
+                     "groups:\n  - {kind: rock, count: 6, ring: [4, 12]}\n")
+    out = tmp_path / "fly"
+    assert _run(["drone", "fly", "--policy", "expert", "--env", str(scene), "--flights", "1", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["environment"] == "beach" and s["flights"] == 1 and s["per_flight"][0]["outcome"] == "success"
+    with pytest.raises(SystemExit, match="unknown environment 'beech'"):
+        _run(["drone", "fly", "--policy", "expert", "--env", "beech", "--flights", "1", "--out", str(out)])
+
+
 def test_fly_learned_policy_path_gives_a_clear_error(tmp_path):
     with pytest.raises(SystemExit, match="config.json is missing"):
         _run(["drone", "fly", "--policy", str(tmp_path), "--flights", "1", "--out", str(tmp_path / "o")])

@@ -97,7 +97,7 @@ PROFILES: dict[str, BenchmarkProfile] = {
     "quick": BenchmarkProfile(
         "quick", collect_flights=6, train="quick", train_overrides=["data.window=32", "data.batch_size=8", "train.lr=1e-3"],
         epochs=6, finetune_epochs=4, seeds=1, shared_head="gru", head_epochs=16, head_finetune_epochs=8,
-        head_overrides=["train.lr=2e-3"], flights=20, range_flights=5, stress_runs=3, stress_repeats=10,
+        head_overrides=["train.lr=2e-3"], no_synthetic_archs=("lstm", "ncp", "cfc", "sparse_cfc"), flights=20, range_flights=5, stress_runs=3, stress_repeats=10,
     ),
     # the test suite's end-to-end run: one architecture, a flight or two everywhere
     "tiny": BenchmarkProfile(
@@ -178,7 +178,7 @@ def train_policies(p: BenchmarkProfile, data: Path, out: Path, archs: tuple[str,
 
 def fly_cell(factory: Any, env: str, flights: list[Any], out: Path, workers: int, video: bool = False) -> dict[str, Any]:
     """One table cell: fly, write OUT/summary.json, return rate, n, 95 % interval, outcomes."""
-    from flymimic.drone.protocol import run_flights, summarise, write_results
+    from flymimic.drone.protocol import ProtocolConfig, run_flights, summarise, write_results
 
     file = out / "summary.json"
     if not file.is_file():
@@ -186,8 +186,11 @@ def fly_cell(factory: Any, env: str, flights: list[Any], out: Path, workers: int
         write_results(out, results, summarise(results, env, out.parent.name))
     s = json.loads(file.read_text())
     k = s["outcomes"]["success"]
+    radius = ProtocolConfig().success_radius
+    reached = sum(f["closest_distance"] <= radius for f in s["per_flight"])
     return {"success_rate": s["success_rate"], "flights": s["flights"], "ci95": list(wilson_interval(k, s["flights"])),
-            "outcomes": s["outcomes"], "mean_time_s": s["mean_time_s"]}
+            "outcomes": s["outcomes"], "mean_time_s": s["mean_time_s"],
+            "reached_radius": reached}  # flights that came within the success radius, held or not
 
 
 def _factory(policy: Path | None) -> Any:
@@ -268,8 +271,15 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
         if progress:
             print(f"[{time.perf_counter() - started:7.0f} s] {msg}", flush=True)
 
+    # a resumed benchmark's seconds are those of every invocation: each one's are kept in
+    # timings.json as its stages end, so a stopped run's finished stages still count
+    timings_file = out / "timings.json"
+    runs = json.loads(timings_file.read_text()) if timings_file.is_file() else []
+    runs.append(stages)
+
     def stage(name: str, t0: float) -> None:
         stages[name] = round(stages.get(name, 0.0) + time.perf_counter() - t0, 1)
+        timings_file.write_text(json.dumps(runs, indent=1))
 
     t0 = time.perf_counter()
     if data is None:
@@ -317,6 +327,7 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
 
     t0 = time.perf_counter()
     log("stress test (Figure 5-1)")
+    (out / "figures").mkdir(parents=True, exist_ok=True)
     stress = _stress(p, data, {a: load_policy(out / "policies" / a) for a in p.archs}, out / "figures", seed)
     stage("stress", t0)
     t0 = time.perf_counter()
@@ -325,7 +336,9 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
     stage("saliency", t0)
 
     best = max(p.archs, key=lambda a: (closed[a][p.envs[0]]["success_rate"], sum(c["success_rate"] for c in closed[a].values())))
+    t0 = time.perf_counter()
     videos = _videos(p, best, out / "policies", out / "flights" / "videos", seed + 1000) if p.videos else []
+    stage("videos", t0)
 
     result = {
         "closed_loop": closed, "range": ranges, "no_synthetic": no_syn, "stress": stress,
@@ -336,7 +349,7 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
         "config": {"profile": asdict(p), "seed": seed, "data": str(data), "target": FINETUNE_TARGET,
                    "train_profile": asdict(TRAIN_PROFILES[p.train]),
                    "machine": {"platform": platform.platform(), "cpus": torch.get_num_threads(), "torch": torch.__version__},
-                   "seconds": {**stages, "total": round(time.perf_counter() - started, 1)}},
+                   "seconds": _total_seconds(runs), "invocations": len(runs)},
     }
     (out / "metrics.json").write_text(json.dumps(result, indent=2))
     (out / "report.md").write_text(render_report(result))
@@ -344,18 +357,36 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
     return result
 
 
+def _total_seconds(runs: list[dict[str, float]]) -> dict[str, float]:
+    """Seconds per stage summed over the invocations of a (resumed) benchmark, and their total."""
+    total: dict[str, float] = {}
+    for r in runs:
+        for k, v in r.items():
+            if isinstance(v, int | float):  # an invocation may carry a note
+                total[k] = round(total.get(k, 0.0) + v, 1)
+    return {**total, "total": round(sum(total.values()), 1)}
+
+
 def _stress(p: BenchmarkProfile, data: Path, policies: dict[str, Any], figures: Path, seed: int) -> dict[str, Any]:
     from flymimic.drone.stress import stress_figure, stress_test
 
+    file = figures / "stress.json"
+    if file.is_file():
+        return json.loads(file.read_text())
     result = stress_test(policies, _chair_slices(data, p.stress_runs), repeats=p.stress_repeats, seed=seed, progress=False)
     stress_figure(result, figures / "stress.png")
+    file.write_text(json.dumps(result, indent=1))
     return result
 
 
 def _saliency(p: BenchmarkProfile, policies: dict[str, Any], figures: Path, seed: int) -> dict[str, Any]:
     from flymimic.drone.attention import saliency_report
 
-    result = saliency_report(policies, list(p.envs), figures, steps=p.saliency_steps, seed=seed)
+    file = figures / "saliency.json"  # written by saliency_report
+    if file.is_file():
+        result = json.loads(file.read_text())
+    else:
+        result = saliency_report(policies, list(p.envs), figures, steps=p.saliency_steps, seed=seed)
     result["figure"] = str(Path(result["figure"]).relative_to(figures.parent))
     return result
 
@@ -414,13 +445,15 @@ def render_report(r: dict[str, Any]) -> str:
         "",
         "## Outcomes (Table 5.1 flights)",
         "",
-        "| policy | env | success | lost target | timeout | crash |",
-        "|---|---|---:|---:|---:|---:|",
+        "Outcomes of each flight, and how many came within the 2 m success radius at all (held or not).",
+        "",
+        "| policy | env | success | lost target | timeout | crash | within 2 m |",
+        "|---|---|---:|---:|---:|---:|---:|",
     ]
     for arch, row in r["closed_loop"].items():
         for env, c in row.items():
             o = c["outcomes"]
-            lines.append(f"| {arch} | {env} | {o['success']} | {o['lost_target']} | {o['timeout']} | {o['crash']} |")
+            lines.append(f"| {arch} | {env} | {o['success']} | {o['lost_target']} | {o['timeout']} | {o['crash']} | {c['reached_radius']} |")
     lines += ["", "## Training", "", "| policy | closed-loop aug. | seconds | pretrain loss | fine-tune loss |", "|---|---|---:|---:|---:|"]
     trained = [(f"{a}_head", t) for kind in ("closed_loop", "no_synthetic") for a, t in r["training"]["shared_heads"].get(kind, {}).items()]
     trained += [(a, t) for kind in ("closed_loop", "no_synthetic") for a, t in r["training"][kind].items()]

@@ -133,8 +133,13 @@ def run_fly(args: argparse.Namespace) -> int:
         summary_table,
         write_results,
     )
+    from flymimic.drone.scene import load_scene
     from flymimic.drone.world import WorldConfig
 
+    try:
+        load_scene(args.env)  # a clear error here, not in a worker
+    except (ValueError, OSError) as err:
+        raise SystemExit(f"flymimic drone fly: --env {args.env}: {err}") from None
     factory = _policy_factory(args.policy)
     name = Path(args.policy).name
     out = args.out or Path("runs") / "fly" / f"{name}_{Path(args.env).stem}"
