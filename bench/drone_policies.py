@@ -48,13 +48,12 @@ import argparse
 import json
 import os
 import platform
-import statistics
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
+from timing import interleaved_medians  # bench/timing.py
 from torch import nn
 
 from flymimic.drone.benchmark import ARCHS
@@ -193,23 +192,6 @@ def flight(
             policy.act(frame, TIMESPAN)
 
     return run
-
-
-def interleaved_medians(
-    steps: dict[str, Callable[[], None]], repeats: int, warmup: int = 2
-) -> dict[str, float]:
-    """Median seconds per call of each step, all timed in turn once per round."""
-    for _ in range(warmup):
-        for fn in steps.values():
-            fn()
-    times: dict[str, list[float]] = {k: [] for k in steps}
-    for i in range(repeats):
-        order = list(steps) if i % 2 == 0 else list(steps)[::-1]
-        for k in order:
-            start = time.perf_counter()
-            steps[k]()
-            times[k].append(time.perf_counter() - start)
-    return {k: statistics.median(v) for k, v in times.items()}
 
 
 def augment_ms(batch: dict[str, torch.Tensor], repeats: int) -> float:

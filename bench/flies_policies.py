@@ -25,14 +25,13 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import statistics
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
+from timing import interleaved_medians  # bench/timing.py
 
 from flymimic.flies.benchmark import PROFILES, model_spec
 from flymimic.nn import build_any
@@ -117,23 +116,6 @@ def train_step(row: str, profile, batch: dict[str, torch.Tensor]) -> Callable[[]
 
     step.parameters = sum(p.numel() for p in model.parameters())  # type: ignore[attr-defined]
     return step
-
-
-def interleaved_medians(
-    steps: dict[str, Callable[[], None]], repeats: int, warmup: int = 2
-) -> dict[str, float]:
-    """Median seconds per call of each step, all timed in turn once per round."""
-    for _ in range(warmup):
-        for fn in steps.values():
-            fn()
-    times: dict[str, list[float]] = {k: [] for k in steps}
-    for i in range(repeats):
-        order = list(steps) if i % 2 == 0 else list(steps)[::-1]
-        for k in order:
-            start = time.perf_counter()
-            steps[k]()
-            times[k].append(time.perf_counter() - start)
-    return {k: statistics.median(v) for k, v in times.items()}
 
 
 def main() -> None:

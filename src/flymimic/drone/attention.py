@@ -43,6 +43,7 @@ from flymimic.drone.objects import TARGETS
 from flymimic.drone.policy import Truth
 from flymimic.drone.protocol import FlightSpec, ProtocolConfig, start_pose
 from flymimic.drone.world import FlyWorld, WorldConfig
+from flymimic.figures import save_figure
 from flymimic.nn.saliency import head_saliency
 
 # (x0, y0, x1, y1) in camera pixels, (0, 0) the top-left corner of the top-left pixel
@@ -340,12 +341,7 @@ def saliency_grid(
         "VisualBackProp saliency (dark: least contribution, yellow: most); magenta: the target's true box",
         fontsize=8,
     )
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=150)
 
 
 # ---------------------------------------------------------------- the report

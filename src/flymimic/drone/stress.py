@@ -66,6 +66,7 @@ from tqdm import tqdm
 
 from flymimic.drone.augment import photometric
 from flymimic.drone.recording import Recording, check_run
+from flymimic.figures import save_figure
 
 KINDS = ("noise", "brightness", "contrast", "saturation")
 IDENTITY = {"noise": 0.0, "brightness": 0.0, "contrast": 1.0, "saturation": 1.0}
@@ -335,9 +336,4 @@ def stress_figure(result: Mapping[str, Any], path: str | Path) -> Path:
         f"Stress tests: first {cfg['fraction']:.0%} of {len(cfg['runs'])} runs, "
         "perturbed vs original (lower is better)"
     )
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path, dpi=120)

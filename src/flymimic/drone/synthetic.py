@@ -48,6 +48,7 @@ import numpy as np
 from PIL import Image
 
 from flymimic.drone.recording import RecordingError, frame_files, list_runs, write_run
+from flymimic.figures import save_figure
 
 THESIS_W, THESIS_H = 256, 144  # the offsets and gains of the thesis are in pixels of these frames
 
@@ -366,8 +367,4 @@ def crops_figure(image: np.ndarray, seq: SyntheticSequence, path: str | Path, sh
         c = seq.commands[k]
         a.set_title(f"t={k}\nvx {c[0]:.2f} vz {c[2]:.2f} wz {c[3]:.2f}", fontsize=7, color=colour)
         a.axis("off")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)

@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from flymimic.figures import save_figure
 from flymimic.flies.evaluate import HORIZONS, LEVELS
-from flymimic.flies.figures import save_figure
 
 
 def _positions(c, h: int) -> tuple[np.ndarray, np.ndarray] | None:

@@ -35,9 +35,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from flymimic.figures import save_figure
 from flymimic.flies.arena import Arena
 from flymimic.flies.behaviour import BehaviourConfig, ReferenceFly
-from flymimic.flies.figures import save_figure
 from flymimic.flies.state import FlyState
 from flymimic.flies.world import FlyWorld
 

@@ -39,8 +39,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from flymimic.figures import save_figure
 from flymimic.flies.continuation import Actor
-from flymimic.flies.figures import save_figure
 
 ANGLE_FEATURES = ("wing_l_ang", "wing_r_ang", "ang_speed")
 FEATURES: tuple[str, ...] = (

@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from flymimic.figures import save_figure
 from flymimic.flies.dataset import Sequence, read_dataset
-from flymimic.flies.figures import save_figure
 from flymimic.flies.perception import N_SLICES, SLICE_WIDTH
 
 _COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:orange")
