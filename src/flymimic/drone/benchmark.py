@@ -387,7 +387,7 @@ def _saliency(p: BenchmarkProfile, policies: dict[str, Any], figures: Path, seed
         result = json.loads(file.read_text())
     else:
         result = saliency_report(policies, list(p.envs), figures, steps=p.saliency_steps, seed=seed)
-    result["figure"] = str(Path(result["figure"]).relative_to(figures.parent))
+    result["figure"] = f"{figures.name}/{Path(result['figure']).name}"  # relative to the benchmark folder, wherever it was run from
     return result
 
 
