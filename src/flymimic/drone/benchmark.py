@@ -293,11 +293,16 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
 
     t0 = time.perf_counter()
     heads: dict[str, Any] = {}
-    head = head_no_syn = None
-    if p.shared_head:
-        heads["closed_loop"] = train_policies(p, data, out / "heads" / "closed_loop", (p.shared_head,), True, seed, syn, syn_t, log,
-                                              epochs=p.head_epochs, finetune_epochs=p.head_finetune_epochs, overrides=p.head_overrides)
-        head = out / "heads" / "closed_loop" / p.shared_head
+
+    def shared_head(kind: str, closed_loop: bool, synthetic: Path | None, synthetic_target: Path | None) -> Path | None:
+        """Train (or find) the end-to-end policy whose frozen head the cores of ``kind`` share."""
+        if not p.shared_head:
+            return None
+        heads[kind] = train_policies(p, data, out / "heads" / kind, (p.shared_head,), closed_loop, seed, synthetic, synthetic_target,
+                                     log, epochs=p.head_epochs, finetune_epochs=p.head_finetune_epochs, overrides=p.head_overrides)
+        return out / "heads" / kind / p.shared_head
+
+    head = shared_head("closed_loop", True, syn, syn_t)
     training = train_policies(p, data, out / "policies", p.archs, True, seed, syn, syn_t, log, head_from=head)
     stage("train", t0)
     t0 = time.perf_counter()
@@ -309,10 +314,7 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
     stage("fly", t0)
 
     t0 = time.perf_counter()
-    if p.shared_head:
-        heads["no_synthetic"] = train_policies(p, data, out / "heads" / "no_synthetic", (p.shared_head,), False, seed, None, None, log,
-                                               epochs=p.head_epochs, finetune_epochs=p.head_finetune_epochs, overrides=p.head_overrides)
-        head_no_syn = out / "heads" / "no_synthetic" / p.shared_head
+    head_no_syn = shared_head("no_synthetic", False, None, None)
     ablation = train_policies(p, data, out / "policies_no_synthetic", p.no_synthetic_archs, False, seed, None, None, log,
                               head_from=head_no_syn)
     stage("train", t0)
@@ -328,11 +330,12 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
     t0 = time.perf_counter()
     log("stress test (Figure 5-1)")
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    stress = _stress(p, data, {a: load_policy(out / "policies" / a) for a in p.archs}, out / "figures", seed)
+    policies = {a: load_policy(out / "policies" / a) for a in p.archs}  # one load for both stages
+    stress = _stress(p, data, policies, out / "figures", seed)
     stage("stress", t0)
     t0 = time.perf_counter()
     log("saliency (VisualBackProp)")
-    saliency = _saliency(p, {a: load_policy(out / "policies" / a) for a in p.archs}, out / "figures", seed)
+    saliency = _saliency(p, policies, out / "figures", seed)
     stage("saliency", t0)
 
     best = max(p.archs, key=lambda a: (closed[a][p.envs[0]]["success_rate"], sum(c["success_rate"] for c in closed[a].values())))
