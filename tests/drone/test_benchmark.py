@@ -36,7 +36,7 @@ def _run(argv):
 
 
 def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
-    monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 3.0)  # short demonstrations
+    monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 8.0)  # short demonstrations (with an approach after the search)
     out = tmp_path / "bench"
     assert _run(["drone", "benchmark", "--profile", "tiny", "--out", str(out)]) == 0
     m = json.loads((out / "metrics.json").read_text())
@@ -59,7 +59,10 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
     assert set(m["stress"]["cfc"]) == {"noise", "brightness", "contrast", "saturation"}
     assert set(m["saliency_in_target"]["cfc"]) == set(envs)
     assert (out / m["figures"]["stress"]).is_file() and (out / m["figures"]["saliency"]).is_file()
+    assert set(m["openloop"]) == {"cfc", "gru_head"}
+    assert 0 <= m["openloop"]["cfc"]["yaw_lag_steps"] <= 15 and set(m["openloop"]["cfc"]["vx"]) == {"corr", "r2"}
     report = (out / "report.md").read_text()
+    assert "Open-loop agreement" in report
     assert "Table 5.1" in report and "Table 5.2" in report and "Without closed-loop augmentation" in report
     assert all(c["reached_radius"] == p.flights for c in m["closed_loop"]["expert"].values())
     # a second run finds every stage's output and only rewrites the report
@@ -67,7 +70,7 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
     assert _run(["drone", "benchmark", "--profile", "tiny", "--out", str(out)]) == 0
     assert (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns == mtime
     again = json.loads((out / "metrics.json").read_text())
-    assert again["closed_loop"] == m["closed_loop"] and again["stress"] == m["stress"]
+    assert again["closed_loop"] == m["closed_loop"] and again["stress"] == m["stress"] and again["openloop"] == m["openloop"]
     assert again["config"]["invocations"] == 2
 
 

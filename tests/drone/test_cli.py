@@ -50,4 +50,12 @@ def test_collect_writes_long_run_and_five_slices(tmp_path):
     assert len(runs) == 6
     long = load_run(runs[0], frames=False)
     assert long.meta["order"] and len(long.meta["segments"]) == 5
-    assert sum(len(load_run(r, frames=False).actions) for r in runs[1:]) == len(long.actions)
+    segs = long.meta["segments"]
+    # each slice is its segment's approach: from the end of the search to the segment's end
+    assert all(g["start"] <= g["approach"] < g["stop"] for g in segs)
+    assert sum(g["approach"] > g["start"] for g in segs) >= 1  # the first target needs a search
+    for r in runs[1:]:
+        meta = load_run(r, frames=False).meta
+        seg = next(g for g in segs if g["target"] == meta["target"])
+        assert meta["rows"] == [seg["approach"], seg["stop"]]
+        assert len(load_run(r, frames=False).actions) == seg["stop"] - seg["approach"]

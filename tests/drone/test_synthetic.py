@@ -133,6 +133,9 @@ def test_simulated_runs_use_the_true_target_position(tmp_path):
     np.testing.assert_allclose(pix[0][:2], want[0], atol=1e-6)
     assert pix[0][2] == "red_camping_chair"
     assert target_pixels(run, SyntheticConfig(), target="red_bag") == {}
+    # frames nearer than min_distance (or farther than max_distance) are no sources
+    assert target_pixels(run, SyntheticConfig(min_distance=6.5)) == {}
+    assert target_pixels(run, SyntheticConfig(max_distance=5.5)) == {}
     # a slice finds the target positions in its long run's meta
     slice_meta = {"target": "red_camping_chair", "slice_of": "run_0000", "poses": poses[:2], "camera": meta["camera"]}
     sl = write_run(tmp_path / "run_0000_red_camping_chair", [np.zeros((H, W, 3), np.uint8)] * 2, np.zeros((2, 4)), meta=slice_meta)
@@ -150,3 +153,19 @@ def test_synthesize_subcommand_is_registered(tmp_path, capsys):
     assert args.run(args) == 0
     assert "wrote 1 synthetic sequences" in capsys.readouterr().out
     assert (tmp_path / "syn" / "crops.png").is_file()
+
+
+def test_pitch_follows_the_approach_law_at_the_distance_a_crop_shows():
+    from flymimic.drone.synthetic import commands_for, crop_geometry
+
+    cfg = SyntheticConfig()
+    crops, d, c = crop_geometry(np.array([128.0, 72.0]), (256, 144), np.array([40.0, 20.0]), 100, 20, cfg)
+    near = commands_for(d, c, 20, cfg, distance=3.0)
+    far = commands_for(d, c, 20, cfg, distance=10.0)
+    shown = 3.0 * c / cfg.c0  # 3 m at the first crop, 1.5 m at the last moving one
+    np.testing.assert_allclose(near[:80, 0], np.clip(cfg.approach_gain * (shown[:80] - cfg.standoff), 0, cfg.cruise_speed), atol=1e-6)
+    assert near[0, 0] > 0 and near[79, 0] == pytest.approx(cfg.approach_gain * (1.5 - cfg.standoff), abs=1e-5)
+    assert (far[:80, 0] >= near[:80, 0]).all() and far[0, 0] == pytest.approx(cfg.cruise_speed)
+    assert (near[80:] == 0).all()  # the still frames
+    # without a distance (a real recording's boxes): the thesis's proportional law
+    np.testing.assert_allclose(commands_for(d, c, 20, cfg)[:80, 0], cfg.pitch_gain * c[:80], atol=1e-6)

@@ -79,6 +79,10 @@ def test_collect_synthesize_train_fly(tmp_path, monkeypatch):
     assert fine["model"]["hparams"]["init_from"] == str(out / "pretrain") and fine["data"]["options"]["target"] == "red_camping_chair"
     policy = load_policy(out)
     assert policy.model.head.config.height == 64 and policy.std is not None
+    # fine-tuning keeps the first phase's target statistics (its outputs are in those units)
+    pre = json.loads((out / "pretrain" / "checkpoints" / "best" / "normalisation.json").read_text())
+    chosen = json.loads((out / "checkpoints" / "best" / "normalisation.json").read_text())
+    assert chosen["target_std"] == pre["target_std"] and chosen["target_mean"] == pre["target_mean"]
     fly = tmp_path / "fly"
     assert _run(["drone", "fly", "--policy", str(out), "--flights", "2", "--out", str(fly), "--renderer", "tiny"]) == 0
     flown = json.loads((fly / "summary.json").read_text())
@@ -119,3 +123,18 @@ def test_no_closed_loop_augmentation_trains_on_recordings_only(tmp_path):
     s = training.train_drone_policy("gru", tmp_path / "data", tmp_path / "p", TINY, seeds=1, progress=False, closed_loop=False)
     assert s["closed_loop"] is False and s["synthetic"] is None and s["synthetic_target"] is None
     assert not (tmp_path / "p" / "synthetic").exists()
+
+
+def test_without_pretraining_the_target_phase_starts_from_fresh_weights(tmp_path):
+    _runs(tmp_path)
+    s = training.train_drone_policy("gru", tmp_path / "data", tmp_path / "p", TINY, synthetic_target=tmp_path / "syn",
+                                    seeds=1, progress=False, pretrain=False)
+    assert s["pretrain"] is None and s["synthetic"] is None and s["synthetic_target"] == str(tmp_path / "syn")
+    assert not (tmp_path / "p" / "pretrain").exists() and not (tmp_path / "p" / "synthetic").exists()
+    fine = yaml.safe_load((tmp_path / "p" / "finetune" / "config.yaml").read_text())
+    assert "init_from" not in fine["model"]["hparams"] and fine["data"]["options"]["target"] == "red_camping_chair"
+    # a fresh head, normalising with the target phase's frames
+    task = drone_task(str(tmp_path / "data"), str(tmp_path / "syn"), target="red_camping_chair", height=TINY.height, width=TINY.width)
+    pixels = np.concatenate([np.asarray(e.inputs[0:len(e.targets)]) for eps in task.sources.values() for e in eps]) / 255.0
+    torch.testing.assert_close(load_policy(tmp_path / "p").model.head.mean, torch.tensor(pixels.mean((0, 1, 2)), dtype=torch.float32),
+                               atol=0.01, rtol=0)

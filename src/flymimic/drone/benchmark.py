@@ -17,6 +17,8 @@ Stages (each is skipped when its output is on disk already, so a stopped run res
     stress      Figure 5-1 on the first 40 % of recorded chair slices (:mod:`.stress`)
     saliency    VisualBackProp overlays and the saliency mass inside the target's true box
                 (:mod:`.attention`)
+    openloop    every policy over the expert's own protocol flights in training_woods:
+                agreement with the recorded labels per channel and the yaw lag (:mod:`.openloop`)
     report      OUT/metrics.json (shape below), OUT/report.md, OUT/figures/, a few videos
 
 ``metrics.json``::
@@ -24,6 +26,7 @@ Stages (each is skipped when its output is on disk already, so a stopped run res
     {"closed_loop": {"<arch>": {"<env>": {"success_rate", "flights", "ci95", "outcomes"}}},
      "range": {"<arch>": {"10": {...}, "20": ..., "30": ..., "45": ...}},
      "no_synthetic": {same as closed_loop}, "stress": {...}, "saliency_in_target": {...},
+     "openloop": {"<arch>": {"vx": {"corr", "r2"}, ..., "yaw_lag_steps", "yaw_lag_corr"}},
      "training": {"<arch>": {...}}, "config": {...}}
 
 ``expert`` is one of the archs of ``closed_loop`` and ``range``. Success rates carry a 95 %
@@ -72,6 +75,7 @@ class BenchmarkProfile:
     head_epochs: int | None = None  # the shared head's own training (None: epochs / finetune_epochs)
     head_finetune_epochs: int | None = None
     head_overrides: list[str] = field(default_factory=list)  # after train_overrides, for the shared head
+    pretrain: bool = True  # Algorithm 2's first phase on all runs (False: the target phase alone)
     shared_head: str | None = None
     """None: every architecture trains its own CNN head end to end (the thesis). A zoo name: a
     policy with that core is trained end to end once (with and once without Algorithm 1), and
@@ -86,6 +90,8 @@ class BenchmarkProfile:
     stress_runs: int = 5  # recorded chair slices perturbed
     stress_repeats: int = 10  # draws per perturbation and severity (Figure 5-1: 10 runs)
     saliency_steps: int = 40  # frames of the expert sequence per environment
+    openloop_flights: int = 6  # expert protocol flights the open-loop agreement is measured on
+    openloop_seconds: float = 8.0  # their first seconds (the approach, where the policies fail)
     videos: int = 1  # flight videos per environment of the best architecture
     workers: int = 2  # flight worker processes
 
@@ -104,7 +110,7 @@ PROFILES: dict[str, BenchmarkProfile] = {
         "tiny", collect_flights=1, train="tiny", train_overrides=["data.window=16"],
         archs=("cfc",), no_synthetic_archs=("cfc",), shared_head="gru",
         envs=("training_woods", "urban_patio"), flights=1, range_distances=(10.0, 20.0), range_flights=1,
-        stress_runs=1, stress_repeats=2, saliency_steps=3, videos=0, workers=1,
+        stress_runs=1, stress_repeats=2, saliency_steps=3, openloop_flights=3, openloop_seconds=1.0, videos=0, workers=1,
     ),
 }
 
@@ -167,9 +173,9 @@ def train_policies(p: BenchmarkProfile, data: Path, out: Path, archs: tuple[str,
                 shutil.rmtree(run)
             train_drone_policy(arch, data, run, p.train, synthetic=synthetic, synthetic_target=synthetic_target, seed=seed,
                                overrides=p.train_overrides + list(overrides or []), epochs=epochs or p.epochs, finetune_epochs=finetune_epochs or p.finetune_epochs,
-                               seeds=p.seeds, progress=False, closed_loop=closed_loop, head_from=head_from)
+                               seeds=p.seeds, progress=False, closed_loop=closed_loop, head_from=head_from, pretrain=p.pretrain)
         s = json.loads((run / "summary.json").read_text())
-        figures[arch] = {"seconds": s["seconds"], "pretrain_train_loss": s["pretrain"].get("train_loss"),
+        figures[arch] = {"seconds": s["seconds"], "pretrain_train_loss": (s["pretrain"] or {}).get("train_loss"),
                          "finetune_train_loss": s["finetune"]["best"].get("train_loss"),
                          "selected_seed": s["finetune"]["selected_seed"], "closed_loop": closed_loop,
                          "head_from": s.get("head_from")}
@@ -337,6 +343,12 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
     log("saliency (VisualBackProp)")
     saliency = _saliency(p, policies, out / "figures", seed)
     stage("saliency", t0)
+    t0 = time.perf_counter()
+    log("open-loop agreement on expert flights")
+    if head is not None:
+        policies[f"{p.shared_head}_head"] = load_policy(head)
+    openloop = _openloop(p, policies, out / "figures")
+    stage("openloop", t0)
 
     best = max(p.archs, key=lambda a: (closed[a][p.envs[0]]["success_rate"], sum(c["success_rate"] for c in closed[a].values())))
     t0 = time.perf_counter()
@@ -346,6 +358,7 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
     result = {
         "closed_loop": closed, "range": ranges, "no_synthetic": no_syn, "stress": stress,
         "saliency_in_target": {a: v for a, v in saliency.items() if a != "figure"},
+        "openloop": openloop,
         "training": {"closed_loop": training, "no_synthetic": ablation, "shared_heads": heads},
         "best": best, "videos": [str(Path(v).relative_to(out)) for v in videos],
         "figures": {"stress": "figures/stress.png", "saliency": saliency.get("figure")},
@@ -378,6 +391,18 @@ def _stress(p: BenchmarkProfile, data: Path, policies: dict[str, Any], figures: 
         return json.loads(file.read_text())
     result = stress_test(policies, _chair_slices(data, p.stress_runs), repeats=p.stress_repeats, seed=seed, progress=False)
     stress_figure(result, figures / "stress.png")
+    file.write_text(json.dumps(result, indent=1))
+    return result
+
+
+def _openloop(p: BenchmarkProfile, policies: dict[str, Any], figures: Path) -> dict[str, Any]:
+    from flymimic.drone.openloop import expert_sequences, openloop_report
+
+    file = figures / "openloop.json"
+    if file.is_file():
+        return json.loads(file.read_text())
+    sequences = expert_sequences(p.range_env, p.openloop_flights, p.openloop_seconds)
+    result = {a: openloop_report(pol, sequences) for a, pol in policies.items()}
     file.write_text(json.dumps(result, indent=1))
     return result
 
@@ -461,7 +486,8 @@ def render_report(r: dict[str, Any]) -> str:
     trained = [(f"{a}_head", t) for kind in ("closed_loop", "no_synthetic") for a, t in r["training"]["shared_heads"].get(kind, {}).items()]
     trained += [(a, t) for kind in ("closed_loop", "no_synthetic") for a, t in r["training"][kind].items()]
     for arch, t in trained:
-        lines.append(f"| {arch} | {'yes' if t['closed_loop'] else 'no'} | {t['seconds']:.0f} | {t['pretrain_train_loss']:.4f} | {t['finetune_train_loss']:.4f} |")
+        first = "–" if t["pretrain_train_loss"] is None else f"{t['pretrain_train_loss']:.4f}"
+        lines.append(f"| {arch} | {'yes' if t['closed_loop'] else 'no'} | {t['seconds']:.0f} | {first} | {t['finetune_train_loss']:.4f} |")
     lines += ["", "## Stress test (Figure 5-1)", "", _stress_table(r["stress"]), "", f"![stress test]({r['figures']['stress']})", ""]
     lines += ["## Saliency inside the target's box (VisualBackProp)", "",
               "Fraction of saliency mass inside the target's true screen box, with the box's share of the image "
@@ -471,6 +497,17 @@ def render_report(r: dict[str, Any]) -> str:
         lines.append(f"| {arch} | " + " | ".join(f"{row[e]['in_box']:.3f} [{row[e]['box_area']:.3f}]" for e in envs) + " |")
     if r["figures"].get("saliency"):
         lines += ["", f"![saliency]({r['figures']['saliency']})"]
+    if r.get("openloop"):
+        lines += ["", f"## Open-loop agreement on the expert's flights ({p['range_env']})", "",
+                  f"Each policy run over the frames of {p['openloop_flights']} expert protocol flights (first "
+                  f"{p['openloop_seconds']:g} s from ~10 m), against the labels a recording would hold: correlation / R² "
+                  "per channel, and the delay (steps of 0.1 s) at which the policy's yaw rate best matches the label's — "
+                  "a policy that copies the drone's own recent turning, visible as image motion, instead of reacting to "
+                  "the target has a lag of several steps, and keeps turning past the target in closed loop.", "",
+                  "| policy | vx | vy | vz | yaw rate | yaw lag (steps) |", "|---|---:|---:|---:|---:|---:|"]
+        for arch, o in r["openloop"].items():
+            cells = " | ".join(f"{o[c]['corr']:.2f} / {o[c]['r2']:.2f}" for c in ("vx", "vy", "vz", "omega_z"))
+            lines.append(f"| {arch} | {cells} | {o['yaw_lag_steps']} (corr {o['yaw_lag_corr']:.2f}) |")
     if r["videos"]:
         lines += ["", f"## Flight videos ({r['best']})", ""] + [f"- [{Path(v).name}]({v})" for v in r["videos"]]
     return "\n".join(lines) + "\n"

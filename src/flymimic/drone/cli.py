@@ -28,6 +28,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--out", type=Path, default=Path("data/drone"), help="output folder; runs go to OUT/ENV/run_NNNN[_target]")
     c.add_argument("--seed", type=int, default=0, help="run i uses seed SEED + i")
     c.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
+    c.add_argument("--labels", default="imu", choices=["imu", "command"],
+                   help="imu: measured velocities and yaw rate, as the thesis (default); command: the expert's commands")
     c.set_defaults(run=run_collect)
 
     f = sub.add_parser("fly", help="fly a policy under the closed-loop test protocol (Tables 5.1 / 5.2)")
@@ -62,6 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--epochs", type=int, default=None, help="first-phase epochs (default: the profile's)")
     t.add_argument("--finetune-epochs", type=int, default=None, help="fine-tuning epochs (default: the profile's)")
     t.add_argument("--seeds", type=int, default=None, help="fine-tuning seeds S, lowest training loss kept (default: the profile's)")
+    t.add_argument("--no-pretrain", action="store_true", help="leave out the first phase (all runs): train on the target's slices + synthetic sequences alone")
     t.add_argument("overrides", nargs="*", help="dotted config overrides for both phases, e.g. data.batch_size=8 train.threads=1")
     t.set_defaults(run=run_train)
 
@@ -88,7 +91,7 @@ def run_collect(args: argparse.Namespace) -> int:
     try:
         for i in tqdm(range(args.flights), desc=f"collecting {world.spec.name}", unit="run"):
             run = root / f"run_{args.seed + i:04d}"
-            meta = collect_run(world, args.seed + i, run)
+            meta = collect_run(world, args.seed + i, run, labels=args.labels)
             held += sum(s["held"] for s in meta["segments"])
             total += len(meta["segments"])
     finally:
@@ -181,11 +184,13 @@ def run_train(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / "drone" / f"{args.model}_{args.profile}"
     try:
         s = train_drone_policy(args.model, args.data, out, args.profile, synthetic=args.synthetic, target=args.target, seed=args.seed,
-                               overrides=args.overrides, epochs=args.epochs, finetune_epochs=args.finetune_epochs, seeds=args.seeds)
+                               overrides=args.overrides, epochs=args.epochs, finetune_epochs=args.finetune_epochs, seeds=args.seeds,
+                               pretrain=not args.no_pretrain)
     except (RecordingError, ConfigError, FileExistsError, ValueError) as err:
         raise SystemExit(f"flymimic drone train: {err}") from None
     f = s["finetune"]
-    print(f"trained {args.model} ({args.profile}) in {s['seconds']:.0f} s: pretrain train loss {s['pretrain']['train_loss']:.4f}; fine-tuned seed {f['selected_seed']} train loss {f['best']['train_loss']:.4f}")
+    first = f"pretrain train loss {s['pretrain']['train_loss']:.4f}; " if s["pretrain"] else "no pretraining; "
+    print(f"trained {args.model} ({args.profile}) in {s['seconds']:.0f} s: {first}fine-tuned seed {f['selected_seed']} train loss {f['best']['train_loss']:.4f}")
     print(f"policy: {out} (flymimic drone fly --policy {out})")
     return 0
 

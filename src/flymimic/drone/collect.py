@@ -5,8 +5,14 @@ the five targets (red bag, red camping chair, orange storage box, black case, bu
 car), and the expert flies to each in a random order: searches for it, approaches to about
 1-2 m, centres it and holds a few seconds. The long run is written as one run folder, and
 the approach to each target as its own run folder (the per-target slices), with frames
-hard-linked rather than copied. Labels are the IMU-like measured body-frame velocities and
-yaw rate (Data Collection: "obtained from the onboard IMU").
+hard-linked rather than copied. A slice starts where the search ends (after the last frame in
+which the expert turned to find the target rather than flew towards it), because the thesis
+spliced out "the approach to each of the five targets" to rid the task of the searching's
+ambiguity: while the target is out of view, which way the pilot turns cannot be seen in the
+frame, and such turning was about a quarter of each segment. Labels are the IMU-like
+measured body-frame velocities and yaw rate (Data Collection: "obtained from the onboard
+IMU"); ``labels="command"`` stores the expert's commands instead, which lead the measured
+motion by the flight controller's lag.
 """
 
 from __future__ import annotations
@@ -16,12 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from flymimic.drone.dynamics import clip_command
 from flymimic.drone.expert import ExpertConfig, ExpertPilot
 from flymimic.drone.policy import Truth
 from flymimic.drone.recording import RunWriter, write_slice
 from flymimic.drone.world import FlyWorld, Start
 
 MAX_TIME_PER_TARGET = 45.0  # s; a target not held by then is given up and the run moves on
+LABELS = ("imu", "command")
 
 
 def target_layout(world: FlyWorld, seed: int) -> dict[str, tuple[float, float]]:
@@ -39,8 +47,13 @@ def target_layout(world: FlyWorld, seed: int) -> dict[str, tuple[float, float]]:
     return out
 
 
-def collect_run(world: FlyWorld, seed: int, out: str | Path, expert_config: ExpertConfig | None = None) -> dict[str, Any]:
-    """Fly and write one long run to ``out`` plus ``out_<target>`` slices; returns its meta."""
+def collect_run(world: FlyWorld, seed: int, out: str | Path, expert_config: ExpertConfig | None = None,
+                labels: str = "imu") -> dict[str, Any]:
+    """Fly and write one long run to ``out`` plus ``out_<target>`` slices; returns its meta.
+    ``labels``: "imu" (the thesis's: measured body-frame velocities and yaw rate) or "command"
+    (the expert's commands, clipped to the flight controller's limits)."""
+    if labels not in LABELS:
+        raise ValueError(f"labels: expected one of {LABELS}, got {labels!r}")
     out = Path(out)
     layout = target_layout(world, seed)
     rng = np.random.default_rng([seed, 6])
@@ -57,16 +70,20 @@ def collect_run(world: FlyWorld, seed: int, out: str | Path, expert_config: Expe
     for name in order:
         pilot.new_target()
         first, t0 = len(writer), world.time
+        approach = first  # the row after the last searching one: where the approach begins
         while not pilot.done and world.time - t0 < MAX_TIME_PER_TARGET:
             s = world.state
             pilot.observe_truth(Truth(world.time, s.position.copy(), s.yaw, world.target_position(name)))
             cmd = pilot.act(frame, dt)
-            # the frame is labelled with what the IMU measures while flying it
-            label = world.state.measured(world.wind)
+            if pilot.phase == "search":
+                approach = len(writer) + 1
+            # the frame is labelled with what the IMU measures while flying it (or the command)
+            label = world.state.measured(world.wind) if labels == "imu" else clip_command(cmd, world.config.dynamics)
             writer.add(frame, label, world.time)
             poses.append([round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)])
             frame, dt = world.step(cmd)
-        segments.append({"target": name, "start": first, "stop": len(writer), "held": bool(pilot.done)})
+        stop = len(writer)
+        segments.append({"target": name, "start": first, "approach": min(approach, stop), "stop": stop, "held": bool(pilot.done)})
     meta = {
         "environment": world.spec.name,
         "variant": world.scene.variant,
@@ -78,8 +95,12 @@ def collect_run(world: FlyWorld, seed: int, out: str | Path, expert_config: Expe
         "pose_columns": ["t", "x", "y", "z", "yaw"],
         "camera": {"width": world.config.camera.width, "height": world.config.camera.height, "hfov_deg": world.config.camera.hfov_deg, "tilt_deg": world.config.camera.tilt_deg},
         "control_hz": world.config.control_hz,
+        "labels": labels,
     }
     writer.close(meta)
     for seg in segments:
-        write_slice(out, out.parent / f"{out.name}_{seg['target']}", seg["start"], seg["stop"], meta={**{k: meta[k] for k in ("environment", "variant", "seed", "camera", "control_hz")}, "target": seg["target"], "slice_of": out.name, "rows": [seg["start"], seg["stop"]], "poses": poses[seg["start"] : seg["stop"]]})
+        a, b = seg["approach"], seg["stop"]
+        if b - a < 2:
+            continue  # never got out of the search: no approach to slice
+        write_slice(out, out.parent / f"{out.name}_{seg['target']}", a, b, meta={**{k: meta[k] for k in ("environment", "variant", "seed", "camera", "control_hz", "labels")}, "target": seg["target"], "slice_of": out.name, "rows": [a, b], "poses": poses[a:b]})
     return meta

@@ -20,6 +20,13 @@ below centre a descent (vz < 0). Pitch is "proportional to the size of the cropp
 thesis gives no gain, so k_p (m/s at a full-frame crop) is ours. The starting crop c_0 leaves
 room for the largest offset, as the thesis code did (W - 2.2 x the mean offset bound).
 
+Pitch where the distance is known. A crop c_t of the frame shows the target as if from
+D c_t / c_0, D its distance in the source frame; a simulated recording knows D, and there pitch
+is the expert's approach law at that distance, vx = clip(k_d (D c_t / c_0 - standoff), 0,
+cruise). The proportional law commands ~0.6 m/s even in a crop that shows the target at the
+stand-off, where the recorded pilot holds still, and policies trained on it flew into the
+chair. Sources nearer than ``min_distance`` are not used at all.
+
 Balance: the thesis balanced the synthetic set "such that the mean control signal across all
 generated data points was zero for the throttle and yaw channels". Here each new sequence takes
 the offset signs that push the running yaw and throttle sums back towards zero (when its crop
@@ -61,10 +68,21 @@ class SyntheticConfig:
     yaw_gain: float = 0.01  # k_y, rad/s per px (thesis ch. 4)
     throttle_gain: float = 0.01  # k_t, m/s per px (thesis ch. 4)
     pitch_gain: float = 1.5  # k_p, m/s for a full-frame crop; ours, the thesis gives none
+    # where the source frame's target distance D is known (simulated runs), pitch follows the
+    # expert's approach law at the distance the crop shows, D c_t / c_0 (a crop of half the
+    # frame looks like half the distance): vx = clip(k_d (D c_t / c_0 - standoff), 0, cruise),
+    # with the expert's mid gain, stand-off and cruise speed (ExpertConfig)
+    approach_gain: float = 0.7  # 1/s
+    standoff: float = 1.4  # m
+    cruise_speed: float = 1.9  # m/s
     length: tuple[int, int] = (120, 250)  # L, frames (thesis ch. 4)
     still_fraction: tuple[float, float] = (0.20, 0.35)  # S / L (thesis ch. 4)
     start_crop: float | None = None  # c_0; None: 1 - 2.2 mean(offset bounds) / 256 (thesis code)
     max_distance: float = 12.0  # m; simulated frames with the target farther are not used
+    # m; nor nearer: a sequence zooms 2x, i.e. flies half the way in, so from the stand-off
+    # (~1.5 m, where the expert holds and half of a slice's frames are) it would teach flying
+    # forward into the target
+    min_distance: float = 3.0
     margin: float = 4.0  # px the target's pixel keeps from the frame's edge
     attempts: int = 20  # offset draws per frame before another frame is tried
 
@@ -110,10 +128,15 @@ def fits(crops: np.ndarray, size: tuple[int, int]) -> bool:
     return bool((crops[:, 0] >= 0).all() and (crops[:, 1] >= 0).all() and (crops[:, 2] <= w).all() and (crops[:, 3] <= h).all())
 
 
-def commands_for(d: np.ndarray, c: np.ndarray, still: int, config: SyntheticConfig) -> np.ndarray:
+def commands_for(d: np.ndarray, c: np.ndarray, still: int, config: SyntheticConfig, distance: float | None = None) -> np.ndarray:
     """Algorithm 1's labels [L, 4]: vx = k_p c_t, vy = 0, vz = -k_t d_y, omega_z = -k_y d_x; zero
-    on the still frames."""
-    cmd = np.stack([config.pitch_gain * c, np.zeros_like(c), -config.throttle_gain * d[:, 1], -config.yaw_gain * d[:, 0]], axis=1)
+    on the still frames. With the source frame's target ``distance`` D, vx follows the approach
+    law at the distance shown instead (see :class:`SyntheticConfig`)."""
+    if distance is None:
+        vx = config.pitch_gain * c
+    else:
+        vx = np.clip(config.approach_gain * (distance * c / config.c0 - config.standoff), 0.0, config.cruise_speed)
+    cmd = np.stack([vx, np.zeros_like(c), -config.throttle_gain * d[:, 1], -config.yaw_gain * d[:, 0]], axis=1)
     if still:
         cmd[-still:] = 0.0
     return cmd.astype(np.float32)
@@ -132,11 +155,13 @@ def synthetic_sequence(
     rng: np.random.Generator,
     config: SyntheticConfig | None = None,
     signs: tuple[int, int] | None = None,
+    distance: float | None = None,
 ) -> SyntheticSequence | None:
     """One sequence of Algorithm 1 from ``image`` [H, W, 3] with the target at pixel (col, row).
 
-    ``signs``: the signs of (o_x, o_y) to use (balancing); None draws them. Returns None when
-    no offset drawn lets every crop fit inside the frame.
+    ``signs``: the signs of (o_x, o_y) to use (balancing); None draws them. ``distance``: the
+    target's distance in the source frame, m, where known (pitch then follows the approach law).
+    Returns None when no offset drawn lets every crop fit inside the frame.
     """
     config = config or SyntheticConfig()
     h, w = image.shape[:2]
@@ -150,7 +175,7 @@ def synthetic_sequence(
         if fits(crops, (w, h)):
             return SyntheticSequence(
                 frames=render_crops(image, crops),
-                commands=commands_for(d, c, still, config),
+                commands=commands_for(d, c, still, config, distance),
                 crops=crops,
                 screen_offset=d,
                 still=still,
@@ -227,23 +252,24 @@ def simulated_targets(run: Path, meta: dict[str, Any], target: str | None = None
     return out
 
 
-def target_pixels(run: Path, config: SyntheticConfig, target: str | None = None, boxes: str | Path | None = None) -> dict[int, tuple[float, float, str | None]]:
-    """frame -> (col, row, target name or None) for the usable frames of ``run``: the target in
-    front, inside the frame by ``margin`` px and (simulated) within ``max_distance``."""
+def target_pixels(run: Path, config: SyntheticConfig, target: str | None = None, boxes: str | Path | None = None) -> dict[int, tuple[float, float, str | None, float | None]]:
+    """frame -> (col, row, target name or None, distance in m or None) for the usable frames of ``run``: the target in
+    front, inside the frame by ``margin`` px and (simulated) ``min_distance`` to ``max_distance``
+    away (a boxes CSV gives no distance: its frames are all used)."""
     meta = json.loads((run / "meta.json").read_text()) if (run / "meta.json").is_file() else {}
     files = frame_files(run)
     if not files:
         return {}
     with Image.open(files[0]) as im:
         w, h = im.size
-    pix: dict[int, tuple[float, float, str | None]] = {}
+    pix: dict[int, tuple[float, float, str | None, float | None]] = {}
     if boxes is not None or (run / "boxes.csv").is_file():
         found = read_boxes(boxes if boxes is not None else run / "boxes.csv", run.name if boxes is not None else None)
-        pix = {i: ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2, target) for i, b in found.items() if 0 <= i < len(files)}
+        pix = {i: ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2, target, None) for i, b in found.items() if 0 <= i < len(files)}
     else:
         for i, (col, row, depth, dist, name) in simulated_targets(run, meta, target).items():
-            if depth > 0.3 and dist <= config.max_distance:
-                pix[i] = (col, row, name)
+            if depth > 0.3 and config.min_distance <= dist <= config.max_distance:
+                pix[i] = (col, row, name, dist)
     m = config.margin
     return {i: p for i, p in pix.items() if m <= p[0] <= w - m and m <= p[1] <= h - m}
 
@@ -301,7 +327,7 @@ def synthesize(
             # yaw = -k_y d_x and throttle = -k_t d_y: offsets of the sign of the running sums pull
             # them back to zero; after 10 frames per sequence that fit no such offset, any signs
             signs = (1 if sums[0] >= 0 else -1, 1 if sums[1] >= 0 else -1) if attempt < (made + 1) * 10 else None
-            seq = synthetic_sequence(image, pixels[i][:2], rng, config, signs=signs)
+            seq = synthetic_sequence(image, pixels[i][:2], rng, config, signs=signs, distance=pixels[i][3])
             if seq is None:
                 continue
             folder = out / env / f"syn_{run.name}_{made:02d}"
@@ -313,6 +339,7 @@ def synthesize(
                 "source_run": str(run),
                 "source_frame": i,
                 "target_pixel": list(pixels[i][:2]),
+                "target_distance": pixels[i][3],
                 "target": pixels[i][2],
                 "offset_px": list(seq.offset),
                 "length": len(seq.frames),

@@ -12,6 +12,12 @@ Steps (thesis chapter 4, Fine-tuning, Checkpoint Selection):
     5. OUT/checkpoints/best = the chosen seed's best checkpoint, so `flymimic drone fly
        --policy OUT` flies it; OUT/summary.json has both phases' figures and timings.
 
+``pretrain=False`` leaves out steps 1-2: the target phase starts from fresh weights. Measured
+on the simulated world (docs/drone.md): a policy pretrained on the long runs copies the drone's
+own turning (visible in the frames, and during the searches the best predictor of the label)
+and turns past the target in closed loop; policies trained on the chair's slices and
+Algorithm 1 alone steered to the chair in most flights, though they did not stop at it.
+
 Synthetic sequences are train-only in both phases. Target t is the red camping chair, the
 thesis's test target. Learning rate and decay per architecture are Table 4.1's; the cores'
 other hyperparameters are the zoo's defaults (Table 4.1 too). Profiles:
@@ -125,6 +131,7 @@ def train_drone_policy(
     progress: bool = True,
     closed_loop: bool = True,
     head_from: str | Path | None = None,
+    pretrain: bool = True,
 ) -> dict[str, Any]:
     """Run Algorithm 2 into ``out`` (see the module docstring); returns ``out/summary.json``'s dict.
 
@@ -132,7 +139,8 @@ def train_drone_policy(
     fine-tuning target), e.g. shared by every architecture of a benchmark; by default they are
     made in ``out``. ``head_from``: train the core alone on the frozen CNN head of that trained
     policy (both phases). ``closed_loop=False`` leaves Algorithm 1 out of both phases (the thesis's ablation: policies
-    trained on the recordings alone, "none of which flew")."""
+    trained on the recordings alone, "none of which flew"). ``pretrain=False``: the target phase
+    alone, from fresh weights."""
     prof = PROFILES[profile] if isinstance(profile, str) else profile
     prof = replace(prof, **{k: v for k, v in (("epochs", epochs), ("finetune_epochs", finetune_epochs), ("seeds", seeds)) if v is not None})
     data, out = Path(data), Path(out)
@@ -144,7 +152,7 @@ def train_drone_policy(
     started = time.perf_counter()
 
     # 1-2: all runs + synthetic sequences of every target
-    if not closed_loop:
+    if not closed_loop or not pretrain:
         syn = None
     elif synthetic is not None:
         syn = Path(synthetic)
@@ -152,8 +160,10 @@ def train_drone_policy(
         syn = _synthesize(data, out / "synthetic", prof.synthetic_per_run, seed, None)
     options = {"data": str(data), **frames, **({"synthetic": str(syn)} if syn else {})}
     head = Path(head_from) if head_from is not None else None
-    pre = phase_config(model, prof, f"{out.name}/pretrain", seed, options, prof.epochs, 1, pairs, progress, head_from=head)
-    pretrain = train(pre, out / "pretrain")
+    first = None
+    if pretrain:
+        pre = phase_config(model, prof, f"{out.name}/pretrain", seed, options, prof.epochs, 1, pairs, progress, head_from=head)
+        first = train(pre, out / "pretrain")
     t_pretrain = time.perf_counter() - started
 
     # 3-4: fresh synthetic sequences of the target only; its slices; S seeds from pi
@@ -165,7 +175,7 @@ def train_drone_policy(
         syn_t = _synthesize(data, out / f"synthetic_{target}", prof.synthetic_per_run, seed + 1, target)
     options = {"data": str(data), "target": target, **frames, **({"synthetic": str(syn_t)} if syn_t else {})}
     fine = phase_config(model, prof, f"{out.name}/finetune", seed, options, prof.finetune_epochs, prof.seeds, pairs,
-                        progress, init_from=out / "pretrain", head_from=head)
+                        progress, init_from=out / "pretrain" if pretrain else None, head_from=head)
     finetune = train_seeds(fine, out / "finetune")
     seconds = time.perf_counter() - started
 
@@ -180,8 +190,8 @@ def train_drone_policy(
         "model": model, "profile": asdict(prof), "target": target, "seed": seed, "overrides": list(overrides or []),
         "closed_loop": closed_loop, "head_from": str(head) if head is not None else None,
         "synthetic": str(syn) if syn else None, "synthetic_target": str(syn_t) if syn_t else None,
-        "pretrain": {"best_epoch": pretrain.best_epoch, **pretrain.best, "epochs": pretrain.epochs,
-                     "steps": pretrain.step, "seconds": round(t_pretrain, 1)},
+        "pretrain": {"best_epoch": first.best_epoch, **first.best, "epochs": first.epochs,
+                     "steps": first.step, "seconds": round(t_pretrain, 1)} if first is not None else None,
         "finetune": {k: finetune[k] for k in ("selected_seed", "best", "best_epoch", "seeds")},
         "seconds": round(seconds, 1),
     }

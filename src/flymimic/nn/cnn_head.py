@@ -87,6 +87,20 @@ class CNNHead(nn.Module):
         var = THESIS_VAR if c == 3 else (1.0 / 12,) * c
         self.register_buffer("mean", torch.tensor(mean, dtype=torch.float32))
         self.register_buffer("var", torch.tensor(var, dtype=torch.float32))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """He (Kaiming) normal weights for the ReLU convolutions, Glorot uniform for the linear
+        dense layer, zero biases. PyTorch's default (uniform, gain 1/sqrt(3) of He's) shrinks
+        the signal at each of the five layers: at 72x128 the 128 features then vary across
+        frames by ~0.003 (He: ~0.5), the core sees a constant, and a fresh head sat at the
+        predict-the-mean loss for hundreds of steps before it moved. (The thesis's Keras layers
+        used Glorot uniform, ~10x below He here.)"""
+        for conv in self.convs:
+            nn.init.kaiming_normal_(conv.weight, nonlinearity="relu")
+            nn.init.zeros_(conv.bias)
+        nn.init.xavier_uniform_(self.dense.weight)
+        nn.init.zeros_(self.dense.bias)
 
     @property
     def output_size(self) -> int:

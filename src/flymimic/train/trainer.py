@@ -246,6 +246,15 @@ def _missing_term(objective: Objective, terms: dict, term: str, what: str) -> Ke
                     f"returned ({', '.join(terms)})")
 
 
+def inherited_normaliser(config: RunConfig, init_from: str | Path) -> Normaliser:
+    """The normalisation of the run ``init_from`` names (a run folder or checkpoint folder),
+    checked against this run's data config like a resumed run's."""
+    folder = Path(init_from)
+    if (folder / "checkpoints").is_dir():
+        folder = folder / "checkpoints" / "best"
+    return stored_normaliser(config, checkpoints.resolve(folder))
+
+
 def stored_normaliser(config: RunConfig, checkpoint: Path) -> Normaliser:
     """The normalisation a run was trained with, read from its checkpoint (the record).
 
@@ -304,8 +313,16 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     _atomic_text(run_dir / "config.yaml", dump_yaml(config))
 
-    # a resumed run normalises with the statistics its checkpoint stored, not refitted ones
-    stored = stored_normaliser(config, checkpoints.resolve(last_dir)) if resume else None
+    # a resumed run normalises with the statistics its checkpoint stored, not refitted ones;
+    # so does a fine-tuning run (hparams.init_from): its weights' outputs are in the units of
+    # the statistics they were trained with, and refitting on a narrower set (one target's
+    # slices) would rescale every output and reweight the loss's channels
+    if resume:
+        stored = stored_normaliser(config, checkpoints.resolve(last_dir))
+    elif config.model.hparams.get("init_from") is not None:
+        stored = inherited_normaliser(config, config.model.hparams["init_from"])
+    else:
+        stored = None
     prepared = prepare_data(config, task, stored)
     torch.manual_seed(config.seed)
     model = build_model(config, prepared)
