@@ -138,3 +138,15 @@ def test_without_pretraining_the_target_phase_starts_from_fresh_weights(tmp_path
     pixels = np.concatenate([np.asarray(e.inputs[0:len(e.targets)]) for eps in task.sources.values() for e in eps]) / 255.0
     torch.testing.assert_close(load_policy(tmp_path / "p").model.head.mean, torch.tensor(pixels.mean((0, 1, 2)), dtype=torch.float32),
                                atol=0.01, rtol=0)
+
+
+def test_train_subcommand_passes_no_pretrain(tmp_path, monkeypatch, capsys):
+    seen = {}
+
+    def fake(model, data, out, profile, **kw):
+        seen.update(kw)
+        return {"seconds": 1.0, "pretrain": None, "finetune": {"selected_seed": 0, "best": {"train_loss": 0.5}}}
+
+    monkeypatch.setattr(training, "train_drone_policy", fake)
+    assert _run(["drone", "train", "--model", "cfc", "--data", str(tmp_path), "--out", str(tmp_path / "p"), "--no-pretrain"]) == 0
+    assert seen["pretrain"] is False and "no pretraining" in capsys.readouterr().out
