@@ -210,31 +210,32 @@ def _factory(policy: Path | None) -> Any:
     return PolicyFactory(policy)
 
 
-def closed_loop_table(p: BenchmarkProfile, rows: dict[str, Path | None], out: Path, seed: int, log: Any) -> dict[str, Any]:
-    """Table 5.1: each row (name -> policy folder; None: the expert) in every environment."""
-    from flymimic.drone.protocol import balanced_flights
-
+def fly_table(p: BenchmarkProfile, rows: dict[str, Path | None], cells: dict[str, tuple[str, list[Any], str]], out: Path,
+              log: Any) -> dict[str, Any]:
+    """Each row (name -> policy folder; None: the expert) flown in every cell (column -> (env,
+    flights, folder name)), written under ``out/<row>/<folder>``."""
     table: dict[str, Any] = {}
     for name, policy in rows.items():
         table[name] = {}
-        for env in p.envs:
-            log(f"flying {name} in {env}")
-            table[name][env] = fly_cell(_factory(policy), env, balanced_flights(p.flights, seed), out / name / env, p.workers)
+        for column, (env, flights, folder) in cells.items():
+            log(f"flying {name}: {env}, {column}")
+            table[name][column] = fly_cell(_factory(policy), env, flights, out / name / folder, p.workers)
     return table
+
+
+def closed_loop_table(p: BenchmarkProfile, rows: dict[str, Path | None], out: Path, seed: int, log: Any) -> dict[str, Any]:
+    """Table 5.1: every row in every environment from ~10 m."""
+    from flymimic.drone.protocol import balanced_flights
+
+    return fly_table(p, rows, {env: (env, balanced_flights(p.flights, seed), env) for env in p.envs}, out, log)
 
 
 def range_table(p: BenchmarkProfile, rows: dict[str, Path | None], out: Path, seed: int, log: Any) -> dict[str, Any]:
-    """Table 5.2: each row from every start distance in ``range_env``."""
+    """Table 5.2: every row from each start distance in ``range_env``."""
     from flymimic.drone.protocol import balanced_flights
 
-    table: dict[str, Any] = {}
-    for name, policy in rows.items():
-        table[name] = {}
-        for d in p.range_distances:
-            log(f"range test: {name} from {d:g} m")
-            table[name][f"{d:g}"] = fly_cell(_factory(policy), p.range_env, balanced_flights(p.range_flights, seed, d),
-                                             out / name / f"{d:g}m", p.workers)
-    return table
+    cells = {f"{d:g}": (p.range_env, balanced_flights(p.range_flights, seed, d), f"{d:g}m") for d in p.range_distances}
+    return fly_table(p, rows, cells, out, log)
 
 
 def _videos(p: BenchmarkProfile, arch: str, policies: Path, out: Path, seed: int) -> list[str]:
