@@ -47,6 +47,13 @@ def target_layout(world: FlyWorld, seed: int) -> dict[str, tuple[float, float]]:
     return out
 
 
+def frame_label(world: FlyWorld, command: np.ndarray, labels: str = "imu") -> np.ndarray:
+    """What a recording labels the current frame with [4]: the IMU-like measured body-frame
+    motion while flying it ("imu"), or the expert's command clipped to the flight controller's
+    limits ("command")."""
+    return world.state.measured(world.wind) if labels == "imu" else clip_command(command, world.config.dynamics)
+
+
 def collect_run(world: FlyWorld, seed: int, out: str | Path, expert_config: ExpertConfig | None = None,
                 labels: str = "imu") -> dict[str, Any]:
     """Fly and write one long run to ``out`` plus ``out_<target>`` slices; returns its meta.
@@ -77,9 +84,7 @@ def collect_run(world: FlyWorld, seed: int, out: str | Path, expert_config: Expe
             cmd = pilot.act(frame, dt)
             if pilot.phase == "search":
                 approach = len(writer) + 1
-            # the frame is labelled with what the IMU measures while flying it (or the command)
-            label = world.state.measured(world.wind) if labels == "imu" else clip_command(cmd, world.config.dynamics)
-            writer.add(frame, label, world.time)
+            writer.add(frame, frame_label(world, cmd, labels), world.time)
             poses.append([round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)])
             frame, dt = world.step(cmd)
         stop = len(writer)

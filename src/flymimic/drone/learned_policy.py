@@ -113,13 +113,10 @@ def load_policy(path: str | Path, timespan: str | float = "dt") -> LearnedPolicy
     """A policy from a checkpoint folder (``config.json`` of kind conv_sequence_model) or a
     training run folder (its ``checkpoints/best``)."""
     from flymimic.nn import checkpoint
-    from flymimic.train.checkpoints import resolve
+    from flymimic.train.checkpoints import trained_checkpoint
     from flymimic.train.data import Normaliser
 
-    path = Path(path)
-    if (path / "checkpoints").is_dir():
-        path = path / "checkpoints" / "best"
-    path = resolve(path)
+    path = trained_checkpoint(path)
     config = checkpoint.read_config(path)
     if config["kind"] != "conv_sequence_model":
         raise ValueError(

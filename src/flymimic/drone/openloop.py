@@ -25,8 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flymimic.drone.collect import LABELS
-from flymimic.drone.dynamics import clip_command
+from flymimic.drone.collect import LABELS, frame_label
 from flymimic.drone.expert import ExpertPilot
 from flymimic.drone.learned_policy import OUTPUTS
 from flymimic.drone.policy import Policy, Truth
@@ -73,9 +72,8 @@ def _fly_expert(world: FlyWorld, flight: FlightSpec, cfg: ProtocolConfig, steps:
         s = world.state
         pilot.observe_truth(Truth(world.time, s.position.copy(), s.yaw, world.target_position()))
         command = pilot.act(frame, dt)
-        # labelled as collect_run labels a recorded frame: what the IMU measures while flying it
         frames.append(np.array(frame, dtype=np.uint8))
-        out.append(s.measured(world.wind) if labels == "imu" else clip_command(command, world.config.dynamics))
+        out.append(frame_label(world, command, labels))  # as collect_run labels a recorded frame
         dts.append(dt)
         frame, dt = world.step(command)
     return ExpertSequence(np.stack(frames), np.asarray(out), np.asarray(dts), flight.slot)

@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from flymimic.drone.expert import ExpertConfig
 from flymimic.drone.recording import RecordingError, frame_files, list_runs, write_run
 from flymimic.figures import save_figure
 
@@ -71,10 +72,10 @@ class SyntheticConfig:
     # where the source frame's target distance D is known (simulated runs), pitch follows the
     # expert's approach law at the distance the crop shows, D c_t / c_0 (a crop of half the
     # frame looks like half the distance): vx = clip(k_d (D c_t / c_0 - standoff), 0, cruise),
-    # with the expert's mid gain, stand-off and cruise speed (ExpertConfig)
-    approach_gain: float = 0.7  # 1/s
-    standoff: float = 1.4  # m
-    cruise_speed: float = 1.9  # m/s
+    # with the middle of the expert's gain, stand-off and cruise-speed ranges
+    approach_gain: float = float(np.mean(ExpertConfig.approach_gain))  # 1/s (0.7)
+    standoff: float = float(np.mean(ExpertConfig.standoff))  # m (1.4)
+    cruise_speed: float = float(np.mean(ExpertConfig.cruise_speed))  # m/s (1.9)
     length: tuple[int, int] = (120, 250)  # L, frames (thesis ch. 4)
     still_fraction: tuple[float, float] = (0.20, 0.35)  # S / L (thesis ch. 4)
     start_crop: float | None = None  # c_0; None: 1 - 2.2 mean(offset bounds) / 256 (thesis code)

@@ -182,10 +182,15 @@ class TrainedModel(torch.nn.Module):
         return self.normaliser.denormalise_targets(y), state
 
 
-def load_trained(folder: str | Path) -> TrainedModel:
-    """Rebuild a model from a checkpoint folder (or a run folder: its checkpoints/best)."""
+def trained_checkpoint(folder: str | Path) -> Path:
+    """The checkpoint a folder names: itself, or a run folder's checkpoints/best (resolved)."""
     folder = Path(folder)
     if (folder / "checkpoints").is_dir():
         folder = folder / "checkpoints" / "best"
-    path = resolve(folder)
+    return resolve(folder)
+
+
+def load_trained(folder: str | Path) -> TrainedModel:
+    """Rebuild a model from a checkpoint folder (or a run folder: its checkpoints/best)."""
+    path = trained_checkpoint(folder)
     return TrainedModel(model_checkpoint.load(path), Normaliser.read(path)).eval()

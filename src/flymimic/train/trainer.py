@@ -249,10 +249,7 @@ def _missing_term(objective: Objective, terms: dict, term: str, what: str) -> Ke
 def inherited_normaliser(config: RunConfig, init_from: str | Path) -> Normaliser:
     """The normalisation of the run ``init_from`` names (a run folder or checkpoint folder),
     checked against this run's data config like a resumed run's."""
-    folder = Path(init_from)
-    if (folder / "checkpoints").is_dir():
-        folder = folder / "checkpoints" / "best"
-    return stored_normaliser(config, checkpoints.resolve(folder))
+    return stored_normaliser(config, checkpoints.trained_checkpoint(init_from))
 
 
 def stored_normaliser(config: RunConfig, checkpoint: Path) -> Normaliser:
