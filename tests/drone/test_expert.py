@@ -1,6 +1,8 @@
+import numpy as np
 import pytest
 
-from flymimic.drone.expert import ExpertFactory
+from flymimic.drone.expert import ExpertConfig, ExpertFactory, ExpertPilot
+from flymimic.drone.policy import Truth
 from flymimic.drone.protocol import balanced_flights, run_flights
 from flymimic.drone.world import WorldConfig
 
@@ -31,3 +33,15 @@ def test_expert_temperament_varies_between_flights():
     a, b = ExpertFactory()(1), ExpertFactory()(2)
     assert (a.delay, a.cruise, a.standoff) != (b.delay, b.cruise, b.standoff)
     assert 1.0 <= a.standoff <= 2.0
+
+
+@pytest.mark.parametrize("z, climbs", [(0.5, True), (2.5, False)])
+def test_searching_pilot_heads_for_its_transit_altitude(z, climbs):
+    # the target behind the drone: the pilot turns towards it and meanwhile changes height
+    # towards the transit altitude drawn for this target (here fixed at 1.6 m)
+    pilot = ExpertPilot(4, ExpertConfig(transit_altitude=(1.6, 1.6), jitter=0.0))
+    truth = Truth(0.0, np.array([0.0, 0.0, z]), 0.0, np.array([-8.0, 0.5, 0.4]))
+    pilot.observe_truth(truth)
+    vx, _, vz, wz = pilot.act(np.zeros((4, 4, 3), np.uint8), 0.1)
+    assert pilot.phase == "search" and vx == 0.0 and abs(wz) == pytest.approx(0.7)
+    assert (vz > 0.3) if climbs else (vz < -0.3)

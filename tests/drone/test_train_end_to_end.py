@@ -1,6 +1,5 @@
 """The tiny end-to-end profile of issue 7: collect -> synthesize -> train (Algorithm 2) -> fly."""
 
-import argparse
 import json
 
 import numpy as np
@@ -8,8 +7,8 @@ import pytest
 import torch
 import yaml
 
+from flymimic.cli import main
 from flymimic.drone import collect, training
-from flymimic.drone.cli import register
 from flymimic.drone.learned_policy import load_policy, pixel_policy_model
 from flymimic.drone.recording import write_run
 from flymimic.drone.task import DroneMSE, drone_task
@@ -17,13 +16,6 @@ from flymimic.train.config import ConfigError
 from flymimic.train.data import WindowDataset
 
 TINY = training.Profile(height=64, width=96, epochs=1, finetune_epochs=1, seeds=2, batch_size=8, synthetic_per_run=1, cache=True)
-
-
-def _run(argv):
-    parser = argparse.ArgumentParser(prog="flymimic")
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.run(args)
 
 
 def _runs(root, n=2, length=40):
@@ -68,9 +60,9 @@ def test_collect_synthesize_train_fly(tmp_path, monkeypatch):
     monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 3.0)  # short flights: ~30 frames per target
     monkeypatch.setitem(training.PROFILES, "quick", TINY)
     data, out = tmp_path / "data", tmp_path / "policy"
-    assert _run(["drone", "collect", "--flights", "2", "--out", str(data), "--renderer", "tiny"]) == 0
-    assert _run(["drone", "synthesize", "--data", str(data), "--out", str(tmp_path / "syn"), "--per-run", "1"]) == 0
-    assert _run(["drone", "train", "--model", "ncp", "--data", str(data), "--synthetic", str(tmp_path / "syn"),
+    assert main(["drone", "collect", "--flights", "2", "--out", str(data), "--renderer", "tiny"]) == 0
+    assert main(["drone", "synthesize", "--data", str(data), "--out", str(tmp_path / "syn"), "--per-run", "1"]) == 0
+    assert main(["drone", "train", "--model", "ncp", "--data", str(data), "--synthetic", str(tmp_path / "syn"),
                  "--out", str(out), "train.progress=false"]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["finetune"]["selected_seed"] in (0, 1) and len(s["finetune"]["seeds"]) == 2
@@ -84,7 +76,7 @@ def test_collect_synthesize_train_fly(tmp_path, monkeypatch):
     chosen = json.loads((out / "checkpoints" / "best" / "normalisation.json").read_text())
     assert chosen["target_std"] == pre["target_std"] and chosen["target_mean"] == pre["target_mean"]
     fly = tmp_path / "fly"
-    assert _run(["drone", "fly", "--policy", str(out), "--flights", "2", "--out", str(fly), "--renderer", "tiny"]) == 0
+    assert main(["drone", "fly", "--policy", str(out), "--flights", "2", "--out", str(fly), "--renderer", "tiny"]) == 0
     flown = json.loads((fly / "summary.json").read_text())
     assert flown["flights"] == 2 and len(flown["per_flight"]) == 2
 
@@ -148,5 +140,5 @@ def test_train_subcommand_passes_no_pretrain(tmp_path, monkeypatch, capsys):
         return {"seconds": 1.0, "pretrain": None, "finetune": {"selected_seed": 0, "best": {"train_loss": 0.5}}}
 
     monkeypatch.setattr(training, "train_drone_policy", fake)
-    assert _run(["drone", "train", "--model", "cfc", "--data", str(tmp_path), "--out", str(tmp_path / "p"), "--no-pretrain"]) == 0
+    assert main(["drone", "train", "--model", "cfc", "--data", str(tmp_path), "--out", str(tmp_path / "p"), "--no-pretrain"]) == 0
     assert seen["pretrain"] is False and "no pretraining" in capsys.readouterr().out

@@ -100,9 +100,10 @@ def test_fresh_head_keeps_the_signal_through_five_relu_layers():
     head = CNNHead(CNNHeadConfig(height=72, width=128)).eval()
     head.set_normalisation([0.5] * 3, [1.0 / 12] * 3)  # uniform pixels: unit variance after normalising
     frames = torch.randint(0, 256, (16, 72, 128, 3)).float()
-    x = head.normalise(frames)
-    for m in head.feature_maps(frames):
-        ratio = float(m.pow(2).mean() / x.pow(2).mean())
-        assert 0.2 < ratio < 5.0, ratio
-    features = head(frames)
+    with torch.no_grad():
+        x = head.normalise(frames)
+        for m in head.feature_maps(frames):
+            ratio = float(m.pow(2).mean() / x.pow(2).mean())
+            assert 0.2 < ratio < 5.0, ratio
+        features = head(frames)
     assert float(features.std(0).mean()) > 0.1  # the features tell the frames apart

@@ -120,6 +120,12 @@ def test_learning_rate_decays_per_epoch_or_in_steps(tiny_config):
         [0.1, 0.1, 0.05, 0.025])
 
 
+def test_learning_rate_warms_up_linearly_then_follows_its_schedule(tiny_config):
+    config = tiny_config("train.lr=0.1", "train.lr_decay=0.5", "train.warmup_steps=4")
+    assert [learning_rate(config, 0, s) for s in range(6)] == pytest.approx([0.025, 0.05, 0.075, 0.1, 0.1, 0.1])
+    assert learning_rate(config, epoch=1, step=1) == pytest.approx(0.025)  # the ramp counts steps, not epochs
+
+
 def test_a_run_folder_is_never_overwritten(tiny_config, tmp_path):
     train(tiny_config("train.epochs=1"), tmp_path / "run")
     with pytest.raises(FileExistsError, match="resume"):

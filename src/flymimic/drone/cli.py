@@ -5,6 +5,7 @@
     flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
     flymimic drone synthesize --data data/ --out synthetic/
     flymimic drone train --model ncp --profile quick --data data/ --out runs/drone/ncp_quick
+    flymimic drone dagger --policy runs/drone/gru --data data_cmd/ --rounds 4 --out runs/drone/gru_dagger
     flymimic drone benchmark --profile quick --out runs/drone_benchmark
 """
 
@@ -67,6 +68,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--no-pretrain", action="store_true", help="leave out the first phase (all runs): train on the target's slices + synthetic sequences alone")
     t.add_argument("overrides", nargs="*", help="dotted config overrides for both phases, e.g. data.batch_size=8 train.threads=1")
     t.set_defaults(run=run_train)
+
+    g = sub.add_parser("dagger", help="DAgger (ours, beyond the thesis): fly a trained policy, label its frames with the expert's commands, fine-tune, repeat")
+    g.add_argument("--policy", type=Path, required=True, help="a `drone train` output folder (trained on --labels command recordings)")
+    g.add_argument("--data", type=Path, required=True, help="the recordings the policy was trained on (collected with --labels command)")
+    g.add_argument("--out", type=Path, required=True, help="output folder: onpolicy/ flights, round<i>/ runs, checkpoints/best, summary.json")
+    g.add_argument("--rounds", type=int, default=4)
+    g.add_argument("--flights", type=int, default=30, help="protocol flights per round (seeds 20000 + 1000 i + k)")
+    g.add_argument("--steps", type=int, default=200, help="fine-tuning optimiser steps per round")
+    g.add_argument("--env", default="training_woods", help="environment the policy flies in (a preset name or a scene YAML)")
+    g.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
+    g.add_argument("overrides", nargs="*", help="dotted config overrides for the fine-tuning, e.g. train.lr=1e-3")
+    g.set_defaults(run=run_dagger)
 
     b = sub.add_parser("benchmark", help="chapter 5 end to end: train every architecture, Tables 5.1/5.2 (+ no-synthetic ablation), stress test, saliency, report")
     b.add_argument("--profile", default="quick", choices=["tiny", "quick", "paper"], help="quick: this 2-core machine in under 90 min; paper: the thesis's sizes")
@@ -192,6 +205,23 @@ def run_train(args: argparse.Namespace) -> int:
     first = f"pretrain train loss {s['pretrain']['train_loss']:.4f}; " if s["pretrain"] else "no pretraining; "
     print(f"trained {args.model} ({args.profile}) in {s['seconds']:.0f} s: {first}fine-tuned seed {f['selected_seed']} train loss {f['best']['train_loss']:.4f}")
     print(f"policy: {out} (flymimic drone fly --policy {out})")
+    return 0
+
+
+def run_dagger(args: argparse.Namespace) -> int:
+    from flymimic.drone.dagger import dagger
+    from flymimic.drone.recording import RecordingError
+    from flymimic.drone.world import WorldConfig
+    from flymimic.train.config import ConfigError
+
+    try:
+        s = dagger(args.policy, args.data, args.out, rounds=args.rounds, flights=args.flights, steps=args.steps,
+                   env=args.env, overrides=args.overrides, world_config=WorldConfig(renderer=args.renderer))
+    except (RecordingError, ConfigError, FileExistsError, ValueError, OSError) as err:
+        raise SystemExit(f"flymimic drone dagger: {err}") from None
+    for r in s["rounds"]:
+        print(f"round {r['round']}: {r['outcomes'].get('success', 0)}/{r['flights']} successes, {r['within_2m']} within 2 m")
+    print(f"policy: {args.out} (flymimic drone fly --policy {args.out})")
     return 0
 
 

@@ -12,7 +12,11 @@ seconds ago, in the drone's body frame (bearing beta, horizontal range d, height
               the forward drift)
 
 When the target is far off-centre (|beta| > hfov/2) it stops and turns towards it: the
-searching of the long collection runs. With the overshoot habit it first closes to
+searching of the long collection runs. While it turns it also climbs or descends to a transit
+altitude drawn per target, so that approaches start above the glide slope as often as below
+it (without that, every approach after the first began at the last target's hold height, and a
+policy never saw the chair sink in the frame the way it does from the protocol's 1.5-2.1 m
+starts; docs/drone.md). With the overshoot habit it first closes to
 0.6 d_standoff, then backs off to d_standoff. It holds at the target for ``hold_s``
 (collection) or indefinitely (closed-loop protocol).
 """
@@ -41,6 +45,9 @@ class ExpertConfig:
     drift_speed: float = 0.12  # m/s, std of the lateral wander
     jitter: float = 0.03  # std of per-step hand noise on every channel
     hold_s: tuple[float, float] = (2.5, 5.0)  # "for a few seconds" at each target
+    # m, where the pilot takes the drone while searching for the next target ("vagueness in
+    # execution ... to diversify the observations", Data Collection); the protocol starts at 1.4-2.2
+    transit_altitude: tuple[float, float] = (0.4, 2.6)
     camera_tilt_deg: float = -6.0
     hfov_deg: float = 70.0
     max_yaw_rate: float = 1.0
@@ -77,6 +84,7 @@ class ExpertPilot:
         self.overshooting = bool(self.rng.uniform() < self.config.overshoot_probability)
         self.hold_for = float(self.rng.uniform(*self.config.hold_s))
         self.held = 0.0
+        self.transit_z = float(self.rng.uniform(*self.config.transit_altitude))
         self.done = False  # True once held long enough (collection runs move on)
         self.phase = "approach"
 
@@ -104,7 +112,8 @@ class ExpertPilot:
         if abs(beta) > 0.8 * half_fov:
             # target off to the side or behind: stop and turn towards it (searching)
             self.phase = "search"
-            cmd = np.array([0.0, 0.0, 0.0, np.sign(beta) * c.search_yaw_rate])
+            vz = np.clip(self.k_z * (self.transit_z - seen.position[2]), -0.8, 0.8)
+            cmd = np.array([0.0, 0.0, vz, np.sign(beta) * c.search_yaw_rate])
         else:
             goal = self.standoff * (0.6 if self.overshooting else 1.0)
             if self.overshooting and d < goal + 0.15:

@@ -11,6 +11,8 @@ Episodes (thesis chapter 4, Data Preparation; Algorithm 2):
                 per-target slices (``target``: only the slices of that target, the fine-tuning set)
     synthetic   every run under ``synthetic`` marked ``"synthetic": true`` (Algorithm 1); a
                 train-only source, never in validation
+    onpolicy    every run under ``onpolicy`` marked ``"onpolicy": true``: flights of a learned
+                policy labelled with the expert's commands (DAgger, ours); train-only too
 
 Inputs are the frames, read from disk only when a window asks for them and resized to
 ``height`` x ``width`` with :func:`flymimic.drone.learned_policy.resize_frames` (the same
@@ -89,30 +91,33 @@ def run_episode(run: Path, reader: ResizedFrameReader, meta: dict[str, Any], def
                    {"id": str(run), "target": meta.get("target"), "synthetic": bool(meta.get("synthetic"))})
 
 
-def recorded_runs(data: str | Path | list[str], target: str | None = None) -> list[tuple[Path, dict[str, Any]]]:
-    """(run, meta) of the non-synthetic runs under ``data``; with ``target``, only its slices."""
-    roots = [data] if isinstance(data, str | Path) else list(data)
-    runs = []
-    for root in roots:
-        for run in list_runs(root):
-            meta = _meta(run)
-            if meta.get("synthetic"):
-                continue
-            if target is not None and meta.get("target") != target:
-                continue  # a long run (no single target) or another target's slice
-            runs.append((run, meta))
-    return runs
+KINDS = ("recorded", "synthetic", "onpolicy")
 
 
-def synthetic_runs(synthetic: str | Path | list[str], target: str | None = None) -> list[tuple[Path, dict[str, Any]]]:
-    roots = [synthetic] if isinstance(synthetic, str | Path) else list(synthetic)
+def run_kind(meta: dict[str, Any]) -> str:
+    """What a run folder holds: Algorithm 1's ``synthetic`` crops, ``onpolicy`` flights of a
+    learned policy labelled by the expert (DAgger, :mod:`flymimic.drone.dagger`), or a
+    ``recorded`` demonstration (the default: real recordings carry no such mark)."""
+    return "synthetic" if meta.get("synthetic") else "onpolicy" if meta.get("onpolicy") else "recorded"
+
+
+def runs_of_kind(roots: str | Path | list[str], kind: str = "recorded", target: str | None = None) -> list[tuple[Path, dict[str, Any]]]:
+    """(run, meta) of the runs of ``kind`` under ``roots``; with ``target``, only that target's
+    (for recorded runs: its slices, not the long runs)."""
+    if kind not in KINDS:
+        raise ValueError(f"run kind: expected one of {KINDS}, got {kind!r}")
     runs = []
-    for root in roots:
+    for root in [roots] if isinstance(roots, str | Path) else list(roots):
         for run in list_runs(root):
             meta = _meta(run)
-            if meta.get("synthetic") and (target is None or meta.get("target") == target):
+            if run_kind(meta) == kind and (target is None or meta.get("target") == target):
                 runs.append((run, meta))
     return runs
+
+
+def recorded_runs(data: str | Path | list[str], target: str | None = None) -> list[tuple[Path, dict[str, Any]]]:
+    """(run, meta) of the recorded runs under ``data``; with ``target``, only its slices."""
+    return runs_of_kind(data, "recorded", target)
 
 
 @register_task("drone")
@@ -123,21 +128,26 @@ def drone_task(
     height: int = 144,
     width: int = 256,
     cache: bool = False,
+    onpolicy: str | list[str] | None = None,
 ) -> TaskData:
-    """Episodes of the runs under ``data`` (source ``recorded``) and ``synthetic`` (source
-    ``synthetic``, train-only), frames resized to ``height`` x ``width`` (Table 4.3: 144x256).
-    ``target``: only that target's slices and synthetic sequences (Algorithm 2's fine-tuning)."""
+    """Episodes of the runs under ``data`` (source ``recorded``), ``synthetic`` (source
+    ``synthetic``) and ``onpolicy`` (source ``onpolicy``: DAgger's expert-labelled flights of a
+    learned policy), frames resized to ``height`` x ``width`` (Table 4.3: 144x256); list the last
+    two in ``data.train_only_sources``. ``target``: only that target's slices and sequences
+    (Algorithm 2's fine-tuning)."""
     reader = ResizedFrameReader(height, width, cache)
     recorded = [run_episode(r, reader, m) for r, m in recorded_runs(data, target)]
     if not recorded:
         what = f"slices of target {target!r}" if target else "runs"
         raise ValueError(f"data.options.data: no recorded {what} under {data}")
     sources = {"recorded": recorded}
-    if synthetic is not None:
-        syn = [run_episode(r, reader, m) for r, m in synthetic_runs(synthetic, target)]
-        if not syn:
-            raise ValueError(f"data.options.synthetic: no synthetic runs{f' of {target!r}' if target else ''} under {synthetic}")
-        sources["synthetic"] = syn
+    for kind, roots in (("synthetic", synthetic), ("onpolicy", onpolicy)):
+        if roots is None:
+            continue
+        eps = [run_episode(r, reader, m) for r, m in runs_of_kind(roots, kind, target)]
+        if not eps:
+            raise ValueError(f"data.options.{kind}: no {kind} runs{f' of {target!r}' if target else ''} under {roots}")
+        sources[kind] = eps
     return TaskData(sources, input_size=3, target_size=OUTPUTS)
 
 

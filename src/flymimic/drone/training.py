@@ -18,6 +18,11 @@ own turning (visible in the frames, and during the searches the best predictor o
 and turns past the target in closed loop; policies trained on the chair's slices and
 Algorithm 1 alone steered to the chair in most flights, though they did not stop at it.
 
+Both phases warm the learning rate up over their first ``WARMUP_STEPS`` (ours): without it
+Adam's first steps killed the CNN head's last ReLU layer in some runs. Cloned policies still did
+not succeed in closed loop; ``flymimic drone dagger`` (:mod:`flymimic.drone.dagger`) fine-tunes
+one on its own flights labelled by the expert, and those did.
+
 Synthetic sequences are train-only in both phases. Target t is the red camping chair, the
 thesis's test target. Learning rate and decay per architecture are Table 4.1's; the cores'
 other hyperparameters are the zoo's defaults (Table 4.1 too). Profiles:
@@ -50,6 +55,9 @@ from flymimic.train.multiseed import train_seeds
 from flymimic.train.trainer import train
 
 FINETUNE_TARGET = "red_camping_chair"  # the thesis's test target (chapter 5)
+# optimiser steps of linear learning-rate warmup in both phases (ours, not the thesis's): without
+# it, Adam's first steps turned off every unit of the head's last ReLU layer in some runs
+WARMUP_STEPS = 50
 
 # Table 4.1: learning rate and its per-epoch decay for each architecture
 TABLE_4_1: dict[str, dict[str, float]] = {
@@ -99,13 +107,24 @@ def phase_config(model: str, profile: Profile, name: str, seed: int, options: di
         "name": name, "seed": seed, "seeds": seeds,
         "model": {"name": model, "hparams": hparams},
         "data": {"task": "flymimic.drone.task:drone_task", "options": options,
-                 "train_only_sources": ["synthetic"] if "synthetic" in options else [],
+                 "train_only_sources": [k for k in ("synthetic", "onpolicy") if k in options],
                  "normalise_inputs": False,  # the CNN head normalises pixels itself (Table 4.3)
                  "normalise_targets": True, "batch_size": profile.batch_size},
         "objective": {"name": "drone_mse"},
-        "train": {"epochs": epochs, "select_by": "train", "progress": progress, **table},
+        "train": {"epochs": epochs, "select_by": "train", "progress": progress, "warmup_steps": WARMUP_STEPS, **table},
     }
     return from_dict(RunConfig, apply_overrides(data, overrides))
+
+
+def publish_best(checkpoint: Path, out: Path) -> None:
+    """Copy ``checkpoint`` to ``out/checkpoints/best``, where ``drone fly --policy OUT`` looks
+    (through a temporary folder, so a reader never sees half a checkpoint)."""
+    best = out / "checkpoints" / "best"
+    tmp = out / "checkpoints" / f".best.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(checkpoint, tmp)
+    shutil.rmtree(best, ignore_errors=True)
+    os.replace(tmp, best)
 
 
 def _synthesize(data: Path, out: Path, per_run: int, seed: int, target: str | None) -> Path | None:
@@ -180,12 +199,7 @@ def train_drone_policy(
     seconds = time.perf_counter() - started
 
     # 5: the chosen checkpoint where `drone fly --policy OUT` looks
-    best = out / "checkpoints" / "best"
-    tmp = out / "checkpoints" / f".best.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    shutil.copytree(out / "finetune" / "checkpoints" / "best", tmp)
-    shutil.rmtree(best, ignore_errors=True)
-    os.replace(tmp, best)
+    publish_best(out / "finetune" / "checkpoints" / "best", out)
     summary = {
         "model": model, "profile": asdict(prof), "target": target, "seed": seed, "overrides": list(overrides or []),
         "closed_loop": closed_loop, "head_from": str(head) if head is not None else None,

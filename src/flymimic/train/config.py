@@ -88,6 +88,8 @@ class TrainSection:
     """multiplicative learning-rate decay, once per epoch or once per `decay_steps` steps"""
     decay_steps: int | None = None
     """None: decay every epoch; N: staircase decay every N steps (the thesis code)"""
+    warmup_steps: int = 0
+    """ramp the learning rate linearly from lr / warmup_steps to lr over the first steps (0: none)"""
     weight_decay: float = 0.0
     grad_clip: float | None = None
     """clip the global gradient norm to this (None: no clipping)"""

@@ -70,10 +70,17 @@ def _atomic_text(path: Path, text: str) -> None:
 
 
 def learning_rate(config: RunConfig, epoch: int, step: int) -> float:
-    """lr * decay^epoch, or the staircase lr * decay^floor(step / decay_steps)."""
+    """lr * decay^epoch, or the staircase lr * decay^floor(step / decay_steps); times
+    (step + 1) / warmup_steps during the warmup.
+
+    Why warm up: Adam's first updates move every weight by about lr whatever its gradient; at
+    lr 2e-3 they turned off every unit of the CNN head's last ReLU layer within ten steps of a
+    drone run, which then predicted the mean for good; with 50 warmup steps the same run did
+    not (docs/drone.md)."""
     t = config.train
     exponent = epoch if t.decay_steps is None else step // t.decay_steps
-    return t.lr * t.lr_decay**exponent
+    ramp = min(1.0, (step + 1) / t.warmup_steps) if t.warmup_steps > 0 else 1.0
+    return t.lr * t.lr_decay**exponent * ramp
 
 
 def selection_figure(row: dict[str, float], select_by: str) -> float:
