@@ -143,9 +143,11 @@ def dagger(
     target = source["target"]
     _check_labels(data, target)
     prof = Profile(**source["profile"])
-    frames = {"height": prof.height, "width": prof.width, "cache": prof.cache}
     pairs = parse_overrides([*source.get("overrides", []), *(overrides or []), f"train.steps={steps}"])
     onpolicy = out / "onpolicy"
+    # every round fine-tunes on the same sources; the onpolicy folder grows by a round's flights
+    options = {"data": str(data), "target": target, "height": prof.height, "width": prof.width, "cache": prof.cache,
+               "onpolicy": str(onpolicy), **({"synthetic": source["synthetic_target"]} if source.get("synthetic_target") else {})}
     world = FlyWorld(env, world_config)
     history: list[dict[str, Any]] = []
     current = policy
@@ -165,8 +167,6 @@ def dagger(
                 print(f"round {i}: {current.name} flew {dict(outcomes)}", flush=True)
             if i == rounds:
                 break  # the last policy's flights: only to judge it
-            options = {"data": str(data), "target": target, **frames, "onpolicy": str(onpolicy),
-                       **({"synthetic": source["synthetic_target"]} if source.get("synthetic_target") else {})}
             cfg = phase_config(source["model"], prof, f"{out.name}/round{i}", source["seed"] + i, options, 10**6, 1,
                                pairs, progress, init_from=current)
             t0 = time.perf_counter()
