@@ -17,7 +17,8 @@ def bench(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "tiny"
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())
-    args = parser.parse_args(["flies", "benchmark", "--profile", "tiny", "--out", str(out)])
+    args = parser.parse_args(["flies", "benchmark", "--profile", "tiny", "--workers", "2",
+                              "--out", str(out)])
     assert args.run(args) == 0
     return out
 
@@ -35,6 +36,7 @@ def test_tiny_benchmark_writes_metrics_in_the_issues_shape(bench):
         assert all(set(c) == {"0.5", "0.8", "0.95"} for c in row["coverage"].values())
         assert row["train_seconds"] > 0
         assert not row["above_floor"], (name, row["gap_nats_per_step"], row["gap_stderr"])
+        assert row["selected_by"] == "val" and row["best_epoch"] >= 1, name
     assert m["models"]["vrnn_mixed"]["objective"]["name"] == "rws_smc"
     assert m["models"]["srnn"]["likelihood"] == "exact"
     assert all(set(row["best_of_k_displacement"]) == horizons for row in m["models"].values())
@@ -52,6 +54,18 @@ def test_tiny_benchmark_writes_the_report_and_its_figures(bench):
             png = bench / "figures" / f"{name}_{kind}.png"
             assert png.stat().st_size > 1000 and f"figures/{name}_{kind}.png" in report
     assert (bench / "figures" / "reliability.png").stat().st_size > 1000
+
+
+def test_models_trained_in_parallel_score_as_one_at_a_time(bench, tmp_path):
+    from flymimic.flies.benchmark import benchmark
+
+    parallel = json.loads((bench / "metrics.json").read_text())
+    assert parallel["config"]["workers"] == 2
+    serial = benchmark("tiny", tmp_path / "serial", seed=0, models=("srnn", "vrnn_discrete"),
+                       workers=1)
+    for name in ("srnn", "vrnn_discrete"):
+        a, b = parallel["models"][name], serial["models"][name]
+        assert a["nll_per_step"] == b["nll_per_step"] and a["hist_l1"] == b["hist_l1"], name
 
 
 def test_benchmark_refuses_an_existing_out_folder(bench, capsys):

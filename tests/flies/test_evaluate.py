@@ -215,10 +215,12 @@ def test_hdr_coverage_is_nominal_when_the_truth_is_one_more_sample():
     from flymimic.flies.evaluate import hdr_coverage
 
     rng = np.random.default_rng(0)
-    samples = rng.normal(size=(300, 100, 2)) * [3.0, 1.0]
-    truth = rng.normal(size=(300, 2)) * [3.0, 1.0]
+    n = 2000  # 50 samples a case, as the quick benchmark draws
+    samples = rng.normal(size=(n, 50, 2)) * [3.0, 1.0]
+    truth = rng.normal(size=(n, 2)) * [3.0, 1.0]
     cov = hdr_coverage(samples, truth)
-    for level, value in cov.items():
-        assert abs(value - float(level)) < 0.08, cov
+    for level, value in cov.items():  # within 3 standard errors (an in-sample threshold: 0.42)
+        a = float(level)
+        assert abs(value - a) < 3 * np.sqrt(a * (1 - a) / n), cov
     # a far-off truth is never covered
     assert hdr_coverage(samples[:20], truth[:20] + 100)["0.95"] == 0.0

@@ -33,6 +33,27 @@ def test_episodes_are_the_windows_perception_then_actions(data):
     assert len(load_task("flies", {"path": str(data), "max_episodes": 2}).sources["demonstrations"]) == 2
 
 
+def test_the_val_split_validates_a_run_and_never_trains_it(data, tmp_path):
+    from flymimic.train.config import RunConfig, from_dict
+    from flymimic.train.trainer import prepare_data
+
+    task = flies_task(str(data), validation_split="val")
+    val, _, _ = read_windows(data, "val")
+    assert len(task.sources["validation"]) == len(val) > 0
+    np.testing.assert_array_equal(task.sources["validation"][0].inputs, val[0, :, :151])
+    config = from_dict(RunConfig, {
+        "model": {"name": "gru"},
+        "data": {"task": "flies", "options": {"path": str(data), "validation_split": "val"},
+                 "window": 60, "shift": 60, "validation_split": 0.0,
+                 "validation_sources": ["validation"]},
+        "train": {"select_by": "val"}})
+    prepared = prepare_data(config)
+    assert len(prepared.val_set) == len(val)
+    assert len(prepared.train_set) == len(read_windows(data, "train")[0])
+    with pytest.raises(ValueError, match="'train' is the training split"):
+        flies_task(str(data), validation_split="train")
+
+
 def test_bad_options_are_refused_with_the_key(data, tmp_path):
     with pytest.raises(ValueError, match="data.options.path"):
         flies_task(str(tmp_path / "missing.h5"))

@@ -74,6 +74,18 @@ def test_split_is_by_episode_and_train_only_sources_never_validate():
         split_episodes(sources, 0.05, train_only=["nope"])
 
 
+def test_validation_only_sources_all_validate_and_never_train():
+    sources = {"train": [ramp(30 + i) for i in range(8)], "val": [ramp(50 + i) for i in range(3)]}
+    train, val = split_episodes(sources, 0.0, validation_only=["val"])
+    assert [len(e) for e in val] == [50, 51, 52] and len(train) == 8
+    train, val = split_episodes(sources, 0.25, validation_only=["val"], seed=1)
+    assert len(train) == 6 and sum(e.meta["source"] == "val" for e in val) == 3 and len(val) == 5
+    with pytest.raises(ValueError, match="validation_sources: unknown source.*nope"):
+        split_episodes(sources, 0.0, validation_only=["nope"])
+    with pytest.raises(ValueError, match="both train-only and validation-only"):
+        split_episodes(sources, 0.0, train_only=["val"], validation_only=["val"])
+
+
 def test_normaliser_statistics_come_from_the_given_episodes():
     n = Normaliser.fit([ramp(4, 2), ramp(2, 2)], inputs=True, targets=True)
     frames = np.array([0, 1, 2, 3, 0, 1], dtype=np.float64)

@@ -75,6 +75,8 @@ class Profile:
     gaussian_size: dict[str, int] = field(default_factory=lambda: {"mixed": 8, "gaussian": 16})
     discrete_size: dict[str, int] = field(default_factory=lambda: {"mixed": 4, "discrete": 8})
     srnn_bins: int = 51  # issue 5: 51 percentile bins
+    vrnn_hparams: dict[str, Any] = field(default_factory=dict)
+    """more VRNNConfig fields for every VRNN variant (e.g. {decoder: mixture})"""
     # training
     train_steps: dict[str, int] = field(
         default_factory=lambda: {"vrnn": 200, "srnn": 400, "cfc": 400}
@@ -147,7 +149,19 @@ PROFILES: dict[str, Profile] = {
         max_windows=12,
         best_of_k=10,
     ),
-    "quick": Profile("quick"),
+    # 300 dishes (19 s to simulate): on the first quick profile's 30, a cfc run's validation
+    # loss rose from 15 (step 600) to 77 nats/step (step 3,600) as its training loss fell, and
+    # no model learned to pull the wings back to rest (wing-angle L1 1.0-1.3); on 300,
+    # vrnn_discrete came within 1.4 nats/step of the floor in 800 steps, 1.2 with the mixture
+    # decoder (docs/flies.md)
+    "quick": Profile(
+        "quick",
+        arenas=300,
+        train_steps={"vrnn": 500, "srnn": 2000, "cfc": 3000},
+        vrnn_hparams={"decoder": "mixture", "mixture_components": 3},
+        eval_arenas=30,
+        max_windows=96,
+    ),
     # section 4: 120-d Gaussian, 60 binary, 60 + 30 mixed; GRU with 128 units (not given in
     # the paper: flymimic's default); 100 continuations per seed sequence
     "paper": Profile(
@@ -163,11 +177,12 @@ PROFILES: dict[str, Profile] = {
         lr=1e-3,
         lr_decay=0.999,
         particles=16,
+        vrnn_hparams={"decoder": "mixture", "mixture_components": 3},  # as quick
         eval_particles=512,
         seed_steps=50,
         steps=200,
         samples=100,
-        eval_arenas=20,
+        eval_arenas=100,  # 200 seed sequences: a coverage of 0.5 to ±3.5 points (1 s.e.)
         best_of_k=100,
     ),
 }
@@ -182,6 +197,7 @@ def model_spec(name: str, p: Profile) -> tuple[str, dict[str, Any], dict[str, An
             "hidden_size": p.hidden,
             "head_units": p.head_units,
             "recurrence_hparams": {"units": p.hidden},
+            **p.vrnn_hparams,
         }
         if latent in p.gaussian_size:
             hparams["gaussian_size"] = p.gaussian_size[latent]
@@ -269,6 +285,12 @@ def train_model(
     options: dict[str, Any] = {"path": str(data), "split": "train"}
     if p.max_episodes is not None:
         options["max_episodes"] = p.max_episodes
+    # checkpoints/best is the lowest loss on the file's val arenas (never trained on): with
+    # 80-odd training windows a long run overfits (cfc, 4,000 steps: train loss 7.5, test
+    # NLL 27 nats/step above the floor), and the evaluation is on the test arenas
+    validate = _window_counts(data)["val"] > 0
+    if validate:
+        options["validation_split"] = "val"
     config = RunConfig(
         name=name,
         seed=seed,
@@ -279,6 +301,7 @@ def train_model(
             window=p.window,
             shift=p.window,
             validation_split=0.0,
+            validation_sources=["validation"] if validate else [],
             normalise_targets=True,
             batch_size=p.batch_size,
         ),
@@ -289,6 +312,7 @@ def train_model(
             lr=p.lr,
             lr_decay=p.lr_decay,
             grad_clip=10.0,
+            select_by="val" if validate else "train",
             progress=False,
             threads=1,
         ),
@@ -306,6 +330,9 @@ def train_model(
         "train_seconds": seconds,
         "train_sequences_per_second": sequences / seconds if seconds > 0 else math.nan,
         "final_train_loss": result.best.get("train_loss"),
+        "selected_by": "val" if validate else "train",
+        "best_epoch": result.best_epoch,
+        "best_val_loss": result.best.get("val_loss"),
     }
     ess = result.history[-1].get("train_ess") if result.history else None
     if ess is not None:
@@ -373,17 +400,31 @@ def evaluate_actor(
     return m, c
 
 
+def _train_and_evaluate(job: tuple) -> dict[str, Any]:
+    """One model of the benchmark: train it, then evaluate it (a worker process's task)."""
+    from flymimic.flies.continuation import actor_from_run
+
+    name, data, p, out, seed, floor_lp = job
+    torch.set_num_threads(1)
+    run_dir, record = train_model(name, data, p, out / "runs" / name, seed)
+    actor = actor_from_run(run_dir, particles=p.eval_particles)
+    m, _ = evaluate_actor(actor, data, p, out / "figures", name, seed, floor_lp)
+    m.update(record)
+    return m
+
+
 def benchmark(
     profile: str | Profile,
     out: str | Path,
     data: str | Path | None = None,
     seed: int = 0,
     models: tuple[str, ...] = MODELS,
+    workers: int = 1,
 ) -> dict[str, Any]:
-    """Run the benchmark into ``out`` (which should be new or empty); returns metrics.json."""
+    """Run the benchmark into ``out`` (which should be new or empty); returns metrics.json.
+    ``workers`` > 1 trains and evaluates that many models at once, one process each."""
     from flymimic.flies.behaviour import BehaviourConfig
     from flymimic.flies.calibration import draw_reliability
-    from flymimic.flies.continuation import actor_from_run
     from flymimic.flies.dataset import read_meta
 
     p = PROFILES[profile] if isinstance(profile, str) else profile
@@ -411,11 +452,19 @@ def benchmark(
         floor_lp, n = log_likelihoods(reference, windows, clipped)
         result["floor_nll_per_step"], result["floor_stderr"] = nll_summary(floor_lp, n)
     coverages = {}
-    for name in models:
-        run_dir, record = train_model(name, data, p, out / "runs" / name, seed)
-        actor = actor_from_run(run_dir, particles=p.eval_particles)
-        m, _ = evaluate_actor(actor, data, p, figures, name, seed, floor_lp)
-        m.update(record)
+    jobs = [(name, data, p, out, seed, floor_lp) for name in models]
+    if workers > 1 and len(models) > 1:
+        # one model per process, each on one thread; every model seeds its own draws, so the
+        # numbers are those of a sequential run
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(min(workers, len(models)),
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            rows = list(pool.map(_train_and_evaluate, jobs))
+    else:
+        rows = [_train_and_evaluate(job) for job in jobs]
+    for name, m in zip(models, rows, strict=True):
         result["models"][name] = m
         coverages[name] = m["coverage"]
     if reference is not None:
@@ -436,6 +485,7 @@ def benchmark(
         "bin_sizes": BIN_SIZES,
         "seed": seed,
         "torch_threads": 1,
+        "workers": workers,
         "torch": torch.__version__,
         "machine": platform.machine(),
         "wall_seconds": time.perf_counter() - wall,

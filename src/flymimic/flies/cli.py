@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 _EPILOG = """examples:
@@ -74,6 +75,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--data", type=Path, default=None,
                    help="dataset .h5 (simulate/import) instead of generating one")
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="models trained at once, one process and thread each (default: "
+                        "2, or 1 on a one-core machine); the numbers do not depend on it")
     b.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
     b.set_defaults(run=run_benchmark)
 
@@ -231,7 +235,9 @@ def run_benchmark(args: argparse.Namespace) -> int:
         print(f"error: --data {args.data}: no such file")
         return 2
     try:
-        result = benchmark(args.profile, args.out, args.data, args.seed)
+        if args.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {args.workers}")
+        result = benchmark(args.profile, args.out, args.data, args.seed, workers=args.workers)
     except (ValueError, OSError) as e:
         print(f"error: {e}")
         return 2

@@ -301,22 +301,34 @@ def hdr_coverage(
 ) -> dict[str, float]:
     """Coverage of the highest-density regions of a Gaussian KDE (scipy, Scott's bandwidth).
 
-    samples [N, M, 2] (M sampled positions for each of N cases), truth [N, 2]. The truth lies
-    in the α-HDR when its density is at least the (1 − α) quantile of the densities of the
-    samples themselves (the usual Monte-Carlo HDR threshold). Returns level -> fraction
-    (NaN when no case had a usable cloud); cases whose samples are singular are left out.
+    samples [N, M, 2] (M sampled positions for each of N cases), truth [N, 2]. The α-HDR is
+    {p : KDE(p) ≥ the (1 − α) quantile of the density of the samples}, each sample's density
+    taken under the KDE of the *other* M − 1 (with its own kernel, a sample sits on a bump no
+    new point sees: the threshold rose and a calibrated forecast covered 0.42 / 0.70 / 0.86 of
+    the truths at M = 50 instead of 0.50 / 0.80 / 0.95). With k of the M samples below the
+    truth's density, k is uniform on 0..M for a calibrated forecast, so a case counts
+    clip(k + 1 − (1 − α)(M + 1), 0, 1): the finite-M quantile made exact in expectation
+    (whole cases except the one straddling the cut). Returns level -> mean count (NaN when no
+    case had a usable cloud); cases whose samples are singular are left out.
     """
     from scipy.stats import gaussian_kde
 
-    inside: dict[float, list[bool]] = {a: [] for a in levels}
+    inside: dict[float, list[float]] = {a: [] for a in levels}
     for s, y in zip(samples, truth, strict=True):
         try:
             kde = gaussian_kde(s.T)
         except (np.linalg.LinAlgError, ValueError):
             continue  # a cloud too small or flat (a fly that stood still) has no 2-d density
-        dens_s, dens_y = kde(s.T), kde(y[:, None])[0]
+        cov = kde.covariance
+        if not np.isfinite(cov).all() or np.linalg.cond(cov) > 1e10:
+            continue  # scipy accepted it, but the samples lie on a line: no 2-d density either
+        m = len(s)
+        d = s[:, None, :] - s[None, :, :]
+        kernel = np.exp(-0.5 * np.einsum("ijk,kl,ijl->ij", d, np.linalg.inv(cov), d))
+        others = (kernel.sum(1) - 1.0) / ((m - 1) * 2 * np.pi * np.sqrt(np.linalg.det(cov)))
+        below = int((others < kde(y[:, None])[0]).sum())
         for a in levels:
-            inside[a].append(bool(dens_y >= np.quantile(dens_s, 1 - a)))
+            inside[a].append(float(np.clip(below + 1 - (1 - a) * (m + 1), 0.0, 1.0)))
     return {str(a): float(np.mean(v)) if v else math.nan for a, v in inside.items()}
 
 

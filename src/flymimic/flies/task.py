@@ -15,7 +15,8 @@ alone, exactly as :mod:`flymimic.flies.continuation` drives them in closed loop.
 
 Steps the wall clipped stay in the episodes (the trainer has no per-step mask for real
 frames); the evaluation leaves them out of likelihoods. ``max_episodes`` keeps the first N
-windows (a small smoke run).
+windows (a small smoke run). ``validation_split="val"`` adds the file's val windows as a
+source ``validation`` (for ``data.validation_sources``): its arenas are never trained on.
 """
 
 from __future__ import annotations
@@ -32,13 +33,24 @@ PERCEPTION = 151
 ACTIONS = 9
 
 
-def flies_task(path: str, split: str = "train", max_episodes: int | None = None) -> TaskData:
+def flies_task(path: str, split: str = "train", max_episodes: int | None = None,
+               validation_split: str | None = None) -> TaskData:
     """Episodes of split ``split`` of the flies dataset at ``path``: one per window,
-    inputs [T, 151] (perception), targets [T, 9] (actions)."""
+    inputs [T, 151] (perception), targets [T, 9] (actions); with ``validation_split`` also
+    that split's windows as source ``validation``."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"data.options.path: {path} is not a file (make one with "
                          "`flymimic flies simulate` or `flymimic flies import`)")
+    sources = {"demonstrations": _episodes(path, split, max_episodes)}
+    if validation_split is not None:
+        if validation_split == split:
+            raise ValueError(f"data.options.validation_split: {split!r} is the training split")
+        sources["validation"] = _episodes(path, validation_split, None)
+    return TaskData(sources, PERCEPTION, ACTIONS)
+
+
+def _episodes(path: Path, split: str, max_episodes: int | None) -> list[Episode]:
     meta = read_meta(path)
     windows, index, _ = read_windows(path, split)
     if len(windows) == 0:
@@ -49,9 +61,8 @@ def flies_task(path: str, split: str = "train", max_episodes: int | None = None)
                          f"{PERCEPTION + ACTIONS} (151 perception + 9 actions)")
     if max_episodes is not None:
         windows, index = windows[:max_episodes], index[:max_episodes]
-    episodes = [
+    return [
         Episode(np.ascontiguousarray(w[:, :PERCEPTION]), np.ascontiguousarray(w[:, PERCEPTION:]),
-                meta={"id": f"seq{int(i)}-fly{int(f)}-t{int(t0)}"})
+                meta={"id": f"{split}-seq{int(i)}-fly{int(f)}-t{int(t0)}"})
         for w, (i, f, t0) in zip(windows, index, strict=True)
     ]
-    return TaskData({"demonstrations": episodes}, PERCEPTION, ACTIONS)

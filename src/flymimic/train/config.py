@@ -52,6 +52,8 @@ class DataSection:
     """fixes which episodes validate; the same for every seed of a multi-seed run"""
     train_only_sources: list[str] = field(default_factory=list)
     """sources whose episodes never go to validation (the drone's synthetic sequences)"""
+    validation_sources: list[str] = field(default_factory=list)
+    """sources whose episodes all validate and never train (the flies file's val split)"""
     normalise_inputs: bool = True
     normalise_targets: bool = False
     batch_size: int = 128  # Table 4.4

@@ -135,29 +135,42 @@ def split_episodes(
     validation_split: float,
     train_only: Sequence[str] = (),
     seed: int = 0,
+    validation_only: Sequence[str] = (),
 ) -> tuple[list[Episode], list[Episode]]:
     """(train, validation) episodes; ``validation_split`` of the episodes not in a train-only
-    source go to validation, chosen by a permutation seeded with ``seed``."""
-    unknown = sorted(set(train_only) - set(sources))
-    if unknown:
-        raise ValueError(
-            f"data.train_only_sources: unknown source(s) {', '.join(unknown)}; "
-            f"the task has: {', '.join(sources)}"
-        )
+    or validation-only source go to validation, chosen by a permutation seeded with ``seed``.
+    Every episode of a validation-only source validates (a data set's own held-out split:
+    its arenas never reach training, which a split by window cannot promise)."""
+    for option, names in (("train_only_sources", train_only),
+                          ("validation_sources", validation_only)):
+        unknown = sorted(set(names) - set(sources))
+        if unknown:
+            raise ValueError(
+                f"data.{option}: unknown source(s) {', '.join(unknown)}; "
+                f"the task has: {', '.join(sources)}"
+            )
+    both = sorted(set(train_only) & set(validation_only))
+    if both:
+        raise ValueError(f"data: source(s) {', '.join(both)} cannot be both train-only and "
+                         "validation-only")
     if not 0.0 <= validation_split < 1.0:
         raise ValueError(f"data.validation_split must be in [0, 1), got {validation_split}")
     train: list[Episode] = []
     splittable: list[Episode] = []
+    held: list[Episode] = []
     for name, episodes in sources.items():
         for episode in episodes:
             episode.meta.setdefault("source", name)
-        (train if name in train_only else splittable).extend(episodes)
+        if name in validation_only:
+            held.extend(episodes)
+        else:
+            (train if name in train_only else splittable).extend(episodes)
     n_val = round(validation_split * len(splittable))
     if validation_split > 0 and n_val == 0 and len(splittable) >= 2:
         n_val = 1  # a requested validation set is never silently empty
     order = np.random.default_rng(seed).permutation(len(splittable))
     val_ids = set(order[:n_val].tolist())
-    val = [e for i, e in enumerate(splittable) if i in val_ids]
+    val = held + [e for i, e in enumerate(splittable) if i in val_ids]
     train.extend(e for i, e in enumerate(splittable) if i not in val_ids)
     return train, val
 

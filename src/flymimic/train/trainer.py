@@ -113,7 +113,7 @@ def prepare_data(config: RunConfig, task: TaskData | None = None,
         if d.normalise_targets:
             raise ConfigError("data.normalise_targets: class-index targets cannot be normalised")
     train_eps, val_eps = split_episodes(task.sources, d.validation_split, d.train_only_sources,
-                                        d.split_seed)
+                                        d.split_seed, d.validation_sources)
     if normaliser is None:
         normaliser = Normaliser.fit(train_eps, d.normalise_inputs, d.normalise_targets)
     train_set = WindowDataset(train_eps, d.window, d.shift, d.stride, d.short_episodes, normaliser)
