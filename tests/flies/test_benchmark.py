@@ -104,3 +104,15 @@ def test_headline_has_a_row_per_model_and_the_floor(bench):
     text = headline(json.loads((bench / "metrics.json").read_text()))
     assert all(name in text for name in (*MODELS, "reference", "floor"))
     assert "CRPS@10" in text  # tiny reaches horizon 10
+
+
+def test_the_cli_offers_every_profile():
+    from flymimic.flies.cli import register
+
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    for name in PROFILES:
+        args = parser.parse_args(["flies", "benchmark", "--profile", name, "--out", "x"])
+        assert args.profile == name
+    with pytest.raises(SystemExit):
+        parser.parse_args(["flies", "benchmark", "--profile", "huge", "--out", "x"])

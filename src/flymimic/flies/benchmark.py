@@ -162,6 +162,15 @@ PROFILES: dict[str, Profile] = {
         eval_arenas=30,
         max_windows=96,
     ),
+    # quick's data and evaluation, trained three times longer: ~30 min on 2 cores
+    "long": Profile(
+        "long",
+        arenas=300,
+        train_steps={"vrnn": 1500, "srnn": 4000, "cfc": 3000},
+        vrnn_hparams={"decoder": "mixture", "mixture_components": 3},
+        eval_arenas=30,
+        max_windows=96,
+    ),
     # section 4: 120-d Gaussian, 60 binary, 60 + 30 mixed; GRU with 128 units (not given in
     # the paper: flymimic's default); 100 continuations per seed sequence
     "paper": Profile(
