@@ -162,7 +162,8 @@ PROFILES: dict[str, Profile] = {
         eval_arenas=30,
         max_windows=96,
     ),
-    # quick's data and evaluation, trained three times longer: ~30 min on 2 cores
+    # quick's data and evaluation, trained three times longer: 40.5 min on 2 cores (measured
+    # with another job on them for the first half); the VRNN-PI gaps fall to 0.73-0.82
     "long": Profile(
         "long",
         arenas=300,

@@ -71,7 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                          "all -> metrics.json, report.md, figures")
     b.add_argument("--profile", choices=("tiny", "demo", "quick", "long", "paper"), default="quick",
                    help="tiny: seconds (tests); demo: the `make demo` run, ~40 s; quick: < 15 min "
-                        "on 2 cores; long: quick trained 3x longer, ~30 min; paper: its sizes")
+                        "on 2 cores; long: quick trained 3x longer, ~40 min; paper: its sizes")
     b.add_argument("--data", type=Path, default=None,
                    help="dataset .h5 (simulate/import) instead of generating one")
     b.add_argument("--seed", type=int, default=0)
