@@ -33,7 +33,7 @@ import json
 import math
 import platform
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -98,6 +98,19 @@ class Profile:
     best_of_k: int = 20
 
 
+# 300 dishes (19 s to simulate): on the first quick profile's 30, a cfc run's validation loss
+# rose from 15 (step 600) to 77 nats/step (step 3,600) as its training loss fell, and no model
+# learned to pull the wings back to rest (wing-angle L1 1.0-1.3); on 300, vrnn_discrete came
+# within 1.4 nats/step of the floor in 800 steps, 1.2 with the mixture decoder (docs/flies.md)
+QUICK = Profile(
+    "quick",
+    arenas=300,
+    train_steps={"vrnn": 500, "srnn": 2000, "cfc": 3000},
+    vrnn_hparams={"decoder": "mixture", "mixture_components": 3},
+    eval_arenas=30,
+    max_windows=96,
+)
+
 PROFILES: dict[str, Profile] = {
     "tiny": Profile(
         "tiny",
@@ -149,29 +162,10 @@ PROFILES: dict[str, Profile] = {
         max_windows=12,
         best_of_k=10,
     ),
-    # 300 dishes (19 s to simulate): on the first quick profile's 30, a cfc run's validation
-    # loss rose from 15 (step 600) to 77 nats/step (step 3,600) as its training loss fell, and
-    # no model learned to pull the wings back to rest (wing-angle L1 1.0-1.3); on 300,
-    # vrnn_discrete came within 1.4 nats/step of the floor in 800 steps, 1.2 with the mixture
-    # decoder (docs/flies.md)
-    "quick": Profile(
-        "quick",
-        arenas=300,
-        train_steps={"vrnn": 500, "srnn": 2000, "cfc": 3000},
-        vrnn_hparams={"decoder": "mixture", "mixture_components": 3},
-        eval_arenas=30,
-        max_windows=96,
-    ),
+    "quick": QUICK,
     # quick's data and evaluation, trained three times longer: 40.5 min on 2 cores (measured
     # with another job on them for the first half); the VRNN-PI gaps fall to 0.73-0.82
-    "long": Profile(
-        "long",
-        arenas=300,
-        train_steps={"vrnn": 1500, "srnn": 4000, "cfc": 3000},
-        vrnn_hparams={"decoder": "mixture", "mixture_components": 3},
-        eval_arenas=30,
-        max_windows=96,
-    ),
+    "long": replace(QUICK, name="long", train_steps={"vrnn": 1500, "srnn": 4000, "cfc": 3000}),
     # section 4: 120-d Gaussian, 60 binary, 60 + 30 mixed; GRU with 128 units (not given in
     # the paper: flymimic's default); 100 continuations per seed sequence
     "paper": Profile(
