@@ -70,7 +70,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b = sub.add_parser("benchmark", help="train the paper's models on one dataset, evaluate "
                                          "all -> metrics.json, report.md, figures")
     b.add_argument("--profile", choices=("tiny", "demo", "quick", "long", "paper"), default="quick",
-                   help="tiny: seconds (tests); demo: the `make demo` run, ~40 s; quick: < 15 min "
+                   help="tiny: seconds (tests); demo: the `make demo` run, ~30 s; quick: < 15 min "
                         "on 2 cores; long: quick trained 3x longer, ~40 min; paper: its sizes")
     b.add_argument("--data", type=Path, default=None,
                    help="dataset .h5 (simulate/import) instead of generating one")
