@@ -323,10 +323,11 @@ def hdr_coverage(
         if not np.isfinite(cov).all() or np.linalg.cond(cov) > 1e10:
             continue  # scipy accepted it, but the samples lie on a line: no 2-d density either
         m = len(s)
-        d = s[:, None, :] - s[None, :, :]
+        d = np.concatenate([s, y[None]])[:, None, :] - s[None, :, :]  # [M + 1, M, 2]
         kernel = np.exp(-0.5 * np.einsum("ijk,kl,ijl->ij", d, np.linalg.inv(cov), d))
-        others = (kernel.sum(1) - 1.0) / ((m - 1) * 2 * np.pi * np.sqrt(np.linalg.det(cov)))
-        below = int((others < kde(y[:, None])[0]).sum())
+        norm = 2 * np.pi * np.sqrt(np.linalg.det(cov))
+        others = (kernel[:m].sum(1) - 1.0) / ((m - 1) * norm)  # each sample's own kernel is 1
+        below = int((others < kernel[m].sum() / (m * norm)).sum())  # the truth: KDE(y)
         for a in levels:
             inside[a].append(float(np.clip(below + 1 - (1 - a) * (m + 1), 0.0, 1.0)))
     return {str(a): float(np.mean(v)) if v else math.nan for a, v in inside.items()}
