@@ -2,6 +2,7 @@
 
 import argparse
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -38,6 +39,9 @@ def _run(argv):
 def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
     monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 8.0)  # short demonstrations (with an approach after the search)
     out = tmp_path / "bench"
+    flown = []
+    factory = benchmark._factory
+    monkeypatch.setattr(benchmark, "_factory", lambda policy: flown.append(policy) or factory(policy))
     assert _run(["drone", "benchmark", "--profile", "tiny", "--out", str(out)]) == 0
     m = json.loads((out / "metrics.json").read_text())
     p = benchmark.PROFILES["tiny"]
@@ -52,6 +56,16 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
                 assert sum(cell["outcomes"].values()) == p.flights
                 assert cell["outcomes"]["success"] <= cell["reached_radius"] <= p.flights  # success needs the radius
     assert list(m["range"]["cfc"]) == ["10", "20"] and m["range"]["expert"]["10"]["flights"] == 1
+    # DAgger: the tables fly its kept policy; round 0 (the cloned policy) and round 1 each flew once
+    for kind, folder in (("closed_loop", "dagger"), ("no_synthetic", "dagger_no_synthetic")):
+        d = m["dagger"][kind]["cfc"]
+        assert len(d["successes"]) == p.dagger_rounds + 1 and d["flights"] == p.dagger_flights
+        summary = json.loads((out / folder / "cfc" / "summary.json").read_text())
+        assert summary["policy"] == str(out / ("policies" if kind == "closed_loop" else "policies_no_synthetic") / "cfc")
+        assert (out / folder / "cfc" / "checkpoints" / "best").is_dir()
+        assert out / folder / "cfc" in flown and out / "policies" / "cfc" not in flown
+    assert json.loads((out / "data" / "collected.json").read_text())["labels"] == "command"
+    assert "DAgger rounds (ours)" in report_text(out)
     assert m["training"]["closed_loop"]["cfc"]["closed_loop"] is True
     assert m["training"]["no_synthetic"]["cfc"]["closed_loop"] is False
     no_syn = json.loads((out / "policies_no_synthetic" / "cfc" / "summary.json").read_text())
@@ -74,6 +88,29 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
     assert again["config"]["invocations"] == 2
 
 
+def report_text(out):
+    return (out / "report.md").read_text()
+
+
 def test_unknown_architecture_is_refused(tmp_path):
     with pytest.raises(ValueError, match="unknown architectures"):
         benchmark.benchmark("tiny", tmp_path, archs=["transformer"])
+
+
+def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatch):
+    # two architectures at once in spawned processes, one torch thread each, each followed by
+    # its DAgger round; the parent only reads what the workers wrote
+    monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 8.0)
+    p = replace(benchmark.PROFILES["tiny"], archs=("cfc", "lstm"), train_workers=2, shared_head=None)
+    data = benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, p.labels)
+    figures = benchmark.train_policies(p, data, tmp_path / "policies", p.archs, True, 0, None, None,
+                                       dagger_out=tmp_path / "dagger")
+    assert set(figures) == {"cfc", "lstm"}
+    for arch in p.archs:
+        trained = json.loads((tmp_path / "policies" / arch / "summary.json").read_text())
+        assert trained["model"] == arch and "train.threads=1" in trained["overrides"]
+        assert figures[arch]["dagger"]["successes"] == [
+            r["outcomes"].get("success", 0) for r in json.loads((tmp_path / "dagger" / arch / "summary.json").read_text())["rounds"]]
+        assert (tmp_path / "dagger" / arch / "checkpoints" / "best").is_dir()
+    with pytest.raises(ValueError, match="command-labelled"):  # a collection is not reused with other labels
+        benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, "imu")

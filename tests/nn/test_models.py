@@ -206,3 +206,25 @@ def test_step_refuses_a_wrong_input_size():
     for name in ("cfc", "tcn", "ltc"):
         with pytest.raises(ValueError, match=r"step: expected x_t of shape \[B, 4\]"):
             _model(name).step(torch.zeros(1, 5))
+
+
+@pytest.mark.parametrize("mixed_memory", [False, True])
+def test_sparse_cfc_output_map_reaches_beyond_the_motor_neurons_range(mixed_memory):
+    # a wired CfC's motor neurons lie in (-1, 1): with z-scored targets it could never command
+    # more than one standard deviation from the mean (the drone could not stop or turn hard)
+    bare = _model("sparse_cfc", output_mapping="none", mixed_memory=mixed_memory)
+    mapped = _model("sparse_cfc", mixed_memory=mixed_memory)
+    assert mapped.load_state_dict(bare.state_dict(), strict=False).missing_keys == ["readout.weight", "readout.bias"]
+    x = 50 * torch.randn(3, 6, IN)
+    with torch.no_grad():
+        y_bare, _ = bare(x)
+        assert torch.equal(mapped(x)[0], y_bare)  # identity at initialisation
+        mapped.readout.weight.fill_(2.0)
+        mapped.readout.bias.fill_(1.0)
+        y_mapped, _ = mapped(x)
+        y_step, _ = mapped.step(x[:, 0], None, None)
+    assert y_bare.abs().max() <= 1.0
+    assert torch.allclose(y_mapped, 2 * y_bare + 1, atol=1e-6) and y_mapped.max() > 1.0
+    assert torch.allclose(y_step, y_mapped[:, 0], atol=1e-6)
+    with pytest.raises(ValueError, match="output_mapping must be one of"):
+        _model("sparse_cfc", output_mapping="tanh")

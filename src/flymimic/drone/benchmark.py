@@ -5,11 +5,16 @@
 Stages (each is skipped when its output is on disk already, so a stopped run resumes):
 
     data        expert demonstrations in training_woods (``collect_flights`` long runs + their
-                per-target slices) into OUT/data, or ``--data``
+                per-target slices, labelled ``labels``) into OUT/data, or ``--data``
     synthetic   Algorithm 1 once for every architecture: all targets (pretraining) and the
                 red camping chair (fine-tuning), OUT/synthetic and OUT/synthetic_<target>
     train       Algorithm 2 per architecture, OUT/policies/<arch>; and the ablation without
-                Algorithm 1 (``closed_loop=False``), OUT/policies_no_synthetic/<arch>
+                Algorithm 1 (``closed_loop=False``), OUT/policies_no_synthetic/<arch>;
+                ``train_workers`` architectures at once, one thread each
+    dagger      (ours, when ``dagger_rounds`` > 0) each trained policy fine-tuned on its own
+                expert-labelled flights (:mod:`.dagger`), OUT/dagger/<arch> and
+                OUT/dagger_no_synthetic/<arch>; the tables then fly DAgger's selected policy,
+                and its round 0 (the cloned policy on its own flights) is behaviour cloning's
     fly         Table 5.1: the expert and every policy in the four environments, ``flights``
                 each from ~10 m; Table 5.2: the range test in training_woods from 10/20/30/45 m,
                 ``range_flights`` each (the thesis: n = 20 and n = 5); the no-synthetic
@@ -27,7 +32,8 @@ Stages (each is skipped when its output is on disk already, so a stopped run res
      "range": {"<arch>": {"10": {...}, "20": ..., "30": ..., "45": ...}},
      "no_synthetic": {same as closed_loop}, "stress": {...}, "saliency_in_target": {...},
      "openloop": {"<arch>": {"vx": {"corr", "r2"}, ..., "yaw_lag_steps", "yaw_lag_corr"}},
-     "training": {"<arch>": {...}}, "config": {...}}
+     "training": {"<arch>": {...}}, "dagger": {"closed_loop": {"<arch>": {"rounds", ...}},
+     "no_synthetic": {...}}, "config": {...}}
 
 ``expert`` is one of the archs of ``closed_loop`` and ``range``. Success rates carry a 95 %
 Wilson score interval: with n = 20 an observed 50 % spans roughly 30-70 %, so differences of
@@ -76,6 +82,10 @@ class BenchmarkProfile:
     head_finetune_epochs: int | None = None
     head_overrides: list[str] = field(default_factory=list)  # after train_overrides, for the shared head
     pretrain: bool = True  # Algorithm 2's first phase on all runs (False: the target phase alone)
+    labels: str = "imu"  # the collection's labels (drone collect --labels); DAgger needs "command"
+    dagger_rounds: int = 0  # 0: the thesis (behaviour cloning alone); else DAgger rounds after Algorithm 2 (ours)
+    dagger_flights: int = 30  # expert-labelled flights of the policy per round
+    dagger_steps: int = 200  # fine-tuning optimiser steps per round
     shared_head: str | None = None
     """None: every architecture trains its own CNN head end to end (the thesis). A zoo name: a
     policy with that core is trained end to end once (with and once without Algorithm 1), and
@@ -94,21 +104,24 @@ class BenchmarkProfile:
     openloop_seconds: float = 8.0  # their first seconds (the approach, where the policies fail)
     videos: int = 1  # flight videos per environment of the best architecture
     workers: int = 2  # flight worker processes
+    train_workers: int = 1  # architectures trained (and DAgger-ed) at once, one torch thread each
 
 
 PROFILES: dict[str, BenchmarkProfile] = {
     "paper": BenchmarkProfile("paper"),
-    # measured here: the head's loss sits at its start for ~200 steps of batch 8, then falls, so
-    # it gets ~1000 steps; the cores learn on its frozen features in far fewer
+    # every architecture end to end on the chair's slices + Algorithm 1 (no pretraining: the
+    # pretrained policies copied the drone's own turning, docs/drone.md), then 4 rounds of DAgger;
+    # measured here: cloning alone flew none, DAgger made the GRU, NCP and CfC fly
     "quick": BenchmarkProfile(
-        "quick", collect_flights=6, train="quick", train_overrides=["data.window=32", "data.batch_size=8", "train.lr=1e-3"],
-        epochs=6, finetune_epochs=4, seeds=1, shared_head="gru", head_epochs=16, head_finetune_epochs=8,
-        head_overrides=["train.lr=2e-3"], no_synthetic_archs=("lstm", "ncp", "cfc", "sparse_cfc"), flights=20, range_flights=5, stress_runs=3, stress_repeats=10,
+        "quick", collect_flights=20, labels="command", train="quick",
+        train_overrides=["data.window=32", "data.batch_size=8", "train.lr=2e-3", "train.steps=240"],
+        finetune_epochs=4, seeds=1, pretrain=False, dagger_rounds=4, dagger_flights=30, dagger_steps=200,
+        no_synthetic_archs=("cfc",), flights=20, range_flights=5, stress_runs=3, stress_repeats=10, train_workers=2,
     ),
     # the test suite's end-to-end run: one architecture, a flight or two everywhere
     "tiny": BenchmarkProfile(
-        "tiny", collect_flights=1, train="tiny", train_overrides=["data.window=16"],
-        archs=("cfc",), no_synthetic_archs=("cfc",), shared_head="gru",
+        "tiny", collect_flights=1, labels="command", train="tiny", train_overrides=["data.window=16"],
+        archs=("cfc",), no_synthetic_archs=("cfc",), shared_head="gru", dagger_rounds=1, dagger_flights=1, dagger_steps=2,
         envs=("training_woods", "urban_patio"), flights=1, range_distances=(10.0, 20.0), range_flights=1,
         stress_runs=1, stress_repeats=2, saliency_steps=3, openloop_flights=3, openloop_seconds=1.0, videos=0, workers=1,
     ),
@@ -130,21 +143,26 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
 # ---------------------------------------------------------------- stages
 
 
-def collect_data(out: Path, flights: int, seed: int) -> Path:
-    """Expert long runs + slices in training_woods under ``out`` (kept if complete)."""
+def collect_data(out: Path, flights: int, seed: int, labels: str = "imu") -> Path:
+    """Expert long runs + slices in training_woods under ``out``, labelled ``labels`` (kept if
+    complete with those labels)."""
     from flymimic.drone.collect import collect_run
     from flymimic.drone.world import FlyWorld
 
     done = out / "collected.json"
     if done.is_file():
+        have = json.loads(done.read_text())
+        if have.get("labels", "imu") != labels or have["flights"] != flights:
+            raise ValueError(f"{out}: holds {have['flights']} {have.get('labels', 'imu')}-labelled runs, this profile "
+                             f"collects {flights} {labels}-labelled ones; choose another --out")
         return out
     world = FlyWorld("training_woods")
     try:
         for i in range(flights):
-            collect_run(world, seed + i, out / "training_woods" / f"run_{seed + i:04d}")
+            collect_run(world, seed + i, out / "training_woods" / f"run_{seed + i:04d}", labels=labels)
     finally:
         world.close()
-    done.write_text(json.dumps({"flights": flights, "seed": seed}))
+    done.write_text(json.dumps({"flights": flights, "seed": seed, "labels": labels}))
     return out
 
 
@@ -157,29 +175,86 @@ def _synthetic(data: Path, out: Path, seed: int, target: str | None, per_run: in
 
 
 def train_policies(p: BenchmarkProfile, data: Path, out: Path, archs: tuple[str, ...], closed_loop: bool, seed: int,
-                   synthetic: Path | None, synthetic_target: Path | None, log: Any, head_from: Path | None = None,
+                   synthetic: Path | None, synthetic_target: Path | None, head_from: Path | None = None,
                    epochs: int | None = None, finetune_epochs: int | None = None,
-                   overrides: list[str] | None = None) -> dict[str, dict[str, Any]]:
-    """Algorithm 2 for each arch into ``out/<arch>`` (an arch with a summary is reused)."""
+                   overrides: list[str] | None = None, dagger_out: Path | None = None,
+                   started: float | None = None) -> dict[str, dict[str, Any]]:
+    """Algorithm 2 for each arch into ``out/<arch>`` and, with ``dagger_out``, DAgger from it into
+    ``dagger_out/<arch>`` (a finished folder is reused); ``p.train_workers`` archs at once.
+    ``started``: the benchmark's ``time.time()`` at its start, for the workers' log lines (None: quiet)."""
+    parallel = p.train_workers > 1
+    jobs = [dict(p=p, data=data, run=out / arch, arch=arch, closed_loop=closed_loop, seed=seed, synthetic=synthetic,
+                 synthetic_target=synthetic_target, head_from=head_from, epochs=epochs or p.epochs,
+                 finetune_epochs=finetune_epochs or p.finetune_epochs,
+                 overrides=p.train_overrides + list(overrides or []) + (["train.threads=1"] if parallel else []),
+                 dagger_out=dagger_out / arch if dagger_out is not None else None, started=started,
+                 threads=1 if parallel else None)
+            for arch in archs]
+    jobs = [j for j in jobs if not _trained(j["run"], j["dagger_out"])]
+    if parallel and len(jobs) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        from multiprocessing import get_context
+
+        # spawn: a forked child would inherit the parent's torch thread pool and EGL state
+        with ProcessPoolExecutor(min(p.train_workers, len(jobs)), mp_context=get_context("spawn")) as pool:
+            for done in [pool.submit(_train_arch, **job) for job in jobs]:
+                done.result()
+    else:
+        for job in jobs:
+            _train_arch(**job)
     figures = {}
     for arch in archs:
-        run = out / arch
-        if not (run / "summary.json").is_file():
-            head = f", frozen head of {head_from}" if head_from is not None else ""
-            log(f"training {arch} ({'with' if closed_loop else 'without'} Algorithm 1{head})")
-            if run.exists():  # a run stopped part-way: start it again
-                import shutil
-
-                shutil.rmtree(run)
-            train_drone_policy(arch, data, run, p.train, synthetic=synthetic, synthetic_target=synthetic_target, seed=seed,
-                               overrides=p.train_overrides + list(overrides or []), epochs=epochs or p.epochs, finetune_epochs=finetune_epochs or p.finetune_epochs,
-                               seeds=p.seeds, progress=False, closed_loop=closed_loop, head_from=head_from, pretrain=p.pretrain)
-        s = json.loads((run / "summary.json").read_text())
+        s = json.loads((out / arch / "summary.json").read_text())
         figures[arch] = {"seconds": s["seconds"], "pretrain_train_loss": (s["pretrain"] or {}).get("train_loss"),
                          "finetune_train_loss": s["finetune"]["best"].get("train_loss"),
                          "selected_seed": s["finetune"]["selected_seed"], "closed_loop": closed_loop,
                          "head_from": s.get("head_from")}
+        if dagger_out is not None:
+            d = json.loads((dagger_out / arch / "summary.json").read_text())
+            figures[arch]["dagger"] = {
+                "successes": [r["outcomes"].get("success", 0) for r in d["rounds"]], "flights": d["flights_per_round"],
+                "within_2m": [r["within_2m"] for r in d["rounds"]], "selected_round": d["selected_round"],
+                "steps_per_round": d["steps_per_round"], "seconds": d["seconds"]}
     return figures
+
+
+def _trained(run: Path, dagger_out: Path | None) -> bool:
+    return (run / "summary.json").is_file() and (dagger_out is None or (dagger_out / "summary.json").is_file())
+
+
+def _train_arch(p: BenchmarkProfile, data: Path, run: Path, arch: str, closed_loop: bool, seed: int, synthetic: Path | None,
+                synthetic_target: Path | None, head_from: Path | None, epochs: int | None, finetune_epochs: int | None,
+                overrides: list[str], dagger_out: Path | None, started: float | None, threads: int | None) -> None:
+    """One architecture's Algorithm 2, then its DAgger rounds; in a worker process or not (a
+    folder stopped part-way is started again)."""
+    import shutil
+
+    def log(msg: str) -> None:
+        if started is not None:
+            print(f"[{time.time() - started:7.0f} s] {msg}", flush=True)
+
+    previous = torch.get_num_threads()  # run in-process, the caller gets its thread count back
+    if threads is not None:
+        torch.set_num_threads(threads)  # the DAgger flights' act() too, beside the other worker
+    try:
+        if not (run / "summary.json").is_file():
+            head = f", frozen head of {head_from}" if head_from is not None else ""
+            log(f"training {arch} ({'with' if closed_loop else 'without'} Algorithm 1{head})")
+            shutil.rmtree(run, ignore_errors=True)
+            train_drone_policy(arch, data, run, p.train, synthetic=synthetic, synthetic_target=synthetic_target, seed=seed,
+                               overrides=overrides, epochs=epochs, finetune_epochs=finetune_epochs, seeds=p.seeds,
+                               progress=False, closed_loop=closed_loop, head_from=head_from, pretrain=p.pretrain)
+        if dagger_out is not None and not (dagger_out / "summary.json").is_file():
+            from flymimic.drone.dagger import dagger
+
+            log(f"DAgger for {arch}: {p.dagger_rounds} rounds of {p.dagger_flights} flights and {p.dagger_steps} steps")
+            shutil.rmtree(dagger_out, ignore_errors=True)
+            d = dagger(run, data, dagger_out, rounds=p.dagger_rounds, flights=p.dagger_flights, steps=p.dagger_steps,
+                       env=p.range_env, progress=False)
+            log(f"DAgger for {arch}: successes per round {[r['outcomes'].get('success', 0) for r in d['rounds']]}, "
+                f"kept round {d['selected_round']}")
+    finally:
+        torch.set_num_threads(previous)
 
 
 def fly_cell(factory: Any, env: str, flights: list[Any], out: Path, workers: int, video: bool = False) -> dict[str, Any]:
@@ -272,6 +347,7 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
+    wall = time.time() if progress else None  # the training workers' clock
     stages: dict[str, float] = {}
 
     def log(msg: str) -> None:
@@ -290,11 +366,12 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
 
     t0 = time.perf_counter()
     if data is None:
-        log(f"collecting {p.collect_flights} expert runs in training_woods")
-        data = collect_data(out / "data", p.collect_flights, seed)
+        if not (out / "data" / "collected.json").is_file():
+            log(f"collecting {p.collect_flights} {p.labels}-labelled expert runs in training_woods")
+        data = collect_data(out / "data", p.collect_flights, seed, p.labels)
     data = Path(data)
     per_run = TRAIN_PROFILES[p.train].synthetic_per_run
-    syn = _synthetic(data, out / "synthetic", seed, None, per_run)
+    syn = _synthetic(data, out / "synthetic", seed, None, per_run) if p.pretrain else None  # the first phase's
     syn_t = _synthetic(data, out / f"synthetic_{FINETUNE_TARGET}", seed + 1, FINETUNE_TARGET, per_run)
     stage("data", t0)
 
@@ -306,14 +383,18 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
         if not p.shared_head:
             return None
         heads[kind] = train_policies(p, data, out / "heads" / kind, (p.shared_head,), closed_loop, seed, synthetic, synthetic_target,
-                                     log, epochs=p.head_epochs, finetune_epochs=p.head_finetune_epochs, overrides=p.head_overrides)
+                                     epochs=p.head_epochs, finetune_epochs=p.head_finetune_epochs, overrides=p.head_overrides,
+                                     started=wall)
         return out / "heads" / kind / p.shared_head
 
     head = shared_head("closed_loop", True, syn, syn_t)
-    training = train_policies(p, data, out / "policies", p.archs, True, seed, syn, syn_t, log, head_from=head)
+    # with DAgger the tables fly DAgger's selected policy; without, Algorithm 2's
+    flown = out / "dagger" if p.dagger_rounds else out / "policies"
+    training = train_policies(p, data, out / "policies", p.archs, True, seed, syn, syn_t, head_from=head,
+                              dagger_out=flown if p.dagger_rounds else None, started=wall)
     stage("train", t0)
     t0 = time.perf_counter()
-    rows: dict[str, Path | None] = {"expert": None, **{a: out / "policies" / a for a in p.archs}}
+    rows: dict[str, Path | None] = {"expert": None, **{a: flown / a for a in p.archs}}
     if head is not None:
         rows[f"{p.shared_head}_head"] = head  # the end-to-end policy whose head the others share
     closed = closed_loop_table(p, rows, out / "flights" / "closed_loop", seed, log)
@@ -322,11 +403,12 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
 
     t0 = time.perf_counter()
     head_no_syn = shared_head("no_synthetic", False, None, None)
-    ablation = train_policies(p, data, out / "policies_no_synthetic", p.no_synthetic_archs, False, seed, None, None, log,
-                              head_from=head_no_syn)
+    flown_no_syn = out / "dagger_no_synthetic" if p.dagger_rounds else out / "policies_no_synthetic"
+    ablation = train_policies(p, data, out / "policies_no_synthetic", p.no_synthetic_archs, False, seed, None, None,
+                              head_from=head_no_syn, dagger_out=flown_no_syn if p.dagger_rounds else None, started=wall)
     stage("train", t0)
     t0 = time.perf_counter()
-    rows = {a: out / "policies_no_synthetic" / a for a in p.no_synthetic_archs}
+    rows = {a: flown_no_syn / a for a in p.no_synthetic_archs}
     if head_no_syn is not None:
         rows[f"{p.shared_head}_head"] = head_no_syn
     no_syn = closed_loop_table(p, rows, out / "flights" / "no_synthetic", seed, log)
@@ -337,7 +419,7 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
     t0 = time.perf_counter()
     log("stress test (Figure 5-1)")
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    policies = {a: load_policy(out / "policies" / a) for a in p.archs}  # one load for both stages
+    policies = {a: load_policy(flown / a) for a in p.archs}  # one load for the three stages
     stress = _stress(p, data, policies, out / "figures", seed)
     stage("stress", t0)
     t0 = time.perf_counter()
@@ -353,7 +435,7 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
 
     best = max(p.archs, key=lambda a: (closed[a][p.envs[0]]["success_rate"], sum(c["success_rate"] for c in closed[a].values())))
     t0 = time.perf_counter()
-    videos = _videos(p, best, out / "policies", out / "flights" / "videos", seed + 1000) if p.videos else []
+    videos = _videos(p, best, flown, out / "flights" / "videos", seed + 1000) if p.videos else []
     stage("videos", t0)
 
     result = {
@@ -361,6 +443,8 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
         "saliency_in_target": {a: v for a, v in saliency.items() if a != "figure"},
         "openloop": openloop,
         "training": {"closed_loop": training, "no_synthetic": ablation, "shared_heads": heads},
+        "dagger": {kind: {a: t["dagger"] for a, t in table.items() if "dagger" in t}
+                   for kind, table in (("closed_loop", training), ("no_synthetic", ablation))},
         "best": best, "videos": [str(Path(v).relative_to(out)) for v in videos],
         "figures": {"stress": "figures/stress.png", "saliency": saliency.get("figure")},
         "config": {"profile": asdict(p), "seed": seed, "data": str(data), "target": FINETUNE_TARGET,
@@ -448,10 +532,17 @@ def render_report(r: dict[str, Any]) -> str:
     lines = [
         f"# Drone benchmark ({p['name']} profile)",
         "",
-        f"Trained on {p['collect_flights']} expert long runs in training_woods (+ their per-target slices) with the "
-        f"`{p['train']}` training profile ({tp['height']}x{tp['width']} frames; overrides {p['train_overrides'] or 'none'}; "
-        f"epochs {p['epochs'] or tp['epochs']} + {p['finetune_epochs'] or tp['finetune_epochs']}, seeds {p['seeds'] or tp['seeds']}), "
-        f"fine-tuned on the {r['config']['target']}. "
+        f"Trained on {p['collect_flights']} expert long runs in training_woods (+ their per-target slices; labels: "
+        f"{p.get('labels', 'imu')}) with the `{p['train']}` training profile ({tp['height']}x{tp['width']} frames; overrides "
+        f"{p['train_overrides'] or 'none'}; "
+        + (f"epochs {p['epochs'] or tp['epochs']} + {p['finetune_epochs'] or tp['finetune_epochs']}, seeds {p['seeds'] or tp['seeds']}), "
+           f"fine-tuned on the {r['config']['target']}. " if p.get("pretrain", True) else
+           f"no first phase: {p['finetune_epochs'] or tp['finetune_epochs']} epochs on the {r['config']['target']}'s slices and "
+           f"Algorithm 1's sequences of it, seeds {p['seeds'] or tp['seeds']}). ")
+        + (f"Then **DAgger** (ours, beyond the thesis): {p['dagger_rounds']} rounds, each {p['dagger_flights']} flights in "
+           f"{p['range_env']} labelled by the expert and {p['dagger_steps']} fine-tuning steps; the tables fly the policy "
+           "whose own flights went best (round 0 is the cloned policy: behaviour cloning's score). "
+           if p.get("dagger_rounds") else "")
         + (f"Every architecture trains its core on the frozen CNN head of one `{p['shared_head']}` policy trained end to end "
            f"({p['head_epochs']} + {p['head_finetune_epochs']} epochs, overrides {p['head_overrides']}; row `{p['shared_head']}_head`; "
            "one head with and one without Algorithm 1), so the architectures differ only in their cores here, and their "
@@ -489,6 +580,19 @@ def render_report(r: dict[str, Any]) -> str:
     for arch, t in trained:
         first = "–" if t["pretrain_train_loss"] is None else f"{t['pretrain_train_loss']:.4f}"
         lines.append(f"| {arch} | {'yes' if t['closed_loop'] else 'no'} | {t['seconds']:.0f} | {first} | {t['finetune_train_loss']:.4f} |")
+    for kind, title in (("closed_loop", ""), ("no_synthetic", ", without Algorithm 1")):
+        rows = r.get("dagger", {}).get(kind)
+        if not rows:
+            continue
+        lines += ["", f"## DAgger rounds{title} (ours): successes on each round's own flights in {p['range_env']}", "",
+                  "Round 0 is the policy Algorithm 2 trained (behaviour cloning alone); round i the one after i "
+                  "rounds of fine-tuning on the flights so far. Flights per round: seeds 20000 + 1000 i + k, never the "
+                  "tables' 0-19. The kept policy is the one whose flights went best (latest on a tie).", "",
+                  "| policy | " + " | ".join(f"round {i}" for i in range(p["dagger_rounds"] + 1)) + " | kept | seconds |",
+                  "|---|" + "---:|" * (p["dagger_rounds"] + 3)]
+        for arch, d in rows.items():
+            lines.append(f"| {arch} | " + " | ".join(f"{k}/{d['flights']}" for k in d["successes"])
+                         + f" | round {d['selected_round']} | {d['seconds']:.0f} |")
     lines += ["", "## Stress test (Figure 5-1)", "", _stress_table(r["stress"]), "", f"![stress test]({r['figures']['stress']})", ""]
     lines += ["## Saliency inside the target's box (VisualBackProp)", "",
               "Fraction of saliency mass inside the target's true screen box, with the box's share of the image "

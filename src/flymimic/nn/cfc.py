@@ -35,6 +35,7 @@ from flymimic.nn.base import SequenceModel, register, split_lstm_state
 from flymimic.nn.cfc_fused import ACTIVATIONS, CfCSequence, activation, cfc_unroll, heads_forward
 from flymimic.nn.inference_cache import InferenceCache
 from flymimic.nn.mixed_memory import MemoryCell
+from flymimic.nn.readout import ElementwiseAffine
 from flymimic.nn.wirings import NCP, Wiring
 
 MODES = ("default", "no_gate", "pure")
@@ -274,6 +275,12 @@ class SparseCfCConfig:
     forget_bias: float = 1.0
     fused: bool = True  # hand-derived backward (nn/cfc_fused.py); False = plain autograd
     wiring: dict[str, Any] | None = None  # a serialised wiring; overrides the construction
+    # the motor neurons' states lie in (-1, 1); "affine" scales and shifts each one to its
+    # output, as ncps's LTC does (output_w, output_b); "none" is ncps's WiredCfCCell exactly
+    output_mapping: str = "affine"  # affine | linear | none
+
+
+_OUTPUT_MAPPINGS = ("affine", "linear", "none")
 
 
 @register("sparse_cfc")
@@ -286,6 +293,10 @@ class SparseCfC(SequenceModel):
     def __init__(self, input_size: int, output_size: int, config: SparseCfCConfig):
         super().__init__(input_size, output_size, config)
         c = config
+        if c.output_mapping not in _OUTPUT_MAPPINGS:
+            raise ValueError(
+                f"sparse_cfc: output_mapping must be one of {_OUTPUT_MAPPINGS}, got {c.output_mapping!r}"
+            )
         if c.wiring:
             wiring = Wiring.from_dict(c.wiring)
         else:
@@ -327,6 +338,12 @@ class SparseCfC(SequenceModel):
             )
             in_features = len(neurons)
         self.memory = MemoryCell(input_size, self.units, c.forget_bias) if c.mixed_memory else None
+        # identity at initialisation, so a fresh model computes what ncps's would
+        self.readout = (
+            nn.Identity()
+            if c.output_mapping == "none"
+            else ElementwiseAffine(output_size, bias=c.output_mapping == "affine")
+        )
 
     def hparams(self) -> dict[str, Any]:
         hp = super().hparams()
@@ -345,7 +362,7 @@ class SparseCfC(SequenceModel):
         for layer, h in zip(self.layers, state.split(self.layer_sizes, dim=1), strict=True):
             inputs = layer.step(inputs, h, t)
             new.append(inputs)
-        return inputs, torch.cat(new, dim=1)
+        return self.readout(inputs), torch.cat(new, dim=1)
 
     def _forward(self, x, state, timespans):
         if self.memory is None:
@@ -356,7 +373,7 @@ class SparseCfC(SequenceModel):
             for layer, h0 in zip(self.layers, state.split(self.layer_sizes, dim=1), strict=True):
                 inputs = layer.run(inputs, h0, timespans, self.config.fused)
                 finals.append(inputs[:, -1])
-            return inputs, torch.cat(finals, dim=1)
+            return self.readout(inputs), torch.cat(finals, dim=1)
         h, c = split_lstm_state(state, self.name)
         w_recs = [layer._weights()[1] for layer in self.layers]
         outs = []
@@ -372,4 +389,4 @@ class SparseCfC(SequenceModel):
                 new.append(inputs)
             h = torch.cat(new, dim=1)
             outs.append(inputs)
-        return torch.stack(outs, 1), (h, c)
+        return self.readout(torch.stack(outs, 1)), (h, c)

@@ -103,6 +103,7 @@ def _from_cfc(module: nn.Module) -> tuple[SequenceModel, dict[str, torch.Tensor]
             mixed_memory=mixed,
             forget_bias=1.0,
             wiring=wiring.to_dict(),
+            output_mapping="none",  # ncps's wired CfC outputs its motor neurons' states
         )
         if not isinstance(module.fc, nn.Identity):
             raise ValueError("from_ncps: a wired CfC with proj_size is not supported")

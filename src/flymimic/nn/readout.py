@@ -2,9 +2,24 @@
 
 from __future__ import annotations
 
+import torch
 from torch import nn
 
 
 def make_readout(units: int, output_size: int) -> nn.Module:
     """Linear(units, output_size), or the identity when the hidden state already is the output."""
     return nn.Identity() if units == output_size else nn.Linear(units, output_size)
+
+
+class ElementwiseAffine(nn.Module):
+    """``y * weight + bias``, one scale and shift per output (identity at initialisation): the
+    readout of a model whose outputs are its motor neurons' own bounded states."""
+
+    def __init__(self, size: int, bias: bool = True) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(size))
+        self.bias = nn.Parameter(torch.zeros(size)) if bias else None
+
+    def forward(self, y: torch.Tensor) -> torch.Tensor:
+        y = y * self.weight
+        return y if self.bias is None else y + self.bias

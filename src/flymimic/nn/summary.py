@@ -35,7 +35,8 @@ NOTES = {
     "ltc": "dense parameter matrices as ncps allocates them; Table 4.2 is 0.3% higher, which we "
     "cannot trace without the thesis code",
     "ncp": "dense matrices as ncps allocates them, masked by the wiring",
-    "sparse_cfc": "masked dense matrices, as ncps's WiredCfCCell",
+    "sparse_cfc": "masked dense matrices, as ncps's WiredCfCCell; its per-output scale and shift "
+    "(ours, output_mapping=affine) counted as readout",
     "gru": "not in the thesis (the VRNN-PI recurrence of the flies paper)",
 }
 
