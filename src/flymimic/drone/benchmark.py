@@ -32,8 +32,8 @@ Stages (each is skipped when its output is on disk already, so a stopped run res
      "range": {"<arch>": {"10": {...}, "20": ..., "30": ..., "45": ...}},
      "no_synthetic": {same as closed_loop}, "stress": {...}, "saliency_in_target": {...},
      "openloop": {"<arch>": {"vx": {"corr", "r2"}, ..., "yaw_lag_steps", "yaw_lag_corr"}},
-     "training": {"<arch>": {...}}, "dagger": {"closed_loop": {"<arch>": {"rounds", ...}},
-     "no_synthetic": {...}}, "config": {...}}
+     "training": {"<arch>": {...}}, "dagger": {"closed_loop": {"<arch>": {"successes": [per round],
+     "selected_round", ...}}, "no_synthetic": {...}}, "config": {...}}
 
 ``expert`` is one of the archs of ``closed_loop`` and ``range``. Success rates carry a 95 %
 Wilson score interval: with n = 20 an observed 50 % spans roughly 30-70 %, so differences of
@@ -54,6 +54,7 @@ import torch
 
 from flymimic.drone.training import FINETUNE_TARGET, train_drone_policy
 from flymimic.drone.training import PROFILES as TRAIN_PROFILES
+from flymimic.processes import map_in_processes
 
 ARCHS = ("lstm", "ctrnn", "gruode", "tcn", "ltc", "ncp", "cfc", "sparse_cfc")  # Table 5.1's rows + LTC
 ENVIRONMENTS = ("training_woods", "alternative_woods", "urban_lawn", "urban_patio")
@@ -111,7 +112,7 @@ PROFILES: dict[str, BenchmarkProfile] = {
     "paper": BenchmarkProfile("paper"),
     # every architecture end to end on the chair's slices + Algorithm 1 (no pretraining: the
     # pretrained policies copied the drone's own turning, docs/drone.md), then 4 rounds of DAgger;
-    # measured here: cloning alone flew none, DAgger made the GRU, NCP and CfC fly
+    # measured (README): cloning alone flew 0-1 of 30 for every core, DAgger made six of eight fly
     "quick": BenchmarkProfile(
         "quick", collect_flights=20, labels="command", train="quick",
         train_overrides=["data.window=32", "data.batch_size=8", "train.lr=2e-3", "train.steps=240"],
@@ -190,18 +191,7 @@ def train_policies(p: BenchmarkProfile, data: Path, out: Path, archs: tuple[str,
                  dagger_out=dagger_out / arch if dagger_out is not None else None, started=started,
                  threads=1 if parallel else None)
             for arch in archs]
-    jobs = [j for j in jobs if not _trained(j["run"], j["dagger_out"])]
-    if parallel and len(jobs) > 1:
-        from concurrent.futures import ProcessPoolExecutor
-        from multiprocessing import get_context
-
-        # spawn: a forked child would inherit the parent's torch thread pool and EGL state
-        with ProcessPoolExecutor(min(p.train_workers, len(jobs)), mp_context=get_context("spawn")) as pool:
-            for done in [pool.submit(_train_arch, **job) for job in jobs]:
-                done.result()
-    else:
-        for job in jobs:
-            _train_arch(**job)
+    map_in_processes(_train_arch_job, [j for j in jobs if not _trained(j["run"], j["dagger_out"])], p.train_workers)
     figures = {}
     for arch in archs:
         s = json.loads((out / arch / "summary.json").read_text())
@@ -216,6 +206,10 @@ def train_policies(p: BenchmarkProfile, data: Path, out: Path, archs: tuple[str,
                 "within_2m": [r["within_2m"] for r in d["rounds"]], "selected_round": d["selected_round"],
                 "steps_per_round": d["steps_per_round"], "seconds": d["seconds"]}
     return figures
+
+
+def _train_arch_job(job: dict[str, Any]) -> None:
+    _train_arch(**job)
 
 
 def _trained(run: Path, dagger_out: Path | None) -> bool:

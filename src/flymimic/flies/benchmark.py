@@ -54,6 +54,7 @@ from flymimic.flies.evaluate import (
     log_likelihoods,
     nll_summary,
 )
+from flymimic.processes import map_in_processes
 
 MODELS = ("vrnn_mixed", "vrnn_discrete", "vrnn_gaussian", "srnn", "cfc")
 
@@ -457,17 +458,9 @@ def benchmark(
         result["floor_nll_per_step"], result["floor_stderr"] = nll_summary(floor_lp, n)
     coverages = {}
     jobs = [(name, data, p, out, seed, floor_lp) for name in models]
-    if workers > 1 and len(models) > 1:
-        # one model per process, each on one thread; every model seeds its own draws, so the
-        # numbers are those of a sequential run
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(min(workers, len(models)),
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
-            rows = list(pool.map(_train_and_evaluate, jobs))
-    else:
-        rows = [_train_and_evaluate(job) for job in jobs]
+    # one model per process, each on one thread; every model seeds its own draws, so the
+    # numbers are those of a sequential run
+    rows = map_in_processes(_train_and_evaluate, jobs, workers)
     for name, m in zip(models, rows, strict=True):
         result["models"][name] = m
         coverages[name] = m["coverage"]
