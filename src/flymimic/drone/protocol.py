@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -192,14 +193,19 @@ def fly_one(world: FlyWorld, policy: Policy, flight: FlightSpec, cfg: ProtocolCo
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(scene: str, world_cfg: WorldConfig, factory: Callable[[int], Policy]) -> None:
+def _worker_init(scene: str, world_cfg: WorldConfig, factory: Callable[[int], Policy], pooled: bool = False) -> None:
     _WORKER["world"] = FlyWorld(scene, world_cfg)
     _WORKER["factory"] = factory
+    _WORKER["pooled"] = pooled
 
 
 def _worker_fly(args: tuple[FlightSpec, ProtocolConfig, str | None]) -> dict[str, Any]:
     flight, cfg, video_dir = args
     policy = _WORKER["factory"](flight.seed)
+    if _WORKER.pop("pooled", False) and "torch" in sys.modules:
+        # a pool worker beside others: one torch thread each. With torch's default (one per
+        # core) two workers' threads spun against each other, and a flight took ~10x as long
+        sys.modules["torch"].set_num_threads(1)
     res, frames = fly_one(_WORKER["world"], policy, flight, cfg, keep_frames=video_dir is not None)
     if video_dir is not None:
         from flymimic.drone.video import write_flight_video
@@ -246,7 +252,7 @@ def run_flights(
     else:
         # spawn: each worker makes its own GL context; a forked copy of a live one is unsafe
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_worker_init, initargs=(scene, world_cfg, factory)) as pool:
+        with ctx.Pool(workers, initializer=_worker_init, initargs=(scene, world_cfg, factory, True)) as pool:
             for r in pool.imap(_worker_fly, jobs):
                 out.append(r)
                 if bar:
