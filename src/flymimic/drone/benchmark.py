@@ -28,7 +28,8 @@ Stages (each is skipped when its output is on disk already, so a stopped run res
 
 ``metrics.json``::
 
-    {"closed_loop": {"<arch>": {"<env>": {"success_rate", "flights", "ci95", "outcomes"}}},
+    {"closed_loop": {"<arch>": {"<env>": {"success_rate", "flights", "ci95", "outcomes", "reached_radius",
+                                          "lookalike_starts": {"flights", "successes"}}}},
      "range": {"<arch>": {"10": {...}, "20": ..., "30": ..., "45": ...}},
      "no_synthetic": {same as closed_loop}, "stress": {...}, "saliency_in_target": {...},
      "openloop": {"<arch>": {"vx": {"corr", "r2"}, ..., "yaw_lag_steps", "yaw_lag_corr"}},
@@ -263,9 +264,13 @@ def fly_cell(factory: Any, env: str, flights: list[Any], out: Path, workers: int
     k = s["outcomes"]["success"]
     radius = ProtocolConfig().success_radius
     reached = sum(f["closest_distance"] <= radius for f in s["per_flight"])
-    return {"success_rate": s["success_rate"], "flights": s["flights"], "ci95": list(wilson_interval(k, s["flights"])),
+    cell = {"success_rate": s["success_rate"], "flights": s["flights"], "ci95": list(wilson_interval(k, s["flights"])),
             "outcomes": s["outcomes"], "mean_time_s": s["mean_time_s"],
             "reached_radius": reached}  # flights that came within the success radius, held or not
+    if all("lookalikes_in_view" in f for f in s["per_flight"]):  # flown by a version that counts them
+        twins = [f for f in s["per_flight"] if f["lookalikes_in_view"]]
+        cell["lookalike_starts"] = {"flights": len(twins), "successes": sum(f["outcome"] == "success" for f in twins)}
+    return cell
 
 
 def _factory(policy: Path | None) -> Any:
@@ -568,6 +573,7 @@ def render_report(r: dict[str, Any]) -> str:
         for env, c in row.items():
             o = c["outcomes"]
             lines.append(f"| {arch} | {env} | {o['success']} | {o['lost_target']} | {o['timeout']} | {o['crash']} | {c['reached_radius']} |")
+    lines += _lookalike_table(r["closed_loop"])
     lines += ["", "## Training", "", "| policy | closed-loop aug. | seconds | pretrain loss | fine-tune loss |", "|---|---|---:|---:|---:|"]
     trained = [(f"{a}_head", t) for kind in ("closed_loop", "no_synthetic") for a, t in r["training"]["shared_heads"].get(kind, {}).items()]
     trained += [(a, t) for kind in ("closed_loop", "no_synthetic") for a, t in r["training"][kind].items()]
@@ -610,6 +616,28 @@ def render_report(r: dict[str, Any]) -> str:
     if r["videos"]:
         lines += ["", f"## Flight videos ({r['best']})", ""] + [f"- [{Path(v).name}]({v})" for v in r["videos"]]
     return "\n".join(lines) + "\n"
+
+
+def _lookalike_table(table: dict[str, Any]) -> list[str]:
+    """Successes split by whether a look-alike of the target was in the first frame, for the
+    environments where any flight began so (lookalike.py); empty when none did."""
+    envs = [e for e in next(iter(table.values()), {}) if any(row[e].get("lookalike_starts", {}).get("flights") for row in table.values())]
+    if not envs:
+        return []
+    lines = ["", "## Flights that began with a look-alike of the target in view", "",
+             "A distractor of the target's type and colour (any size: from one camera size trades against distance) "
+             "in the first frame. Successes with such a twin in view / without, per environment.", "",
+             "| policy | " + " | ".join(f"{e}: with | {e}: without" for e in envs) + " |", "|---|" + "---:|---:|" * len(envs)]
+    for arch, row in table.items():
+        cells = []
+        for e in envs:
+            c, t = row[e], row[e].get("lookalike_starts")
+            if t is None:
+                cells += ["–", "–"]
+                continue
+            cells += [f"{t['successes']}/{t['flights']}", f"{c['outcomes']['success'] - t['successes']}/{c['flights'] - t['flights']}"]
+        lines.append(f"| {arch} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _stress_table(stress: dict[str, Any]) -> str:

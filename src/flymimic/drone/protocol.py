@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from flymimic.drone.lookalike import lookalike_centres
 from flymimic.drone.policy import Policy, Truth
 from flymimic.drone.scene import SceneSpec, sample_range
 from flymimic.drone.world import FlyWorld, Start, WorldConfig
@@ -77,6 +78,7 @@ class FlightResult:
     commands: list[list[float]] = field(default_factory=list)  # per step [vx, vy, vz, omega_z]
     in_view: list[bool] = field(default_factory=list)
     target: list[float] = field(default_factory=list)  # [3] target centre
+    lookalikes_in_view: int = 0  # objects looking like the target in the first frame (lookalike.py)
 
 
 def balanced_flights(n: int, seed: int = 0, distance: float = 10.0) -> list[FlightSpec]:
@@ -167,6 +169,7 @@ def fly_one(world: FlyWorld, policy: Policy, flight: FlightSpec, cfg: ProtocolCo
     dt = world.nominal_dt
     frames = [frame] if keep_frames else []
     res = FlightResult(flight.seed, flight.slot, flight.distance, "timeout", 0.0, np.inf, world.scene.variant, target=world.target_position().tolist())
+    res.lookalikes_in_view = int(world.in_view(lookalike_centres(world.scene, world.target)).sum())
     max_t = judge.deadline + cfg.hold_s + 1.0
     outcome = None
     while outcome is None and world.time < max_t:
@@ -278,7 +281,16 @@ def summarise(results: list[FlightResult], scene: str, policy: str) -> dict[str,
         "by_distance": by_distance,
         "mean_time_s": float(np.mean([r.time for r in results])) if n else 0.0,
         "per_flight": [
-            {"seed": r.seed, "slot": r.slot, "distance": r.distance, "outcome": r.outcome, "time": r.time, "closest_distance": r.closest_distance, "variant": r.variant}
+            {
+                "seed": r.seed,
+                "slot": r.slot,
+                "distance": r.distance,
+                "outcome": r.outcome,
+                "time": r.time,
+                "closest_distance": r.closest_distance,
+                "variant": r.variant,
+                "lookalikes_in_view": r.lookalikes_in_view,
+            }
             for r in results
         ],
     }

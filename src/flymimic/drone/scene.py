@@ -139,6 +139,8 @@ class SceneInstance:
     # sky_zenith, sky_horizon, fog_colour, fog_density, glare, shadow_strength
     footprints: list[tuple[str, float, float, float]]  # (kind, x, y, radius) for the top-down map
     wind_sigma: float
+    # per footprint, the [start, stop) of its primitives in ``primitives`` (what it looks like)
+    spans: list[tuple[int, int]] = field(default_factory=list)
 
 
 # ---------------------------------------------------------------- parsing
@@ -328,12 +330,15 @@ def instantiate(
 
     prims: list[Primitive] = []
     footprints: list[tuple[str, float, float, float]] = []
+    spans: list[tuple[int, int]] = []
     target_pos: dict[str, np.ndarray] = {}
     target_radius: dict[str, float] = {}
     for name, (x, y) in targets.items():
         info = TARGETS[name]
         yaw = np.deg2rad(sample_range(s.target_yaw_deg, rng))
-        prims += info.builder(x, y, yaw, rng, {})
+        built = info.builder(x, y, yaw, rng, {})
+        spans.append((len(prims), len(prims) + len(built)))
+        prims += built
         target_pos[name] = np.array([x, y, info.centre_height])
         target_radius[name] = info.radius
         footprints.append((name, x, y, info.radius))
@@ -354,7 +359,9 @@ def instantiate(
                 in_corridor = any(_segment_distance(p, np.asarray(a), np.asarray(b)) < radius + 1.0 for a, b in corridors)
                 if near_target or in_corridor:
                     continue
-            prims += BUILDERS[g.kind](x, y, yaw, obj_rng, g.params)
+            built = BUILDERS[g.kind](x, y, yaw, obj_rng, g.params)
+            spans.append((len(prims), len(prims) + len(built)))
+            prims += built
             footprints.append((g.kind, x, y, max(radius, 0.5)))
 
     sky = s.sky
@@ -382,4 +389,5 @@ def instantiate(
         lighting=lighting,
         footprints=footprints,
         wind_sigma=sample_range(s.wind.sigma, rng),
+        spans=spans,
     )
