@@ -54,7 +54,10 @@ class ResizedFrameReader:
     ``cache``: keep each resized frame in memory (float16: 0.06 of a grey level at most) after
     its first read. The cache belongs to the process and is keyed by the file's inode, so a
     slice's hard-linked frames are the long run's, and a benchmark that trains several
-    architectures on one collection decodes each PNG once.
+    architectures on one collection decodes each PNG once. The first read returns the rounded
+    frame too: when it returned the exact one, a training's numbers depended on whether its
+    process had read the frames before (the same config trained alone and as a benchmark's
+    second job in a worker differed from the first epoch on).
     """
 
     def __init__(self, height: int, width: int, cache: bool = False) -> None:
@@ -70,9 +73,10 @@ class ResizedFrameReader:
         with Image.open(path) as im:
             frame = torch.from_numpy(np.asarray(im.convert("RGB")).copy()).unsqueeze(0)
         out = resize_frames(frame, self.height, self.width)[0].to(torch.float32).numpy()
-        if key is not None:
-            _FRAME_CACHE[key] = out.astype(np.float16)
-        return out
+        if key is None:
+            return out
+        _FRAME_CACHE[key] = out.astype(np.float16)
+        return _FRAME_CACHE[key].astype(np.float32)
 
 
 def _meta(run: Path) -> dict[str, Any]:
