@@ -137,15 +137,19 @@ class FlyWorld:
 
     def in_view(self, points: np.ndarray) -> np.ndarray:
         """bool [N]: which world points [N, 3] project into the image from the current pose."""
+        pix, depth = project(np.asarray(points, float).reshape(-1, 3), self.camera_eye(), self.state.yaw, self.config.camera)
+        return self._in_image(pix, depth)
+
+    def _in_image(self, pix: np.ndarray, depth: np.ndarray) -> np.ndarray:
         cam = self.config.camera
-        pix, depth = project(np.asarray(points, float).reshape(-1, 3), self.camera_eye(), self.state.yaw, cam)
         return (depth > 0) & (pix[:, 0] >= 0) & (pix[:, 0] < cam.width) & (pix[:, 1] >= 0) & (pix[:, 1] < cam.height)
 
     def target_view(self, name: str | None = None) -> TargetView:
         cam = self.config.camera
         eye = self.camera_eye()
         p = self.target_position(name)
-        pix, _ = project(p[None], eye, self.state.yaw, cam)
+        pix, depth = project(p[None], eye, self.state.yaw, cam)
         col, row = pix[0]
         offset = np.array([(col - cam.width / 2) / (cam.width / 2), (row - cam.height / 2) / (cam.height / 2)])
-        return TargetView(pixel=pix[0], offset=offset, in_view=bool(self.in_view(p)[0]), distance=float(np.linalg.norm(p - eye)))
+        in_view = bool(self._in_image(pix, depth)[0])
+        return TargetView(pixel=pix[0], offset=offset, in_view=in_view, distance=float(np.linalg.norm(p - eye)))
