@@ -61,3 +61,34 @@ def test_a_new_environment_is_a_yaml_file(tmp_path):
     f.write_text("name: beach\nground: {material: matte, colour: [0.9, 0.85, 0.6]}\ngroups:\n  - {kind: rock, count: 5, ring: [4, 10]}\n")
     inst = instantiate(load_scene(f), 0)
     assert sum(k == "rock" for k, *_ in inst.footprints) == 5
+
+
+def test_ground_colour_jitter_moves_only_the_ground_and_stays_in_bounds():
+    base = {"name": "x", "ground": {"material": "matte", "colour": [0.5, 0.3, 0.02]}, "groups": [{"kind": "rock", "count": 4, "ring": [3, 8]}]}
+    still = scene_from_dict(base)
+    jittered = scene_from_dict({**base, "ground": {**base["ground"], "colour_jitter": 0.1}})
+    colours = []
+    for seed in range(40):
+        a, b = instantiate(still, seed), instantiate(jittered, seed)
+        assert a.ground.colour == (0.5, 0.3, 0.02)
+        # the same objects, light and wind: the jitter is drawn after everything else
+        assert a.primitives == b.primitives and a.wind_sigma == b.wind_sigma
+        assert all(np.array_equal(a.lighting[k], b.lighting[k]) for k in a.lighting)
+        colours.append(b.ground.colour)
+    c = np.array(colours)
+    assert np.all(np.abs(c - [0.5, 0.3, 0.02]) <= 0.1 + 1e-12) and c.min() >= 0.0  # blue clipped at 0
+    assert np.all(c.max(0) - c.min(0) > 0.1)  # every channel moves, from flight to flight
+    assert instantiate(jittered, 3).ground.colour == instantiate(jittered, 3).ground.colour
+
+
+def test_training_woods_jitters_the_ground_in_every_season():
+    spec = load_scene("training_woods")
+    for variant in ["summer", "fall", "winter"]:
+        assert spec.variant(variant).ground.colour_jitter == 0.15
+        assert len({instantiate(spec, s, variant=variant).ground.colour for s in range(3)}) == 3
+    assert load_scene("urban_patio").ground.colour_jitter == 0.0
+
+
+def test_ground_colour_jitter_out_of_range_is_refused():
+    with pytest.raises(ValueError, match=r"ground.colour_jitter: 1.5 is not in \[0, 1\]"):
+        scene_from_dict({"name": "x", "ground": {"colour_jitter": 1.5}})

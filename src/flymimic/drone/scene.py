@@ -51,6 +51,10 @@ def sample_range(value: Range, rng: np.random.Generator) -> float:
 class GroundSpec:
     material: str = "grass"  # one of geometry.MATERIALS
     colour: Colour = (0.25, 0.42, 0.15)
+    # per flight, each channel moves by up to this much (uniform, clipped to [0, 1]): the
+    # ground's colour varies with soil, season and light, and a policy that never saw it vary
+    # reads the ground's colour as a cue (the patio's red brick as the chair, docs/drone.md)
+    colour_jitter: float = 0.0
 
 
 @dataclass
@@ -248,6 +252,8 @@ def scene_from_dict(data: dict[str, Any], source: str = "<dict>") -> SceneSpec:
     spec = _build(SceneSpec, data, source)
     if spec.ground.material not in MATERIALS:
         raise ValueError(f"{source}.ground.material: {spec.ground.material!r} is not one of {sorted(MATERIALS)}")
+    if not 0.0 <= spec.ground.colour_jitter <= 1.0:
+        raise ValueError(f"{source}.ground.colour_jitter: {spec.ground.colour_jitter} is not in [0, 1]")
     for i, g in enumerate(spec.groups):
         if g.kind not in BUILDERS:
             raise ValueError(f"{source}.groups[{i}].kind: {g.kind!r} is not one of {sorted(BUILDERS)}")
@@ -379,15 +385,20 @@ def instantiate(
         "glare": sample_range(sky.glare, rng),
         "shadow_strength": sample_range(sky.shadow_strength, rng),
     }
+    wind_sigma = sample_range(s.wind.sigma, rng)
+    ground = s.ground
+    if ground.colour_jitter > 0:  # drawn last, so a jittered scene keeps the same objects and light
+        colour = np.clip(np.add(ground.colour, rng.uniform(-ground.colour_jitter, ground.colour_jitter, 3)), 0.0, 1.0)
+        ground = dataclasses.replace(ground, colour=tuple(float(c) for c in colour))
     return SceneInstance(
         spec=s,
         variant=chosen,
         primitives=prims,
-        ground=s.ground,
+        ground=ground,
         targets=target_pos,
         target_radius=target_radius,
         lighting=lighting,
         footprints=footprints,
-        wind_sigma=sample_range(s.wind.sigma, rng),
+        wind_sigma=wind_sigma,
         spans=spans,
     )
