@@ -92,3 +92,17 @@ def test_training_woods_jitters_the_ground_in_every_season():
 def test_ground_colour_jitter_out_of_range_is_refused():
     with pytest.raises(ValueError, match=r"ground.colour_jitter: 1.5 is not in \[0, 1\]"):
         scene_from_dict({"name": "x", "ground": {"colour_jitter": 1.5}})
+
+
+@pytest.mark.parametrize("name, preset", [("patio_grey_ground", "urban_patio"), ("woods_brick_ground", "training_woods")])
+def test_the_documented_counterfactual_scenes_change_only_the_ground(name, preset):
+    from pathlib import Path
+
+    spec = load_scene(Path(__file__).parents[2] / "docs" / "scenes" / f"{name}.yaml")
+    base = load_scene(preset)
+    assert spec.name == name
+    for variant in [None, *base.variants]:
+        a, b = instantiate(spec, 5, variant=variant), instantiate(base, 5, variant=variant)
+        assert a.primitives == b.primitives and a.targets.keys() == b.targets.keys()
+        assert a.ground.material == b.ground.material and a.ground.colour != b.ground.colour
+    assert spec.ground.colour_jitter == 0.0

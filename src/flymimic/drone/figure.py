@@ -1,10 +1,13 @@
 """One frame from each environment side by side (like the thesis's Figure 4-2D).
 
     python -m flymimic.drone.figure docs/img/drone_envs.png
+    python -m flymimic.drone.figure docs/img/drone_ground.png --scenes urban_patio \
+        docs/scenes/patio_grey_ground.yaml training_woods docs/scenes/woods_brick_ground.yaml
 
 Rows: training woods (summer) and alternative woods; urban lawn and urban patio; the
-training woods in fall and winter. Each frame is taken on the protocol's centre start line,
-about 6 m from the target chair.
+training woods in fall and winter; or the ``--scenes`` given (preset names or scene files),
+each labelled by its name. Each frame is taken on the protocol's centre start line, about
+6 m from the target chair.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from PIL import Image, ImageDraw
 from flymimic.drone.camera import CameraConfig
 from flymimic.drone.protocol import FlightSpec, ProtocolConfig, start_pose
 from flymimic.drone.renderer import make_renderer
+from flymimic.drone.scene import load_scene
 from flymimic.drone.world import FlyWorld
 
 PANELS = [
@@ -30,14 +34,16 @@ PANELS = [
 ]
 
 
-def environment_montage(seed: int = 3, distance: float = 6.0, backend: str = "auto") -> Image.Image:
-    """A 2-column grid of labelled frames, one per entry of :data:`PANELS`."""
+def environment_montage(seed: int = 3, distance: float = 6.0, backend: str = "auto",
+                        panels: list[tuple[str, str | None, str]] | None = None) -> Image.Image:
+    """A 2-column grid of labelled frames, one per (scene, variant, label) of ``panels``
+    (default :data:`PANELS`); a scene is a preset name or a scene file."""
     cam = CameraConfig()
     renderer = make_renderer(cam, backend)
     tiles = []
     try:
-        for env, variant, label in PANELS:
-            world = FlyWorld(env, renderer=renderer)
+        for env, variant, label in panels or PANELS:
+            world = FlyWorld(load_scene(env), renderer=renderer)
             start = start_pose(world.spec, FlightSpec(seed, "centre"), ProtocolConfig(), cam.hfov_deg)
             world.reset(seed, start, variant=variant or "random")
             target = world.target_position()
@@ -63,8 +69,10 @@ def main() -> None:
     ap.add_argument("out", type=Path, nargs="?", default=Path("docs/img/drone_envs.png"))
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--scale", type=int, default=1, help="integer upscaling of the saved image")
+    ap.add_argument("--scenes", nargs="+", help="preset names or scene .yaml files instead of the six default panels")
     args = ap.parse_args()
-    img = environment_montage(args.seed)
+    panels = [(s, "random", load_scene(s).name) for s in args.scenes] if args.scenes else None
+    img = environment_montage(args.seed, panels=panels)
     if args.scale > 1:
         img = img.resize((img.width * args.scale, img.height * args.scale), Image.NEAREST)
     args.out.parent.mkdir(parents=True, exist_ok=True)
