@@ -81,12 +81,13 @@ def test_ground_colour_jitter_moves_only_the_ground_and_stays_in_bounds():
     assert instantiate(jittered, 3).ground.colour == instantiate(jittered, 3).ground.colour
 
 
-def test_training_woods_jitters_the_ground_in_every_season():
-    spec = load_scene("training_woods")
-    for variant in ["summer", "fall", "winter"]:
-        assert spec.variant(variant).ground.colour_jitter == 0.15
-        assert len({instantiate(spec, s, variant=variant).ground.colour for s in range(3)}) == 3
-    assert load_scene("urban_patio").ground.colour_jitter == 0.0
+def test_a_variant_inherits_the_ground_jitter_and_keeps_its_own_colour():
+    spec = scene_from_dict({"name": "x", "ground": {"material": "leaves", "colour": [0.3, 0.3, 0.1], "colour_jitter": 0.05},
+                            "variants": {"snowy": {"ground": {"material": "snow", "colour": [0.9, 0.9, 0.9]}}}})
+    snowy = spec.variant("snowy").ground
+    assert snowy.colour_jitter == 0.05 and snowy.colour == (0.9, 0.9, 0.9)
+    colours = {instantiate(spec, s, variant="snowy").ground.colour for s in range(3)}
+    assert len(colours) == 3 and all(abs(c - 0.9) <= 0.05 + 1e-12 for col in colours for c in col)
 
 
 def test_ground_colour_jitter_out_of_range_is_refused():

@@ -3,7 +3,7 @@
 name: training_woods
 description: mixed woods around a clearing; summer, fall and winter-snow variants
 layout_seed: 11
-ground: {material: leaves, colour: [0.30, 0.27, 0.15], colour_jitter: 0.15}  # per flight, each channel ±0.15
+ground: {material: leaves, colour: [0.30, 0.27, 0.15]}
 sky:
   zenith: [0.36, 0.55, 0.85]
   horizon: [0.74, 0.80, 0.86]
