@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -97,8 +99,6 @@ def test_ground_colour_jitter_out_of_range_is_refused():
 
 @pytest.mark.parametrize("name, preset", [("patio_grey_ground", "urban_patio"), ("woods_brick_ground", "training_woods")])
 def test_the_documented_counterfactual_scenes_change_only_the_ground(name, preset):
-    from pathlib import Path
-
     spec = load_scene(Path(__file__).parents[2] / "docs" / "scenes" / f"{name}.yaml")
     base = load_scene(preset)
     assert spec.name == name
