@@ -97,8 +97,9 @@ def test_ground_colour_jitter_out_of_range_is_refused():
         scene_from_dict({"name": "x", "ground": {"colour_jitter": 1.5}})
 
 
-@pytest.mark.parametrize("name, preset", [("patio_grey_ground", "urban_patio"), ("woods_brick_ground", "training_woods")])
-def test_the_documented_counterfactual_scenes_change_only_the_ground(name, preset):
+@pytest.mark.parametrize("name, preset, jitter", [("patio_grey_ground", "urban_patio", 0.0), ("woods_brick_ground", "training_woods", 0.0),
+                                                  ("woods_jittered_ground", "training_woods", 0.15)])
+def test_the_documented_scenes_change_only_the_ground(name, preset, jitter):
     spec = load_scene(Path(__file__).parents[2] / "docs" / "scenes" / f"{name}.yaml")
     base = load_scene(preset)
     assert spec.name == name
@@ -106,4 +107,4 @@ def test_the_documented_counterfactual_scenes_change_only_the_ground(name, prese
         a, b = instantiate(spec, 5, variant=variant), instantiate(base, 5, variant=variant)
         assert a.primitives == b.primitives and a.targets.keys() == b.targets.keys()
         assert a.ground.material == b.ground.material and a.ground.colour != b.ground.colour
-    assert spec.ground.colour_jitter == 0.0
+    assert spec.ground.colour_jitter == jitter
