@@ -2,19 +2,56 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+import signal
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from typing import Any
+
+
+@contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """Within the block, SIGTERM raises SystemExit in the main thread, so the ``with`` blocks
+    that own worker processes end them. By default SIGTERM ends the parent at once and leaves
+    its workers running their jobs, still writing into folders that a resumed run starts again."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _raise(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, _raise)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
 
 
 def map_in_processes(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int) -> list[Any]:
     """``[fn(job) for job in jobs]``, in ``workers`` spawned processes when there are more than
     one of each, else here; ``fn`` and the jobs must pickle. Spawned, not forked: a forked child
-    would inherit the parent's torch thread pool and any live GL context."""
+    would inherit the parent's torch thread pool and any live GL context. If the map is
+    interrupted (an error, Ctrl-C, SIGTERM) the workers are terminated, not left to finish."""
     jobs = list(jobs)
     if workers <= 1 or len(jobs) <= 1:
         return [fn(job) for job in jobs]
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 
-    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(fn, jobs))
+    with sigterm_raises():
+        pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn"))
+        try:
+            futures = [pool.submit(fn, job) for job in jobs]
+            done, _ = wait(futures, return_when=FIRST_EXCEPTION)  # a failure surfaces at once,
+            for f in futures:  # not after the jobs before it in the list
+                if f in done and f.exception() is not None:
+                    raise f.exception()
+            return [f.result() for f in futures]
+        except BaseException:
+            # shutdown() alone waits for the running jobs; the executor has no public kill before 3.14
+            for process in list((pool._processes or {}).values()):
+                process.terminate()
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)

@@ -36,6 +36,7 @@ from flymimic.drone.lookalike import lookalike_centres
 from flymimic.drone.policy import Policy, Truth
 from flymimic.drone.scene import SceneSpec, sample_range
 from flymimic.drone.world import FlyWorld, Start, WorldConfig
+from flymimic.processes import sigterm_raises
 
 SLOTS = ("left", "centre", "right")
 OUTCOMES = ("success", "lost_target", "timeout", "crash")
@@ -255,7 +256,8 @@ def run_flights(
     else:
         # spawn: each worker makes its own GL context; a forked copy of a live one is unsafe
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_worker_init, initargs=(scene, world_cfg, factory, True)) as pool:
+        # the pool's exit terminates its workers, on SIGTERM too
+        with sigterm_raises(), ctx.Pool(workers, initializer=_worker_init, initargs=(scene, world_cfg, factory, True)) as pool:
             for r in pool.imap(_worker_fly, jobs):
                 out.append(r)
                 if bar:
