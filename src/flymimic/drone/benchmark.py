@@ -4,15 +4,15 @@
 
 Stages (each is skipped when its output is on disk already, so a stopped run resumes):
 
-    data        expert demonstrations in training_woods (``collect_flights`` long runs + their
-                per-target slices, labelled ``labels``) into OUT/data, or ``--data``
+    data        expert demonstrations in ``train_env`` (training_woods unless set; ``collect_flights``
+                long runs + their per-target slices, labelled ``labels``) into OUT/data, or ``--data``
     synthetic   Algorithm 1 once for every architecture: all targets (pretraining) and the
                 red camping chair (fine-tuning), OUT/synthetic and OUT/synthetic_<target>
     train       Algorithm 2 per architecture, OUT/policies/<arch>; and the ablation without
                 Algorithm 1 (``closed_loop=False``), OUT/policies_no_synthetic/<arch>;
                 ``train_workers`` architectures at once, one thread each
     dagger      (ours, when ``dagger_rounds`` > 0) each trained policy fine-tuned on its own
-                expert-labelled flights (:mod:`.dagger`), OUT/dagger/<arch> and
+                expert-labelled flights in ``train_env`` (:mod:`.dagger`), OUT/dagger/<arch> and
                 OUT/dagger_no_synthetic/<arch>; the tables then fly DAgger's selected policy,
                 and its round 0 (the cloned policy on its own flights) is behaviour cloning's
     fly         Table 5.1: the expert and every policy in the four environments, ``flights``
@@ -88,6 +88,7 @@ class BenchmarkProfile:
     dagger_rounds: int = 0  # 0: the thesis (behaviour cloning alone); else DAgger rounds after Algorithm 2 (ours)
     dagger_flights: int = 30  # expert-labelled flights of the policy per round
     dagger_steps: int = 200  # fine-tuning optimiser steps per round
+    train_env: str = "training_woods"  # where the demonstrations are collected and DAgger flies (preset or .yaml)
     shared_head: str | None = None
     """None: every architecture trains its own CNN head end to end (the thesis). A zoo name: a
     policy with that core is trained end to end once (with and once without Algorithm 1), and
@@ -145,26 +146,27 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
 # ---------------------------------------------------------------- stages
 
 
-def collect_data(out: Path, flights: int, seed: int, labels: str = "imu") -> Path:
-    """Expert long runs + slices in training_woods under ``out``, labelled ``labels`` (kept if
-    complete with those labels)."""
+def collect_data(out: Path, flights: int, seed: int, labels: str = "imu", env: str = "training_woods") -> Path:
+    """Expert long runs + slices in ``env`` (a preset or scene file) under ``out/<scene name>``,
+    labelled ``labels`` (kept if complete with those labels from that scene)."""
     from flymimic.drone.collect import collect_run
     from flymimic.drone.world import FlyWorld
 
     done = out / "collected.json"
     if done.is_file():
         have = json.loads(done.read_text())
-        if have.get("labels", "imu") != labels or have["flights"] != flights:
-            raise ValueError(f"{out}: holds {have['flights']} {have.get('labels', 'imu')}-labelled runs, this profile "
-                             f"collects {flights} {labels}-labelled ones; choose another --out")
+        have_env = have.get("env", "training_woods")
+        if have.get("labels", "imu") != labels or have["flights"] != flights or have_env != env:
+            raise ValueError(f"{out}: holds {have['flights']} {have.get('labels', 'imu')}-labelled runs from {have_env}, this "
+                             f"profile collects {flights} {labels}-labelled ones from {env}; choose another --out")
         return out
-    world = FlyWorld("training_woods")
+    world = FlyWorld(env)
     try:
         for i in range(flights):
-            collect_run(world, seed + i, out / "training_woods" / f"run_{seed + i:04d}", labels=labels)
+            collect_run(world, seed + i, out / world.spec.name / f"run_{seed + i:04d}", labels=labels)
     finally:
         world.close()
-    done.write_text(json.dumps({"flights": flights, "seed": seed, "labels": labels}))
+    done.write_text(json.dumps({"flights": flights, "seed": seed, "labels": labels, "env": env}))
     return out
 
 
@@ -245,7 +247,7 @@ def _train_arch(p: BenchmarkProfile, data: Path, run: Path, arch: str, closed_lo
             log(f"DAgger for {arch}: {p.dagger_rounds} rounds of {p.dagger_flights} flights and {p.dagger_steps} steps")
             shutil.rmtree(dagger_out, ignore_errors=True)
             d = dagger(run, data, dagger_out, rounds=p.dagger_rounds, flights=p.dagger_flights, steps=p.dagger_steps,
-                       env=p.range_env, progress=False)
+                       env=p.train_env, progress=False)
             log(f"DAgger for {arch}: successes per round {[r['outcomes'].get('success', 0) for r in d['rounds']]}, "
                 f"kept round {d['selected_round']}")
     finally:
@@ -366,8 +368,8 @@ def benchmark(profile: str | BenchmarkProfile, out: str | Path, data: str | Path
     t0 = time.perf_counter()
     if data is None:
         if not (out / "data" / "collected.json").is_file():
-            log(f"collecting {p.collect_flights} {p.labels}-labelled expert runs in training_woods")
-        data = collect_data(out / "data", p.collect_flights, seed, p.labels)
+            log(f"collecting {p.collect_flights} {p.labels}-labelled expert runs in {p.train_env}")
+        data = collect_data(out / "data", p.collect_flights, seed, p.labels, p.train_env)
     data = Path(data)
     per_run = TRAIN_PROFILES[p.train].synthetic_per_run
     syn = _synthetic(data, out / "synthetic", seed, None, per_run) if p.pretrain else None  # the first phase's
@@ -531,7 +533,7 @@ def render_report(r: dict[str, Any]) -> str:
     lines = [
         f"# Drone benchmark ({p['name']} profile)",
         "",
-        f"Trained on {p['collect_flights']} expert long runs in training_woods (+ their per-target slices; labels: "
+        f"Trained on {p['collect_flights']} expert long runs in {p.get('train_env', 'training_woods')} (+ their per-target slices; labels: "
         f"{p.get('labels', 'imu')}) with the `{p['train']}` training profile ({tp['height']}x{tp['width']} frames; overrides "
         f"{p['train_overrides'] or 'none'}; "
         + (f"epochs {p['epochs'] or tp['epochs']} + {p['finetune_epochs'] or tp['finetune_epochs']}, seeds {p['seeds'] or tp['seeds']}), "
@@ -539,7 +541,7 @@ def render_report(r: dict[str, Any]) -> str:
            f"no first phase: {p['finetune_epochs'] or tp['finetune_epochs']} epochs on the {r['config']['target']}'s slices and "
            f"Algorithm 1's sequences of it, seeds {p['seeds'] or tp['seeds']}). ")
         + (f"Then **DAgger** (ours, beyond the thesis): {p['dagger_rounds']} rounds, each {p['dagger_flights']} flights in "
-           f"{p['range_env']} labelled by the expert and {p['dagger_steps']} fine-tuning steps; the tables fly the policy "
+           f"{p.get('train_env', p['range_env'])} labelled by the expert and {p['dagger_steps']} fine-tuning steps; the tables fly the policy "
            "whose own flights went best (round 0 is the cloned policy: behaviour cloning's score). "
            if p.get("dagger_rounds") else "")
         + (f"Every architecture trains its core on the frozen CNN head of one `{p['shared_head']}` policy trained end to end "
@@ -584,7 +586,7 @@ def render_report(r: dict[str, Any]) -> str:
         rows = r.get("dagger", {}).get(kind)
         if not rows:
             continue
-        lines += ["", f"## DAgger rounds{title} (ours): successes on each round's own flights in {p['range_env']}", "",
+        lines += ["", f"## DAgger rounds{title} (ours): successes on each round's own flights in {p.get('train_env', p['range_env'])}", "",
                   "Round 0 is the policy Algorithm 2 trained (behaviour cloning alone); round i the one after i "
                   "rounds of fine-tuning on the flights so far. Flights per round: seeds 20000 + 1000 i + k, never the "
                   "tables' 0-19. The kept policy is the one whose flights went best (latest on a tie).", "",

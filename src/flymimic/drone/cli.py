@@ -87,6 +87,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--data", type=Path, default=None, help="recorded runs to train on (default: collect OUT/data)")
     b.add_argument("--archs", nargs="+", default=None, help="only these architectures (default: all eight)")
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--train-env", default=None,
+                   help="where demonstrations are collected and DAgger flies: a preset or a scene .yaml (default: the profile's, training_woods)")
+    b.add_argument("--dagger-rounds", type=int, default=None, help="DAgger rounds after Algorithm 2 (default: the profile's; 0: cloning alone)")
     b.set_defaults(run=run_benchmark)
     p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
 
@@ -226,13 +229,21 @@ def run_dagger(args: argparse.Namespace) -> int:
 
 
 def run_benchmark(args: argparse.Namespace) -> int:
-    from flymimic.drone.benchmark import benchmark
+    from dataclasses import replace
+
+    from flymimic.drone.benchmark import PROFILES, benchmark
     from flymimic.drone.recording import RecordingError
+    from flymimic.drone.scene import load_scene
     from flymimic.train.config import ConfigError
 
+    changes = {k: v for k, v in (("train_env", args.train_env), ("dagger_rounds", args.dagger_rounds)) if v is not None}
     try:
-        r = benchmark(args.profile, args.out, data=args.data, seed=args.seed, archs=args.archs)
-    except (RecordingError, ConfigError, ValueError) as err:
+        if args.train_env is not None:
+            load_scene(args.train_env)  # a misspelt scene fails now, not after the first stage
+        if (args.dagger_rounds or 0) < 0:
+            raise ValueError(f"--dagger-rounds must be 0 or more, got {args.dagger_rounds}")
+        r = benchmark(replace(PROFILES[args.profile], **changes), args.out, data=args.data, seed=args.seed, archs=args.archs)
+    except (RecordingError, ConfigError, ValueError, OSError) as err:
         raise SystemExit(f"flymimic drone benchmark: {err}") from None
     env = r["config"]["profile"]["envs"][0]
     for arch, row in r["closed_loop"].items():

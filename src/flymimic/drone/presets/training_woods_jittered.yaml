@@ -1,7 +1,8 @@
 # The training woods with the ground's colour drawn per flight, ±0.15 per channel around each
-# season's (ground.colour_jitter); nothing else changed. The DAgger continuation of docs/drone.md
-# ("With four more DAgger rounds") flew in it.
-name: woods_jittered_ground
+# season's (ground.colour_jitter); nothing else changed. Not one of the thesis's environments:
+# a training scene (drone benchmark --train-env), so that ground colour tells a policy nothing
+# about the red chair (docs/drone.md, "The patio's red ground passes for the chair").
+name: training_woods_jittered
 description: the training woods with a per-flight ground colour
 layout_seed: 11
 ground: {material: leaves, colour: [0.30, 0.27, 0.15], colour_jitter: 0.15}
