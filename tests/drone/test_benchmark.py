@@ -99,10 +99,13 @@ def test_unknown_architecture_is_refused(tmp_path):
 
 def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatch):
     # two architectures at once in spawned processes, one torch thread each, each followed by
-    # its DAgger round; the parent only reads what the workers wrote
+    # its DAgger round; the parent only reads what the workers wrote. Collected, and DAgger-ed,
+    # in the jittered training woods (train_env), not the default scene
     monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 8.0)
-    p = replace(benchmark.PROFILES["tiny"], archs=("cfc", "lstm"), train_workers=2, shared_head=None)
-    data = benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, p.labels)
+    p = replace(benchmark.PROFILES["tiny"], archs=("cfc", "lstm"), train_workers=2, shared_head=None,
+                train_env="training_woods_jittered")
+    data = benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, p.labels, p.train_env)
+    assert [d.name for d in data.iterdir() if d.is_dir()] == ["training_woods_jittered"]
     figures = benchmark.train_policies(p, data, tmp_path / "policies", p.archs, True, 0, None, None,
                                        dagger_out=tmp_path / "dagger")
     assert set(figures) == {"cfc", "lstm"}
@@ -112,5 +115,17 @@ def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatc
         assert figures[arch]["dagger"]["successes"] == [
             r["outcomes"].get("success", 0) for r in json.loads((tmp_path / "dagger" / arch / "summary.json").read_text())["rounds"]]
         assert (tmp_path / "dagger" / arch / "checkpoints" / "best").is_dir()
+        assert json.loads((tmp_path / "dagger" / arch / "summary.json").read_text())["env"] == "training_woods_jittered"
     with pytest.raises(ValueError, match="command-labelled"):  # a collection is not reused with other labels
-        benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, "imu")
+        benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, "imu", p.train_env)
+    with pytest.raises(ValueError, match="from training_woods_jittered, .* from training_woods;"):  # nor scene
+        benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, p.labels)
+
+
+@pytest.mark.parametrize("flag, value, message", [("--train-env", "nowhere", "unknown environment 'nowhere'"),
+                                                  ("--train-env", "missing.yaml", "missing.yaml"),
+                                                  ("--dagger-rounds", "-1", "--dagger-rounds must be 0 or more, got -1")])
+def test_benchmark_refuses_a_bad_training_scene_or_round_count_before_collecting(tmp_path, flag, value, message):
+    with pytest.raises(SystemExit, match=message):
+        _run(["drone", "benchmark", "--profile", "tiny", "--out", str(tmp_path / "b"), flag, value])
+    assert not (tmp_path / "b").exists()
