@@ -110,3 +110,28 @@ def test_the_documented_scenes_change_only_the_ground(name, preset, jitter):
         assert a.primitives == b.primitives and a.targets.keys() == b.targets.keys()
         assert a.ground.material == b.ground.material and a.ground.colour != b.ground.colour
     assert spec.ground.colour_jitter == jitter
+
+
+def test_a_scene_extends_a_preset_or_a_file_and_states_only_what_differs(tmp_path):
+    from dataclasses import replace
+
+    base = load_scene("urban_patio")
+    (tmp_path / "grey.yaml").write_text("extends: urban_patio\nname: grey\nground: {colour: [0.4, 0.4, 0.4]}\n")
+    (tmp_path / "sub").mkdir()
+    # a file named by a path relative to the file that extends it, not to the working directory
+    (tmp_path / "sub" / "windy.yaml").write_text("extends: ../grey.yaml\nname: windy\nwind: {sigma: [0.5, 0.6]}\n")
+    grey = load_scene(tmp_path / "grey.yaml")
+    assert grey == replace(base, name="grey", ground=replace(base.ground, colour=(0.4, 0.4, 0.4)))
+    windy = load_scene(tmp_path / "sub" / "windy.yaml")
+    assert windy == replace(grey, name="windy", wind=replace(grey.wind, sigma=(0.5, 0.6)))
+    assert windy.groups == base.groups and windy.variants == base.variants
+
+
+def test_a_scene_that_extends_itself_or_nothing_is_refused(tmp_path):
+    (tmp_path / "a.yaml").write_text("extends: b.yaml\nname: a\n")
+    (tmp_path / "b.yaml").write_text("extends: a.yaml\nname: b\n")
+    with pytest.raises(ValueError, match=r"extends 'a.yaml', which extends it again"):
+        load_scene(tmp_path / "a.yaml")
+    (tmp_path / "c.yaml").write_text("extends: no_such_preset\nname: c\n")
+    with pytest.raises(ValueError, match="unknown environment 'no_such_preset'"):
+        load_scene(tmp_path / "c.yaml")

@@ -269,15 +269,33 @@ def available_scenes() -> list[str]:
 
 
 def load_scene(name_or_path: str | Path) -> SceneSpec:
-    """A bundled preset by name (``urban_patio``) or a YAML file by path."""
+    """A bundled preset by name (``urban_patio``) or a YAML file by path. A file may start from
+    another scene, ``extends: <preset or file>`` (a file relative to this one), and state only
+    what differs: the two are merged as a variant merges into its scene."""
+    path = _scene_path(name_or_path)
+    return scene_from_dict(_read_scene(path, ()), str(path))
+
+
+def _scene_path(name_or_path: str | Path, folder: Path | None = None) -> Path:
     path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = PRESET_DIR / f"{name_or_path}.yaml"
-        if not path.exists():
-            raise ValueError(f"unknown environment {str(name_or_path)!r}; presets: {available_scenes()} (or give a .yaml path)")
+    if path.suffix in (".yaml", ".yml"):
+        return folder / path if folder is not None and not path.is_absolute() else path
+    path = PRESET_DIR / f"{name_or_path}.yaml"
+    if not path.exists():
+        raise ValueError(f"unknown environment {str(name_or_path)!r}; presets: {available_scenes()} (or give a .yaml path)")
+    return path
+
+
+def _read_scene(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
     with open(path) as fh:
-        data = yaml.safe_load(fh)
-    return scene_from_dict(data, str(path))
+        data = yaml.safe_load(fh) or {}
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    base_path = _scene_path(base, path.parent)
+    if base_path.resolve() in {c.resolve() for c in (*chain, path)}:
+        raise ValueError(f"{path}: extends {base!r}, which extends it again")
+    return _merge(_read_scene(base_path, (*chain, path)), data)
 
 
 # ---------------------------------------------------------------- sampling
