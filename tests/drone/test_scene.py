@@ -98,11 +98,15 @@ def test_ground_colour_jitter_out_of_range_is_refused():
         scene_from_dict({"name": "x", "ground": {"colour_jitter": 1.5}})
 
 
-@pytest.mark.parametrize("name, preset, jitter", [("patio_grey_ground", "urban_patio", 0.0), ("woods_brick_ground", "training_woods", 0.0),
-                                                  ("training_woods_jittered", "training_woods", 0.15)])
-def test_the_documented_scenes_change_only_the_ground(name, preset, jitter):
-    docs = Path(__file__).parents[2] / "docs" / "scenes" / f"{name}.yaml"
-    spec = load_scene(docs if docs.is_file() else name)
+DOCS_SCENES = Path(__file__).parents[2] / "docs" / "scenes"
+
+
+@pytest.mark.parametrize("name, source, preset, jitter", [
+    ("patio_grey_ground", DOCS_SCENES / "patio_grey_ground.yaml", "urban_patio", 0.0),
+    ("woods_brick_ground", DOCS_SCENES / "woods_brick_ground.yaml", "training_woods", 0.0),
+    ("training_woods_jittered", "training_woods_jittered", "training_woods", 0.15)])
+def test_the_documented_scenes_change_only_the_ground(name, source, preset, jitter):
+    spec = load_scene(source)
     base = load_scene(preset)
     assert spec.name == name
     for variant in [None, *base.variants]:

@@ -526,6 +526,7 @@ def _rate_table(table: dict[str, Any], columns: list[str], header: list[str], th
 
 def render_report(r: dict[str, Any]) -> str:
     p = r["config"]["profile"]
+    train_env = p.get("train_env", "training_woods")  # absent from runs before the field (they used it)
     tp = r["config"]["train_profile"]
     envs = list(p["envs"])
     dists = [f"{d:g}" for d in p["range_distances"]]
@@ -533,7 +534,7 @@ def render_report(r: dict[str, Any]) -> str:
     lines = [
         f"# Drone benchmark ({p['name']} profile)",
         "",
-        f"Trained on {p['collect_flights']} expert long runs in {p.get('train_env', 'training_woods')} (+ their per-target slices; labels: "
+        f"Trained on {p['collect_flights']} expert long runs in {train_env} (+ their per-target slices; labels: "
         f"{p.get('labels', 'imu')}) with the `{p['train']}` training profile ({tp['height']}x{tp['width']} frames; overrides "
         f"{p['train_overrides'] or 'none'}; "
         + (f"epochs {p['epochs'] or tp['epochs']} + {p['finetune_epochs'] or tp['finetune_epochs']}, seeds {p['seeds'] or tp['seeds']}), "
@@ -541,7 +542,7 @@ def render_report(r: dict[str, Any]) -> str:
            f"no first phase: {p['finetune_epochs'] or tp['finetune_epochs']} epochs on the {r['config']['target']}'s slices and "
            f"Algorithm 1's sequences of it, seeds {p['seeds'] or tp['seeds']}). ")
         + (f"Then **DAgger** (ours, beyond the thesis): {p['dagger_rounds']} rounds, each {p['dagger_flights']} flights in "
-           f"{p.get('train_env', p['range_env'])} labelled by the expert and {p['dagger_steps']} fine-tuning steps; the tables fly the policy "
+           f"{train_env} labelled by the expert and {p['dagger_steps']} fine-tuning steps; the tables fly the policy "
            "whose own flights went best (round 0 is the cloned policy: behaviour cloning's score). "
            if p.get("dagger_rounds") else "")
         + (f"Every architecture trains its core on the frozen CNN head of one `{p['shared_head']}` policy trained end to end "
@@ -586,7 +587,7 @@ def render_report(r: dict[str, Any]) -> str:
         rows = r.get("dagger", {}).get(kind)
         if not rows:
             continue
-        lines += ["", f"## DAgger rounds{title} (ours): successes on each round's own flights in {p.get('train_env', p['range_env'])}", "",
+        lines += ["", f"## DAgger rounds{title} (ours): successes on each round's own flights in {train_env}", "",
                   "Round 0 is the policy Algorithm 2 trained (behaviour cloning alone); round i the one after i "
                   "rounds of fine-tuning on the flights so far. Flights per round: seeds 20000 + 1000 i + k, never the "
                   "tables' 0-19. The kept policy is the one whose flights went best (latest on a tie).", "",
