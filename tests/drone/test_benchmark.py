@@ -5,6 +5,7 @@ import json
 from dataclasses import replace
 
 import pytest
+import yaml
 
 from flymimic.drone import benchmark, collect
 from flymimic.drone.cli import register
@@ -42,7 +43,8 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
     flown = []
     factory = benchmark._factory
     monkeypatch.setattr(benchmark, "_factory", lambda policy: flown.append(policy) or factory(policy))
-    assert _run(["drone", "benchmark", "--profile", "tiny", "--out", str(out)]) == 0
+    argv = ["drone", "benchmark", "--profile", "tiny", "--out", str(out), "--dagger-lr", "1e-3"]
+    assert _run(argv) == 0
     m = json.loads((out / "metrics.json").read_text())
     p = benchmark.PROFILES["tiny"]
     envs = list(p.envs)
@@ -65,7 +67,8 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
         assert (out / folder / "cfc" / "checkpoints" / "best").is_dir()
         assert out / folder / "cfc" in flown and out / "policies" / "cfc" not in flown
     assert json.loads((out / "data" / "collected.json").read_text())["labels"] == "command"
-    assert "DAgger rounds (ours)" in report_text(out)
+    assert "DAgger rounds (ours)" in report_text(out) and "fine-tuning steps at lr 0.001" in report_text(out)
+    assert json.loads((out / "dagger" / "cfc" / "summary.json").read_text())["overrides"][-1] == "train.lr=0.001"
     assert m["training"]["closed_loop"]["cfc"]["closed_loop"] is True
     assert m["training"]["no_synthetic"]["cfc"]["closed_loop"] is False
     no_syn = json.loads((out / "policies_no_synthetic" / "cfc" / "summary.json").read_text())
@@ -81,7 +84,7 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
     assert all(c["reached_radius"] == p.flights for c in m["closed_loop"]["expert"].values())
     # a second run finds every stage's output and only rewrites the report
     mtime = (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns
-    assert _run(["drone", "benchmark", "--profile", "tiny", "--out", str(out)]) == 0
+    assert _run(argv) == 0
     assert (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns == mtime
     again = json.loads((out / "metrics.json").read_text())
     assert again["closed_loop"] == m["closed_loop"] and again["stress"] == m["stress"] and again["openloop"] == m["openloop"]
@@ -100,10 +103,11 @@ def test_unknown_architecture_is_refused(tmp_path):
 def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatch):
     # two architectures at once in spawned processes, one torch thread each, each followed by
     # its DAgger round; the parent only reads what the workers wrote. Collected, and DAgger-ed,
-    # in the jittered training woods (train_env), not the default scene
+    # in the jittered training woods (train_env), not the default scene, and DAgger fine-tunes
+    # at its own learning rate (dagger_lr), not the training's
     monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 8.0)
     p = replace(benchmark.PROFILES["tiny"], archs=("cfc", "lstm"), train_workers=2, shared_head=None,
-                train_env="training_woods_jittered")
+                train_env="training_woods_jittered", dagger_lr=5e-4)
     data = benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, p.labels, p.train_env)
     assert [d.name for d in data.iterdir() if d.is_dir()] == ["training_woods_jittered"]
     figures = benchmark.train_policies(p, data, tmp_path / "policies", p.archs, True, 0, None, None,
@@ -115,7 +119,10 @@ def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatc
         assert figures[arch]["dagger"]["successes"] == [
             r["outcomes"].get("success", 0) for r in json.loads((tmp_path / "dagger" / arch / "summary.json").read_text())["rounds"]]
         assert (tmp_path / "dagger" / arch / "checkpoints" / "best").is_dir()
-        assert json.loads((tmp_path / "dagger" / arch / "summary.json").read_text())["env"] == "training_woods_jittered"
+        summary = json.loads((tmp_path / "dagger" / arch / "summary.json").read_text())
+        assert summary["env"] == "training_woods_jittered" and summary["overrides"][-1] == "train.lr=0.0005"
+        assert yaml.safe_load((tmp_path / "dagger" / arch / "round0" / "config.yaml").read_text())["train"]["lr"] == 5e-4
+        assert yaml.safe_load((tmp_path / "policies" / arch / "finetune" / "config.yaml").read_text())["train"]["lr"] != 5e-4
     with pytest.raises(ValueError, match="command-labelled"):  # a collection is not reused with other labels
         benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, "imu", p.train_env)
     with pytest.raises(ValueError, match="from training_woods_jittered, .* from training_woods;"):  # nor scene
@@ -124,8 +131,9 @@ def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatc
 
 @pytest.mark.parametrize("flag, value, message", [("--train-env", "nowhere", "unknown environment 'nowhere'"),
                                                   ("--train-env", "missing.yaml", "missing.yaml"),
-                                                  ("--dagger-rounds", "-1", "--dagger-rounds must be 0 or more, got -1")])
-def test_benchmark_refuses_a_bad_training_scene_or_round_count_before_collecting(tmp_path, flag, value, message):
+                                                  ("--dagger-rounds", "-1", "--dagger-rounds must be 0 or more, got -1"),
+                                                  ("--dagger-lr", "0", "--dagger-lr must be positive, got 0.0")])
+def test_benchmark_refuses_a_bad_training_scene_round_count_or_lr_before_collecting(tmp_path, flag, value, message):
     with pytest.raises(SystemExit, match=message):
         _run(["drone", "benchmark", "--profile", "tiny", "--out", str(tmp_path / "b"), flag, value])
     assert not (tmp_path / "b").exists()

@@ -9,8 +9,8 @@ PRESETS = ["alternative_woods", "training_woods", "urban_lawn", "urban_patio"]
 
 
 def test_four_thesis_environments_are_presets():
-    # and the jittered training woods, a training scene of ours
-    assert available_scenes() == sorted([*PRESETS, "training_woods_jittered"])
+    # and two training scenes of ours: the jittered and the randomised training woods
+    assert available_scenes() == sorted([*PRESETS, "training_woods_jittered", "training_woods_randomised"])
 
 
 def test_training_woods_has_the_three_seasons():
@@ -114,6 +114,21 @@ def test_the_documented_scenes_change_only_the_ground(name, source, preset, jitt
         assert a.primitives == b.primitives and a.targets.keys() == b.targets.keys()
         assert a.ground.material == b.ground.material and a.ground.colour != b.ground.colour
     assert spec.ground.colour_jitter == jitter
+
+
+def test_the_randomised_woods_keep_the_geometry_and_draw_ground_glare_and_shadows_per_flight():
+    spec, base = load_scene("training_woods_randomised"), load_scene("training_woods")
+    seen = []
+    for seed in range(30):
+        a, b = instantiate(spec, seed), instantiate(base, seed)
+        assert a.variant == b.variant and a.primitives == b.primitives
+        assert np.max(np.abs(np.subtract(a.ground.colour, b.ground.colour))) <= 0.3 + 1e-9
+        assert 0.0 <= a.lighting["glare"] <= 0.5 and 0.25 <= a.lighting["shadow_strength"] <= 0.65
+        seen.append((a.ground.colour[0] - b.ground.colour[0], a.lighting["glare"], a.lighting["shadow_strength"]))
+    lo, hi = np.min(seen, axis=0), np.max(seen, axis=0)
+    # the whole ranges are drawn from, not a corner of them
+    assert lo[0] < -0.2 and hi[0] > 0.2 and hi[1] - lo[1] > 0.3 and hi[2] - lo[2] > 0.25
+    assert base.sky.glare == 0.0 and instantiate(base, 0).lighting["glare"] == 0.0
 
 
 def test_a_scene_extends_a_preset_or_a_file_and_states_only_what_differs(tmp_path):

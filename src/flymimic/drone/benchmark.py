@@ -88,6 +88,7 @@ class BenchmarkProfile:
     dagger_rounds: int = 0  # 0: the thesis (behaviour cloning alone); else DAgger rounds after Algorithm 2 (ours)
     dagger_flights: int = 30  # expert-labelled flights of the policy per round
     dagger_steps: int = 200  # fine-tuning optimiser steps per round
+    dagger_lr: float | None = None  # DAgger's fine-tuning learning rate (None: the policy's training one)
     train_env: str = "training_woods"  # where the demonstrations are collected and DAgger flies (preset or .yaml)
     shared_head: str | None = None
     """None: every architecture trains its own CNN head end to end (the thesis). A zoo name: a
@@ -247,7 +248,8 @@ def _train_arch(p: BenchmarkProfile, data: Path, run: Path, arch: str, closed_lo
             log(f"DAgger for {arch}: {p.dagger_rounds} rounds of {p.dagger_flights} flights and {p.dagger_steps} steps")
             shutil.rmtree(dagger_out, ignore_errors=True)
             d = dagger(run, data, dagger_out, rounds=p.dagger_rounds, flights=p.dagger_flights, steps=p.dagger_steps,
-                       env=p.train_env, progress=False)
+                       env=p.train_env, progress=False,
+                       overrides=[f"train.lr={p.dagger_lr}"] if p.dagger_lr is not None else None)
             log(f"DAgger for {arch}: successes per round {[r['outcomes'].get('success', 0) for r in d['rounds']]}, "
                 f"kept round {d['selected_round']}")
     finally:
@@ -542,7 +544,8 @@ def render_report(r: dict[str, Any]) -> str:
            f"no first phase: {p['finetune_epochs'] or tp['finetune_epochs']} epochs on the {r['config']['target']}'s slices and "
            f"Algorithm 1's sequences of it, seeds {p['seeds'] or tp['seeds']}). ")
         + (f"Then **DAgger** (ours, beyond the thesis): {p['dagger_rounds']} rounds, each {p['dagger_flights']} flights in "
-           f"{train_env} labelled by the expert and {p['dagger_steps']} fine-tuning steps; the tables fly the policy "
+           f"{train_env} labelled by the expert and {p['dagger_steps']} fine-tuning steps"
+           + (f" at lr {p['dagger_lr']:g}" if p.get("dagger_lr") else "") + "; the tables fly the policy "
            "whose own flights went best (round 0 is the cloned policy: behaviour cloning's score). "
            if p.get("dagger_rounds") else "")
         + (f"Every architecture trains its core on the frozen CNN head of one `{p['shared_head']}` policy trained end to end "

@@ -90,6 +90,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--train-env", default=None,
                    help="where demonstrations are collected and DAgger flies: a preset or a scene .yaml (default: the profile's, training_woods)")
     b.add_argument("--dagger-rounds", type=int, default=None, help="DAgger rounds after Algorithm 2 (default: the profile's; 0: cloning alone)")
+    b.add_argument("--dagger-lr", type=float, default=None, help="DAgger's fine-tuning learning rate (default: the training's)")
     b.set_defaults(run=run_benchmark)
     p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
 
@@ -236,12 +237,15 @@ def run_benchmark(args: argparse.Namespace) -> int:
     from flymimic.drone.scene import load_scene
     from flymimic.train.config import ConfigError
 
-    changes = {k: v for k, v in (("train_env", args.train_env), ("dagger_rounds", args.dagger_rounds)) if v is not None}
+    given = (("train_env", args.train_env), ("dagger_rounds", args.dagger_rounds), ("dagger_lr", args.dagger_lr))
+    changes = {k: v for k, v in given if v is not None}
     try:
         if args.train_env is not None:
             load_scene(args.train_env)  # a misspelt scene fails now, not after the first stage
         if (args.dagger_rounds or 0) < 0:
             raise ValueError(f"--dagger-rounds must be 0 or more, got {args.dagger_rounds}")
+        if args.dagger_lr is not None and not args.dagger_lr > 0:
+            raise ValueError(f"--dagger-lr must be positive, got {args.dagger_lr}")
         r = benchmark(replace(PROFILES[args.profile], **changes), args.out, data=args.data, seed=args.seed, archs=args.archs)
     except (RecordingError, ConfigError, ValueError, OSError) as err:
         raise SystemExit(f"flymimic drone benchmark: {err}") from None
