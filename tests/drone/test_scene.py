@@ -116,6 +116,20 @@ def test_the_documented_scenes_change_only_the_ground(name, source, preset, jitt
     assert spec.ground.colour_jitter == jitter
 
 
+def test_the_diagnosis_scene_files_parse_and_change_what_their_names_say():
+    # docs/scenes/diagnosis: one change each to the patio or the woods (docs/drone.md)
+    files = {f.stem: load_scene(f) for f in sorted((DOCS_SCENES / "diagnosis").glob("*.yaml"))}
+    assert len(files) == 10 and all(spec.name == name for name, spec in files.items())
+    kinds = lambda spec: {g.kind: g.count for g in spec.groups}  # noqa: E731
+    assert kinds(files["patio_nochairs"])["chair"] == 0 and kinds(load_scene("urban_patio"))["chair"] != 0
+    assert {k for k, n in kinds(files["patio_bare"]).items() if n != 0} == {"chair"}
+    assert files["patio_bare_grassmat"].ground.material == "grass"
+    assert files["patio_bare_grassmat"].ground.colour == load_scene("urban_patio").ground.colour
+    open_brick = files["woods_open_brickmat"]
+    assert {open_brick.variant(v).ground.material for v in open_brick.variants} == {"brick"}
+    assert {k for k, n in kinds(open_brick).items() if n != 0} == {"rock"}
+
+
 def test_the_randomised_woods_keep_the_geometry_and_draw_ground_glare_and_shadows_per_flight():
     spec, base = load_scene("training_woods_randomised"), load_scene("training_woods")
     seen = []
@@ -129,6 +143,21 @@ def test_the_randomised_woods_keep_the_geometry_and_draw_ground_glare_and_shadow
     # the whole ranges are drawn from, not a corner of them
     assert lo[0] < -0.2 and hi[0] > 0.2 and hi[1] - lo[1] > 0.3 and hi[2] - lo[2] > 0.25
     assert base.sky.glare == 0.0 and instantiate(base, 0).lighting["glare"] == 0.0
+
+
+def test_the_woods_with_distractor_chairs_move_them_every_flight_and_keep_the_trees():
+    spec = load_scene(DOCS_SCENES / "woods_randomised_chairs.yaml")
+    assert spec.ground.colour_jitter == 0.3 and spec.sky.glare == (0.0, 0.5)
+    trees = lambda inst: sorted((x, y) for k, x, y, _ in inst.footprints if k == "tree")  # noqa: E731
+    chairs = lambda inst: [(x, y) for k, x, y, _ in inst.footprints if k == "chair"]  # noqa: E731
+    layouts = []
+    for seed in range(6):
+        a = instantiate(spec, seed, variant="summer")
+        assert trees(a) == trees(instantiate(load_scene("training_woods"), seed, variant="summer"))
+        near = [np.hypot(x, y) for x, y in chairs(a)]
+        assert 1 <= len(near) <= 6 and all(2.6 <= r <= 7.0 for r in near)
+        layouts.append(chairs(a))
+    assert len({tuple(c) for c in layouts}) == 6  # re-arranged every flight
 
 
 def test_a_scene_extends_a_preset_or_a_file_and_states_only_what_differs(tmp_path):
