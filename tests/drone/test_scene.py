@@ -101,6 +101,11 @@ def test_ground_colour_jitter_out_of_range_is_refused():
 DOCS_SCENES = Path(__file__).parents[2] / "docs" / "scenes"
 
 
+def _positions(inst, kind):
+    """Sorted (x, y) of a flight's objects of one kind."""
+    return sorted((x, y) for k, x, y, _ in inst.footprints if k == kind)
+
+
 @pytest.mark.parametrize("name, source, preset, jitter", [
     ("patio_grey_ground", DOCS_SCENES / "patio_grey_ground.yaml", "urban_patio", 0.0),
     ("woods_brick_ground", DOCS_SCENES / "woods_brick_ground.yaml", "training_woods", 0.0),
@@ -148,16 +153,14 @@ def test_the_randomised_woods_keep_the_geometry_and_draw_ground_glare_and_shadow
 def test_the_woods_with_distractor_chairs_move_them_every_flight_and_keep_the_trees():
     spec = load_scene(DOCS_SCENES / "woods_randomised_chairs.yaml")
     assert spec.ground.colour_jitter == 0.3 and spec.sky.glare == (0.0, 0.5)
-    trees = lambda inst: sorted((x, y) for k, x, y, _ in inst.footprints if k == "tree")  # noqa: E731
-    chairs = lambda inst: [(x, y) for k, x, y, _ in inst.footprints if k == "chair"]  # noqa: E731
     layouts = []
     for seed in range(6):
         a = instantiate(spec, seed, variant="summer")
-        assert trees(a) == trees(instantiate(load_scene("training_woods"), seed, variant="summer"))
-        near = [np.hypot(x, y) for x, y in chairs(a)]
+        assert _positions(a, "tree") == _positions(instantiate(load_scene("training_woods"), seed, variant="summer"), "tree")
+        near = [np.hypot(x, y) for x, y in _positions(a, "chair")]
         assert 1 <= len(near) <= 6 and all(2.6 <= r <= 7.0 for r in near)
-        layouts.append(chairs(a))
-    assert len({tuple(c) for c in layouts}) == 6  # re-arranged every flight
+        layouts.append(tuple(_positions(a, "chair")))
+    assert len(set(layouts)) == 6  # re-arranged every flight
 
 
 def test_a_scene_extends_a_preset_or_a_file_and_states_only_what_differs(tmp_path):

@@ -545,7 +545,7 @@ def render_report(r: dict[str, Any]) -> str:
            f"Algorithm 1's sequences of it, seeds {p['seeds'] or tp['seeds']}). ")
         + (f"Then **DAgger** (ours, beyond the thesis): {p['dagger_rounds']} rounds, each {p['dagger_flights']} flights in "
            f"{train_env} labelled by the expert and {p['dagger_steps']} fine-tuning steps"
-           + (f" at lr {p['dagger_lr']:g}" if p.get("dagger_lr") else "") + "; the tables fly the policy "
+           + (f" at lr {p['dagger_lr']:g}" if p.get("dagger_lr") is not None else "") + "; the tables fly the policy "
            "whose own flights went best (round 0 is the cloned policy: behaviour cloning's score). "
            if p.get("dagger_rounds") else "")
         + (f"Every architecture trains its core on the frozen CNN head of one `{p['shared_head']}` policy trained end to end "
