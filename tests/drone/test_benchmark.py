@@ -132,8 +132,46 @@ def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatc
 @pytest.mark.parametrize("flag, value, message", [("--train-env", "nowhere", "unknown environment 'nowhere'"),
                                                   ("--train-env", "missing.yaml", "missing.yaml"),
                                                   ("--dagger-rounds", "-1", "--dagger-rounds must be 0 or more, got -1"),
-                                                  ("--dagger-lr", "0", "--dagger-lr must be positive, got 0.0")])
+                                                  ("--dagger-lr", "0", "--dagger-lr must be positive, got 0.0"),
+                                                  ("--flights", "0", "--flights must be 1 or more, got 0")])
 def test_benchmark_refuses_a_bad_training_scene_round_count_or_lr_before_collecting(tmp_path, flag, value, message):
     with pytest.raises(SystemExit, match=message):
         _run(["drone", "benchmark", "--profile", "tiny", "--out", str(tmp_path / "b"), flag, value])
     assert not (tmp_path / "b").exists()
+
+
+def test_a_cell_is_reused_only_for_the_same_starts(tmp_path, monkeypatch):
+    """A benchmark resumed with another --flights or --seed flies its cells again (and leaves no
+    flight files of the old starts), while an unchanged cell is read back, not flown."""
+    from flymimic.drone import protocol
+    from flymimic.drone.protocol import FlightResult, balanced_flights
+
+    flown = []
+
+    def fake_run_flights(env, factory, flights, **kwargs):
+        flown.append([f.seed for f in flights])
+        return [FlightResult(f.seed, f.slot, f.distance, "success" if f.seed % 2 else "timeout", 1.0, 0.5, None) for f in flights]
+
+    monkeypatch.setattr(protocol, "run_flights", fake_run_flights)
+    cell = tmp_path / "cell"
+    assert benchmark.fly_cell(None, "urban_patio", balanced_flights(4, 0), cell, 1)["flights"] == 4
+    assert benchmark.fly_cell(None, "urban_patio", balanced_flights(4, 0), cell, 1)["success_rate"] == 0.5
+    assert flown == [[0, 1, 2, 3]]  # the second call read the cell back
+    wider = benchmark.fly_cell(None, "urban_patio", balanced_flights(6, 0), cell, 1)
+    assert wider["flights"] == 6 and wider["ci95"] == list(benchmark.wilson_interval(3, 6))
+    moved = benchmark.fly_cell(None, "urban_patio", balanced_flights(2, 10), cell, 1)
+    assert moved["outcomes"]["success"] == 1 and flown[1:] == [[0, 1, 2, 3, 4, 5], [10, 11]]
+    assert sorted(f.name for f in (cell / "flights").iterdir()) == ["flight_00010_10m.json", "flight_00011_10m.json"]
+
+
+def test_benchmark_flags_reach_the_profile(tmp_path, monkeypatch):
+    seen = {}
+
+    def fake_benchmark(p, out, data=None, seed=0, archs=None):
+        seen.update(profile=p, seed=seed)
+        return {"config": {"profile": {"envs": list(p.envs)}}, "closed_loop": {}}
+
+    monkeypatch.setattr(benchmark, "benchmark", fake_benchmark)
+    assert _run(["drone", "benchmark", "--profile", "quick", "--out", str(tmp_path), "--flights", "100", "--seed", "7"]) == 0
+    assert seen["profile"] == replace(benchmark.PROFILES["quick"], flights=100) and seen["seed"] == 7
+    assert seen["profile"].range_flights == benchmark.PROFILES["quick"].range_flights  # Table 5.2 keeps its own n

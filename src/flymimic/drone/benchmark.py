@@ -46,6 +46,7 @@ from __future__ import annotations
 import json
 import math
 import platform
+import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -257,10 +258,16 @@ def _train_arch(p: BenchmarkProfile, data: Path, run: Path, arch: str, closed_lo
 
 
 def fly_cell(factory: Any, env: str, flights: list[Any], out: Path, workers: int, video: bool = False) -> dict[str, Any]:
-    """One table cell: fly, write OUT/summary.json, return rate, n, 95 % interval, outcomes."""
+    """One table cell: fly, write OUT/summary.json, return rate, n, 95 % interval, outcomes.
+
+    A cell on disk is reused only if it holds exactly these flights, so a run resumed with
+    another ``flights`` or ``seed`` flies its cells again instead of reporting the old ones."""
     from flymimic.drone.protocol import ProtocolConfig, run_flights, summarise, write_results
 
     file = out / "summary.json"
+    if file.is_file() and _starts(json.loads(file.read_text())["per_flight"]) != _starts([asdict(f) for f in flights]):
+        shutil.rmtree(out / "flights", ignore_errors=True)  # the old flights' files would stay beside the new
+        file.unlink()
     if not file.is_file():
         results = run_flights(env, factory, flights, workers=workers, video_dir=out / "videos" if video else None)
         write_results(out, results, summarise(results, env, out.parent.name))
@@ -275,6 +282,10 @@ def fly_cell(factory: Any, env: str, flights: list[Any], out: Path, workers: int
         twins = [f for f in s["per_flight"] if f["lookalikes_in_view"]]
         cell["lookalike_starts"] = {"flights": len(twins), "successes": sum(f["outcome"] == "success" for f in twins)}
     return cell
+
+
+def _starts(flights: list[dict[str, Any]]) -> list[tuple[int, str, float]]:
+    return sorted((f["seed"], f["slot"], float(f["distance"])) for f in flights)
 
 
 def _factory(policy: Path | None) -> Any:

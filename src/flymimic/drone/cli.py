@@ -3,6 +3,7 @@
     flymimic drone collect --env training_woods --flights 100 --out data/
     flymimic drone fly --policy expert --env urban_patio --flights 20 --out runs/expert_patio
     flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
+    flymimic drone fly --policy runs/a/policy runs/b/policy --reduce median --env urban_patio   # an ensemble
     flymimic drone synthesize --data data/ --out synthetic/
     flymimic drone train --model ncp --profile quick --data data/ --out runs/drone/ncp_quick
     flymimic drone dagger --policy runs/drone/gru --data data_cmd/ --rounds 4 --out runs/drone/gru_dagger
@@ -34,7 +35,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.set_defaults(run=run_collect)
 
     f = sub.add_parser("fly", help="fly a policy under the closed-loop test protocol (Tables 5.1 / 5.2)")
-    f.add_argument("--policy", required=True, help="'expert', 'hover', or a trained policy: a run folder or a checkpoint folder")
+    f.add_argument("--policy", required=True, nargs="+",
+                   help="'expert', 'hover', or a trained policy: a run folder or a checkpoint folder; several folders fly as one ensemble")
+    f.add_argument("--reduce", default="mean", choices=["mean", "median"], help="how an ensemble combines its members' commands")
     f.add_argument("--env", default="training_woods", help=f"preset ({envs}) or scene .yaml")
     f.add_argument("--flights", type=int, default=20, help="flights per start distance (Table 5.1: 20)")
     f.add_argument("--distances", type=float, nargs="+", default=[10.0], help="start distances in m (range test: 10 20 30 45)")
@@ -91,6 +94,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="where demonstrations are collected and DAgger flies: a preset or a scene .yaml (default: the profile's, training_woods)")
     b.add_argument("--dagger-rounds", type=int, default=None, help="DAgger rounds after Algorithm 2 (default: the profile's; 0: cloning alone)")
     b.add_argument("--dagger-lr", type=float, default=None, help="DAgger's fine-tuning learning rate (default: the training's)")
+    b.add_argument("--flights", type=int, default=None,
+                   help="Table 5.1's flights per cell (default: the profile's, 20 as the thesis; starts SEED .. SEED+N-1)")
     b.set_defaults(run=run_benchmark)
     p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
 
@@ -136,6 +141,16 @@ def _policy_factory(name: str):  # noqa: ANN202
     raise SystemExit(f"flymimic drone fly: --policy {name!r} is neither 'expert', 'hover' nor an existing folder")
 
 
+def _ensemble_factory(names: list[str], reduce: str):  # noqa: ANN202
+    from flymimic.drone.ensemble import EnsembleFactory
+    from flymimic.drone.learned_policy import PolicyFactory
+
+    for name in names:
+        if not isinstance(_policy_factory(name), PolicyFactory):  # also checks each folder loads
+            raise SystemExit(f"flymimic drone fly: an ensemble is of trained policies, not {name!r}")
+    return EnsembleFactory(names, reduce)
+
+
 class _Hover:
     """Picklable factory of hover policies (a do-nothing baseline: scores timeout)."""
 
@@ -160,8 +175,12 @@ def run_fly(args: argparse.Namespace) -> int:
         load_scene(args.env)  # a clear error here, not in a worker
     except (ValueError, OSError) as err:
         raise SystemExit(f"flymimic drone fly: --env {args.env}: {err}") from None
-    factory = _policy_factory(args.policy)
-    name = Path(args.policy).name
+    if len(args.policy) == 1:
+        factory = _policy_factory(args.policy[0])
+        name = Path(args.policy[0]).name
+    else:
+        factory = _ensemble_factory(args.policy, args.reduce)
+        name = f"ensemble_{args.reduce}_{len(args.policy)}"
     out = args.out or Path("runs") / "fly" / f"{name}_{Path(args.env).stem}"
     flights = [f for d in args.distances for f in balanced_flights(args.flights, args.seed, d)]
     results = run_flights(
@@ -174,6 +193,8 @@ def run_fly(args: argparse.Namespace) -> int:
         progress=True,
     )
     summary = summarise(results, Path(args.env).stem, name)
+    if len(args.policy) > 1:
+        summary["members"] = [str(p) for p in args.policy]
     path = write_results(out, results, summary)
     print(summary_table(summary))
     print(f"results: {path}")
@@ -237,7 +258,7 @@ def run_benchmark(args: argparse.Namespace) -> int:
     from flymimic.drone.scene import load_scene
     from flymimic.train.config import ConfigError
 
-    given = (("train_env", args.train_env), ("dagger_rounds", args.dagger_rounds), ("dagger_lr", args.dagger_lr))
+    given = (("train_env", args.train_env), ("dagger_rounds", args.dagger_rounds), ("dagger_lr", args.dagger_lr), ("flights", args.flights))
     changes = {k: v for k, v in given if v is not None}
     try:
         if args.train_env is not None:
@@ -246,6 +267,8 @@ def run_benchmark(args: argparse.Namespace) -> int:
             raise ValueError(f"--dagger-rounds must be 0 or more, got {args.dagger_rounds}")
         if args.dagger_lr is not None and not args.dagger_lr > 0:
             raise ValueError(f"--dagger-lr must be positive, got {args.dagger_lr}")
+        if args.flights is not None and args.flights < 1:
+            raise ValueError(f"--flights must be 1 or more, got {args.flights}")
         r = benchmark(replace(PROFILES[args.profile], **changes), args.out, data=args.data, seed=args.seed, archs=args.archs)
     except (RecordingError, ConfigError, ValueError, OSError) as err:
         raise SystemExit(f"flymimic drone benchmark: {err}") from None
