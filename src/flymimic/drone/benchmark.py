@@ -265,13 +265,12 @@ def fly_cell(factory: Any, env: str, flights: list[Any], out: Path, workers: int
     from flymimic.drone.protocol import ProtocolConfig, run_flights, summarise, write_results
 
     file = out / "summary.json"
-    if file.is_file() and _starts(json.loads(file.read_text())["per_flight"]) != _starts([asdict(f) for f in flights]):
-        shutil.rmtree(out / "flights", ignore_errors=True)  # the old flights' files would stay beside the new
-        file.unlink()
-    if not file.is_file():
+    s = json.loads(file.read_text()) if file.is_file() else None
+    if s is None or _starts(s["per_flight"]) != _starts([asdict(f) for f in flights]):
+        shutil.rmtree(out / "flights", ignore_errors=True)  # a re-flown cell keeps no files of its old starts
         results = run_flights(env, factory, flights, workers=workers, video_dir=out / "videos" if video else None)
         write_results(out, results, summarise(results, env, out.parent.name))
-    s = json.loads(file.read_text())
+        s = json.loads(file.read_text())
     k = s["outcomes"]["success"]
     radius = ProtocolConfig().success_radius
     reached = sum(f["closest_distance"] <= radius for f in s["per_flight"])
