@@ -9,6 +9,7 @@ from flymimic.cli import main
 from flymimic.drone.ensemble import EnsembleFactory, EnsemblePolicy, load_ensemble
 from flymimic.drone.learned_policy import LearnedPolicy, pixel_policy_model
 from flymimic.nn import checkpoint
+from flymimic.train.data import Normaliser
 
 H, W = 64, 96
 
@@ -64,8 +65,8 @@ def save_policies(tmp_path) -> list[str]:
     for i, m in enumerate(members()[:2]):
         path = tmp_path / f"p{i}"
         checkpoint.save(m.model, path)
-        norm = {"input_mean": None, "input_std": None, "target_mean": m.mean.tolist(), "target_std": m.std.tolist()}
-        (path / "normalisation.json").write_text(json.dumps(norm))
+        norm = Normaliser(target_mean=m.mean.tolist(), target_std=m.std.tolist())
+        (path / Normaliser.FILE).write_text(norm.to_json())  # as a training run writes it
         paths.append(str(path))
     return paths
 
