@@ -93,3 +93,5 @@ def test_fly_cli_flies_an_ensemble_and_names_its_members(tmp_path):
         main(["drone", "fly", "--policy", paths[0], "expert", "--flights", "1", "--out", str(out)])
     with pytest.raises(SystemExit, match="config.json is missing"):
         main(["drone", "fly", "--policy", paths[0], str(tmp_path), "--flights", "1", "--out", str(out)])
+    with pytest.raises(SystemExit, match="--reduce combines an ensemble's members"):
+        main(["drone", "fly", "--policy", paths[0], "--reduce", "median", "--flights", "1", "--out", str(out)])

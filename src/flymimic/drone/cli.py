@@ -37,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     f = sub.add_parser("fly", help="fly a policy under the closed-loop test protocol (Tables 5.1 / 5.2)")
     f.add_argument("--policy", required=True, nargs="+",
                    help="'expert', 'hover', or a trained policy: a run folder or a checkpoint folder; several folders fly as one ensemble")
-    f.add_argument("--reduce", default="mean", choices=["mean", "median"], help="how an ensemble combines its members' commands")
+    f.add_argument("--reduce", choices=["mean", "median"], help="how an ensemble combines its members' commands (default mean; needs two or more --policy)")
     f.add_argument("--env", default="training_woods", help=f"preset ({envs}) or scene .yaml")
     f.add_argument("--flights", type=int, default=20, help="flights per start distance (Table 5.1: 20)")
     f.add_argument("--distances", type=float, nargs="+", default=[10.0], help="start distances in m (range test: 10 20 30 45)")
@@ -176,11 +176,14 @@ def run_fly(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as err:
         raise SystemExit(f"flymimic drone fly: --env {args.env}: {err}") from None
     if len(args.policy) == 1:
+        if args.reduce is not None:  # silently flying one policy would hide a forgotten member
+            raise SystemExit("flymimic drone fly: --reduce combines an ensemble's members; give two or more --policy folders")
         factory = _policy_factory(args.policy[0])
         name = Path(args.policy[0]).name
     else:
-        factory = _ensemble_factory(args.policy, args.reduce)
-        name = f"ensemble_{args.reduce}_{len(args.policy)}"
+        reduce = args.reduce or "mean"
+        factory = _ensemble_factory(args.policy, reduce)
+        name = f"ensemble_{reduce}_{len(args.policy)}"
     out = args.out or Path("runs") / "fly" / f"{name}_{Path(args.env).stem}"
     flights = [f for d in args.distances for f in balanced_flights(args.flights, args.seed, d)]
     results = run_flights(
