@@ -1,9 +1,10 @@
-"""``flymimic drone collect`` and ``flymimic drone fly``.
+"""``flymimic drone``: collect, fly, select, synthesize, train, dagger, benchmark.
 
     flymimic drone collect --env training_woods --flights 100 --out data/
     flymimic drone fly --policy expert --env urban_patio --flights 20 --out runs/expert_patio
     flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
     flymimic drone fly --policy runs/a/policy runs/b/policy --reduce median --env urban_patio   # an ensemble
+    flymimic drone select --policy runs/s*/dagger/cfc --env docs/scenes/heldout_plaza.yaml --top 3
     flymimic drone synthesize --data data/ --out synthetic/
     flymimic drone train --model ncp --profile quick --data data/ --out runs/drone/ncp_quick
     flymimic drone dagger --policy runs/drone/gru --data data_cmd/ --rounds 4 --out runs/drone/gru_dagger
@@ -47,6 +48,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     f.add_argument("--video", action="store_true", help="write an MP4 (or GIF) per flight: camera beside a top-down map")
     f.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
     f.set_defaults(run=run_fly)
+
+    s = sub.add_parser("select", help="fly trained policies (seeds of one recipe) in a validation scene, rank them, keep the top k")
+    s.add_argument("--policy", required=True, nargs="+", help="candidate trained policies (run or checkpoint folders); ties keep this order")
+    s.add_argument("--env", required=True, help="the validation scene: a preset or scene .yaml that is neither the training scene nor the test")
+    s.add_argument("--flights", type=int, default=100, help="flights per candidate, the same starts for each")
+    s.add_argument("--seed", type=int, default=0, help="flight i uses seed SEED + i")
+    s.add_argument("--top", type=int, default=3, help="how many to keep")
+    s.add_argument("--reduce", choices=["mean", "median"], default="median", help="how the printed command combines the chosen")
+    s.add_argument("--out", type=Path, default=Path("runs/select"), help="output folder: candidate_NN/ flights, selection.json (a stopped selection resumes)")
+    s.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    s.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
+    s.set_defaults(run=run_select)
 
     y = sub.add_parser("synthesize", help="closed-loop synthetic sequences from recordings (Algorithm 1), training-only")
     y.add_argument("--data", type=Path, default=Path("data/drone"), help="folder of run folders (searched recursively)")
@@ -201,6 +214,30 @@ def run_fly(args: argparse.Namespace) -> int:
     path = write_results(out, results, summary)
     print(summary_table(summary))
     print(f"results: {path}")
+    return 0
+
+
+def run_select(args: argparse.Namespace) -> int:
+    from flymimic.drone.learned_policy import PolicyFactory
+    from flymimic.drone.scene import load_scene
+    from flymimic.drone.selection import select_policies, selection_table
+    from flymimic.drone.world import WorldConfig
+
+    try:
+        load_scene(args.env)
+    except (ValueError, OSError) as err:
+        raise SystemExit(f"flymimic drone select: --env {args.env}: {err}") from None
+    for name in args.policy:
+        if not isinstance(_policy_factory(name), PolicyFactory):  # also checks each folder loads
+            raise SystemExit(f"flymimic drone select: candidates are trained policies, not {name!r}")
+    try:
+        selection = select_policies(args.policy, args.env, args.out, flights=args.flights, seed=args.seed, top=args.top,
+                                    reduce=args.reduce, workers=args.workers,
+                                    world_cfg=WorldConfig(renderer=args.renderer), progress=True)
+    except ValueError as err:
+        raise SystemExit(f"flymimic drone select: {err}") from None
+    print(selection_table(selection))
+    print(f"results: {Path(args.out) / 'selection.json'}")
     return 0
 
 

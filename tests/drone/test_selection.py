@@ -1,0 +1,78 @@
+import json
+
+import pytest
+
+from flymimic.cli import main
+from flymimic.drone import selection
+from flymimic.drone.protocol import FlightResult
+from flymimic.drone.selection import rank_candidates, select_policies
+
+from .test_ensemble import save_policies
+
+
+def summary(name: str, outcomes: str) -> dict:
+    """A summary whose flights succeed where ``outcomes`` has an 's'."""
+    return {"candidate": name, "per_flight": [{"seed": i, "outcome": "success" if c == "s" else "crash"} for i, c in enumerate(outcomes)]}
+
+
+def test_ranking_is_by_successes_and_keeps_the_given_order_on_ties():
+    rows = rank_candidates([summary("a", "sxxx"), summary("b", "ssxs"), summary("c", "xsxx"), summary("d", "ssss")])
+    assert [r["policy"] for r in rows] == ["d", "b", "a", "c"]  # a and c tie at 1 of 4: a was given first
+    assert [r["successes"] for r in rows] == [4, 3, 1, 1] and rows[1]["success_rate"] == 0.75
+    lo, hi = rows[0]["interval"]
+    assert hi == pytest.approx(1.0) and lo == pytest.approx(0.510, abs=1e-3)  # Wilson at 4 of 4: [0.510, 1]
+
+
+def fake_flights(wins_by_policy: dict[str, int], calls: list[str]):
+    """run_flights stand-in: candidate P succeeds on its first wins_by_policy[P] flights."""
+
+    def run(scene, factory, flights, **kwargs):
+        calls.append(factory.path)
+        wins = wins_by_policy[factory.path]
+        return [FlightResult(seed=f.seed, slot=f.slot, distance=f.distance, outcome="success" if i < wins else "lost_target",
+                             time=1.0, closest_distance=1.0, variant=None) for i, f in enumerate(flights)]
+
+    return run
+
+
+def test_select_keeps_the_top_k_writes_the_command_and_resumes(tmp_path, monkeypatch):
+    calls: list[str] = []
+    wins = {"p0": 2, "p1": 5, "p2": 5, "p3": 1}
+    monkeypatch.setattr(selection, "run_flights", fake_flights(wins, calls))
+    out = tmp_path / "select"
+    sel = select_policies(list(wins), "urban_lawn", out, flights=6, seed=40, top=2)
+    assert sel["chosen"] == ["p1", "p2"] and calls == ["p0", "p1", "p2", "p3"]
+    assert sel["command"] == "flymimic drone fly --policy p1 p2 --reduce median"
+    on_disk = json.loads((out / "selection.json").read_text())
+    assert on_disk["ranking"][0]["successes"] == 5 and on_disk["seed"] == 40
+    flown = json.loads((out / "candidate_03" / "summary.json").read_text())
+    assert [f["seed"] for f in flown["per_flight"]] == list(range(40, 46)) and flown["candidate"] == "p3"
+
+    calls.clear()
+    again = select_policies(list(wins), "urban_lawn", out, flights=6, seed=40, top=1)
+    assert calls == [] and again["chosen"] == ["p1"]  # everything was flown already
+    again = select_policies(list(wins), "urban_lawn", out, flights=6, seed=46, top=1)
+    assert calls == ["p0", "p1", "p2", "p3"]  # other starts: flown again
+
+
+def test_bad_selections_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="given twice"):
+        select_policies(["a", "a"], "urban_lawn", tmp_path)
+    with pytest.raises(ValueError, match="top must be between 1 and the number of candidates"):
+        select_policies(["a", "b"], "urban_lawn", tmp_path, top=3)
+    with pytest.raises(ValueError, match="flights must be at least 1"):
+        select_policies(["a", "b"], "urban_lawn", tmp_path, flights=0, top=1)
+
+
+def test_select_cli_flies_saved_policies_and_prints_the_ranking(tmp_path, capsys):
+    paths = save_policies(tmp_path)
+    out = tmp_path / "select"
+    argv = ["drone", "select", "--policy", *paths, "--env", "urban_lawn", "--flights", "1", "--top", "1", "--renderer", "tiny", "--out", str(out)]
+    assert main(argv) == 0
+    sel = json.loads((out / "selection.json").read_text())
+    assert len(sel["chosen"]) == 1 and {r["policy"] for r in sel["ranking"]} == set(paths)
+    assert "| 1 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="candidates are trained policies, not 'expert'"):
+        main(["drone", "select", "--policy", paths[0], "expert", "--env", "urban_lawn", "--out", str(out)])
+    with pytest.raises(SystemExit, match="top must be between"):
+        main(["drone", "select", "--policy", *paths, "--env", "urban_lawn", "--top", "5", "--renderer", "tiny", "--out", str(out)])
