@@ -6,6 +6,7 @@ from flymimic.cli import main
 from flymimic.drone import selection
 from flymimic.drone.protocol import FlightResult
 from flymimic.drone.selection import rank_candidates, select_policies
+from flymimic.drone.world import WorldConfig
 
 from .test_ensemble import save_policies
 
@@ -53,6 +54,9 @@ def test_select_keeps_the_top_k_writes_the_command_and_resumes(tmp_path, monkeyp
     assert calls == [] and again["chosen"] == ["p1"]  # everything was flown already
     again = select_policies(list(wins), "urban_lawn", out, flights=6, seed=46, top=1)
     assert calls == ["p0", "p1", "p2", "p3"]  # other starts: flown again
+    calls.clear()
+    select_policies(list(wins), "urban_lawn", out, flights=6, seed=46, top=1, world_cfg=WorldConfig(renderer="tiny"))
+    assert calls == ["p0", "p1", "p2", "p3"]  # another renderer: flown again
 
 
 def test_bad_selections_are_refused(tmp_path):
@@ -62,6 +66,8 @@ def test_bad_selections_are_refused(tmp_path):
         select_policies(["a", "b"], "urban_lawn", tmp_path, top=3)
     with pytest.raises(ValueError, match="flights must be at least 1"):
         select_policies(["a", "b"], "urban_lawn", tmp_path, flights=0, top=1)
+    with pytest.raises(ValueError, match="reduce must be one of"):
+        select_policies(["a", "b"], "urban_lawn", tmp_path, top=1, reduce="vote")
 
 
 def test_select_cli_flies_saved_policies_and_prints_the_ranking(tmp_path, capsys):

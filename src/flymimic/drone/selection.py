@@ -8,10 +8,10 @@ Seeds of one recipe spread from 25 to 72 % on the patio, and nothing a training 
 them: DAgger's last-round successes, the cloning loss and flights in the training scene itself
 were flat across seeds (docs/drone.md). Flying them in a scene that is neither the training
 scene nor the test is the measure left; the held-out plaza's ranking of eight seeds matched the
-patio's (Spearman 0.80 and 0.87 on two sets of starts). Every candidate flies the same starts; they are ranked by successes,
-ties kept in the order given, so a rule fixed before the flights stays fixed.
-A candidate whose flights are already in ``out`` (same policy, scene and starts) is not flown
-again, so a stopped selection resumes.
+patio's (Spearman 0.80 and 0.87 on two sets of starts). Every candidate flies the same starts;
+they are ranked by successes, ties kept in the order given, so a rule fixed before the flights
+stays fixed. A candidate whose flights are already in ``out`` (same policy, scene, renderer and
+starts) is not flown again, so a stopped selection resumes.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from flymimic.drone.benchmark import wilson_interval
+from flymimic.drone.ensemble import REDUCTIONS
 from flymimic.drone.learned_policy import PolicyFactory
 from flymimic.drone.protocol import balanced_flights, run_flights, summarise, write_results
 from flymimic.drone.world import WorldConfig
@@ -40,13 +41,12 @@ def rank_candidates(summaries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
     return sorted(rows, key=lambda r: -r["successes"])
 
 
-def _flown_before(folder: Path, candidate: str, scene: str, seeds: list[int]) -> dict[str, Any] | None:
+def _flown_before(folder: Path, key: dict[str, Any], seeds: list[int]) -> dict[str, Any] | None:
     path = folder / "summary.json"
     if not path.exists():
         return None
     summary = json.loads(path.read_text())
-    same = (summary.get("candidate") == candidate and summary.get("scene") == scene
-            and [f["seed"] for f in summary["per_flight"]] == seeds)
+    same = all(summary.get(k) == v for k, v in key.items()) and [f["seed"] for f in summary["per_flight"]] == seeds
     return summary if same else None
 
 
@@ -69,18 +69,22 @@ def select_policies(
         raise ValueError(f"a candidate is given twice: {names}")
     if not 1 <= top <= len(names):
         raise ValueError(f"top must be between 1 and the number of candidates ({len(names)}), got {top}")
+    if reduce not in REDUCTIONS:
+        raise ValueError(f"reduce must be one of {REDUCTIONS}, got {reduce!r}")
     if flights < 1:
         raise ValueError(f"flights must be at least 1, got {flights}")
     out = Path(out)
+    world_cfg = world_cfg or WorldConfig()
     plan = balanced_flights(flights, seed)
     seeds = [f.seed for f in plan]
     summaries = []
     for i, name in enumerate(names):
         folder = out / f"candidate_{i:02d}"
-        summary = _flown_before(folder, name, scene, seeds)
+        key = {"candidate": name, "scene": scene, "renderer": world_cfg.renderer}
+        summary = _flown_before(folder, key, seeds)
         if summary is None:
             results = run_flights(scene, PolicyFactory(name), plan, world_cfg=world_cfg, workers=workers, progress=progress)
-            summary = {**summarise(results, Path(scene).stem, Path(name).name), "candidate": name, "scene": scene}
+            summary = {**summarise(results, Path(scene).stem, Path(name).name), **key}
             write_results(folder, results, summary)
         summaries.append(summary)
     ranking = rank_candidates(summaries)
