@@ -36,27 +36,60 @@ def fake_flights(wins_by_policy: dict[str, int], calls: list[str]):
     return run
 
 
-def test_select_keeps_the_top_k_writes_the_command_and_resumes(tmp_path, monkeypatch):
+def fake_checkpoints(monkeypatch, wins: dict[str, int]) -> dict[str, str]:
+    """Candidates without files: their digests are a dict the test can change (a retraining)."""
+    digests = {name: "v1" for name in wins}
+    monkeypatch.setattr(selection, "_checkpoint_digest", lambda name: digests[name])
+    return digests
+
+
+def test_select_keeps_the_top_k_and_writes_the_command(tmp_path, monkeypatch):
     calls: list[str] = []
-    wins = {"p0": 2, "p1": 5, "p2": 5, "p3": 1}
+    wins = {"p0": 2, "p1": 5, "p 2": 5, "p3": 1}
     monkeypatch.setattr(selection, "run_flights", fake_flights(wins, calls))
+    fake_checkpoints(monkeypatch, wins)
     out = tmp_path / "select"
     sel = select_policies(list(wins), "urban_lawn", out, flights=6, seed=40, top=2)
-    assert sel["chosen"] == ["p1", "p2"] and calls == ["p0", "p1", "p2", "p3"]
-    assert sel["command"] == "flymimic drone fly --policy p1 p2 --reduce median"
+    assert sel["chosen"] == ["p1", "p 2"] and calls == list(wins)
+    assert sel["command"] == "flymimic drone fly --policy p1 'p 2' --reduce median --env TEST_SCENE"
     on_disk = json.loads((out / "selection.json").read_text())
     assert on_disk["ranking"][0]["successes"] == 5 and on_disk["seed"] == 40
     flown = json.loads((out / "candidate_03" / "summary.json").read_text())
     assert [f["seed"] for f in flown["per_flight"]] == list(range(40, 46)) and flown["candidate"] == "p3"
+    one = select_policies(list(wins), "urban_lawn", out, flights=6, seed=40, top=1, reduce="mean")
+    assert one["command"] == "flymimic drone fly --policy p1 --env TEST_SCENE"  # one policy: no --reduce
 
+
+def test_select_resumes_only_what_is_flown_and_unchanged(tmp_path, monkeypatch):
+    calls: list[str] = []
+    wins = {"p0": 2, "p1": 5, "p2": 3}
+    monkeypatch.setattr(selection, "run_flights", fake_flights(wins, calls))
+    digests = fake_checkpoints(monkeypatch, wins)
+    out = tmp_path / "select"
+    first = select_policies(list(wins), "urban_lawn", out, flights=6, top=1)
+
+    def again(**kwargs) -> list[str]:
+        calls.clear()
+        sel = select_policies(list(wins), kwargs.pop("scene", "urban_lawn"), out, flights=6, top=1, **kwargs)
+        assert sel["ranking"] == first["ranking"]
+        return list(calls)
+
+    assert again() == []  # everything was flown already
+    (out / "candidate_01" / "summary.json").write_text('{"candidate": "p1", "per_fl')  # cut off mid-write
+    assert again() == ["p1"]
+    digests["p2"] = "v2"  # trained again in the same folder
+    assert again() == ["p2"]
+    assert again(seed=0) == []  # the default seed is the one flown
+    assert again(world_cfg=WorldConfig(renderer="tiny")) == list(wins)  # another renderer
+    scene = tmp_path / "lawn.yaml"
+    scene.write_text("extends: urban_lawn\nname: lawn_copy\n")
+    assert again(scene=str(scene)) == list(wins)
+    assert again(scene=str(scene)) == []
+    scene.write_text("extends: urban_lawn\nname: lawn_copy\nwind: {sigma: [0.1, 0.3]}\n")  # edited
+    assert again(scene=str(scene)) == list(wins)
     calls.clear()
-    again = select_policies(list(wins), "urban_lawn", out, flights=6, seed=40, top=1)
-    assert calls == [] and again["chosen"] == ["p1"]  # everything was flown already
-    again = select_policies(list(wins), "urban_lawn", out, flights=6, seed=46, top=1)
-    assert calls == ["p0", "p1", "p2", "p3"]  # other starts: flown again
-    calls.clear()
-    select_policies(list(wins), "urban_lawn", out, flights=6, seed=46, top=1, world_cfg=WorldConfig(renderer="tiny"))
-    assert calls == ["p0", "p1", "p2", "p3"]  # another renderer: flown again
+    select_policies(list(wins), str(scene), out, flights=6, seed=6, top=1)
+    assert calls == list(wins)  # other starts
 
 
 def test_bad_selections_are_refused(tmp_path):
@@ -80,5 +113,9 @@ def test_select_cli_flies_saved_policies_and_prints_the_ranking(tmp_path, capsys
     assert "| 1 |" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="candidates are trained policies, not 'expert'"):
         main(["drone", "select", "--policy", paths[0], "expert", "--env", "urban_lawn", "--out", str(out)])
+    with pytest.raises(SystemExit, match="drone select: --policy 'nowhere' is neither"):
+        main(["drone", "select", "--policy", paths[0], "nowhere", "--env", "urban_lawn", "--out", str(out)])
+    with pytest.raises(SystemExit, match="drone select: --env beech"):
+        main(["drone", "select", "--policy", *paths, "--env", "beech", "--out", str(out)])
     with pytest.raises(SystemExit, match="top must be between"):
         main(["drone", "select", "--policy", *paths, "--env", "urban_lawn", "--top", "5", "--renderer", "tiny", "--out", str(out)])

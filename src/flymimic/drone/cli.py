@@ -135,7 +135,7 @@ def run_collect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _policy_factory(name: str):  # noqa: ANN202
+def _policy_factory(name: str, command: str = "fly"):  # noqa: ANN202
     from flymimic.drone.expert import ExpertFactory
 
     if name == "expert":
@@ -149,9 +149,9 @@ def _policy_factory(name: str):  # noqa: ANN202
         try:
             load_policy(path)  # fail here, with the file named, rather than in a worker
         except (OSError, ValueError) as err:
-            raise SystemExit(f"flymimic drone fly: --policy {name}: {err}") from None
+            raise SystemExit(f"flymimic drone {command}: --policy {name}: {err}") from None
         return PolicyFactory(path)
-    raise SystemExit(f"flymimic drone fly: --policy {name!r} is neither 'expert', 'hover' nor an existing folder")
+    raise SystemExit(f"flymimic drone {command}: --policy {name!r} is neither 'expert', 'hover' nor an existing folder")
 
 
 def _ensemble_factory(names: list[str], reduce: str):  # noqa: ANN202
@@ -173,6 +173,16 @@ class _Hover:
         return HoverPolicy()
 
 
+def _check_scene(env: str, command: str) -> None:
+    """A clear error for a bad --env here, not in a worker."""
+    from flymimic.drone.scene import load_scene
+
+    try:
+        load_scene(env)
+    except (ValueError, OSError) as err:
+        raise SystemExit(f"flymimic drone {command}: --env {env}: {err}") from None
+
+
 def run_fly(args: argparse.Namespace) -> int:
     from flymimic.drone.protocol import (
         balanced_flights,
@@ -181,13 +191,9 @@ def run_fly(args: argparse.Namespace) -> int:
         summary_table,
         write_results,
     )
-    from flymimic.drone.scene import load_scene
     from flymimic.drone.world import WorldConfig
 
-    try:
-        load_scene(args.env)  # a clear error here, not in a worker
-    except (ValueError, OSError) as err:
-        raise SystemExit(f"flymimic drone fly: --env {args.env}: {err}") from None
+    _check_scene(args.env, "fly")
     if len(args.policy) == 1:
         if args.reduce is not None:  # silently flying one policy would hide a forgotten member
             raise SystemExit("flymimic drone fly: --reduce combines an ensemble's members; give two or more --policy folders")
@@ -219,16 +225,12 @@ def run_fly(args: argparse.Namespace) -> int:
 
 def run_select(args: argparse.Namespace) -> int:
     from flymimic.drone.learned_policy import PolicyFactory
-    from flymimic.drone.scene import load_scene
     from flymimic.drone.selection import select_policies, selection_table
     from flymimic.drone.world import WorldConfig
 
-    try:
-        load_scene(args.env)
-    except (ValueError, OSError) as err:
-        raise SystemExit(f"flymimic drone select: --env {args.env}: {err}") from None
+    _check_scene(args.env, "select")
     for name in args.policy:
-        if not isinstance(_policy_factory(name), PolicyFactory):  # also checks each folder loads
+        if not isinstance(_policy_factory(name, "select"), PolicyFactory):  # also checks each folder loads
             raise SystemExit(f"flymimic drone select: candidates are trained policies, not {name!r}")
     try:
         selection = select_policies(args.policy, args.env, args.out, flights=args.flights, seed=args.seed, top=args.top,

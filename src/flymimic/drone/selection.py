@@ -10,13 +10,16 @@ were flat across seeds (docs/drone.md). Flying them in a scene that is neither t
 scene nor the test is the measure left; the held-out plaza's ranking of eight seeds matched the
 patio's (Spearman 0.80 and 0.87 on two sets of starts). Every candidate flies the same starts;
 they are ranked by successes, ties kept in the order given, so a rule fixed before the flights
-stays fixed. A candidate whose flights are already in ``out`` (same policy, scene, renderer and
-starts) is not flown again, so a stopped selection resumes.
+stays fixed. A candidate whose flights are already in ``out`` (the same checkpoint files, scene
+spec, renderer and starts) is not flown again, so a stopped selection resumes.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
+import shlex
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -25,7 +28,9 @@ from flymimic.drone.benchmark import wilson_interval
 from flymimic.drone.ensemble import REDUCTIONS
 from flymimic.drone.learned_policy import PolicyFactory
 from flymimic.drone.protocol import balanced_flights, run_flights, summarise, write_results
+from flymimic.drone.scene import load_scene
 from flymimic.drone.world import WorldConfig
+from flymimic.train.checkpoints import trained_checkpoint
 
 
 def rank_candidates(summaries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -41,11 +46,26 @@ def rank_candidates(summaries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
     return sorted(rows, key=lambda r: -r["successes"])
 
 
+def _checkpoint_digest(policy: str) -> str:
+    """Of the files a policy loads from, so a folder trained again is flown again."""
+    h = hashlib.sha256()
+    for f in sorted(p for p in trained_checkpoint(policy).iterdir() if p.is_file()):
+        h.update(f.name.encode() + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _scene_digest(scene: str) -> str:
+    """Of the parsed spec, so an edited scene file is flown again."""
+    spec = json.dumps(dataclasses.asdict(load_scene(scene)), sort_keys=True, default=str)
+    return hashlib.sha256(spec.encode()).hexdigest()[:16]
+
+
 def _flown_before(folder: Path, key: dict[str, Any], seeds: list[int]) -> dict[str, Any] | None:
     path = folder / "summary.json"
-    if not path.exists():
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):  # none yet, or cut off by a stopped run
         return None
-    summary = json.loads(path.read_text())
     same = all(summary.get(k) == v for k, v in key.items()) and [f["seed"] for f in summary["per_flight"]] == seeds
     return summary if same else None
 
@@ -75,12 +95,14 @@ def select_policies(
         raise ValueError(f"flights must be at least 1, got {flights}")
     out = Path(out)
     world_cfg = world_cfg or WorldConfig()
+    scene_digest = _scene_digest(scene)
     plan = balanced_flights(flights, seed)
     seeds = [f.seed for f in plan]
     summaries = []
     for i, name in enumerate(names):
         folder = out / f"candidate_{i:02d}"
-        key = {"candidate": name, "scene": scene, "renderer": world_cfg.renderer}
+        key = {"candidate": name, "checkpoint_digest": _checkpoint_digest(name), "scene": scene,
+               "scene_digest": scene_digest, "renderer": world_cfg.renderer}
         summary = _flown_before(folder, key, seeds)
         if summary is None:
             results = run_flights(scene, PolicyFactory(name), plan, world_cfg=world_cfg, workers=workers, progress=progress)
@@ -89,7 +111,10 @@ def select_policies(
         summaries.append(summary)
     ranking = rank_candidates(summaries)
     chosen = [r["policy"] for r in ranking[:top]]
-    command = "flymimic drone fly --policy " + " ".join(chosen) + (f" --reduce {reduce}" if top > 1 else "")
+    # the test scene is the user's to name: flying the chosen in the validation scene again
+    # would only repeat the selection
+    command = shlex.join(["flymimic", "drone", "fly", "--policy", *chosen, *(["--reduce", reduce] if top > 1 else [])])
+    command += " --env TEST_SCENE"
     selection = {"scene": scene, "flights": flights, "seed": seed, "top": top, "reduce": reduce,
                  "ranking": ranking, "chosen": chosen, "command": command}
     out.mkdir(parents=True, exist_ok=True)
@@ -107,4 +132,4 @@ def selection_table(selection: dict[str, Any]) -> str:
         lo, hi = r["interval"]
         lines.append(f"| {k} | {r['policy']} | {r['successes']}/{r['flights']} | {100 * r['success_rate']:.0f}% "
                      f"| {100 * lo:.0f}–{100 * hi:.0f}% | {'yes' if r['policy'] in chosen else ''} |")
-    return "\n".join(lines + ["", "fly the chosen: " + selection["command"], ""])
+    return "\n".join(lines + ["", "fly the chosen (TEST_SCENE: the scene to test them in): " + selection["command"], ""])
