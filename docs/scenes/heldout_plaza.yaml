@@ -1,9 +1,10 @@
 # A town square for choosing among trained policies without flying the patio: pale stone
 # paving, a few planted trees, buildings, benches, lamp posts and 3-6 distractor chairs of
 # the patio's styles in other colours and sizes (some red), re-arranged every flight.
-# Written from the thesis's description of its urban tests (chapter 5), before any policy
-# flew here and without looking at where the patio's flights fail. Not one of the thesis's
-# environments; a validation scene (docs/drone.md, "Choosing seeds on a held-out plaza").
+# Written from the thesis's description of its urban tests (chapter 5), before any learned
+# policy flew here and without reading patio flights for it; its author knew from earlier
+# work that the patio's failures go for other chairs. Not one of the thesis's environments;
+# a validation scene (docs/drone.md, "Choosing seeds on a held-out plaza").
 name: heldout_plaza
 description: stone-paved town square, planted trees, buildings, benches, distractor chairs
 layout_seed: 41
