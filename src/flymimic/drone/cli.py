@@ -4,7 +4,7 @@
     flymimic drone fly --policy expert --env urban_patio --flights 20 --out runs/expert_patio
     flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
     flymimic drone fly --policy runs/a/policy runs/b/policy --reduce median --env urban_patio   # an ensemble
-    flymimic drone select --policy runs/s*/dagger/cfc --env docs/scenes/heldout_plaza.yaml --top 3
+    flymimic drone select --policy runs/s{0,100,200,300}/dagger/cfc --env docs/scenes/heldout_plaza.yaml --top 3
     flymimic drone synthesize --data data/ --out synthetic/
     flymimic drone train --model ncp --profile quick --data data/ --out runs/drone/ncp_quick
     flymimic drone dagger --policy runs/drone/gru --data data_cmd/ --rounds 4 --out runs/drone/gru_dagger
