@@ -90,6 +90,8 @@ def test_select_resumes_only_what_is_flown_and_unchanged(tmp_path, monkeypatch):
     calls.clear()
     select_policies(list(wins), str(scene), out, flights=6, seed=6, top=1)
     assert calls == list(wins)  # other starts
+    kept = sorted(f.name for f in (out / "candidate_00" / "flights").iterdir())
+    assert kept == [f"flight_{s:05d}_10m.json" for s in range(6, 12)]  # none of the old starts' files
 
 
 def test_bad_selections_are_refused(tmp_path):

@@ -262,11 +262,17 @@ def fly_cell(factory: Any, env: str, flights: list[Any], out: Path, workers: int
 
     A cell on disk is reused only if it holds exactly these flights, so a run resumed with
     another ``flights`` or ``seed`` flies its cells again instead of reporting the old ones."""
-    from flymimic.drone.protocol import ProtocolConfig, run_flights, summarise, write_results
+    from flymimic.drone.protocol import (
+        ProtocolConfig,
+        flight_starts,
+        run_flights,
+        summarise,
+        write_results,
+    )
 
     file = out / "summary.json"
     s = json.loads(file.read_text()) if file.is_file() else None
-    if s is None or _starts(s["per_flight"]) != _starts([asdict(f) for f in flights]):
+    if s is None or flight_starts(s["per_flight"]) != flight_starts([asdict(f) for f in flights]):
         shutil.rmtree(out / "flights", ignore_errors=True)  # a re-flown cell keeps no files of its old starts
         results = run_flights(env, factory, flights, workers=workers, video_dir=out / "videos" if video else None)
         write_results(out, results, summarise(results, env, out.parent.name))
@@ -281,10 +287,6 @@ def fly_cell(factory: Any, env: str, flights: list[Any], out: Path, workers: int
         twins = [f for f in s["per_flight"] if f["lookalikes_in_view"]]
         cell["lookalike_starts"] = {"flights": len(twins), "successes": sum(f["outcome"] == "success" for f in twins)}
     return cell
-
-
-def _starts(flights: list[dict[str, Any]]) -> list[tuple[int, str, float]]:
-    return sorted((f["seed"], f["slot"], float(f["distance"])) for f in flights)
 
 
 def _factory(policy: Path | None) -> Any:

@@ -154,13 +154,19 @@ def _policy_factory(name: str, command: str = "fly"):  # noqa: ANN202
     raise SystemExit(f"flymimic drone {command}: --policy {name!r} is neither 'expert', 'hover' nor an existing folder")
 
 
-def _ensemble_factory(names: list[str], reduce: str):  # noqa: ANN202
-    from flymimic.drone.ensemble import EnsembleFactory
+def _require_trained(names: list[str], command: str, refusal: str) -> None:
+    """Exit naming the first of ``names`` that is not a trained policy folder that loads."""
     from flymimic.drone.learned_policy import PolicyFactory
 
     for name in names:
-        if not isinstance(_policy_factory(name), PolicyFactory):  # also checks each folder loads
-            raise SystemExit(f"flymimic drone fly: an ensemble is of trained policies, not {name!r}")
+        if not isinstance(_policy_factory(name, command), PolicyFactory):
+            raise SystemExit(f"flymimic drone {command}: {refusal}, not {name!r}")
+
+
+def _ensemble_factory(names: list[str], reduce: str):  # noqa: ANN202
+    from flymimic.drone.ensemble import EnsembleFactory
+
+    _require_trained(names, "fly", "an ensemble is of trained policies")
     return EnsembleFactory(names, reduce)
 
 
@@ -224,14 +230,11 @@ def run_fly(args: argparse.Namespace) -> int:
 
 
 def run_select(args: argparse.Namespace) -> int:
-    from flymimic.drone.learned_policy import PolicyFactory
     from flymimic.drone.selection import select_policies, selection_table
     from flymimic.drone.world import WorldConfig
 
     _check_scene(args.env, "select")
-    for name in args.policy:
-        if not isinstance(_policy_factory(name, "select"), PolicyFactory):  # also checks each folder loads
-            raise SystemExit(f"flymimic drone select: candidates are trained policies, not {name!r}")
+    _require_trained(args.policy, "select", "candidates are trained policies")
     try:
         selection = select_policies(args.policy, args.env, args.out, flights=args.flights, seed=args.seed, top=args.top,
                                     reduce=args.reduce, workers=args.workers,

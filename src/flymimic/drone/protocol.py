@@ -218,6 +218,12 @@ def _worker_fly(args: tuple[FlightSpec, ProtocolConfig, str | None]) -> dict[str
     return asdict(res)
 
 
+def flight_starts(flights: list[dict[str, Any]]) -> list[tuple[int, str, float]]:
+    """(seed, slot, distance) of each flight (as ``asdict`` or summary.json's per_flight has
+    them), sorted: two sets of flights with the same starts are the same flights."""
+    return sorted((f["seed"], f["slot"], float(f["distance"])) for f in flights)
+
+
 def run_flights(
     scene: str,
     factory: Callable[[int], Policy],

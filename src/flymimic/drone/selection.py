@@ -20,6 +20,7 @@ import dataclasses
 import hashlib
 import json
 import shlex
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,13 @@ from typing import Any
 from flymimic.drone.benchmark import wilson_interval
 from flymimic.drone.ensemble import REDUCTIONS
 from flymimic.drone.learned_policy import PolicyFactory
-from flymimic.drone.protocol import balanced_flights, run_flights, summarise, write_results
+from flymimic.drone.protocol import (
+    balanced_flights,
+    flight_starts,
+    run_flights,
+    summarise,
+    write_results,
+)
 from flymimic.drone.scene import load_scene
 from flymimic.drone.world import WorldConfig
 from flymimic.train.checkpoints import trained_checkpoint
@@ -60,13 +67,13 @@ def _scene_digest(scene: str) -> str:
     return hashlib.sha256(spec.encode()).hexdigest()[:16]
 
 
-def _flown_before(folder: Path, key: dict[str, Any], seeds: list[int]) -> dict[str, Any] | None:
+def _flown_before(folder: Path, key: dict[str, Any], starts: list[tuple[int, str, float]]) -> dict[str, Any] | None:
     path = folder / "summary.json"
     try:
         summary = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):  # none yet, or cut off by a stopped run
         return None
-    same = all(summary.get(k) == v for k, v in key.items()) and [f["seed"] for f in summary["per_flight"]] == seeds
+    same = all(summary.get(k) == v for k, v in key.items()) and flight_starts(summary["per_flight"]) == starts
     return summary if same else None
 
 
@@ -97,14 +104,15 @@ def select_policies(
     world_cfg = world_cfg or WorldConfig()
     scene_digest = _scene_digest(scene)
     plan = balanced_flights(flights, seed)
-    seeds = [f.seed for f in plan]
+    starts = flight_starts([dataclasses.asdict(f) for f in plan])
     summaries = []
     for i, name in enumerate(names):
         folder = out / f"candidate_{i:02d}"
         key = {"candidate": name, "checkpoint_digest": _checkpoint_digest(name), "scene": scene,
                "scene_digest": scene_digest, "renderer": world_cfg.renderer}
-        summary = _flown_before(folder, key, seeds)
+        summary = _flown_before(folder, key, starts)
         if summary is None:
+            shutil.rmtree(folder / "flights", ignore_errors=True)  # as a benchmark cell: no files of old starts
             results = run_flights(scene, PolicyFactory(name), plan, world_cfg=world_cfg, workers=workers, progress=progress)
             summary = {**summarise(results, Path(scene).stem, Path(name).name), **key}
             write_results(folder, results, summary)
