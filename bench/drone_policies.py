@@ -1,10 +1,10 @@
 """Training throughput (frames/s) and per-frame flight latency of every drone pixel policy.
 
-A policy is :func:`flymimic.drone.learned_policy.pixel_policy_model`: the CNN head of Table 4.3
+A policy is :func:`flymimic.drone.policies.learned.pixel_policy_model`: the CNN head of Table 4.3
 and a zoo core with 4 outputs (the zoo's default sizes, Table 4.1). Two measurements:
 
     training    one trainer step (:func:`flymimic.train.trainer.train`) on a batch shaped like
-                the ``quick`` benchmark's (:mod:`flymimic.drone.benchmark`): 16 windows x 32
+                the ``quick`` benchmark's (:mod:`flymimic.drone.benchmark.pipeline`): 16 windows x 32
                 frames at 72x128, float pixels 0-255, timespans 0.1 s; forward, MSE over the
                 4 commands, backward, Adam, the core's weight constraints. End to end, and on a
                 frozen head (``freeze_head``: the quick benchmark trains every core on a shared
@@ -56,11 +56,16 @@ import torch
 from timing import interleaved_medians  # bench/timing.py
 from torch import nn
 
-from flymimic.drone.benchmark import ARCHS
-from flymimic.drone.benchmark import PROFILES as BENCH_PROFILES
-from flymimic.drone.learned_policy import OUTPUTS, LearnedPolicy, pixel_policy_model, resize_frames
-from flymimic.drone.training import PROFILES as TRAIN_PROFILES
-from flymimic.drone.training import TABLE_4_1
+from flymimic.drone.benchmark.pipeline import ARCHS
+from flymimic.drone.benchmark.pipeline import PROFILES as BENCH_PROFILES
+from flymimic.drone.learn.training import PROFILES as TRAIN_PROFILES
+from flymimic.drone.learn.training import TABLE_4_1
+from flymimic.drone.policies.learned import (
+    OUTPUTS,
+    LearnedPolicy,
+    pixel_policy_model,
+    resize_frames,
+)
 from flymimic.nn.cnn_head import CNNHead, CNNHeadConfig
 from flymimic.train.objectives import masked_mean, run_model
 
@@ -196,7 +201,7 @@ def flight(
 
 def augment_ms(batch: dict[str, torch.Tensor], repeats: int) -> float:
     """Median ms of ``drone_mse``'s photometric augmentation of one batch."""
-    from flymimic.drone.augment import PhotometricConfig, augment_batch
+    from flymimic.drone.data.augment import PhotometricConfig, augment_batch
 
     config = PhotometricConfig(noise_std=0.05)
     seconds = interleaved_medians(

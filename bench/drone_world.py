@@ -30,10 +30,10 @@ def render_rate(env: str, frames: int, seed: int = 0, barrier=None) -> tuple[flo
     Returns (rate, renderer backend, start, end) with start/end on the system-wide
     ``time.perf_counter`` clock; with ``barrier`` the timed loop starts once every worker is ready.
     """
-    from flymimic.drone.protocol import FlightSpec, ProtocolConfig, start_pose
-    from flymimic.drone.world import FlyWorld
+    from flymimic.drone.eval.protocol import FlightSpec, ProtocolConfig, start_pose
+    from flymimic.drone.world.drone_world import DroneWorld
 
-    world = FlyWorld(env)
+    world = DroneWorld(env)
     f = FlightSpec(seed, "centre")
     world.reset(seed, start_pose(world.spec, f, ProtocolConfig(), world.config.camera.hfov_deg))
     cmd = np.array([1.0, 0.0, 0.0, 0.3])
@@ -81,8 +81,8 @@ def main() -> None:
     args = ap.parse_args()
     flights = 200 if args.full else args.flights
 
-    from flymimic.drone.expert import ExpertFactory
-    from flymimic.drone.protocol import balanced_flights, run_flights
+    from flymimic.drone.eval.protocol import balanced_flights, run_flights
+    from flymimic.drone.policies.expert import ExpertFactory
 
     out: dict = {
         "machine": platform.processor() or platform.machine(),

@@ -3,7 +3,7 @@
 One training step is what the trainer does (:func:`flymimic.train.trainer.train`): the
 objective's terms on a batch, one backward pass per optimiser on its own term (θ and φ apart
 for reweighted wake-sleep), gradient clipping, every Adam step. The batch is the ``quick``
-benchmark profile's (:mod:`flymimic.flies.benchmark`): 16 windows of 200 steps of simulated
+benchmark profile's (:mod:`flymimic.flies.benchmark.pipeline`): 16 windows of 200 steps of simulated
 reference-fly data (151 perception values -> 9 actions, normalised as the trainer does), the
 profile's model sizes and K = 4 particles. Rows:
 
@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from timing import interleaved_medians  # bench/timing.py
 
-from flymimic.flies.benchmark import PROFILES, model_spec
+from flymimic.flies.benchmark.pipeline import PROFILES, model_spec
 from flymimic.nn import build_any
 from flymimic.train.objectives import make_objective
 from flymimic.train.trainer import optimiser_groups
@@ -50,9 +50,9 @@ PEER = "srnn:exact_nll"
 
 def training_batch(profile, seed: int = 0) -> dict[str, torch.Tensor]:
     """One batch of ``profile.batch_size`` normalised training windows of simulated flies."""
-    from flymimic.flies.dataset import sequences_from_recording, write_dataset
-    from flymimic.flies.simulate import simulate
-    from flymimic.flies.task import flies_task
+    from flymimic.flies.data.dataset import sequences_from_recording, write_dataset
+    from flymimic.flies.data.task import flies_task
+    from flymimic.flies.reference.simulate import simulate
     from flymimic.train.data import Normaliser, WindowDataset, make_loader
 
     w, b = profile.window, profile.batch_size

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import torch
 
-from flymimic.flies import FlyWorld
+from flymimic.flies.world.dish_world import DishWorld
 
 
 def measure(arenas: int, flies: int, steps: int, dtype: torch.dtype) -> float:
-    world = FlyWorld(dtype=dtype)
+    world = DishWorld(dtype=dtype)
     world.reset(seed=0, n_arenas=arenas, n_flies=flies)
     g = torch.Generator().manual_seed(0)
     actions = torch.randn(steps, arenas, flies, 9, generator=g, dtype=dtype) * 0.5

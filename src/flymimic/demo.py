@@ -12,7 +12,7 @@ held-out sequences against two references: predicting zero, and the best linear 
 current input. The table is printed and written to ``runs/demo/results.json``.
 
 Then the flies: ``flymimic flies benchmark``'s ``demo`` profile (about a minute on two cores;
-:mod:`flymimic.flies.benchmark`) trains the VRNN-PI variants, the stochastic RNN and CfC on a
+:mod:`flymimic.flies.benchmark.pipeline`) trains the VRNN-PI variants, the stochastic RNN and CfC on a
 few simulated dishes, evaluates them against the reference fly and writes its report to
 ``runs/demo/flies`` (``report.md``, ``metrics.json``, figures); the demo prints its headline
 table. A rerun replaces the benchmark folder a previous demo wrote (it carries ``DEMO_MARK``),
@@ -176,7 +176,7 @@ def run_flies_demo(
 ) -> dict:
     """The flies benchmark's ``profile`` into ``out``; prints its headline table and returns
     its metrics. ``out`` must be new, empty or a previous demo's (then it is replaced)."""
-    from flymimic.flies.benchmark import MODELS, benchmark, headline
+    from flymimic.flies.benchmark.pipeline import MODELS, benchmark, headline
 
     _check_flies_out(out)
     if out.exists():
@@ -191,7 +191,7 @@ def run_flies_demo(
 
 
 def _run(args: argparse.Namespace) -> int:
-    from flymimic.flies.benchmark import PROFILES
+    from flymimic.flies.benchmark.pipeline import PROFILES
 
     torch.set_num_threads(args.threads)
     unknown = sorted(set(args.models) - set(available()))

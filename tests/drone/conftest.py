@@ -1,7 +1,7 @@
 import pytest
 
-from flymimic.drone.camera import CameraConfig
-from flymimic.drone.renderer import make_renderer
+from flymimic.drone.world.camera import CameraConfig
+from flymimic.drone.world.renderer import make_renderer
 
 
 @pytest.fixture(scope="session")

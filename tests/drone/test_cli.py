@@ -3,7 +3,7 @@ import json
 import pytest
 
 from flymimic.cli import main
-from flymimic.drone.recording import list_runs, load_run
+from flymimic.drone.data.recording import list_runs, load_run
 
 
 def test_fly_expert_writes_summary_with_success_rate(tmp_path):

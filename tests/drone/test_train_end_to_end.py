@@ -8,10 +8,10 @@ import torch
 import yaml
 
 from flymimic.cli import main
-from flymimic.drone import collect, training
-from flymimic.drone.learned_policy import load_policy, pixel_policy_model
-from flymimic.drone.recording import write_run
-from flymimic.drone.task import DroneMSE, drone_task
+from flymimic.drone.data.recording import write_run
+from flymimic.drone.learn import collect, training
+from flymimic.drone.learn.task import DroneMSE, drone_task
+from flymimic.drone.policies.learned import load_policy, pixel_policy_model
 from flymimic.train.config import ConfigError
 from flymimic.train.data import WindowDataset
 

@@ -6,7 +6,7 @@ import math
 
 import torch
 
-from flymimic.flies import FlyState
+from flymimic.flies.world.state import FlyState
 
 
 def make_state(rows: list[dict[str, float]], dtype: torch.dtype = torch.float64) -> FlyState:

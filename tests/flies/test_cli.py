@@ -5,9 +5,9 @@ import argparse
 from PIL import Image
 
 from flymimic.flies.cli import register
-from flymimic.flies.dataset import read_meta, read_windows
-from flymimic.flies.formats import Tracks, write_flytracker, write_trx
-from flymimic.flies.simulate import simulate
+from flymimic.flies.data.dataset import read_meta, read_windows
+from flymimic.flies.data.formats import Tracks, write_flytracker, write_trx
+from flymimic.flies.reference.simulate import simulate
 
 
 def _run(*argv: str) -> int:
@@ -31,7 +31,7 @@ def test_simulate_then_show_writes_a_dataset_and_a_picture(tmp_path):
 
 
 def test_import_reads_both_formats_and_reports_bad_files(tmp_path, capsys):
-    from flymimic.flies import Arena
+    from flymimic.flies.world.arena import Arena
 
     rec = simulate(n_arenas=2, n_steps=250, seed=0)
     a = tmp_path / "a-track.mat"
@@ -52,9 +52,9 @@ def _facing_wall_sequence():
     """Fly 1 10 px from the wall of a 65 px dish, facing it; fly 2 on its left."""
     import numpy as np
 
-    from flymimic.flies import Arena
-    from flymimic.flies.dataset import Sequence
-    from flymimic.flies.perception import perceive
+    from flymimic.flies.data.dataset import Sequence
+    from flymimic.flies.world.arena import Arena
+    from flymimic.flies.world.perception import perceive
     from tests.flies.fly_states import make_state
 
     state = make_state([dict(x=55.0, y=0.0, ori=0.0), dict(x=45.0, y=40.0, ori=1.0)])
@@ -73,7 +73,7 @@ def test_show_draws_wall_bars_as_long_as_the_values():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from flymimic.flies.show import figure, slice_angles
+    from flymimic.flies.eval.show import figure, slice_angles
 
     seq, meta = _facing_wall_sequence()
     wall = seq.perception[0, 0, :72]

@@ -50,14 +50,15 @@ class TwoTerms(Objective):
 
 
 @pytest.fixture
-def two_terms(monkeypatch, tiny_config):
-    monkeypatch.setitem(OBJECTIVES, TwoTerms.name, TwoTerms)
+def two_terms(tiny_config):
+    OBJECTIVES.add(TwoTerms.name, TwoTerms)
 
     def make(*overrides):
         return with_overrides(tiny_config(NO_DROPOUT, *overrides),
                               objective={"name": TwoTerms.name})
 
-    return make
+    yield make
+    OBJECTIVES.remove(TwoTerms.name)
 
 
 def named_params(model):
@@ -178,7 +179,7 @@ def test_exact_resume_with_two_optimisers(two_terms, tmp_path):
         [(r["train_fit"], r["train_sleep"]) for r in split]
 
 
-def test_bad_optimiser_groups_are_refused_by_name(two_terms, tmp_path, monkeypatch):
+def test_bad_optimiser_groups_are_refused_by_name(two_terms, tmp_path):
     config = two_terms()
     prepared = prepare_data(config)
     model = build_model(config, prepared)
@@ -198,7 +199,10 @@ def test_bad_optimiser_groups_are_refused_by_name(two_terms, tmp_path, monkeypat
             groups = super().optimisers(model)
             return {**groups, "phi": (groups["phi"][0], "wake")}
 
-    monkeypatch.setitem(OBJECTIVES, MissingTerm.name, MissingTerm)
-    with pytest.raises(KeyError, match="'wake'.*fit, sleep"):
-        train(with_overrides(config, objective={"name": MissingTerm.name}, train={"steps": 1}),
-              tmp_path / "missing")
+    OBJECTIVES.add(MissingTerm.name, MissingTerm)
+    try:
+        with pytest.raises(KeyError, match="'wake'.*fit, sleep"):
+            train(with_overrides(config, objective={"name": MissingTerm.name}, train={"steps": 1}),
+                  tmp_path / "missing")
+    finally:
+        OBJECTIVES.remove(MissingTerm.name)

@@ -1,17 +1,15 @@
-"""The drone task: a simulated fly-to-target world for the thesis's closed-loop experiments.
+"""The drone task: a quadrotor flies to a target from camera frames (the thesis, chapters 4-5).
 
-Scenes (``scene``), renderers (``render_gl``, fallback ``render_tiny``), quadrotor dynamics
-(``dynamics``), the expert pilot (``expert``), recordings in the thesis layout
-(``recording``), collection (``collect``), the closed-loop protocol (``protocol``) and a
-Gymnasium environment registered here as ``flymimic/FlyToTarget-v0``.
+One subpackage per role; each may import only those listed before it (``tests/test_layering.py``
+holds the rule):
+
+- ``world``     scenes, geometry, renderers, camera, quadrotor dynamics: the simulator
+- ``data``      recordings in the thesis's layout and photometric augmentation; no simulator
+- ``policies``  what flies: the policy interface, the expert pilot, learned pixel policies
+- ``eval``      closed-loop protocol, open-loop agreement, stress test, saliency, selection
+- ``learn``     demonstrations, Algorithm 1 (synthetic sequences), Algorithm 2, DAgger
+- ``benchmark`` chapter 5 end to end, composed of the stages above
+- ``cli``       ``flymimic drone ...``
+
+Importing this package imports none of them.
 """
-
-from __future__ import annotations
-
-from flymimic.drone.gym_env import FlyToTargetEnv, register
-from flymimic.drone.scene import available_scenes, load_scene
-from flymimic.drone.world import FlyWorld, WorldConfig
-
-register()
-
-__all__ = ["FlyToTargetEnv", "FlyWorld", "WorldConfig", "available_scenes", "load_scene"]

@@ -17,7 +17,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from flymimic.drone.scene import available_scenes
+from flymimic.drone.world.scene import available_scenes
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -116,10 +116,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run_collect(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from flymimic.drone.collect import collect_run
-    from flymimic.drone.world import FlyWorld, WorldConfig
+    from flymimic.drone.learn.collect import collect_run
+    from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
 
-    world = FlyWorld(args.env, WorldConfig(renderer=args.renderer))
+    world = DroneWorld(args.env, WorldConfig(renderer=args.renderer))
     root = Path(args.out) / world.spec.name
     root.mkdir(parents=True, exist_ok=True)
     held = total = 0
@@ -136,7 +136,7 @@ def run_collect(args: argparse.Namespace) -> int:
 
 
 def _policy_factory(name: str, command: str = "fly"):  # noqa: ANN202
-    from flymimic.drone.expert import ExpertFactory
+    from flymimic.drone.policies.expert import ExpertFactory
 
     if name == "expert":
         return ExpertFactory()
@@ -144,7 +144,7 @@ def _policy_factory(name: str, command: str = "fly"):  # noqa: ANN202
         return _Hover()
     path = Path(name)
     if path.exists():
-        from flymimic.drone.learned_policy import PolicyFactory, load_policy
+        from flymimic.drone.policies.learned import PolicyFactory, load_policy
 
         try:
             load_policy(path)  # fail here, with the file named, rather than in a worker
@@ -156,7 +156,7 @@ def _policy_factory(name: str, command: str = "fly"):  # noqa: ANN202
 
 def _require_trained(names: list[str], command: str, refusal: str) -> None:
     """Exit naming the first of ``names`` that is not a trained policy folder that loads."""
-    from flymimic.drone.learned_policy import PolicyFactory
+    from flymimic.drone.policies.learned import PolicyFactory
 
     for name in names:
         if not isinstance(_policy_factory(name, command), PolicyFactory):
@@ -164,7 +164,7 @@ def _require_trained(names: list[str], command: str, refusal: str) -> None:
 
 
 def _ensemble_factory(names: list[str], reduce: str):  # noqa: ANN202
-    from flymimic.drone.ensemble import EnsembleFactory
+    from flymimic.drone.policies.ensemble import EnsembleFactory
 
     _require_trained(names, "fly", "an ensemble is of trained policies")
     return EnsembleFactory(names, reduce)
@@ -174,14 +174,14 @@ class _Hover:
     """Picklable factory of hover policies (a do-nothing baseline: scores timeout)."""
 
     def __call__(self, seed: int):  # noqa: ANN204
-        from flymimic.drone.policy import HoverPolicy
+        from flymimic.drone.policies.base import HoverPolicy
 
         return HoverPolicy()
 
 
 def _check_scene(env: str, command: str) -> None:
     """A clear error for a bad --env here, not in a worker."""
-    from flymimic.drone.scene import load_scene
+    from flymimic.drone.world.scene import load_scene
 
     try:
         load_scene(env)
@@ -190,14 +190,14 @@ def _check_scene(env: str, command: str) -> None:
 
 
 def run_fly(args: argparse.Namespace) -> int:
-    from flymimic.drone.protocol import (
+    from flymimic.drone.eval.protocol import (
         balanced_flights,
         run_flights,
         summarise,
         summary_table,
         write_results,
     )
-    from flymimic.drone.world import WorldConfig
+    from flymimic.drone.world.drone_world import WorldConfig
 
     _check_scene(args.env, "fly")
     if len(args.policy) == 1:
@@ -230,8 +230,8 @@ def run_fly(args: argparse.Namespace) -> int:
 
 
 def run_select(args: argparse.Namespace) -> int:
-    from flymimic.drone.selection import select_policies, selection_table
-    from flymimic.drone.world import WorldConfig
+    from flymimic.drone.eval.selection import select_policies, selection_table
+    from flymimic.drone.world.drone_world import WorldConfig
 
     _check_scene(args.env, "select")
     _require_trained(args.policy, "select", "candidates are trained policies")
@@ -247,8 +247,8 @@ def run_select(args: argparse.Namespace) -> int:
 
 
 def run_synthesize(args: argparse.Namespace) -> int:
-    from flymimic.drone.recording import RecordingError
-    from flymimic.drone.synthetic import synthesize
+    from flymimic.drone.data.recording import RecordingError
+    from flymimic.drone.learn.synthetic import synthesize
 
     try:
         s = synthesize(args.data, args.out, per_run=args.per_run, seed=args.seed, target=args.target, boxes=args.boxes, progress=True)
@@ -260,8 +260,8 @@ def run_synthesize(args: argparse.Namespace) -> int:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from flymimic.drone.recording import RecordingError
-    from flymimic.drone.training import train_drone_policy
+    from flymimic.drone.data.recording import RecordingError
+    from flymimic.drone.learn.training import train_drone_policy
     from flymimic.train.config import ConfigError
 
     out = args.out or Path("runs") / "drone" / f"{args.model}_{args.profile}"
@@ -279,9 +279,9 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_dagger(args: argparse.Namespace) -> int:
-    from flymimic.drone.dagger import dagger
-    from flymimic.drone.recording import RecordingError
-    from flymimic.drone.world import WorldConfig
+    from flymimic.drone.data.recording import RecordingError
+    from flymimic.drone.learn.dagger import dagger
+    from flymimic.drone.world.drone_world import WorldConfig
     from flymimic.train.config import ConfigError
 
     try:
@@ -298,9 +298,9 @@ def run_dagger(args: argparse.Namespace) -> int:
 def run_benchmark(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from flymimic.drone.benchmark import PROFILES, benchmark
-    from flymimic.drone.recording import RecordingError
-    from flymimic.drone.scene import load_scene
+    from flymimic.drone.benchmark.pipeline import PROFILES, benchmark
+    from flymimic.drone.data.recording import RecordingError
+    from flymimic.drone.world.scene import load_scene
     from flymimic.train.config import ConfigError
 
     given = (("train_env", args.train_env), ("dagger_rounds", args.dagger_rounds), ("dagger_lr", args.dagger_lr), ("flights", args.flights))

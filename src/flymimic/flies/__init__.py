@@ -1,22 +1,14 @@
-"""The flies task: the dish world ζ, egocentric perception, the action codec, the reference
-fly with its exact likelihood, datasets and the real Fly-vs-Fly / JAABA track formats."""
+"""The flies task: factored multi-agent imitation of fruit flies in a dish (the flies paper).
 
-from __future__ import annotations
+One subpackage per role; each may import only those listed before it (``tests/test_layering.py``
+holds the rule):
 
-from flymimic.flies.arena import Arena
-from flymimic.flies.codec import ACTION_NAMES, apply_actions, encode_actions
-from flymimic.flies.perception import PERCEPTION_NAMES, perceive
-from flymimic.flies.state import STATE_FIELDS, FlyState
-from flymimic.flies.world import FlyWorld
+- ``world``      the dish ζ: arena, state, egocentric perception, action codec, stepping
+- ``reference``  the reference fly with an exact likelihood, and simulated demonstrations
+- ``data``       track formats (FlyTracker, JAABA), training windows on disk, the training task
+- ``eval``       closed-loop continuation, histogram distances, calibration, pictures
+- ``benchmark``  the paper's comparison end to end, composed of the stages above
+- ``cli``        ``flymimic flies ...``
 
-__all__ = [
-    "ACTION_NAMES",
-    "PERCEPTION_NAMES",
-    "STATE_FIELDS",
-    "Arena",
-    "FlyState",
-    "FlyWorld",
-    "apply_actions",
-    "encode_actions",
-    "perceive",
-]
+Importing this package imports none of them.
+"""

@@ -110,9 +110,9 @@ def _one_thread() -> None:
 def run_simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from flymimic.flies.arena import Arena
-    from flymimic.flies.dataset import sequences_from_recording, write_dataset
-    from flymimic.flies.simulate import simulate
+    from flymimic.flies.data.dataset import sequences_from_recording, write_dataset
+    from flymimic.flies.reference.simulate import simulate
+    from flymimic.flies.world.arena import Arena
 
     if (rc := _refuse_existing(args.out)) is not None:
         return rc
@@ -130,8 +130,8 @@ def run_simulate(args: argparse.Namespace) -> int:
 def run_import(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from flymimic.flies.dataset import sequences_from_tracks, write_dataset
-    from flymimic.flies.formats import GapPolicy, TrackFormatError, load_tracks
+    from flymimic.flies.data.dataset import sequences_from_tracks, write_dataset
+    from flymimic.flies.data.formats import GapPolicy, TrackFormatError, load_tracks
 
     if (rc := _refuse_existing(args.out)) is not None:
         return rc
@@ -162,7 +162,7 @@ def run_import(args: argparse.Namespace) -> int:
 
 
 def run_show(args: argparse.Namespace) -> int:
-    from flymimic.flies.show import draw
+    from flymimic.flies.eval.show import draw
 
     png = args.png or args.path.with_suffix(".png")
     try:
@@ -175,8 +175,8 @@ def run_show(args: argparse.Namespace) -> int:
 
 
 def _actor(model: str, meta: dict, particles: int = 256):
-    from flymimic.flies.behaviour import BehaviourConfig
-    from flymimic.flies.continuation import ReferenceActor, actor_from_run
+    from flymimic.flies.eval.continuation import ReferenceActor, actor_from_run
+    from flymimic.flies.reference.behaviour import BehaviourConfig
 
     if model == "reference":
         if "behaviour" not in meta:
@@ -186,9 +186,9 @@ def _actor(model: str, meta: dict, particles: int = 256):
 
 
 def run_continue(args: argparse.Namespace) -> int:
-    from flymimic.flies.arena import Arena
-    from flymimic.flies.continuation import continue_sequences, draw_continuation
-    from flymimic.flies.evaluate import held_out
+    from flymimic.flies.eval.continuation import continue_sequences, draw_continuation
+    from flymimic.flies.eval.evaluate import held_out
+    from flymimic.flies.world.arena import Arena
 
     _one_thread()
     try:
@@ -211,7 +211,7 @@ def run_continue(args: argparse.Namespace) -> int:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    from flymimic.flies.evaluate import evaluate, held_out
+    from flymimic.flies.eval.evaluate import evaluate, held_out
 
     _one_thread()
     try:
@@ -227,7 +227,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 
 def run_benchmark(args: argparse.Namespace) -> int:
-    from flymimic.flies.benchmark import benchmark
+    from flymimic.flies.benchmark.pipeline import benchmark
 
     if (rc := _refuse_existing(args.out)) is not None:
         return rc

@@ -5,7 +5,7 @@
 Every objective returns a dict of scalar terms. ``optimisers(model)`` says which parameters each
 optimiser owns and which term it minimises; the trainer builds one Adam per entry. The plain
 objectives have one optimiser on all parameters minimising ``loss``; the VRNN's wake-sleep
-objective (fly-policies issue) returns several terms and two optimisers. ``selection_term``
+objective returns several terms and two optimisers. ``selection_term``
 is the figure logged, early-stopped on and selected by.
 
 All losses are averaged over real frames only: ``mask`` [B, T] is 0 on the padding of a
@@ -14,13 +14,14 @@ short episode.
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Iterable
 from typing import Any
 
 import torch
 from torch import nn
+
+from flymimic.common.registry import Registry
 
 
 def run_model(model: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -105,31 +106,27 @@ class CategoricalNLL(Objective):
                 "accuracy": masked_mean(accuracy, batch["mask"]).detach()}
 
 
-OBJECTIVES: dict[str, type[Objective] | str] = {
-    **{c.name: c for c in (MSE, GaussianNLL, CategoricalNLL)},
-    # a task's own objectives, as "module:Class" imported on first use (train/ imports no task)
-    "drone_mse": "flymimic.drone.task:DroneMSE",
-}
+OBJECTIVES: Registry[type[Objective]] = Registry("objective", group="flymimic.objectives")
+"""objectives by name; a task package adds its own under the ``flymimic.objectives`` entry points"""
+for _cls in (MSE, GaussianNLL, CategoricalNLL):
+    OBJECTIVES.add(_cls.name, _cls)
 
 
 def make_objective(name: str, **options: Any) -> Objective:
     """The objective registered as ``name``, built with ``options`` (e.g. particles=16)."""
     try:
-        cls = OBJECTIVES[name]
-    except KeyError:
-        raise ValueError(f"objective.name: unknown objective {name!r}; available: "
-                         f"{', '.join(OBJECTIVES)}") from None
-    if isinstance(cls, str):
-        module, _, attr = cls.partition(":")
-        cls = getattr(importlib.import_module(module), attr)
+        cls = OBJECTIVES.get(name)
+    except ValueError as e:
+        raise ValueError(f"objective.name: {e}") from None
     try:
         return cls(**options)
     except TypeError as e:
         raise ValueError(f"objective.options: {e}") from None
 
 
-# stochastic policies (fly-policies issue): reweighted wake-sleep (IWAE, SMC), relaxed bounds,
-# exact NLL; imported here, at the end, because rws.py builds on Objective above
+# stochastic policies: reweighted wake-sleep (IWAE, SMC), relaxed bounds, exact NLL; imported
+# here, at the end, because rws.py builds on Objective above
 from flymimic.train.rws import STOCHASTIC_OBJECTIVES  # noqa: E402
 
-OBJECTIVES.update({c.name: c for c in STOCHASTIC_OBJECTIVES})
+for _cls in STOCHASTIC_OBJECTIVES:
+    OBJECTIVES.add(_cls.name, _cls)

@@ -3,8 +3,9 @@
     @register_task("oscillator")
     def oscillator_task(**options) -> TaskData: ...
 
-``data.task`` is a registered name or ``"package.module:function"``, so a task package
-(flies, drone) plugs in without train/ importing it.
+``data.task`` is a registered name or ``"package.module:function"``. A task package (flies,
+drone) registers under the ``flymimic.tasks`` entry points in ``pyproject.toml``, so train/
+finds it by name without importing it or naming it.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from flymimic.common.registry import Registry
 from flymimic.train.data import Episode
 from flymimic.train.synthetic import oscillator_task
 
@@ -31,27 +33,18 @@ class TaskData:
     """number of classes for categorical targets"""
 
 
-# a "module:function" string is imported on first use, so train/ does not import task packages
-TASKS: dict[str, TaskLoader | str] = {"oscillator": oscillator_task,
-                                      "flies": "flymimic.flies.task:flies_task",
-                                      "drone": "flymimic.drone.task:drone_task"}
+TASKS: Registry[TaskLoader] = Registry("task", group="flymimic.tasks")
+TASKS.add("oscillator", oscillator_task)
 
 
-def register_task(name: str) -> Callable[[TaskLoader], TaskLoader]:
-    def add(loader: TaskLoader) -> TaskLoader:
-        # a lazy "module:function" entry is replaced by the loader it names
-        if name in TASKS and TASKS[name] is not loader and not isinstance(TASKS[name], str):
-            raise ValueError(f"task {name!r} is registered twice")
-        TASKS[name] = loader
-        return loader
-
-    return add
+def register_task(name: str, aliases: tuple[str, ...] = ()) -> Callable[[TaskLoader], TaskLoader]:
+    """Register a task loader as ``name``; ``aliases`` are older names it answers to."""
+    return TASKS.register(name, aliases)
 
 
 def resolve_task(name: str) -> TaskLoader:
     if name in TASKS:
-        loader = TASKS[name]
-        return resolve_task(loader) if isinstance(loader, str) else loader
+        return TASKS.get(name)
     if ":" in name:
         module, _, attr = name.partition(":")
         try:

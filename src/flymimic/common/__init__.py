@@ -1,0 +1,4 @@
+"""What every layer shares: atomic writes, figures, statistics, the process pool.
+
+Imports nothing of flymimic.
+"""

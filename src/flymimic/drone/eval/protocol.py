@@ -1,0 +1,331 @@
+"""The thesis's closed-loop (online) test protocol (Closed-loop Testing, Tables 5.1 and 5.2).
+
+Start. The drone is placed about ``distance`` m (10 m in Table 5.1; 10, 20, 30, 45 m in the
+range test of Table 5.2) from the target — the red camping chair — with the target in
+view; flights cycle through left / centre / right starting positions of the target in the
+image, each at a slightly different altitude, so n flights are balanced. The approach
+bearing comes from the scene (``approach_heading_deg``). A flight's seed alone fixes its
+start jitter, scene sample and wind.
+
+Scoring, per control step with the true distance and the target's place in the image:
+
+- success: within ``success_radius`` (2 m) with the target centred, continuously for
+  ``hold_s`` (10 s);
+- lost_target: the target out of view for longer than ``lost_grace_s`` (the thesis's
+  "exit of the target from the range of view without possibility of recovery");
+- timeout: no hold under way by ``reach_timeout_s`` (30 s: the policy "maintaining the
+  drone in a stable position with the target in sight but with no intent of flying
+  towards it"); a hold begun before the deadline may still finish;
+- crash: into the target (closer than its radius) or the ground.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flymimic.common.processes import sigterm_raises
+from flymimic.drone.policies.base import Policy, Truth
+from flymimic.drone.world.drone_world import DroneWorld, Start, WorldConfig
+from flymimic.drone.world.lookalike import lookalike_centres
+from flymimic.drone.world.scene import SceneSpec, sample_range
+
+SLOTS = ("left", "centre", "right")
+OUTCOMES = ("success", "lost_target", "timeout", "crash")
+
+
+@dataclass
+class ProtocolConfig:
+    distance: float = 10.0  # m, Table 5.1; the range test uses 10, 20, 30, 45 (Table 5.2)
+    distance_jitter: float = 0.05  # fraction: "a distance of about 10 meters"
+    success_radius: float = 2.0  # m, "stabilize the drone in a radius of 2 meters"
+    hold_s: float = 10.0  # "maintain the target in the center of the frame for 10 seconds"
+    reach_timeout_s: float = 30.0  # "fails to reach the target in under 30 seconds" (from 10 m)
+    # The thesis gives no deadline for the range test; ours scales with the start distance,
+    # 30 s x max(1, d / 10 m), so a 45 m start gets 135 s. False: always reach_timeout_s.
+    timeout_scales_with_distance: bool = True
+    lost_grace_s: float = 2.0  # out of view longer than this counts as not recovered
+    centre_tolerance: tuple[float, float] = (0.3, 0.5)  # |offset| (right, down), half-image units
+    slot_offset: float = 0.45  # where the target starts in the image for left/right slots
+    slot_altitudes: tuple[float, float, float] = (1.5, 1.8, 2.1)  # m, left / centre / right
+    min_altitude: float = 0.15  # m, lower is a crash
+
+
+@dataclass
+class FlightSpec:
+    seed: int
+    slot: str = "centre"  # "left" | "centre" | "right": where the target starts in the image
+    distance: float = 10.0
+
+
+@dataclass
+class FlightResult:
+    seed: int
+    slot: str
+    distance: float
+    outcome: str
+    time: float  # s at which the outcome was decided
+    closest_distance: float  # m
+    variant: str | None
+    path: list[list[float]] = field(default_factory=list)  # per step [t, x, y, z, yaw]
+    commands: list[list[float]] = field(default_factory=list)  # per step [vx, vy, vz, omega_z]
+    in_view: list[bool] = field(default_factory=list)
+    target: list[float] = field(default_factory=list)  # [3] target centre
+    lookalikes_in_view: int = 0  # objects looking like the target in the first frame (lookalike.py)
+
+
+def balanced_flights(n: int, seed: int = 0, distance: float = 10.0) -> list[FlightSpec]:
+    """n flights cycling left / centre / right; flight i has seed ``seed + i``."""
+    return [FlightSpec(seed=seed + i, slot=SLOTS[i % 3], distance=distance) for i in range(n)]
+
+
+def start_pose(spec: SceneSpec, flight: FlightSpec, cfg: ProtocolConfig, hfov_deg: float) -> Start:
+    """Start position and yaw so the target (at the origin) appears at the flight's slot."""
+    rng = np.random.default_rng([flight.seed, 3])
+    d = flight.distance * (1.0 + rng.uniform(-cfg.distance_jitter, cfg.distance_jitter))
+    heading = np.deg2rad(sample_range(spec.approach_heading_deg, rng))
+    x, y = d * np.cos(heading), d * np.sin(heading)
+    k = SLOTS.index(flight.slot)
+    z = cfg.slot_altitudes[k] + rng.uniform(-0.1, 0.1)
+    offset = (k - 1) * cfg.slot_offset + rng.uniform(-0.08, 0.08)  # -1 left ... +1 right
+    bearing = np.arctan2(-y, -x)  # from the drone to the target
+    # a target at image offset o (right positive) lies atan(o tan(hfov/2)) clockwise of the optical axis
+    yaw = bearing + np.arctan(offset * np.tan(np.deg2rad(hfov_deg) / 2))
+    return Start(position=np.array([x, y, z]), yaw=float(yaw))
+
+
+class Judge:
+    """Scores one flight step by step; :meth:`update` returns an outcome once decided."""
+
+    def __init__(self, cfg: ProtocolConfig, target_radius: float = 0.45, distance: float = 10.0) -> None:
+        self.cfg = cfg
+        self.deadline = cfg.reach_timeout_s * (max(1.0, distance / 10.0) if cfg.timeout_scales_with_distance else 1.0)
+        self.target_radius = target_radius
+        self.hold_start: float | None = None
+        self.lost_since: float | None = None
+        self.closest = np.inf
+
+    def update(self, t: float, distance: float, in_view: bool, offset: Sequence[float], altitude: float = 1.0) -> str | None:
+        cfg = self.cfg
+        self.closest = min(self.closest, distance)
+        if distance < self.target_radius or altitude < cfg.min_altitude:
+            return "crash"
+        if in_view:
+            self.lost_since = None
+        else:
+            self.lost_since = t if self.lost_since is None else self.lost_since
+            if t - self.lost_since > cfg.lost_grace_s - 1e-9:
+                return "lost_target"
+        centred = in_view and abs(offset[0]) <= cfg.centre_tolerance[0] and abs(offset[1]) <= cfg.centre_tolerance[1]
+        if distance <= cfg.success_radius and centred:
+            self.hold_start = t if self.hold_start is None else self.hold_start
+            if t - self.hold_start >= cfg.hold_s - 1e-9:
+                return "success"
+        else:
+            self.hold_start = None
+        if t >= self.deadline - 1e-9 and self.hold_start is None:
+            return "timeout"
+        return None
+
+
+def score_trajectory(
+    times: np.ndarray,
+    distance: np.ndarray,
+    in_view: np.ndarray,
+    offset: np.ndarray,
+    cfg: ProtocolConfig | None = None,
+    altitude: np.ndarray | None = None,
+    target_radius: float = 0.45,
+    distance_start: float = 10.0,
+) -> tuple[str, float]:
+    """Outcome and decision time of a recorded trajectory.
+
+    times, distance: [T]; in_view: bool [T]; offset: [T, 2]; altitude: [T] (default: safe).
+    A trajectory that ends undecided is scored as a timeout at its last time.
+    """
+    judge = Judge(cfg or ProtocolConfig(), target_radius, distance_start)
+    for i, t in enumerate(times):
+        alt = 1.0 if altitude is None else float(altitude[i])
+        out = judge.update(float(t), float(distance[i]), bool(in_view[i]), offset[i], alt)
+        if out is not None:
+            return out, float(t)
+    return "timeout", float(times[-1]) if len(times) else 0.0
+
+
+def fly_one(world: DroneWorld, policy: Policy, flight: FlightSpec, cfg: ProtocolConfig, keep_frames: bool = False) -> tuple[FlightResult, list[np.ndarray]]:
+    """Run one flight under the protocol; returns its result (and the frames when asked)."""
+    start = start_pose(world.spec, flight, cfg, world.config.camera.hfov_deg)
+    frame = world.reset(flight.seed, start)
+    policy.reset()
+    privileged = hasattr(policy, "observe_truth")
+    judge = Judge(cfg, world.scene.target_radius[world.target], flight.distance)
+    dt = world.nominal_dt
+    frames = [frame] if keep_frames else []
+    res = FlightResult(flight.seed, flight.slot, flight.distance, "timeout", 0.0, np.inf, world.scene.variant, target=world.target_position().tolist())
+    res.lookalikes_in_view = int(world.in_view(lookalike_centres(world.scene, world.target)).sum())
+    max_t = judge.deadline + cfg.hold_s + 1.0
+    outcome = None
+    while outcome is None and world.time < max_t:
+        if privileged:
+            policy.observe_truth(Truth(world.time, world.state.position.copy(), world.state.yaw, world.target_position()))
+        cmd = np.asarray(policy.act(frame, dt), dtype=np.float64).reshape(4)
+        frame, dt = world.step(cmd)
+        view = world.target_view()
+        s = world.state
+        res.path.append([round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)])
+        res.commands.append([round(float(v), 4) for v in cmd])
+        res.in_view.append(view.in_view)
+        if keep_frames:
+            frames.append(frame)
+        outcome = judge.update(world.time, view.distance, view.in_view, view.offset, float(s.position[2]))
+    res.outcome = outcome or "timeout"
+    res.time = round(world.time, 4)
+    res.closest_distance = round(float(judge.closest), 4)
+    return res, frames
+
+
+# ---------------------------------------------------------------- many flights, many processes
+
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(scene: str, world_cfg: WorldConfig, factory: Callable[[int], Policy], pooled: bool = False) -> None:
+    _WORKER["world"] = DroneWorld(scene, world_cfg)
+    _WORKER["factory"] = factory
+    _WORKER["pooled"] = pooled
+
+
+def _worker_fly(args: tuple[FlightSpec, ProtocolConfig, str | None]) -> dict[str, Any]:
+    flight, cfg, video_dir = args
+    policy = _WORKER["factory"](flight.seed)
+    if _WORKER.pop("pooled", False) and "torch" in sys.modules:
+        # a pool worker beside others: one torch thread each. With torch's default (one per
+        # core) two workers' threads spun against each other, and a flight took ~10x as long
+        sys.modules["torch"].set_num_threads(1)
+    res, frames = fly_one(_WORKER["world"], policy, flight, cfg, keep_frames=video_dir is not None)
+    if video_dir is not None:
+        from flymimic.drone.eval.video import write_flight_video
+
+        write_flight_video(Path(video_dir) / f"flight_{flight.seed:05d}_{flight.distance:g}m", frames, res, _WORKER["world"].scene)
+    return asdict(res)
+
+
+def flight_starts(flights: list[dict[str, Any]]) -> list[tuple[int, str, float]]:
+    """(seed, slot, distance) of each flight (as ``asdict`` or summary.json's per_flight has
+    them), sorted: two sets of flights with the same starts are the same flights."""
+    return sorted((f["seed"], f["slot"], float(f["distance"])) for f in flights)
+
+
+def run_flights(
+    scene: str,
+    factory: Callable[[int], Policy],
+    flights: list[FlightSpec],
+    cfg: ProtocolConfig | None = None,
+    world_cfg: WorldConfig | None = None,
+    workers: int = 1,
+    video_dir: str | Path | None = None,
+    progress: bool = False,
+) -> list[FlightResult]:
+    """Fly every flight (in ``workers`` processes) with a policy made by ``factory(seed)``.
+
+    ``factory`` must be picklable when workers > 1 (a top-level function or class instance).
+    """
+    cfg = cfg or ProtocolConfig()
+    world_cfg = world_cfg or WorldConfig()
+    vd = str(video_dir) if video_dir is not None else None
+    if vd is not None:
+        Path(vd).mkdir(parents=True, exist_ok=True)
+    jobs = [(f, cfg, vd) for f in flights]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc=f"flying {scene}", unit="flight")
+    out: list[dict[str, Any]] = []
+    if workers <= 1:
+        _worker_init(scene, world_cfg, factory)
+        try:
+            for j in jobs:
+                out.append(_worker_fly(j))
+                if bar:
+                    bar.update()
+        finally:
+            _WORKER.pop("world").close()
+    else:
+        # spawn: each worker makes its own GL context; a forked copy of a live one is unsafe
+        ctx = mp.get_context("spawn")
+        # the pool's exit terminates its workers, on SIGTERM too
+        with sigterm_raises(), ctx.Pool(workers, initializer=_worker_init, initargs=(scene, world_cfg, factory, True)) as pool:
+            for r in pool.imap(_worker_fly, jobs):
+                out.append(r)
+                if bar:
+                    bar.update()
+    if bar:
+        bar.close()
+    return [FlightResult(**r) for r in out]
+
+
+def summarise(results: list[FlightResult], scene: str, policy: str) -> dict[str, Any]:
+    """summary.json content: success rate, counts per outcome, per distance, per flight outcomes."""
+    n = len(results)
+    by_distance: dict[str, dict[str, Any]] = {}
+    for d in sorted({r.distance for r in results}):
+        rs = [r for r in results if r.distance == d]
+        by_distance[f"{d:g}"] = {"flights": len(rs), "success_rate": sum(r.outcome == "success" for r in rs) / len(rs)}
+    return {
+        "environment": scene,
+        "policy": policy,
+        "flights": n,
+        "success_rate": (sum(r.outcome == "success" for r in results) / n) if n else 0.0,
+        "outcomes": {o: sum(r.outcome == o for r in results) for o in OUTCOMES},
+        "by_distance": by_distance,
+        "mean_time_s": float(np.mean([r.time for r in results])) if n else 0.0,
+        "per_flight": [
+            {
+                "seed": r.seed,
+                "slot": r.slot,
+                "distance": r.distance,
+                "outcome": r.outcome,
+                "time": r.time,
+                "closest_distance": r.closest_distance,
+                "variant": r.variant,
+                "lookalikes_in_view": r.lookalikes_in_view,
+            }
+            for r in results
+        ],
+    }
+
+
+def summary_table(summary: dict[str, Any]) -> str:
+    """A Markdown table of one summary (one row per start distance)."""
+    lines = [
+        f"# {summary['policy']} in {summary['environment']}",
+        "",
+        "| distance (m) | flights | success rate |",
+        "|---:|---:|---:|",
+    ]
+    for d, row in summary["by_distance"].items():
+        lines.append(f"| {d} | {row['flights']} | {100 * row['success_rate']:.0f}% |")
+    lines += ["", "outcomes: " + ", ".join(f"{k} {v}" for k, v in summary["outcomes"].items()), ""]
+    return "\n".join(lines)
+
+
+def write_results(out_dir: str | Path, results: list[FlightResult], summary: dict[str, Any]) -> Path:
+    """DIR/summary.json, DIR/summary.md and DIR/flights/flight_SEED.json (with the path)."""
+    out = Path(out_dir)
+    (out / "flights").mkdir(parents=True, exist_ok=True)
+    for r in results:
+        with open(out / "flights" / f"flight_{r.seed:05d}_{r.distance:g}m.json", "w") as fh:
+            json.dump(asdict(r), fh)
+    with open(out / "summary.json", "w") as fh:
+        json.dump({**summary, "written": time.strftime("%Y-%m-%dT%H:%M:%S")}, fh, indent=2)
+    (out / "summary.md").write_text(summary_table(summary))
+    return out / "summary.json"

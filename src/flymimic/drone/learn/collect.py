@@ -1,0 +1,100 @@
+"""Demonstration collection: long runs that visit the five targets in turn, and their slices.
+
+As in the thesis (Data Collection, Data Preparation), each run starts in a clearing among
+the five targets (red bag, red camping chair, orange storage box, black case, burgundy RC
+car), and the expert flies to each in a random order: searches for it, approaches to about
+1-2 m, centres it and holds a few seconds. The long run is written as one run folder, and
+the approach to each target as its own run folder (the per-target slices), with frames
+hard-linked rather than copied. A slice starts where the search ends (after the last frame in
+which the expert turned to find the target rather than flew towards it), because the thesis
+spliced out "the approach to each of the five targets" to rid the task of the searching's
+ambiguity: while the target is out of view, which way the pilot turns cannot be seen in the
+frame, and such turning was about a quarter of each segment. Labels are the IMU-like
+measured body-frame velocities and yaw rate (Data Collection: "obtained from the onboard
+IMU"); ``labels="command"`` stores the expert's commands instead, which lead the measured
+motion by the flight controller's lag.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flymimic.drone.data.recording import RunWriter, write_slice
+from flymimic.drone.policies.base import Truth
+from flymimic.drone.policies.expert import ExpertConfig, ExpertPilot
+from flymimic.drone.world.drone_world import LABEL_SOURCES, DroneWorld, Start, frame_label
+
+MAX_TIME_PER_TARGET = 45.0  # s; a target not held by then is given up and the run moves on
+def target_layout(world: DroneWorld, seed: int) -> dict[str, tuple[float, float]]:
+    """Five targets spread around the clearing, on the scene's collection ring."""
+    spec = world.spec
+    rng = np.random.default_rng([seed, 5])
+    names = list(spec.collect_targets)
+    n = len(names)
+    base = rng.uniform(0, 2 * np.pi)
+    out = {}
+    for k, name in enumerate(names):
+        a = base + 2 * np.pi * k / n + rng.uniform(-0.25, 0.25) * 2 * np.pi / n
+        r = rng.uniform(*spec.collect_ring)
+        out[name] = (float(r * np.cos(a)), float(r * np.sin(a)))
+    return out
+
+
+def collect_run(world: DroneWorld, seed: int, out: str | Path, expert_config: ExpertConfig | None = None,
+                labels: str = "imu") -> dict[str, Any]:
+    """Fly and write one long run to ``out`` plus ``out_<target>`` slices; returns its meta.
+    ``labels``: "imu" (the thesis's: measured body-frame velocities and yaw rate) or "command"
+    (the expert's commands, clipped to the flight controller's limits)."""
+    if labels not in LABEL_SOURCES:
+        raise ValueError(f"labels: expected one of {LABEL_SOURCES}, got {labels!r}")
+    out = Path(out)
+    layout = target_layout(world, seed)
+    rng = np.random.default_rng([seed, 6])
+    order = [list(layout)[i] for i in rng.permutation(len(layout))]
+    pts = [np.zeros(2)] + [np.array(layout[n]) for n in order]
+    corridors = [(pts[i], pts[i + 1]) for i in range(len(pts) - 1)]
+    start = Start(position=np.array([0.0, 0.0, rng.uniform(1.4, 2.2)]), yaw=float(rng.uniform(-np.pi, np.pi)))
+    frame = world.reset(seed, start, targets=layout, corridors=corridors)
+    pilot = ExpertPilot(seed, expert_config, hold_forever=False)
+    writer = RunWriter(out)
+    poses: list[list[float]] = []
+    segments: list[dict[str, Any]] = []
+    dt = world.nominal_dt
+    for name in order:
+        pilot.new_target()
+        first, t0 = len(writer), world.time
+        approach = first  # the row after the last searching one: where the approach begins
+        while not pilot.done and world.time - t0 < MAX_TIME_PER_TARGET:
+            s = world.state
+            pilot.observe_truth(Truth(world.time, s.position.copy(), s.yaw, world.target_position(name)))
+            cmd = pilot.act(frame, dt)
+            if pilot.phase == "search":
+                approach = len(writer) + 1
+            writer.add(frame, frame_label(world, cmd, labels), world.time)
+            poses.append([round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)])
+            frame, dt = world.step(cmd)
+        stop = len(writer)
+        segments.append({"target": name, "start": first, "approach": min(approach, stop), "stop": stop, "held": bool(pilot.done)})
+    meta = {
+        "environment": world.spec.name,
+        "variant": world.scene.variant,
+        "seed": seed,
+        "targets": {k: list(v) for k, v in layout.items()},
+        "order": order,
+        "segments": segments,
+        "poses": poses,
+        "pose_columns": ["t", "x", "y", "z", "yaw"],
+        "camera": {"width": world.config.camera.width, "height": world.config.camera.height, "hfov_deg": world.config.camera.hfov_deg, "tilt_deg": world.config.camera.tilt_deg},
+        "control_hz": world.config.control_hz,
+        "labels": labels,
+    }
+    writer.close(meta)
+    for seg in segments:
+        a, b = seg["approach"], seg["stop"]
+        if b - a < 2:
+            continue  # never got out of the search: no approach to slice
+        write_slice(out, out.parent / f"{out.name}_{seg['target']}", a, b, meta={**{k: meta[k] for k in ("environment", "variant", "seed", "camera", "control_hz", "labels")}, "target": seg["target"], "slice_of": out.name, "rows": [a, b], "poses": poses[a:b]})
+    return meta

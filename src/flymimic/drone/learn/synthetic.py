@@ -1,0 +1,398 @@
+"""Closed-loop synthetic sequences (thesis Algorithm 1, chapter 4 Data Augmentation).
+
+From one frame with the target in view, a sequence of crops makes the target appear to move
+from an offset to the centre of the frame while growing (the window shrinks, each crop is
+upscaled back to full size), labelled with the commands that would produce that motion, then
+held still with a zero command. Over a sequence of L frames, the first T = L - S of them moving
+and the last S still, with f = (T - t) / T for t = 1..T (1 -> 0, as in Algorithm 1):
+
+    screen offset   d_t = o f                                  px at 256x144, (right, down)
+    zoom            z_t = 1 + (k_z - 1)(1 - f)                 1 -> k_z = 2
+    crop            size c_t (W, H) with c_t = c_0 / z_t,  centre p - d_t c_t (s_W, s_H)
+    command         vx = k_p c_t,  vy = 0,  vz = -k_t d_ty,  omega_z = -k_y d_tx
+
+where p is the target's pixel in the source frame, (s_W, s_H) = (W / 256, H / 144) scales the
+thesis's pixel figures to the frame, and the crop's centre is placed so that, once upscaled by
+1 / c_t, the target sits exactly d_t from the frame centre. Defaults (thesis ch. 4): |o_x| ~ U(10,
+70), |o_y| ~ U(5, 40) px; k_y = k_t = 0.01 per px; S = 20-35 % of L; L ~ U{120..250}. The signs:
+a target right of centre needs a clockwise turn (omega_z < 0, counter-clockwise positive), one
+below centre a descent (vz < 0). Pitch is "proportional to the size of the cropped window"; the
+thesis gives no gain, so k_p (m/s at a full-frame crop) is ours. The starting crop c_0 leaves
+room for the largest offset, as the thesis code did (W - 2.2 x the mean offset bound).
+
+Pitch where the distance is known. A crop c_t of the frame shows the target as if from
+D c_t / c_0, D its distance in the source frame; a simulated recording knows D, and there pitch
+is the expert's approach law at that distance, vx = clip(k_d (D c_t / c_0 - standoff), 0,
+cruise). The proportional law commands ~0.6 m/s even in a crop that shows the target at the
+stand-off, where the recorded pilot holds still, and policies trained on it flew into the
+chair. Sources nearer than ``min_distance`` are not used at all.
+
+Balance: the thesis balanced the synthetic set "such that the mean control signal across all
+generated data points was zero for the throttle and yaw channels". Here each new sequence takes
+the offset signs that push the running yaw and throttle sums back towards zero (when its crop
+fits the frame), so the means stay within one sequence's worth of zero; :func:`balance` reports
+them.
+
+Where the target is. A simulated recording knows: its ``meta.json`` has the drone's poses and
+the camera, the target positions are in the long run's meta (a slice names its run), and
+:func:`flymimic.drone.world.camera.project` gives the pixel. A real recording brings a CSV of target
+boxes instead (``boxes.csv`` in the run folder, or one file for many runs with a ``run``
+column): ``frame,x0,y0,x1,y1`` in pixels, one row per frame with the target in view.
+
+Synthetic sequences are written as run folders in the recording format with ``"synthetic":
+true`` in their meta; they are training-only (never in validation), as in the thesis.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from flymimic.common.figures import save_figure
+from flymimic.drone.data.recording import RecordingError, frame_files, list_runs, write_run
+from flymimic.drone.policies.expert import ExpertConfig
+
+THESIS_W, THESIS_H = 256, 144  # the offsets and gains of the thesis are in pixels of these frames
+
+
+@dataclass
+class SyntheticConfig:
+    offset_x: tuple[float, float] = (10.0, 70.0)  # |o_x| px at 256 wide (thesis ch. 4)
+    offset_y: tuple[float, float] = (5.0, 40.0)  # |o_y| px at 144 high (thesis ch. 4)
+    max_zoom: float = 2.0  # k_z: the last crop is half the first (issue 7: "zoom to 2x")
+    yaw_gain: float = 0.01  # k_y, rad/s per px (thesis ch. 4)
+    throttle_gain: float = 0.01  # k_t, m/s per px (thesis ch. 4)
+    pitch_gain: float = 1.5  # k_p, m/s for a full-frame crop; ours, the thesis gives none
+    # where the source frame's target distance D is known (simulated runs), pitch follows the
+    # expert's approach law at the distance the crop shows, D c_t / c_0 (a crop of half the
+    # frame looks like half the distance): vx = clip(k_d (D c_t / c_0 - standoff), 0, cruise),
+    # with the middle of the expert's gain, stand-off and cruise-speed ranges
+    approach_gain: float = float(np.mean(ExpertConfig.approach_gain))  # 1/s (0.7)
+    standoff: float = float(np.mean(ExpertConfig.standoff))  # m (1.4)
+    cruise_speed: float = float(np.mean(ExpertConfig.cruise_speed))  # m/s (1.9)
+    length: tuple[int, int] = (120, 250)  # L, frames (thesis ch. 4)
+    still_fraction: tuple[float, float] = (0.20, 0.35)  # S / L (thesis ch. 4)
+    start_crop: float | None = None  # c_0; None: 1 - 2.2 mean(offset bounds) / 256 (thesis code)
+    max_distance: float = 12.0  # m; simulated frames with the target farther are not used
+    # m; nor nearer: a sequence zooms 2x, i.e. flies half the way in, so from the stand-off
+    # (~1.5 m, where the expert holds and half of a slice's frames are) it would teach flying
+    # forward into the target
+    min_distance: float = 3.0
+    margin: float = 4.0  # px the target's pixel keeps from the frame's edge
+    attempts: int = 20  # offset draws per frame before another frame is tried
+
+    @property
+    def c0(self) -> float:
+        if self.start_crop is not None:
+            return self.start_crop
+        pad = np.mean([*self.offset_x, *self.offset_y])
+        return float(1.0 - 2.2 * pad / THESIS_W)
+
+
+@dataclass
+class SyntheticSequence:
+    frames: np.ndarray  # uint8 [L, H, W, 3]
+    commands: np.ndarray  # float32 [L, 4] (vx, vy, vz, omega_z)
+    crops: np.ndarray  # [L, 4] (x0, y0, x1, y1) source pixels
+    screen_offset: np.ndarray  # [L, 2] d_t, px at 256x144 (right, down)
+    still: int  # frames at the end with the zero command
+    offset: tuple[float, float]  # o
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def crop_geometry(target: np.ndarray, size: tuple[int, int], offset: np.ndarray, length: int, still: int, config: SyntheticConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Crops [L, 4] (x0, y0, x1, y1), screen offsets d_t [L, 2] and crop fractions c_t [L].
+
+    target: (col, row) source pixel; size: (W, H); offset: o = (o_x, o_y) px at 256x144.
+    """
+    w, h = size
+    scale = np.array([w / THESIS_W, h / THESIS_H])
+    moving = length - still
+    t = np.arange(1, length + 1, dtype=np.float64)
+    f = np.clip((moving - t) / moving, 0.0, 1.0)  # still frames keep f = 0
+    d = np.asarray(offset, dtype=np.float64)[None, :] * f[:, None]
+    c = config.c0 / (1.0 + (config.max_zoom - 1.0) * (1.0 - f))
+    centre = np.asarray(target, dtype=np.float64)[None, :] - d * scale[None, :] * c[:, None]
+    half = np.stack([c * w / 2, c * h / 2], axis=1)
+    crops = np.concatenate([centre - half, centre + half], axis=1)
+    return crops, d, c
+
+
+def fits(crops: np.ndarray, size: tuple[int, int]) -> bool:
+    w, h = size
+    return bool((crops[:, 0] >= 0).all() and (crops[:, 1] >= 0).all() and (crops[:, 2] <= w).all() and (crops[:, 3] <= h).all())
+
+
+def commands_for(d: np.ndarray, c: np.ndarray, still: int, config: SyntheticConfig, distance: float | None = None) -> np.ndarray:
+    """Algorithm 1's labels [L, 4]: vx = k_p c_t, vy = 0, vz = -k_t d_y, omega_z = -k_y d_x; zero
+    on the still frames. With the source frame's target ``distance`` D, vx follows the approach
+    law at the distance shown instead (see :class:`SyntheticConfig`)."""
+    if distance is None:
+        vx = config.pitch_gain * c
+    else:
+        vx = np.clip(config.approach_gain * (distance * c / config.c0 - config.standoff), 0.0, config.cruise_speed)
+    cmd = np.stack([vx, np.zeros_like(c), -config.throttle_gain * d[:, 1], -config.yaw_gain * d[:, 0]], axis=1)
+    if still:
+        cmd[-still:] = 0.0
+    return cmd.astype(np.float32)
+
+
+def render_crops(image: np.ndarray, crops: np.ndarray) -> np.ndarray:
+    """Each crop (sub-pixel box) of ``image`` [H, W, 3] upscaled to [H, W]: uint8 [L, H, W, 3]."""
+    src = Image.fromarray(np.asarray(image, dtype=np.uint8))
+    size = src.size
+    return np.stack([np.asarray(src.resize(size, Image.BILINEAR, box=tuple(float(v) for v in box))) for box in crops])
+
+
+def synthetic_sequence(
+    image: np.ndarray,
+    target: tuple[float, float] | np.ndarray,
+    rng: np.random.Generator,
+    config: SyntheticConfig | None = None,
+    signs: tuple[int, int] | None = None,
+    distance: float | None = None,
+) -> SyntheticSequence | None:
+    """One sequence of Algorithm 1 from ``image`` [H, W, 3] with the target at pixel (col, row).
+
+    ``signs``: the signs of (o_x, o_y) to use (balancing); None draws them. ``distance``: the
+    target's distance in the source frame, m, where known (pitch then follows the approach law).
+    Returns None when no offset drawn lets every crop fit inside the frame.
+    """
+    config = config or SyntheticConfig()
+    h, w = image.shape[:2]
+    length = int(rng.integers(config.length[0], config.length[1] + 1))
+    still = int(round(rng.uniform(*config.still_fraction) * length))
+    target = np.asarray(target, dtype=np.float64)
+    for _ in range(config.attempts):
+        mag = np.array([rng.uniform(*config.offset_x), rng.uniform(*config.offset_y)])
+        offset = mag * (np.array(signs, dtype=np.float64) if signs is not None else rng.choice([-1.0, 1.0], size=2))
+        crops, d, c = crop_geometry(target, (w, h), offset, length, still, config)
+        if fits(crops, (w, h)):
+            return SyntheticSequence(
+                frames=render_crops(image, crops),
+                commands=commands_for(d, c, still, config, distance),
+                crops=crops,
+                screen_offset=d,
+                still=still,
+                offset=(float(offset[0]), float(offset[1])),
+            )
+    return None
+
+
+def balance(commands: list[np.ndarray]) -> dict[str, float]:
+    """Mean and mean magnitude of yaw rate and throttle over every frame of ``commands``."""
+    all_cmd = np.concatenate(commands) if commands else np.zeros((0, 4))
+    out = {}
+    for name, j in (("throttle", 2), ("yaw", 3)):
+        out[f"{name}_mean"] = float(all_cmd[:, j].mean()) if len(all_cmd) else 0.0
+        out[f"{name}_mean_abs"] = float(np.abs(all_cmd[:, j]).mean()) if len(all_cmd) else 0.0
+    return out
+
+
+# ----------------------------------------------------------------- where the target is in a run
+def read_boxes(file: str | Path, run: str | None = None) -> dict[int, tuple[float, float, float, float]]:
+    """frame -> (x0, y0, x1, y1) from a boxes CSV; with a ``run`` column, only that run's rows."""
+    file = Path(file)
+    with open(file, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    need = {"frame", "x0", "y0", "x1", "y1"}
+    if not rows or not need <= set(rows[0]):
+        raise RecordingError(f"{file}: expected a header with {','.join(sorted(need))} (and optionally run)")
+    out = {}
+    for i, r in enumerate(rows, start=2):
+        if "run" in r and run is not None and r["run"] != run:
+            continue
+        try:
+            out[int(r["frame"])] = (float(r["x0"]), float(r["y0"]), float(r["x1"]), float(r["y1"]))
+        except ValueError:
+            raise RecordingError(f"{file}: line {i} is not numeric ({r})") from None
+    return out
+
+
+def _parent_meta(run: Path, meta: dict[str, Any]) -> dict[str, Any]:
+    parent = run.parent / meta["slice_of"]
+    try:
+        return json.loads((parent / "meta.json").read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise RecordingError(f"run {run}: its meta names slice_of {meta['slice_of']!r}, but {parent / 'meta.json'} cannot be read ({err})") from None
+
+
+def simulated_targets(run: Path, meta: dict[str, Any], target: str | None = None) -> dict[int, tuple[float, float, float, float, str]]:
+    """frame -> (col, row, depth, distance, target name) for a simulated run, from its poses and
+    camera: the run's current target (a slice's target, or the long run's segment), or only
+    the frames where that is ``target``."""
+    from flymimic.drone.world.camera import CameraConfig, project
+    from flymimic.drone.world.drone_world import CAMERA_DROP
+    from flymimic.drone.world.objects import TARGETS
+
+    for key in ("poses", "camera"):
+        if key not in meta:
+            raise RecordingError(f"run {run}: meta.json has no {key!r}; a real recording needs a boxes CSV (boxes.csv or --boxes)")
+    cam = CameraConfig(**{k: meta["camera"][k] for k in ("width", "height", "hfov_deg", "tilt_deg")})
+    places = (_parent_meta(run, meta) if "slice_of" in meta else meta).get("targets", {})
+    poses = np.asarray(meta["poses"], dtype=np.float64)  # [T, 5] t, x, y, z, yaw
+    current: list[str | None] = [meta.get("target")] * len(poses)
+    for seg in meta.get("segments", []):
+        for i in range(seg["start"], min(seg["stop"], len(poses))):
+            current[i] = seg["target"]
+    out = {}
+    for i, name in enumerate(current):
+        if name is None or name not in places or (target is not None and name != target):
+            continue
+        xy = places[name]
+        p = np.array([xy[0], xy[1], TARGETS[name].centre_height])
+        eye = poses[i, 1:4] - np.array([0.0, 0.0, CAMERA_DROP])
+        pix, depth = project(p[None], eye, float(poses[i, 4]), cam)
+        out[i] = (float(pix[0, 0]), float(pix[0, 1]), float(depth[0]), float(np.linalg.norm(p - eye)), name)
+    return out
+
+
+def target_pixels(run: Path, config: SyntheticConfig, target: str | None = None, boxes: str | Path | None = None) -> dict[int, tuple[float, float, str | None, float | None]]:
+    """frame -> (col, row, target name or None, distance in m or None) for the usable frames of ``run``: the target in
+    front, inside the frame by ``margin`` px and (simulated) ``min_distance`` to ``max_distance``
+    away (a boxes CSV gives no distance: its frames are all used)."""
+    meta = json.loads((run / "meta.json").read_text()) if (run / "meta.json").is_file() else {}
+    files = frame_files(run)
+    if not files:
+        return {}
+    with Image.open(files[0]) as im:
+        w, h = im.size
+    pix: dict[int, tuple[float, float, str | None, float | None]] = {}
+    if boxes is not None or (run / "boxes.csv").is_file():
+        found = read_boxes(boxes if boxes is not None else run / "boxes.csv", run.name if boxes is not None else None)
+        pix = {i: ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2, target, None) for i, b in found.items() if 0 <= i < len(files)}
+    else:
+        for i, (col, row, depth, dist, name) in simulated_targets(run, meta, target).items():
+            if depth > 0.3 and config.min_distance <= dist <= config.max_distance:
+                pix[i] = (col, row, name, dist)
+    m = config.margin
+    return {i: p for i, p in pix.items() if m <= p[0] <= w - m and m <= p[1] <= h - m}
+
+
+# ----------------------------------------------------------------- the command
+def synthesize(
+    data: str | Path,
+    out: str | Path,
+    per_run: int = 2,
+    seed: int = 0,
+    config: SyntheticConfig | None = None,
+    target: str | None = None,
+    boxes: str | Path | None = None,
+    control_hz: float = 10.0,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Write ``per_run`` synthetic sequences per run under ``data`` to ``out`` (run folders
+    ``out/<env>/syn_<run>_<k>``), plus ``out/summary.json`` and ``out/crops.png`` (Figure 4-1E).
+
+    A slice whose long run is also under ``data`` is skipped (same frames). ``target`` keeps only
+    frames of that target (the fine-tuning set of Algorithm 2).
+    """
+    config = config or SyntheticConfig()
+    data, out = Path(data), Path(out)
+    runs = [r for r in list_runs(data) if not _is_synthetic(r)]
+    if not runs:
+        raise RecordingError(f"{data}: no run folders (folders with data_out.csv) found")
+    names = {r.parent / r.name for r in runs}
+    rng = np.random.default_rng(seed)
+    written: list[dict[str, Any]] = []
+    commands: list[np.ndarray] = []
+    sums = np.zeros(2)  # running sums of yaw and throttle, for the balance
+    iterator = runs
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(runs, desc="synthesizing", unit="run")
+    figure_done = False
+    for run in iterator:
+        meta = json.loads((run / "meta.json").read_text()) if (run / "meta.json").is_file() else {}
+        if "slice_of" in meta and (run.parent / meta["slice_of"]) in names:
+            continue
+        pixels = target_pixels(run, config, target, boxes)
+        if not pixels:
+            continue
+        files = frame_files(run)
+        usable = sorted(pixels)
+        env = meta.get("environment", run.parent.name)
+        made = 0
+        for attempt in range(per_run * 20):
+            if made == per_run:
+                break
+            i = usable[int(rng.integers(len(usable)))]
+            image = np.asarray(Image.open(files[i]).convert("RGB"))
+            # yaw = -k_y d_x and throttle = -k_t d_y: offsets of the sign of the running sums pull
+            # them back to zero; after 10 frames per sequence that fit no such offset, any signs
+            signs = (1 if sums[0] >= 0 else -1, 1 if sums[1] >= 0 else -1) if attempt < (made + 1) * 10 else None
+            seq = synthetic_sequence(image, pixels[i][:2], rng, config, signs=signs, distance=pixels[i][3])
+            if seq is None:
+                continue
+            folder = out / env / f"syn_{run.name}_{made:02d}"
+            times = np.arange(len(seq.frames)) / control_hz
+            write_run(folder, seq.frames, seq.commands, times=times, meta={
+                "synthetic": True,
+                "train_only": True,
+                "environment": env,
+                "source_run": str(run),
+                "source_frame": i,
+                "target_pixel": list(pixels[i][:2]),
+                "target_distance": pixels[i][3],
+                "target": pixels[i][2],
+                "offset_px": list(seq.offset),
+                "length": len(seq.frames),
+                "still": seq.still,
+                "crops": np.round(seq.crops, 3).tolist(),
+                "config": asdict(config),
+            })
+            sums += [seq.commands[:, 3].sum(), seq.commands[:, 2].sum()]
+            commands.append(seq.commands)
+            written.append({"folder": str(folder), "source_run": str(run), "frame": i, "length": len(seq.frames), "still": seq.still})
+            if not figure_done:
+                out.mkdir(parents=True, exist_ok=True)
+                crops_figure(image, seq, out / "crops.png")
+                figure_done = True
+            made += 1
+    summary = {"sequences": len(written), "frames": int(sum(s["length"] for s in written)), "runs": len(runs), "seed": seed, "target": target, "balance": balance(commands), "config": asdict(config), "written": written}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def _is_synthetic(run: Path) -> bool:
+    try:
+        return bool(json.loads((run / "meta.json").read_text()).get("synthetic"))
+    except (OSError, json.JSONDecodeError):
+        return False
+
+
+def crops_figure(image: np.ndarray, seq: SyntheticSequence, path: str | Path, shown: int = 6) -> Path:
+    """Figure 4-1E: the source frame with successive crop windows, and the frames they make."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    moving = len(seq.frames) - seq.still
+    picks = np.linspace(0, max(moving - 1, 0), shown - 1).round().astype(int).tolist() + [len(seq.frames) - 1]
+    fig = plt.figure(figsize=(2.2 * shown, 5.2))
+    grid = fig.add_gridspec(2, shown, height_ratios=[2.2, 1])
+    ax = fig.add_subplot(grid[0, :])
+    ax.imshow(image)
+    colours = plt.cm.viridis(np.linspace(0, 1, len(picks)))
+    for k, colour in zip(picks, colours, strict=True):
+        x0, y0, x1, y1 = seq.crops[k]
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, ec=colour))
+    ax.set_title(f"crops of one synthetic sequence: {len(seq.frames)} frames, {seq.still} still; offset o = ({seq.offset[0]:.0f}, {seq.offset[1]:.0f}) px")
+    ax.axis("off")
+    for j, (k, colour) in enumerate(zip(picks, colours, strict=True)):
+        a = fig.add_subplot(grid[1, j])
+        a.imshow(seq.frames[k])
+        c = seq.commands[k]
+        a.set_title(f"t={k}\nvx {c[0]:.2f} vz {c[2]:.2f} wz {c[3]:.2f}", fontsize=7, color=colour)
+        a.axis("off")
+    return save_figure(fig, path, dpi=110)

@@ -1,0 +1,422 @@
+"""Scenes as data: a declarative spec per environment, sampled into concrete geometry per flight.
+
+A :class:`SceneSpec` says what a place looks like (ground, sky and sun, fog, object
+groups, targets, wind) and how much of it varies (every ``Range`` field is either a number
+or ``[low, high]``, drawn uniformly per flight). The four test environments of the thesis
+(Table 5.1) are YAML presets in ``presets/``; a new environment is a new YAML file, no code.
+
+Placement. The closed-loop target sits at the world origin. Object groups are laid on
+rings around it (``ring: [r_min, r_max]`` metres, ``sector_deg`` to restrict the bearing);
+a group with ``fixed_layout: true`` is laid out from the scene's ``layout_seed`` — the same
+trees every flight, like a real place — and otherwise from the flight's seed. Objects that
+would stand in the flight corridor (the segment from the start to the target, widened by
+the object's footprint) are left out for that flight, so the target starts in view.
+
+Variants (``variants: {winter: {...}}``) are partial specs merged over the base, e.g. the
+thesis's summer / fall / winter-snow woods (Figure 4-2C); one is drawn per flight with
+``variant_weights``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Union, get_args, get_origin, get_type_hints
+
+import numpy as np
+import yaml
+
+from flymimic.drone.world.geometry import MATERIALS, Primitive
+from flymimic.drone.world.objects import BUILDERS, FOOTPRINT, TARGETS
+
+Range = Union[float, tuple[float, float]]  # noqa: UP007 - the alias is inspected at run time
+Colour = tuple[float, float, float]
+
+PRESET_DIR = Path(__file__).parent / "presets"
+THESIS_TARGETS = ["red_bag", "red_camping_chair", "orange_storage_box", "black_case", "burgundy_rc_car"]
+
+
+def sample_range(value: Range, rng: np.random.Generator) -> float:
+    """A number stays itself; ``[lo, hi]`` is drawn uniformly."""
+    if isinstance(value, int | float):
+        return float(value)
+    lo, hi = value
+    return float(rng.uniform(lo, hi))
+
+
+@dataclass
+class GroundSpec:
+    material: str = "grass"  # one of geometry.MATERIALS
+    colour: Colour = (0.25, 0.42, 0.15)
+    # per flight, each channel moves by up to this much (uniform, clipped to [0, 1]): the
+    # ground's colour varies with soil, season and light, and a policy that never saw it vary
+    # reads the ground's colour as a cue (the patio's red brick as the chair, docs/drone.md)
+    colour_jitter: float = 0.0
+
+
+@dataclass
+class SkySpec:
+    zenith: Colour = (0.32, 0.52, 0.85)
+    horizon: Colour = (0.75, 0.82, 0.9)
+    sun_elevation_deg: Range = (25.0, 60.0)
+    sun_azimuth_deg: Range = (0.0, 360.0)
+    sun_intensity: Range = (0.8, 1.1)
+    sun_colour: Colour = (1.0, 0.96, 0.88)
+    ambient: Range = (0.35, 0.5)
+    glare: Range = 0.0  # strength of the veiling glare when the camera looks towards the sun
+    shadow_strength: Range = (0.3, 0.5)  # how much a cast shadow darkens the ground
+
+
+@dataclass
+class FogSpec:
+    density: Range = (0.004, 0.012)  # 1/m; transmittance exp(-density * distance)
+    colour: Colour | None = None  # None: the sky's horizon colour
+
+
+@dataclass
+class WindSpec:
+    """Gusts as an Ornstein-Uhlenbeck velocity disturbance per horizontal axis (see dynamics)."""
+
+    mean: tuple[float, float] = (0.0, 0.0)  # m/s, steady drift the flight controller does not reject
+    sigma: Range = (0.05, 0.25)  # m/s, stationary standard deviation of the gusts
+    tau: float = 2.0  # s, gust correlation time
+
+
+@dataclass
+class GroupSpec:
+    kind: str  # a builder in objects.BUILDERS
+    count: Range = 10
+    ring: tuple[float, float] = (5.0, 40.0)
+    sector_deg: tuple[float, float] = (0.0, 360.0)
+    positions: list[tuple[float, float]] | None = None  # explicit (x, y); overrides ring/count
+    yaw_deg: Range = (0.0, 360.0)
+    fixed_layout: bool = True
+    min_spacing: float = 0.0  # m between objects of this group
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SceneSpec:
+    name: str
+    description: str = ""
+    layout_seed: int = 0
+    ground: GroundSpec = field(default_factory=GroundSpec)
+    sky: SkySpec = field(default_factory=SkySpec)
+    fog: FogSpec = field(default_factory=FogSpec)
+    wind: WindSpec = field(default_factory=WindSpec)
+    groups: list[GroupSpec] = field(default_factory=list)
+    target: str = "red_camping_chair"  # the closed-loop test target (thesis: the red camping chair)
+    target_yaw_deg: Range = (0.0, 360.0)
+    approach_heading_deg: Range = (0.0, 360.0)  # bearing of the start position seen from the target
+    collect_targets: list[str] = field(default_factory=lambda: list(THESIS_TARGETS))
+    collect_ring: tuple[float, float] = (6.0, 11.0)  # collection runs spread the targets on this ring
+    variants: dict[str, dict[str, Any]] = field(default_factory=dict)
+    variant_weights: dict[str, float] | None = None
+
+    def variant(self, name: str | None) -> SceneSpec:
+        """This spec with variant ``name`` merged over it (``None``: unchanged)."""
+        if name is None:
+            return self
+        if name not in self.variants:
+            raise KeyError(f"scene {self.name!r} has no variant {name!r}; it has {sorted(self.variants)}")
+        base = _to_plain(self)
+        base.pop("variants")
+        merged = _merge(base, self.variants[name])
+        merged["variants"] = {}
+        return scene_from_dict(merged, f"{self.name}[{name}]")
+
+
+@dataclass
+class SceneInstance:
+    """One flight's concrete world: geometry, lights and the target positions."""
+
+    spec: SceneSpec
+    variant: str | None
+    primitives: list[Primitive]
+    ground: GroundSpec
+    targets: dict[str, np.ndarray]  # name -> [3] world position of the visual centre
+    target_radius: dict[str, float]
+    lighting: dict[str, Any]  # sun_dir [3] (towards the sun), sun_intensity, sun_colour, ambient,
+    # sky_zenith, sky_horizon, fog_colour, fog_density, glare, shadow_strength
+    footprints: list[tuple[str, float, float, float]]  # (kind, x, y, radius) for the top-down map
+    wind_sigma: float
+    # per footprint, the [start, stop) of its primitives in ``primitives`` (what it looks like)
+    spans: list[tuple[int, int]] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------- parsing
+
+
+def _to_plain(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, list | tuple):
+        return [_to_plain(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: _to_plain(v) for k, v in obj.items()}
+    return obj
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """Deep merge for dicts; a list in ``over`` replaces the base list, except ``groups``,
+    which is merged element-wise by ``kind`` so a variant can restyle one group."""
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if k == "groups" and isinstance(v, list):
+            groups = out.get("groups", [])
+            for g in v:
+                hit = [i for i, b in enumerate(groups) if b["kind"] == g.get("kind")]
+                if hit:
+                    for i in hit:
+                        groups[i] = _merge(groups[i], g)
+                else:
+                    groups.append(g)
+            out["groups"] = groups
+        elif isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _convert(tp: Any, value: Any, where: str) -> Any:
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, where)
+    origin = get_origin(tp)
+    if origin is list:
+        (item,) = get_args(tp)
+        if not isinstance(value, list):
+            raise ValueError(f"{where}: expected a list, got {value!r}")
+        return [_convert(item, v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if origin is Union or str(origin) == "<class 'types.UnionType'>":
+        args = get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        if isinstance(value, list | tuple):
+            tup = [a for a in args if get_origin(a) is tuple or get_origin(a) is list]
+            if tup:
+                return _convert(tup[0], value, where)
+        for a in args:
+            if a in (float, int) and isinstance(value, int | float) and not isinstance(value, bool):
+                return float(value) if a is float else value
+        for a in args:
+            if a is not type(None):
+                return _convert(a, value, where)
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ValueError(f"{where}: expected a list of {len(get_args(tp))} numbers, got {value!r}")
+        args = get_args(tp)
+        if len(value) != len(args):
+            raise ValueError(f"{where}: expected {len(args)} values, got {len(value)}")
+        return tuple(float(v) for v in value)
+    if origin is dict or tp is dict:
+        if not isinstance(value, dict):
+            raise ValueError(f"{where}: expected a mapping, got {value!r}")
+        return dict(value)
+    if tp is float:
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            raise ValueError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ValueError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: expected a string, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: expected true/false, got {value!r}")
+        return value
+    return value
+
+
+def _build(cls: type, data: Any, where: str) -> Any:
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: expected a mapping, got {data!r}")
+    hints = get_type_hints(cls, globalns={**globals(), "Range": Range})
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {sorted(names)}")
+    kwargs = {k: _convert(hints[k], v, f"{where}.{k}") for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def scene_from_dict(data: dict[str, Any], source: str = "<dict>") -> SceneSpec:
+    """Parse and check a scene spec; unknown keys, kinds, targets and materials are refused by name."""
+    spec = _build(SceneSpec, data, source)
+    if spec.ground.material not in MATERIALS:
+        raise ValueError(f"{source}.ground.material: {spec.ground.material!r} is not one of {sorted(MATERIALS)}")
+    if not 0.0 <= spec.ground.colour_jitter <= 1.0:
+        raise ValueError(f"{source}.ground.colour_jitter: {spec.ground.colour_jitter} is not in [0, 1]")
+    for i, g in enumerate(spec.groups):
+        if g.kind not in BUILDERS:
+            raise ValueError(f"{source}.groups[{i}].kind: {g.kind!r} is not one of {sorted(BUILDERS)}")
+    for t in [spec.target, *spec.collect_targets]:
+        if t not in TARGETS:
+            raise ValueError(f"{source}: target {t!r} is not one of {sorted(TARGETS)}")
+    return spec
+
+
+def available_scenes() -> list[str]:
+    """Names of the bundled presets."""
+    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
+
+
+def load_scene(name_or_path: str | Path) -> SceneSpec:
+    """A bundled preset by name (``urban_patio``) or a YAML file by path. A file may start from
+    another scene, ``extends: <preset or file>`` (a file relative to this one), and state only
+    what differs: the two are merged as a variant merges into its scene."""
+    path = _scene_path(name_or_path)
+    return scene_from_dict(_read_scene(path, ()), str(path))
+
+
+def _scene_path(name_or_path: str | Path, folder: Path | None = None) -> Path:
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        return folder / path if folder is not None and not path.is_absolute() else path
+    path = PRESET_DIR / f"{name_or_path}.yaml"
+    if not path.exists():
+        raise ValueError(f"unknown environment {str(name_or_path)!r}; presets: {available_scenes()} (or give a .yaml path)")
+    return path
+
+
+def _read_scene(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    with open(path) as fh:
+        data = yaml.safe_load(fh) or {}
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    base_path = _scene_path(base, path.parent)
+    if base_path.resolve() in {c.resolve() for c in (*chain, path)}:
+        raise ValueError(f"{path}: extends {base!r}, which extends it again")
+    return _merge(_read_scene(base_path, (*chain, path)), data)
+
+
+# ---------------------------------------------------------------- sampling
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    t = float(np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def _place_group(g: GroupSpec, rng: np.random.Generator) -> list[tuple[float, float]]:
+    if g.positions is not None:
+        return [tuple(p) for p in g.positions]
+    n = int(round(sample_range(g.count, rng)))
+    pts: list[tuple[float, float]] = []
+    tries = 0
+    while len(pts) < n and tries < 50 * max(n, 1):
+        tries += 1
+        # uniform in area over the annulus: r^2 uniform
+        r = np.sqrt(rng.uniform(g.ring[0] ** 2, g.ring[1] ** 2))
+        a = np.deg2rad(rng.uniform(*g.sector_deg))
+        p = (float(r * np.cos(a)), float(r * np.sin(a)))
+        if g.min_spacing > 0 and any(np.hypot(p[0] - q[0], p[1] - q[1]) < g.min_spacing for q in pts):
+            continue
+        pts.append(p)
+    return pts
+
+
+def choose_variant(spec: SceneSpec, rng: np.random.Generator) -> str | None:
+    if not spec.variants:
+        return None
+    names = sorted(spec.variants)
+    w = np.array([(spec.variant_weights or {}).get(n, 1.0) for n in names], dtype=float)
+    return names[int(rng.choice(len(names), p=w / w.sum()))]
+
+
+def instantiate(
+    spec: SceneSpec,
+    seed: int,
+    corridors: list[tuple[np.ndarray, np.ndarray]] = (),
+    targets: dict[str, tuple[float, float]] | None = None,
+    variant: str | None = "random",
+) -> SceneInstance:
+    """Sample one flight's world from a spec.
+
+    seed: the flight's seed (lighting, variant, wind strength, non-fixed groups, target yaw).
+    corridors: segments (a [2], b [2]) in the ground plane to keep free of objects.
+    targets: name -> ground (x, y); default: only ``spec.target`` at the origin.
+    variant: a variant name, ``None`` for the base spec, or ``"random"`` to draw one.
+    """
+    rng = np.random.default_rng(seed)
+    chosen = choose_variant(spec, rng) if variant == "random" else variant
+    s = spec.variant(chosen)
+    targets = targets if targets is not None else {s.target: (0.0, 0.0)}
+
+    prims: list[Primitive] = []
+    footprints: list[tuple[str, float, float, float]] = []
+    spans: list[tuple[int, int]] = []
+    target_pos: dict[str, np.ndarray] = {}
+    target_radius: dict[str, float] = {}
+    for name, (x, y) in targets.items():
+        info = TARGETS[name]
+        yaw = np.deg2rad(sample_range(s.target_yaw_deg, rng))
+        built = info.builder(x, y, yaw, rng, {})
+        spans.append((len(prims), len(prims) + len(built)))
+        prims += built
+        target_pos[name] = np.array([x, y, info.centre_height])
+        target_radius[name] = info.radius
+        footprints.append((name, x, y, info.radius))
+
+    keep_clear = [np.array(t) for t in targets.values()]
+    for gi, g in enumerate(s.groups):
+        # each fixed group draws from its own stream (stable across processes, unlike hash()),
+        # so restyling one group in a variant does not move the others' objects
+        grng = np.random.default_rng([s.layout_seed, gi, zlib.crc32(g.kind.encode())]) if g.fixed_layout else rng
+        pts = _place_group(g, grng)
+        radius = FOOTPRINT.get(g.kind, 1.0)
+        for x, y in pts:
+            yaw = np.deg2rad(sample_range(g.yaw_deg, grng))
+            obj_rng = np.random.default_rng(grng.integers(2**31)) if g.fixed_layout else rng
+            p = np.array([x, y])
+            if radius > 0:
+                near_target = any(np.linalg.norm(p - t) < radius + 2.0 for t in keep_clear)
+                in_corridor = any(_segment_distance(p, np.asarray(a), np.asarray(b)) < radius + 1.0 for a, b in corridors)
+                if near_target or in_corridor:
+                    continue
+            built = BUILDERS[g.kind](x, y, yaw, obj_rng, g.params)
+            spans.append((len(prims), len(prims) + len(built)))
+            prims += built
+            footprints.append((g.kind, x, y, max(radius, 0.5)))
+
+    sky = s.sky
+    el = np.deg2rad(sample_range(sky.sun_elevation_deg, rng))
+    az = np.deg2rad(sample_range(sky.sun_azimuth_deg, rng))
+    lighting = {
+        "sun_dir": np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]),
+        "sun_intensity": sample_range(sky.sun_intensity, rng),
+        "sun_colour": np.array(sky.sun_colour),
+        "ambient": sample_range(sky.ambient, rng),
+        "sky_zenith": np.array(sky.zenith),
+        "sky_horizon": np.array(sky.horizon),
+        "fog_colour": np.array(s.fog.colour if s.fog.colour is not None else sky.horizon),
+        "fog_density": sample_range(s.fog.density, rng),
+        "glare": sample_range(sky.glare, rng),
+        "shadow_strength": sample_range(sky.shadow_strength, rng),
+    }
+    wind_sigma = sample_range(s.wind.sigma, rng)
+    ground = s.ground
+    if ground.colour_jitter > 0:  # drawn last, so a jittered scene keeps the same objects and light
+        colour = np.clip(np.add(ground.colour, rng.uniform(-ground.colour_jitter, ground.colour_jitter, 3)), 0.0, 1.0)
+        ground = dataclasses.replace(ground, colour=tuple(float(c) for c in colour))
+    return SceneInstance(
+        spec=s,
+        variant=chosen,
+        primitives=prims,
+        ground=ground,
+        targets=target_pos,
+        target_radius=target_radius,
+        lighting=lighting,
+        footprints=footprints,
+        wind_sigma=wind_sigma,
+        spans=spans,
+    )

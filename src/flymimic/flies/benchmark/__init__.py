@@ -1,0 +1,2 @@
+"""The paper's comparison end to end: composes ``data``, training and ``eval`` into tables and figures.
+"""

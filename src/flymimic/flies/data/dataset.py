@@ -1,0 +1,236 @@
+"""Training windows of aligned (x_t, y_t) and the HDF5 file that holds them.
+
+A window is 200 consecutive steps of one fly, each step the 160 values ``[x_t (151), y_t (9)]``
+(paper, section 4). Windows are cut from every sequence at a stride, one per fly, with the
+same count of windows for every fly identity (fly-1/fly-2 balance: the excess of the more
+frequent identity is dropped at random). Train/validation/test are split by *arena*, so no
+dish contributes to two splits.
+
+File layout (``write_dataset`` / ``read_dataset``)::
+
+    /                       attrs: format="flymimic.flies", version, meta as JSON (arena
+                            radius, units, ppm, fps, source, preset, seed, clipped fraction)
+    /seq/NNNNNN/            one group per sequence: state [F, T+1, 9], perception [F, T, 151],
+                            action [F, T, 9], clipped [F, T], mode [F, T] (simulated only);
+                            attrs: arena_id
+    /windows/<split>        [W, 200, 160] float32 (x then y);  <split>_index [W, 3] = (seq, fly, start)
+    /windows/<split>_clipped  bool [W, 200]  steps to leave out of likelihoods
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from flymimic.flies.data.formats import GapPolicy, Tracks, split_gaps
+from flymimic.flies.reference.simulate import Recording
+
+FORMAT = "flymimic.flies"
+VERSION = 1
+WINDOW = 200
+SPLITS = ("train", "val", "test")
+
+
+@dataclass
+class Sequence:
+    """One contiguous stretch of F flies: arrays as in :class:`Recording` without the S axis."""
+
+    state: np.ndarray  # [F, T+1, 9]
+    perception: np.ndarray  # [F, T, 151]
+    action: np.ndarray  # [F, T, 9]
+    clipped: np.ndarray  # [F, T]
+    arena_id: int
+    mode: np.ndarray | None = None
+
+
+def sequences_from_recording(rec: Recording) -> list[Sequence]:
+    return [
+        Sequence(
+            rec.state[i], rec.perception[i], rec.action[i], rec.clipped[i], int(rec.arena_id[i]),
+            None if rec.mode is None else rec.mode[i],
+        )
+        for i in range(rec.state.shape[0])
+    ]
+
+
+def split_arenas(
+    arena_ids: np.ndarray, fractions: tuple[float, float, float], seed: int
+) -> dict[str, np.ndarray]:
+    """Assign each distinct arena to one split; returns split -> sorted arena ids."""
+    ids = np.unique(arena_ids)
+    rng = np.random.default_rng(seed)
+    ids = rng.permutation(ids)
+    n = len(ids)
+    n_val = int(round(fractions[1] * n))
+    n_test = int(round(fractions[2] * n))
+    if n >= 3:
+        n_val, n_test = max(n_val, 1), max(n_test, 1)
+    n_train = max(n - n_val - n_test, 0)
+    return {
+        "train": np.sort(ids[:n_train]),
+        "val": np.sort(ids[n_train : n_train + n_val]),
+        "test": np.sort(ids[n_train + n_val :]),
+    }
+
+
+def window_index(
+    seqs: list[Sequence], selected: np.ndarray, window: int, stride: int, rng: np.random.Generator
+) -> np.ndarray:
+    """(seq, fly, start) [W, 3] of windows from sequences whose arena is in ``selected``,
+    with the same number of windows for every fly identity."""
+    per_fly: dict[int, list[tuple[int, int, int]]] = {}
+    for i, s in enumerate(seqs):
+        if s.arena_id not in selected:
+            continue
+        F, T = s.action.shape[:2]
+        for f in range(F):
+            for start in range(0, T - window + 1, stride):
+                per_fly.setdefault(f, []).append((i, f, start))
+    if not per_fly:
+        return np.zeros((0, 3), dtype=np.int64)
+    n = min(len(v) for v in per_fly.values())
+    rows = []
+    for f in sorted(per_fly):
+        v = np.array(per_fly[f], dtype=np.int64)
+        keep = np.sort(rng.choice(len(v), size=n, replace=False)) if len(v) > n else np.arange(n)
+        rows.append(v[keep])
+    return np.concatenate(rows)
+
+
+def write_dataset(
+    path: str | Path,
+    seqs: list[Sequence],
+    meta: dict[str, Any],
+    window: int = WINDOW,
+    stride: int | None = None,
+    fractions: tuple[float, float, float] = (0.8, 0.1, 0.1),
+    seed: int = 0,
+) -> dict[str, int]:
+    """Write sequences and their windows to ``path`` (HDF5). Returns windows per split.
+
+    Refuses to overwrite an existing file (nothing a user gave is lost).
+    """
+    path = Path(path)
+    if path.exists():
+        raise FileExistsError(f"{path}: exists; choose another --out or remove it first")
+    stride = window if stride is None else stride
+    rng = np.random.default_rng(seed)
+    arena_ids = np.array([s.arena_id for s in seqs], dtype=np.int64)
+    splits = split_arenas(arena_ids, fractions, seed)
+    clipped_total = sum(int(s.clipped.sum()) for s in seqs)
+    steps_total = sum(int(s.clipped.size) for s in seqs)
+    meta = {**meta, "window": window, "stride": stride, "split_fractions": list(fractions),
+            "split_seed": seed, "clipped_fraction": clipped_total / max(steps_total, 1),
+            "splits": {k: v.tolist() for k, v in splits.items()}}
+    counts = {}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(path, "w") as h:
+        h.attrs["format"] = FORMAT
+        h.attrs["version"] = VERSION
+        h.attrs["meta"] = json.dumps(meta)
+        g = h.create_group("seq")
+        for i, s in enumerate(seqs):
+            sg = g.create_group(f"{i:06d}")
+            sg.attrs["arena_id"] = s.arena_id
+            sg.create_dataset("state", data=s.state, compression="gzip")
+            sg.create_dataset("perception", data=s.perception.astype(np.float32), compression="gzip")
+            sg.create_dataset("action", data=s.action, compression="gzip")
+            sg.create_dataset("clipped", data=s.clipped)
+            if s.mode is not None:
+                sg.create_dataset("mode", data=s.mode)
+        wg = h.create_group("windows")
+        for name in SPLITS:
+            idx = window_index(seqs, splits[name], window, stride, rng)
+            data = np.empty((len(idx), window, 160), dtype=np.float32)
+            clip = np.empty((len(idx), window), dtype=bool)
+            for w, (i, f, t0) in enumerate(idx):
+                s = seqs[i]
+                data[w, :, :151] = s.perception[f, t0 : t0 + window]
+                data[w, :, 151:] = s.action[f, t0 : t0 + window]
+                clip[w] = s.clipped[f, t0 : t0 + window]
+            wg.create_dataset(name, data=data, compression="gzip")
+            wg.create_dataset(f"{name}_index", data=idx)
+            wg.create_dataset(f"{name}_clipped", data=clip)
+            counts[name] = len(idx)
+    return counts
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    with h5py.File(path, "r") as h:
+        _check(h, path)
+        return json.loads(h.attrs["meta"])
+
+
+def _check(h: h5py.File, path: str | Path) -> None:
+    if h.attrs.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a flymimic flies dataset (attribute 'format' missing)")
+    if int(h.attrs.get("version", -1)) > VERSION:
+        raise ValueError(f"{path}: dataset version {h.attrs['version']} is newer than {VERSION}")
+
+
+def read_dataset(path: str | Path) -> tuple[list[Sequence], dict[str, Any]]:
+    """All sequences and the metadata of a file written by :func:`write_dataset`."""
+    seqs = []
+    with h5py.File(path, "r") as h:
+        _check(h, path)
+        meta = json.loads(h.attrs["meta"])
+        for name in sorted(h["seq"]):
+            g = h["seq"][name]
+            seqs.append(
+                Sequence(
+                    g["state"][()], g["perception"][()].astype(np.float64), g["action"][()],
+                    g["clipped"][()], int(g.attrs["arena_id"]),
+                    g["mode"][()] if "mode" in g else None,
+                )
+            )
+    return seqs, meta
+
+
+def read_windows(path: str | Path, split: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(windows [W, 200, 160] float32, index [W, 3], clipped [W, 200]) of one split."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    with h5py.File(path, "r") as h:
+        _check(h, path)
+        w = h["windows"]
+        return w[split][()], w[f"{split}_index"][()], w[f"{split}_clipped"][()]
+
+
+def sequences_from_tracks(
+    tracks: Tracks, arena_id: int, gaps: GapPolicy | None = None, vision: str = "inverse"
+) -> tuple[list[Sequence], dict[str, Any]]:
+    """Perceptions and actions of real tracks: gaps handled by ``gaps``, one Sequence per
+    gap-free stretch. Steps touching an interpolated frame are marked (like clipped steps)
+    so likelihoods leave them out."""
+    import torch
+
+    from flymimic.flies.world.codec import encode_actions
+    from flymimic.flies.world.perception import perceive
+    from flymimic.flies.world.state import FlyState
+
+    stretches, report = split_gaps(tracks.state, gaps or GapPolicy())
+    seqs = []
+    for st, interp in stretches:
+        s = torch.as_tensor(st.transpose(1, 0, 2))  # [T, F, 9]: frames as the batch
+        state = FlyState.from_stacked(s)
+        x = perceive(state, tracks.arena, vision)[:-1]
+        prev = FlyState.from_stacked(s[:-1])
+        nxt = FlyState.from_stacked(s[1:])
+        y = encode_actions(prev, nxt)
+        marked = interp[:-1] | interp[1:]
+        F = st.shape[0]
+        seqs.append(
+            Sequence(
+                st,
+                x.numpy().transpose(1, 0, 2),
+                y.numpy().transpose(1, 0, 2),
+                np.broadcast_to(marked, (F, len(marked))).copy(),
+                arena_id,
+            )
+        )
+    return seqs, report

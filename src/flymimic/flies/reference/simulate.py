@@ -1,0 +1,105 @@
+"""Demonstrations from the reference fly: N arenas x T steps of F interacting flies.
+
+All arenas and flies advance together; the loop is over time only. At each step
+
+    x_t = ζ(state_t);  (y_t^req, a_t) ~ reference fly(x_t, a_{t-1});
+    state_{t+1} = confine(apply(state_t, y_t^req));  y_t = encode(state_t, state_{t+1})
+
+and ``clipped`` marks the steps where y_t != y_t^req because the wall stopped the fly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from flymimic.flies.reference.behaviour import BehaviourConfig, ReferenceFly
+from flymimic.flies.world.arena import Arena
+from flymimic.flies.world.dish_world import BodyPrior, DishWorld
+from flymimic.flies.world.state import FlyState
+
+
+@dataclass
+class Recording:
+    """Aligned tracks of S sequences of F flies (numpy, float64 unless noted).
+
+    state: [S, F, T+1, 9] (``STATE_FIELDS`` order); perception: [S, F, T, 151];
+    action: [S, F, T, 9]; clipped: bool [S, F, T]; mode: int8 [S, F, T] or None (real data);
+    arena_id: int [S] (sequences from one dish share it: splits are made by it);
+    meta: arena, units, fps, source, preset, seed, ...
+    """
+
+    state: np.ndarray
+    perception: np.ndarray
+    action: np.ndarray
+    clipped: np.ndarray
+    arena_id: np.ndarray
+    mode: np.ndarray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def clipped_fraction(self) -> float:
+        return float(self.clipped.mean()) if self.clipped.size else 0.0
+
+
+def simulate(
+    n_arenas: int,
+    n_steps: int,
+    behaviour: BehaviourConfig | str = "default",
+    arena: Arena | None = None,
+    seed: int = 0,
+    n_flies: int = 2,
+    progress: Callable[[int], None] | None = None,
+) -> Recording:
+    """Run the reference fly in ``n_arenas`` dishes for ``n_steps`` frames.
+
+    ``progress(k)`` is called after each step with k = steps done (for a progress bar).
+    """
+    arena = Arena() if arena is None else arena
+    policy = ReferenceFly(behaviour)
+    cfg = policy.config
+    world = DishWorld(arena, body=BodyPrior(major=cfg.rest_major, minor=cfg.rest_minor))
+    x = world.reset(seed, n_arenas, n_flies)
+    B, F = n_arenas, n_flies
+    states = np.empty((B, F, n_steps + 1, 9))
+    xs = np.empty((B, F, n_steps, x.shape[-1]), dtype=np.float64)
+    ys = np.empty((B, F, n_steps, 9))
+    clipped = np.empty((B, F, n_steps), dtype=bool)
+    modes = np.empty((B, F, n_steps), dtype=np.int8)
+    assert world.state is not None
+    states[:, :, 0] = world.state.stack().numpy()
+    mode = None
+    for t in range(n_steps):
+        xs[:, :, t] = x.numpy()
+        y_req, mode = policy.act(x, mode, world.generator)
+        x = world.step(y_req)
+        assert world.actual_actions is not None and world.clipped is not None
+        ys[:, :, t] = world.actual_actions.numpy()
+        clipped[:, :, t] = world.clipped.numpy()
+        modes[:, :, t] = mode.numpy()
+        states[:, :, t + 1] = world.state.stack().numpy()
+        if progress is not None:
+            progress(t + 1)
+    meta = {
+        "source": "simulate",
+        "preset": behaviour if isinstance(behaviour, str) else "custom",
+        "behaviour": cfg.to_dict(),
+        "seed": int(seed),
+        "arena_radius": arena.radius,
+        "arena_margin": arena.margin,
+        "ppm": arena.ppm,
+        "fps": arena.fps,
+        "units": "px",
+        "vision": "inverse",
+        "mode_names": cfg.mode_names,
+    }
+    return Recording(states, xs, ys, clipped, np.arange(B), modes, meta)
+
+
+def state_from_array(s: np.ndarray) -> FlyState:
+    """FlyState from a numpy [B, F, 9] array."""
+    return FlyState.from_stacked(torch.as_tensor(s))

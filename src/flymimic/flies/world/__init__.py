@@ -1,0 +1,5 @@
+"""The dish world ζ: the arena, the state of every fly, egocentric perception (the 151 values),
+the action codec and the stepping of B arenas x F flies; a PettingZoo environment over it.
+
+Imports numpy and ``flymimic.common`` only.
+"""

@@ -1,0 +1,118 @@
+"""``flymimic flies benchmark``: the tiny profile end to end, metrics.json in the issue's shape."""
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from flymimic.flies.benchmark.pipeline import MODELS, PROFILES, model_spec
+from flymimic.flies.eval.evaluate import FEATURES
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    from flymimic.flies.cli import register
+
+    out = tmp_path_factory.mktemp("bench") / "tiny"
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(["flies", "benchmark", "--profile", "tiny", "--workers", "2",
+                              "--out", str(out)])
+    assert args.run(args) == 0
+    return out
+
+
+def test_tiny_benchmark_writes_metrics_in_the_issues_shape(bench):
+    m = json.loads((bench / "metrics.json").read_text())
+    assert set(m["models"]) == set(MODELS)
+    assert np.isfinite(m["floor_nll_per_step"]) and "profile" in m["config"]
+    horizons = {str(h) for h in (1, 10)}  # tiny: 12 sampled steps reach horizons 1 and 10
+    for name, row in m["models"].items():
+        assert set(row["hist_l1"]) == set(FEATURES), name
+        assert all(0 <= v <= 2 for v in row["hist_l1"].values())
+        assert np.isfinite(row["nll_per_step"]) and row["nll_stderr"] > 0
+        assert set(row["coverage"]) == horizons
+        assert all(set(c) == {"0.5", "0.8", "0.95"} for c in row["coverage"].values())
+        assert row["train_seconds"] > 0
+        assert not row["above_floor"], (name, row["gap_nats_per_step"], row["gap_stderr"])
+        assert row["selected_by"] == "val" and row["best_epoch"] >= 1, name
+    assert m["models"]["vrnn_mixed"]["objective"]["name"] == "rws_smc"
+    assert m["models"]["srnn"]["likelihood"] == "exact"
+    assert all(set(row["best_of_k_displacement"]) == horizons for row in m["models"].values())
+    for name, row in m["models"].items():
+        assert set(row["crps"]) == horizons, name
+        assert all(set(v) == {"x", "y"} and min(v.values()) >= 0 for v in row["crps"].values())
+
+
+def test_tiny_benchmark_writes_the_report_and_its_figures(bench):
+    report = (bench / "report.md").read_text()
+    assert "## Table 1" in report and "vrnn_mixed" in report and "floor" in report
+    assert "h=1 CRPS x / y" in report
+    for name in (*MODELS, "reference"):
+        for kind in ("continuation", "histograms", "kde"):
+            png = bench / "figures" / f"{name}_{kind}.png"
+            assert png.stat().st_size > 1000 and f"figures/{name}_{kind}.png" in report
+    assert (bench / "figures" / "reliability.png").stat().st_size > 1000
+
+
+def test_models_trained_in_parallel_score_as_one_at_a_time(bench, tmp_path):
+    from flymimic.flies.benchmark.pipeline import benchmark
+
+    parallel = json.loads((bench / "metrics.json").read_text())
+    assert parallel["config"]["workers"] == 2
+    serial = benchmark("tiny", tmp_path / "serial", seed=0, models=("srnn", "vrnn_discrete"),
+                       workers=1)
+    for name in ("srnn", "vrnn_discrete"):
+        a, b = parallel["models"][name], serial["models"][name]
+        assert a["nll_per_step"] == b["nll_per_step"] and a["hist_l1"] == b["hist_l1"], name
+
+
+def test_benchmark_refuses_an_existing_out_folder(bench, capsys):
+    from flymimic.flies.cli import register
+
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(["flies", "benchmark", "--profile", "tiny", "--out", str(bench)])
+    assert args.run(args) == 2
+    assert "exists" in capsys.readouterr().out
+
+
+def test_paper_profile_uses_the_papers_latent_sizes():
+    p = PROFILES["paper"]
+    sizes = {n: model_spec(n, p)[1] for n in MODELS if n.startswith("vrnn_")}
+    assert (sizes["vrnn_gaussian"]["gaussian_size"], sizes["vrnn_discrete"]["discrete_size"]) == (
+        120,
+        60,
+    )
+    assert (sizes["vrnn_mixed"]["gaussian_size"], sizes["vrnn_mixed"]["discrete_size"]) == (60, 30)
+    assert p.window == 200 and p.samples == 100
+    assert model_spec("srnn", p)[2]["name"] == "exact_nll"
+
+
+def test_demo_profile_reaches_every_horizon_within_its_dishes():
+    from flymimic.flies.eval.evaluate import HORIZONS
+
+    p = PROFILES["demo"]
+    assert p.steps > max(HORIZONS) and p.seed_steps + p.steps < p.sim_steps
+    assert 2 * p.window < p.sim_steps  # two training windows per fly and dish
+
+
+def test_headline_has_a_row_per_model_and_the_floor(bench):
+    from flymimic.flies.benchmark.pipeline import headline
+
+    text = headline(json.loads((bench / "metrics.json").read_text()))
+    assert all(name in text for name in (*MODELS, "reference", "floor"))
+    assert "CRPS@10" in text  # tiny reaches horizon 10
+
+
+def test_the_cli_offers_every_profile():
+    from flymimic.flies.cli import register
+
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    for name in PROFILES:
+        args = parser.parse_args(["flies", "benchmark", "--profile", name, "--out", "x"])
+        assert args.profile == name
+    with pytest.raises(SystemExit):
+        parser.parse_args(["flies", "benchmark", "--profile", "huge", "--out", "x"])

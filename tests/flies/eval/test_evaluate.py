@@ -1,0 +1,226 @@
+"""Table 1 histogram distances and the held-out likelihood against the reference floor."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from flymimic.flies.data.dataset import read_windows, sequences_from_recording, write_dataset
+from flymimic.flies.eval.continuation import GaussianActor, ReferenceActor, actor_from_run
+from flymimic.flies.eval.evaluate import (
+    BIN_SIZES,
+    FEATURES,
+    evaluate,
+    feature_values,
+    floor_gap,
+    histogram_l1,
+    histogram_pair,
+    log_likelihoods,
+    nll_summary,
+)
+from flymimic.flies.reference.simulate import simulate
+
+
+def test_histogram_l1_of_identical_data_is_0_and_of_disjoint_data_is_2():
+    rng = np.random.default_rng(0)
+    a = rng.normal(10, 3, 500)
+    assert histogram_l1(a, a.copy()) == 0.0
+    assert histogram_l1(a, a + 1000) == pytest.approx(2.0)
+    assert 0 < histogram_l1(a, rng.normal(11, 3, 500)) < 2
+
+
+def test_bins_are_one_unit_wide_and_aligned():
+    edges, pa, pb = histogram_pair(np.array([0.2, 0.7, 2.5]), np.array([1.1]))
+    np.testing.assert_array_equal(edges, [0.0, 1.0, 2.0, 3.0])
+    np.testing.assert_allclose(pa, [2 / 3, 0, 1 / 3])
+    np.testing.assert_allclose(pb, [0, 1, 0])
+    assert set(BIN_SIZES) == set(FEATURES) and set(BIN_SIZES.values()) == {1.0}
+    # 0.4 px apart: one bin; 0.4 rad apart is 23 degrees: different bins
+    assert histogram_l1([5.1], [5.5]) == 0.0
+
+
+def test_features_use_pixels_and_degrees():
+    s = np.zeros((2, 3, 9))  # two flies, three frames
+    s[0, :, 0] = [0.0, 3.0, 3.0]  # fly 0 moves 3 px then stops
+    s[0, :, 2] = [0.0, 0.0, np.pi / 2]  # then turns 90 degrees
+    s[1, :, 0] = 10.0
+    s[0, :, 4] = -np.pi / 6
+    f = feature_values(s, 65.0)
+    np.testing.assert_allclose(f["speed"], [3, 0, 0, 0])
+    np.testing.assert_allclose(f["ang_speed"], [0, 90, 0, 0])
+    np.testing.assert_allclose(f["wing_l_ang"][:3], -30)
+    np.testing.assert_allclose(f["dist_flies"], [10, 7, 7])
+    np.testing.assert_allclose(f["dist_wall"][3:], 55)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("eval")
+    rec = simulate(10, 120, seed=7)
+    path = root / "flies.h5"
+    write_dataset(path, sequences_from_recording(rec), rec.meta, window=60, seed=0)
+    return path
+
+
+def test_the_reference_fly_on_its_own_data_is_exactly_the_floor(data, tmp_path):
+    result = evaluate(
+        ReferenceActor("default"), data, tmp_path, seed_steps=10, steps=30, samples=2, arenas=1
+    )
+    m = result["models"]["reference"]
+    assert m["nll_per_step"] == result["floor_nll_per_step"]
+    assert m["gap_nats_per_step"] == 0.0 and not m["above_floor"]
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(saved["models"]["reference"]["hist_l1"]) == set(FEATURES)
+    assert all(0 <= v <= 2 for v in saved["models"]["reference"]["hist_l1"].values())
+    assert set(saved["models"]["reference"]["coverage"]) == {"1", "10", "25"}
+    assert set(saved["models"]["reference"]["crps"]) == {"1", "10", "25"}
+    assert set(saved["models"]["reference"]["energy_score"]) == {"1", "10", "25"}
+    assert (tmp_path / "histograms.png").stat().st_size > 1000
+
+
+def train_tiny(path, root, model, hparams, objective, steps):
+    from flymimic.train.config import (
+        DataSection,
+        ModelSection,
+        ObjectiveSection,
+        RunConfig,
+        TrainSection,
+    )
+    from flymimic.train.data import Episode
+    from flymimic.train.tasks import TaskData
+    from flymimic.train.trainer import train
+
+    windows, _, _ = read_windows(path, "train")
+    episodes = [Episode(w[:, :151], w[:, 151:]) for w in windows]
+    config = RunConfig(
+        name=model,
+        model=ModelSection(model, hparams),
+        data=DataSection(
+            window=60, shift=60, validation_split=0.0, normalise_targets=True, batch_size=16
+        ),
+        objective=ObjectiveSection(objective["name"], objective.get("options", {})),
+        train=TrainSection(epochs=1000, steps=steps, lr=1e-2, progress=False, threads=1),
+    )
+    torch.manual_seed(0)
+    train(config, root / model, task=TaskData({"demo": episodes}, 151, 9))
+    return root / model
+
+
+@pytest.fixture(scope="module")
+def trained(data, tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    return {
+        "gru": train_tiny(data, root, "gru", {"units": 16}, {"name": "gaussian_nll"}, 40),
+        "vrnn": train_tiny(
+            data,
+            root,
+            "vrnn",
+            {
+                "hidden_size": 16,
+                "head_units": 16,
+                "gaussian_size": 2,
+                "discrete_size": 3,
+                "recurrence_hparams": {"units": 16},
+            },
+            {"name": "rws", "options": {"particles": 4}},
+            15,
+        ),
+    }
+
+
+@pytest.mark.parametrize("kind", ["gru", "vrnn"])
+def test_a_tiny_trained_models_likelihood_is_not_above_the_floor(data, trained, kind):
+    windows, _, clipped = read_windows(data, "test")
+    floor_lp, n = log_likelihoods(ReferenceActor("default"), windows, clipped)
+    actor = actor_from_run(trained[kind], particles=32)
+    lp, n2 = log_likelihoods(actor, windows, clipped)
+    np.testing.assert_array_equal(n, n2)
+    gap = floor_gap(lp, floor_lp, n)
+    assert not gap["above_floor"], gap
+    assert gap["gap_nats_per_step"] > 0
+    nll, se = nll_summary(lp, n)
+    assert np.isfinite(nll) and se > 0
+
+
+def test_a_model_scored_without_its_jacobian_shows_up_above_the_floor(data, trained):
+    # the check can fire: count the −log σ Jacobian of the normalised targets twice (the
+    # actions' σ are far below 1) and a poor model looks better than the generating one
+    windows, _, clipped = read_windows(data, "test")
+    floor_lp, n = log_likelihoods(ReferenceActor("default"), windows, clipped)
+    actor = actor_from_run(trained["gru"])
+    assert isinstance(actor, GaussianActor)
+    honest, _ = log_likelihoods(actor, windows, clipped)
+    actor._log_jacobian = lambda observed, f=actor._log_jacobian: 2 * f(observed)
+    buggy, _ = log_likelihoods(actor, windows, clipped)
+    assert buggy.sum() > honest.sum()
+    assert floor_gap(buggy, floor_lp, n)["above_floor"]
+
+
+def test_cli_continue_and_evaluate(data, trained, tmp_path, capsys):
+    import argparse
+
+    from flymimic.flies.cli import register
+
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(
+        [
+            "flies",
+            "continue",
+            "--model",
+            str(trained["vrnn"]),
+            "--data",
+            str(data),
+            "--seed-steps",
+            "10",
+            "--steps",
+            "20",
+            "--samples",
+            "3",
+            "--out",
+            str(tmp_path / "c"),
+        ]
+    )
+    assert args.run(args) == 0
+    z = np.load(tmp_path / "c" / "tracks.npz")
+    assert z["state"].shape[1:] == (3, 2, 31, 9)
+    assert (tmp_path / "c" / "continuation.png").exists()
+    args = parser.parse_args(
+        [
+            "flies",
+            "evaluate",
+            "--model",
+            str(trained["gru"]),
+            "--data",
+            str(data),
+            "--seed-steps",
+            "10",
+            "--steps",
+            "20",
+            "--samples",
+            "2",
+            "--out",
+            str(tmp_path / "e"),
+        ]
+    )
+    assert args.run(args) == 0
+    m = json.loads((tmp_path / "e" / "metrics.json").read_text())
+    row = m["models"]["gru"]
+    assert {"hist_l1", "nll_per_step", "nll_stderr", "gap_nats_per_step"} <= set(row)
+    assert row["nll_per_step"] > m["floor_nll_per_step"] - 3 * row["gap_stderr"]
+
+
+def test_hdr_coverage_is_nominal_when_the_truth_is_one_more_sample():
+    from flymimic.flies.eval.evaluate import hdr_coverage
+
+    rng = np.random.default_rng(0)
+    n = 2000  # 50 samples a case, as the quick benchmark draws
+    samples = rng.normal(size=(n, 50, 2)) * [3.0, 1.0]
+    truth = rng.normal(size=(n, 2)) * [3.0, 1.0]
+    cov = hdr_coverage(samples, truth)
+    for level, value in cov.items():  # within 3 standard errors (an in-sample threshold: 0.42)
+        a = float(level)
+        assert abs(value - a) < 3 * np.sqrt(a * (1 - a) / n), cov
+    # a far-off truth is never covered
+    assert hdr_coverage(samples[:20], truth[:20] + 100)["0.95"] == 0.0
