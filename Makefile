@@ -12,8 +12,9 @@ demo: $(STAMP)  ## train and evaluate every model on the built-in simulated data
 test: $(STAMP)  ## the whole test suite
 	$(PY) -m pytest -q
 
-lint: $(STAMP)
-	$(VENV)/bin/ruff check src tests bench
+lint: $(STAMP)  ## ruff: the lint rules and the formatting of the whole tree
+	$(VENV)/bin/ruff check src tests bench scripts
+	$(VENV)/bin/ruff format --check src tests bench scripts
 
 bench: $(STAMP)
 	$(PY) bench/cells.py

@@ -24,7 +24,9 @@ import numpy as np
 ENVS = ["training_woods", "alternative_woods", "urban_lawn", "urban_patio"]
 
 
-def render_rate(env: str, frames: int, seed: int = 0, barrier=None) -> tuple[float, str, float, float]:  # noqa: ANN001
+def render_rate(
+    env: str, frames: int, seed: int = 0, barrier=None
+) -> tuple[float, str, float, float]:  # noqa: ANN001
     """Frames/s of the world's full step (dynamics + render + sensor) for a turning flight.
 
     Returns (rate, renderer backend, start, end) with start/end on the system-wide
@@ -62,7 +64,10 @@ def parallel_rate(env: str, frames: int, workers: int = 2) -> tuple[float, float
     ctx = mp.get_context("spawn")
     barrier, queue = ctx.Barrier(workers), ctx.Queue()
     t_launch = time.perf_counter()
-    procs = [ctx.Process(target=_worker, args=(env, frames, seed, barrier, queue)) for seed in range(workers)]
+    procs = [
+        ctx.Process(target=_worker, args=(env, frames, seed, barrier, queue))
+        for seed in range(workers)
+    ]
     for p in procs:
         p.start()
     spans = [queue.get() for _ in procs]
@@ -70,14 +75,18 @@ def parallel_rate(env: str, frames: int, workers: int = 2) -> tuple[float, float
     for p in procs:
         p.join()
     total = workers * frames
-    return total / (max(e for _, e in spans) - min(s for s, _ in spans)), total / (t_done - t_launch)
+    return total / (max(e for _, e in spans) - min(s for s, _ in spans)), total / (
+        t_done - t_launch
+    )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--flights", type=int, default=20, help="expert flights per environment")
-    ap.add_argument("--full", action="store_true", help="200 expert flights per environment (the issue's bar)")
+    ap.add_argument(
+        "--full", action="store_true", help="200 expert flights per environment (the issue's bar)"
+    )
     args = ap.parse_args()
     flights = 200 if args.full else args.flights
 
@@ -106,7 +115,10 @@ def main() -> None:
             "frames_per_s_2_workers_incl_startup": round(dual_startup, 1),
             "expert_flights": flights,
             "expert_success_rate": sum(r.outcome == "success" for r in results) / flights,
-            "expert_outcomes": {o: sum(r.outcome == o for r in results) for o in ("success", "lost_target", "timeout", "crash")},
+            "expert_outcomes": {
+                o: sum(r.outcome == o for r in results)
+                for o in ("success", "lost_target", "timeout", "crash")
+            },
             "flights_per_min_2_workers": round(60 * flights / wall, 1),
             "steps_per_s_2_workers": round(steps / wall, 1),
         }
@@ -115,7 +127,9 @@ def main() -> None:
     path = Path(__file__).with_suffix(".json")
     path.write_text(json.dumps(out, indent=2))
     print()
-    print("| environment | renderer | frames/s (1 worker) | frames/s (2 workers) | incl. start-up | expert flights/min (2 workers) | expert success |")
+    print(
+        "| environment | renderer | frames/s (1 worker) | frames/s (2 workers) | incl. start-up | expert flights/min (2 workers) | expert success |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|")
     for env, r in out["envs"].items():
         print(
@@ -123,7 +137,9 @@ def main() -> None:
             f"{r['frames_per_s_2_workers_incl_startup']} | {r['flights_per_min_2_workers']} | "
             f"{100 * r['expert_success_rate']:.1f}% ({r['expert_flights']}) |"
         )
-    print(f"\nload average {out['load_average_at_start']} -> {out['load_average_at_end']}; wrote {path}")
+    print(
+        f"\nload average {out['load_average_at_start']} -> {out['load_average_at_end']}; wrote {path}"
+    )
 
 
 if __name__ == "__main__":

@@ -44,15 +44,31 @@ def main() -> None:
     rows = []
     for dtype in (torch.float32, torch.float64):
         rate = measure(args.arenas, args.flies, args.steps, dtype)
-        rows.append({"dtype": str(dtype).replace("torch.", ""), "arenas": args.arenas,
-                     "flies": args.flies, "steps": args.steps, "fly_steps_per_s": round(rate)})
+        rows.append(
+            {
+                "dtype": str(dtype).replace("torch.", ""),
+                "arenas": args.arenas,
+                "flies": args.flies,
+                "steps": args.steps,
+                "fly_steps_per_s": round(rate),
+            }
+        )
     print(f"{'dtype':<8} {'arenas':>6} {'flies':>5} {'fly-steps/s':>12}")
     for r in rows:
         print(f"{r['dtype']:<8} {r['arenas']:>6} {r['flies']:>5} {r['fly_steps_per_s']:>12,}")
     out = Path(__file__).with_suffix(".json")
-    out.write_text(json.dumps({"results": rows, "torch": torch.__version__,
-                               "threads": torch.get_num_threads(),
-                               "machine": platform.machine(), "target": 200_000}, indent=2))
+    out.write_text(
+        json.dumps(
+            {
+                "results": rows,
+                "torch": torch.__version__,
+                "threads": torch.get_num_threads(),
+                "machine": platform.machine(),
+                "target": 200_000,
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

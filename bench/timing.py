@@ -8,7 +8,9 @@ import time
 from collections.abc import Callable
 
 
-def interleaved_medians(steps: dict[str, Callable[[], None]], repeats: int, warmup: int = 2) -> dict[str, float]:
+def interleaved_medians(
+    steps: dict[str, Callable[[], None]], repeats: int, warmup: int = 2
+) -> dict[str, float]:
     """Median seconds per call of each step; the order is reversed on odd rounds."""
     for _ in range(warmup):
         for fn in steps.values():

@@ -50,7 +50,9 @@ def _imports(path: Path, module: str) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
-                base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + [base]).strip(".")
+                base = ".".join(
+                    package.split(".")[: len(package.split(".")) - node.level + 1] + [base]
+                ).strip(".")
             found |= {base} | {f"{base}.{a.name}" for a in node.names}
     return {m for m in found if m == "flymimic" or m.startswith("flymimic.")}
 
@@ -112,9 +114,11 @@ def test_train_names_no_task_even_in_a_string():
 
 
 def test_file_format_modules_import_no_simulator():
-    code = ("import sys, flymimic.drone.data.recording, flymimic.flies.data.formats;"
-            "heavy = ('gymnasium', 'pettingzoo', 'moderngl', 'pybullet',"
-            " 'flymimic.drone.world', 'flymimic.flies.world.dish_world');"
-            "print(sorted(m for m in sys.modules if m.startswith(heavy)))")
+    code = (
+        "import sys, flymimic.drone.data.recording, flymimic.flies.data.formats;"
+        "heavy = ('gymnasium', 'pettingzoo', 'moderngl', 'pybullet',"
+        " 'flymimic.drone.world', 'flymimic.flies.world.dish_world');"
+        "print(sorted(m for m in sys.modules if m.startswith(heavy)))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

@@ -5,9 +5,15 @@ import pytest
 from flymimic.common.stats import wilson_interval
 
 
-@pytest.mark.parametrize(("k", "n", "lo", "hi"), [
-    (0, 20, 0.0, 0.1611), (20, 20, 0.8389, 1.0), (10, 20, 0.2993, 0.7007), (1, 5, 0.0362, 0.6245),
-])
+@pytest.mark.parametrize(
+    ("k", "n", "lo", "hi"),
+    [
+        (0, 20, 0.0, 0.1611),
+        (20, 20, 0.8389, 1.0),
+        (10, 20, 0.2993, 0.7007),
+        (1, 5, 0.0362, 0.6245),
+    ],
+)
 def test_wilson_interval_matches_published_values(k, n, lo, hi):
     # values of the Wilson score interval at z = 1.96 (e.g. statsmodels proportion_confint(method="wilson"))
     got = wilson_interval(k, n)

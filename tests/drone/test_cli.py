@@ -8,7 +8,23 @@ from flymimic.drone.data.recording import list_runs, load_run
 
 def test_fly_expert_writes_summary_with_success_rate(tmp_path):
     out = tmp_path / "fly"
-    assert main(["drone", "fly", "--policy", "expert", "--env", "urban_lawn", "--flights", "2", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "drone",
+                "fly",
+                "--policy",
+                "expert",
+                "--env",
+                "urban_lawn",
+                "--flights",
+                "2",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     s = json.loads((out / "summary.json").read_text())
     assert s["flights"] == 2 and s["success_rate"] == 1.0
     assert [f["outcome"] for f in s["per_flight"]] == ["success", "success"]
@@ -20,24 +36,84 @@ def test_fly_accepts_a_scene_file_nobody_shipped(tmp_path):
     """A held-out environment written by someone else: a YAML spec by path, here a beach with
     rocks and the red chair (issue 7, item 9)."""
     scene = tmp_path / "beach.yaml"
-    scene.write_text("name: beach\nground: {material: matte, colour: [0.9, 0.85, 0.6]}\n"
-                     "groups:\n  - {kind: rock, count: 6, ring: [4, 12]}\n")
+    scene.write_text(
+        "name: beach\nground: {material: matte, colour: [0.9, 0.85, 0.6]}\n"
+        "groups:\n  - {kind: rock, count: 6, ring: [4, 12]}\n"
+    )
     out = tmp_path / "fly"
-    assert main(["drone", "fly", "--policy", "expert", "--env", str(scene), "--flights", "1", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "drone",
+                "fly",
+                "--policy",
+                "expert",
+                "--env",
+                str(scene),
+                "--flights",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     s = json.loads((out / "summary.json").read_text())
-    assert s["environment"] == "beach" and s["flights"] == 1 and s["per_flight"][0]["outcome"] == "success"
+    assert (
+        s["environment"] == "beach"
+        and s["flights"] == 1
+        and s["per_flight"][0]["outcome"] == "success"
+    )
     with pytest.raises(SystemExit, match="unknown environment 'beech'"):
-        main(["drone", "fly", "--policy", "expert", "--env", "beech", "--flights", "1", "--out", str(out)])
+        main(
+            [
+                "drone",
+                "fly",
+                "--policy",
+                "expert",
+                "--env",
+                "beech",
+                "--flights",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
 
 
 def test_fly_learned_policy_path_gives_a_clear_error(tmp_path):
     with pytest.raises(SystemExit, match="config.json is missing"):
-        main(["drone", "fly", "--policy", str(tmp_path), "--flights", "1", "--out", str(tmp_path / "o")])
+        main(
+            [
+                "drone",
+                "fly",
+                "--policy",
+                str(tmp_path),
+                "--flights",
+                "1",
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
 
 
 @pytest.mark.slow
 def test_collect_writes_long_run_and_five_slices(tmp_path):
-    assert main(["drone", "collect", "--env", "training_woods", "--flights", "1", "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "drone",
+                "collect",
+                "--env",
+                "training_woods",
+                "--flights",
+                "1",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     runs = list_runs(tmp_path)
     assert len(runs) == 6
     long = load_run(runs[0], frames=False)

@@ -27,10 +27,19 @@ def _recorded(root: Path) -> None:
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 255, (40, 144, 256, 3), dtype=np.uint8)
     write_run(root / "data" / "run_0", frames, rng.normal(size=(40, 4)), times=np.arange(40) * 0.1)
-    write_run(root / "data" / "run_0_red_camping_chair", frames[:20], rng.normal(size=(20, 4)),
-              times=np.arange(20) * 0.1, meta={"target": "red_camping_chair", "slice_of": "run_0"})
-    write_run(root / "syn" / "syn_0", frames[:30], np.zeros((30, 4)),
-              meta={"synthetic": True, "target": "red_camping_chair"})
+    write_run(
+        root / "data" / "run_0_red_camping_chair",
+        frames[:20],
+        rng.normal(size=(20, 4)),
+        times=np.arange(20) * 0.1,
+        meta={"target": "red_camping_chair", "slice_of": "run_0"},
+    )
+    write_run(
+        root / "syn" / "syn_0",
+        frames[:30],
+        np.zeros((30, 4)),
+        meta={"synthetic": True, "target": "red_camping_chair"},
+    )
 
 
 def test_the_fixture_names_the_old_task_path():
@@ -44,8 +53,25 @@ def test_a_premove_policy_loads_and_flies(tmp_path):
     policy.reset()
     assert np.isfinite(policy.act(frame, 0.1)).all()
     out = tmp_path / "fly"
-    assert main(["drone", "fly", "--policy", str(FIXTURE), "--env", "training_woods",
-                 "--flights", "1", "--workers", "1", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "drone",
+                "fly",
+                "--policy",
+                str(FIXTURE),
+                "--env",
+                "training_woods",
+                "--flights",
+                "1",
+                "--workers",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert json.loads((out / "summary.json").read_text())["flights"] == 1
 
 
@@ -53,10 +79,38 @@ def test_a_premove_run_resumes_and_fine_tunes(tmp_path):
     _recorded(tmp_path)
     shutil.copytree(FIXTURE, tmp_path / "runs" / "old")
     data = [f"data.options.data={tmp_path / 'data'}", f"data.options.synthetic={tmp_path / 'syn'}"]
-    assert main(["train", "defaults", "--resume", "--runs", str(tmp_path / "runs"), "--name", "old",
-                 "train.steps=4", *data]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "defaults",
+                "--resume",
+                "--runs",
+                str(tmp_path / "runs"),
+                "--name",
+                "old",
+                "train.steps=4",
+                *data,
+            ]
+        )
+        == 0
+    )
     resumed = json.loads((tmp_path / "runs" / "old" / "summary.json").read_text())
     assert resumed["step"] == 4
-    assert main(["train", str(FIXTURE / "config.yaml"), "--runs", str(tmp_path / "runs"),
-                 "--name", "tuned", f"model.hparams.init_from={FIXTURE}", "train.steps=2", *data]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(FIXTURE / "config.yaml"),
+                "--runs",
+                str(tmp_path / "runs"),
+                "--name",
+                "tuned",
+                f"model.hparams.init_from={FIXTURE}",
+                "train.steps=2",
+                *data,
+            ]
+        )
+        == 0
+    )
     assert (tmp_path / "runs" / "tuned" / "checkpoints" / "last" / "model.safetensors").is_file()

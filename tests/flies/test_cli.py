@@ -19,7 +19,9 @@ def _run(*argv: str) -> int:
 
 def test_simulate_then_show_writes_a_dataset_and_a_picture(tmp_path):
     out = tmp_path / "d.h5"
-    assert _run("simulate", "--arenas", "3", "--steps", "220", "--seed", "2", "--out", str(out)) == 0
+    assert (
+        _run("simulate", "--arenas", "3", "--steps", "220", "--seed", "2", "--out", str(out)) == 0
+    )
     assert read_meta(out)["seed"] == 2
     w, _, _ = read_windows(out, "train")
     assert w.shape[1:] == (200, 160)
@@ -35,7 +37,9 @@ def test_import_reads_both_formats_and_reports_bad_files(tmp_path, capsys):
 
     rec = simulate(n_arenas=2, n_steps=250, seed=0)
     a = tmp_path / "a-track.mat"
-    write_flytracker(a, Tracks(rec.state[0], Arena(), "s"), 300.0, 200.0, tmp_path / "a-calibration.mat")
+    write_flytracker(
+        a, Tracks(rec.state[0], Arena(), "s"), 300.0, 200.0, tmp_path / "a-calibration.mat"
+    )
     b = tmp_path / "trx.mat"
     write_trx(b, Tracks(rec.state[1], Arena(), "s"), 300.0, 200.0, v73=True)
     out = tmp_path / "real.h5"

@@ -20,7 +20,13 @@ def test_feature_map_shapes_follow_table_4_3():
     head = CNNHead().eval()
     maps = head.feature_maps(torch.zeros(2, 144, 256, 3))
     # the "Input Dim." column of Table 4.3, then the last output
-    assert [tuple(m.shape[1:]) for m in maps] == [(24, 70, 126), (36, 33, 61), (48, 15, 29), (64, 13, 27), (16, 6, 13)]
+    assert [tuple(m.shape[1:]) for m in maps] == [
+        (24, 70, 126),
+        (36, 33, 61),
+        (48, 15, 29),
+        (64, 13, 27),
+        (16, 6, 13),
+    ]
     assert head(torch.zeros(2, 144, 256, 3)).shape == (2, 128)
 
 
@@ -48,7 +54,9 @@ def test_input_scaled_then_normalised_per_channel():
     frames = torch.full((1, 64, 64, 3), 255.0)
     x = head.normalise(frames)
     assert x.shape == (1, 3, 64, 64)
-    assert torch.allclose(x[0, :, 0, 0], torch.tensor([(1 - 0.5) / 0.5, (1 - 0.25) / 1.0, 1.0 / 2.0]))
+    assert torch.allclose(
+        x[0, :, 0, 0], torch.tensor([(1 - 0.5) / 0.5, (1 - 0.25) / 1.0, 1.0 / 2.0])
+    )
 
 
 def test_normalisation_is_saved_with_the_checkpoint(tmp_path):
@@ -98,7 +106,9 @@ def test_fresh_head_keeps_the_signal_through_five_relu_layers():
     # (PyTorch's default init loses ~3x per layer; then the features barely depend on the frame)
     torch.manual_seed(0)
     head = CNNHead(CNNHeadConfig(height=72, width=128)).eval()
-    head.set_normalisation([0.5] * 3, [1.0 / 12] * 3)  # uniform pixels: unit variance after normalising
+    head.set_normalisation(
+        [0.5] * 3, [1.0 / 12] * 3
+    )  # uniform pixels: unit variance after normalising
     frames = torch.randint(0, 256, (16, 72, 128, 3)).float()
     with torch.no_grad():
         x = head.normalise(frames)

@@ -214,7 +214,10 @@ def test_sparse_cfc_output_map_reaches_beyond_the_motor_neurons_range(mixed_memo
     # more than one standard deviation from the mean (the drone could not stop or turn hard)
     bare = _model("sparse_cfc", output_mapping="none", mixed_memory=mixed_memory)
     mapped = _model("sparse_cfc", mixed_memory=mixed_memory)
-    assert mapped.load_state_dict(bare.state_dict(), strict=False).missing_keys == ["readout.weight", "readout.bias"]
+    assert mapped.load_state_dict(bare.state_dict(), strict=False).missing_keys == [
+        "readout.weight",
+        "readout.bias",
+    ]
     x = 50 * torch.randn(3, 6, IN)
     with torch.no_grad():
         y_bare, _ = bare(x)

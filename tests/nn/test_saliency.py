@@ -5,13 +5,16 @@ from flymimic.nn.saliency import head_saliency, upsample_ones, visual_backprop
 
 # a [[1, 2], [3, 4]] map through a 3x3, stride-2 all-ones transposed convolution, by hand:
 # output pixel (i, j) sums the map cells whose 3x3 window (rows 2p..2p+2, cols 2q..2q+2) covers it
-BY_HAND = torch.tensor([
-    [1, 1, 3, 2, 2],
-    [1, 1, 3, 2, 2],
-    [4, 4, 10, 6, 6],
-    [3, 3, 7, 4, 4],
-    [3, 3, 7, 4, 4],
-], dtype=torch.float32)
+BY_HAND = torch.tensor(
+    [
+        [1, 1, 3, 2, 2],
+        [1, 1, 3, 2, 2],
+        [4, 4, 10, 6, 6],
+        [3, 3, 7, 4, 4],
+        [3, 3, 7, 4, 4],
+    ],
+    dtype=torch.float32,
+)
 
 
 def test_one_layer_network_against_hand_computed_map():

@@ -12,14 +12,16 @@ X = 4
 
 
 def small(output_size=2, **hparams):
-    return build_policy("srnn", X, output_size, **{"units": 8, "recurrence_hparams": {"units": 8},
-                                                   **hparams})
+    return build_policy(
+        "srnn", X, output_size, **{"units": 8, "recurrence_hparams": {"units": 8}, **hparams}
+    )
 
 
 def test_percentile_edges_hold_equal_counts_and_strictly_increase():
     rng = np.random.default_rng(0)
-    targets = np.stack([rng.normal(size=5100), rng.exponential(size=5100),
-                        np.round(rng.normal(size=5100))], -1)  # the last has heavy ties
+    targets = np.stack(
+        [rng.normal(size=5100), rng.exponential(size=5100), np.round(rng.normal(size=5100))], -1
+    )  # the last has heavy ties
     edges = np.asarray(percentile_edges(targets, 51))
     assert edges.shape == (3, 52)
     assert (np.diff(edges, axis=-1) > 0).all()

@@ -21,8 +21,11 @@ def small(**hparams):
 
 def sizes(latent):
     """Small latent sizes for each type (only the parts that type has)."""
-    return {"gaussian": {"gaussian_size": 3}, "discrete": {"discrete_size": 2},
-            "mixed": {"gaussian_size": 3, "discrete_size": 2}}[latent]
+    return {
+        "gaussian": {"gaussian_size": 3},
+        "discrete": {"discrete_size": 2},
+        "mixed": {"gaussian_size": 3, "discrete_size": 2},
+    }[latent]
 
 
 def data(batch=3, steps=5, seed=1):
@@ -37,7 +40,9 @@ def hand_log_weights(model, x, y, latents):
     xs, ys = x.repeat_interleave(k, 0), y.repeat_interleave(k, 0)
     total = torch.zeros(b * k)
     for t in range(steps):
-        state, terms = model.propose(xs[:, t], ys[:, t], state, z=latents[:, :, t].reshape(b * k, -1))
+        state, terms = model.propose(
+            xs[:, t], ys[:, t], state, z=latents[:, :, t].reshape(b * k, -1)
+        )
         total = total + terms["log_prior"] + terms["log_lik"] - terms["log_q"]
     return total.view(b, k)
 
@@ -60,8 +65,9 @@ def enumerable():
     """A 3-class, one-variable discrete VRNN whose proposal is deliberately poor (scaled up), so
     the gap between the bounds and log p(y) is wide; T = 3, so 27 latent paths."""
     torch.manual_seed(0)
-    model = small(latent="discrete", discrete_size=1, discrete_classes=3,
-                  discrete_kind="categorical")
+    model = small(
+        latent="discrete", discrete_size=1, discrete_classes=3, discrete_kind="categorical"
+    )
     with torch.no_grad():
         model.proposal[-1].weight.mul_(4)
         model.proposal[-1].bias.mul_(4)
@@ -89,8 +95,14 @@ def test_iwae_with_one_particle_equals_the_elbo(latent):
     x, y = data()
     with torch.no_grad():
         for resample in ("never", "ess"):
-            estimate = model.bound(x, y, particles=1, resample=resample, return_latents=True,
-                                   generator=torch.Generator().manual_seed(5))
+            estimate = model.bound(
+                x,
+                y,
+                particles=1,
+                resample=resample,
+                return_latents=True,
+                generator=torch.Generator().manual_seed(5),
+            )
             elbo = hand_log_weights(model, x, y, estimate.latents)[:, 0]
             torch.testing.assert_close(estimate.log_marginal, elbo, rtol=1e-5, atol=1e-4)
 
@@ -100,11 +112,13 @@ def test_iwae_bound_is_the_log_mean_of_the_particle_weights():
     model = small(decoder="mixture", mixture_components=3, gaussian_size=3, discrete_size=2)
     x, y = data()
     with torch.no_grad():
-        estimate = model.bound(x, y, particles=6, return_latents=True,
-                               generator=torch.Generator().manual_seed(2))
+        estimate = model.bound(
+            x, y, particles=6, return_latents=True, generator=torch.Generator().manual_seed(2)
+        )
         log_w = hand_log_weights(model, x, y, estimate.latents)
-    torch.testing.assert_close(estimate.log_marginal, log_w.logsumexp(-1) - math.log(6),
-                               rtol=1e-5, atol=1e-4)
+    torch.testing.assert_close(
+        estimate.log_marginal, log_w.logsumexp(-1) - math.log(6), rtol=1e-5, atol=1e-4
+    )
     torch.testing.assert_close(estimate.log_weights, log_w, rtol=1e-5, atol=1e-4)
 
 
@@ -117,8 +131,12 @@ def test_bound_increases_with_particles_in_expectation_and_stays_below_log_p(enu
     means, errors = [], []
     with torch.no_grad():
         for k in (1, 4, 16):
-            lz = model.bound(x.expand(reps, -1, -1), y.expand(reps, -1, -1), particles=k,
-                             generator=torch.Generator().manual_seed(k)).log_marginal
+            lz = model.bound(
+                x.expand(reps, -1, -1),
+                y.expand(reps, -1, -1),
+                particles=k,
+                generator=torch.Generator().manual_seed(k),
+            ).log_marginal
             means.append(float(lz.mean()))
             errors.append(float(lz.std()) / math.sqrt(reps))
     for i in range(2):
@@ -135,8 +153,13 @@ def test_the_estimate_of_p_is_unbiased_for_importance_sampling_and_smc(enumerabl
     model, x, y, exact = enumerable
     reps = 1000
     with torch.no_grad():
-        estimate = model.bound(x.expand(reps, -1, -1), y.expand(reps, -1, -1), particles=4,
-                               resample=resample, generator=torch.Generator().manual_seed(11))
+        estimate = model.bound(
+            x.expand(reps, -1, -1),
+            y.expand(reps, -1, -1),
+            particles=4,
+            resample=resample,
+            generator=torch.Generator().manual_seed(11),
+        )
     ratio = (estimate.log_marginal - exact).exp()
     assert abs(float(ratio.mean()) - 1.0) < 4 * float(ratio.std()) / math.sqrt(reps)
     if resample == "always":
@@ -151,8 +174,14 @@ def test_smc_that_never_resamples_is_importance_sampling():
     x, y = data()
     with torch.no_grad():
         iwae = model.bound(x, y, particles=5, generator=torch.Generator().manual_seed(3))
-        smc = model.bound(x, y, particles=5, resample="ess", ess_threshold=0.0,
-                          generator=torch.Generator().manual_seed(3))
+        smc = model.bound(
+            x,
+            y,
+            particles=5,
+            resample="ess",
+            ess_threshold=0.0,
+            generator=torch.Generator().manual_seed(3),
+        )
     torch.testing.assert_close(iwae.log_marginal, smc.log_marginal)
     assert float(smc.resampled.sum()) == 0.0
     assert ((smc.ess > 0) & (smc.ess <= 1 + 1e-6)).all()
@@ -165,29 +194,51 @@ def test_padding_frames_do_not_count():
     mask = torch.ones(3, 6)
     mask[:, 4:] = 0
     with torch.no_grad():
-        full = model.bound(x[:, :4], y[:, :4], particles=3, return_latents=True,
-                           generator=torch.Generator().manual_seed(4))
-        padded = model.bound(x, y, particles=3, mask=mask, generator=torch.Generator().manual_seed(4))
+        full = model.bound(
+            x[:, :4],
+            y[:, :4],
+            particles=3,
+            return_latents=True,
+            generator=torch.Generator().manual_seed(4),
+        )
+        padded = model.bound(
+            x, y, particles=3, mask=mask, generator=torch.Generator().manual_seed(4)
+        )
     # the first four steps draw the same latents; the padded two add nothing to the weights
     assert torch.isfinite(padded.log_marginal).all()
     assert full.latents.shape[2] == 4
     # draws after step 4 shift the RNG, not the weights: recompute the padded run's latents
     with torch.no_grad():
-        redo = model.bound(x, y, particles=3, mask=mask, return_latents=True,
-                           generator=torch.Generator().manual_seed(4))
+        redo = model.bound(
+            x,
+            y,
+            particles=3,
+            mask=mask,
+            return_latents=True,
+            generator=torch.Generator().manual_seed(4),
+        )
         log_w = hand_log_weights(model, x[:, :4], y[:, :4], redo.latents[:, :, :4])
-    torch.testing.assert_close(padded.log_marginal, log_w.logsumexp(-1) - math.log(3),
-                               rtol=1e-5, atol=1e-4)
+    torch.testing.assert_close(
+        padded.log_marginal, log_w.logsumexp(-1) - math.log(3), rtol=1e-5, atol=1e-4
+    )
 
 
-@pytest.mark.parametrize("recurrence,hparams", [
-    ("gru", {"units": 8}),
-    ("cfc", {"units": 8, "backbone_units": 8, "backbone_layers": 1}),
-])
+@pytest.mark.parametrize(
+    "recurrence,hparams",
+    [
+        ("gru", {"units": 8}),
+        ("cfc", {"units": 8, "backbone_units": 8, "backbone_layers": 1}),
+    ],
+)
 def test_step_by_step_sampling_equals_batched_sampling(recurrence, hparams):
     torch.manual_seed(0)
-    model = small(recurrence=recurrence, recurrence_hparams=hparams, decoder="mixture",
-                  gaussian_size=3, discrete_size=2).eval()  # eval: no dropout noise in γ
+    model = small(
+        recurrence=recurrence,
+        recurrence_hparams=hparams,
+        decoder="mixture",
+        gaussian_size=3,
+        discrete_size=2,
+    ).eval()  # eval: no dropout noise in γ
     x, _ = data(steps=7)
     dt = 0.1 + torch.rand(3, 7)
     with torch.no_grad():
@@ -218,20 +269,33 @@ def _steps(model, x):
         yield y_t, state
 
 
-@pytest.mark.parametrize("latent,kind,classes,size,groups", [
-    ("gaussian", "bernoulli", 2, 120, 0),
-    ("discrete", "bernoulli", 2, 120, 60),
-    ("mixed", "bernoulli", 2, 120, 30),
-    ("discrete", "categorical", 4, 40, 10),
-])
+@pytest.mark.parametrize(
+    "latent,kind,classes,size,groups",
+    [
+        ("gaussian", "bernoulli", 2, 120, 0),
+        ("discrete", "bernoulli", 2, 120, 60),
+        ("mixed", "bernoulli", 2, 120, 30),
+        ("discrete", "categorical", 4, 40, 10),
+    ],
+)
 def test_latent_types_and_paper_sizes(latent, kind, classes, size, groups):
     sizes = {"discrete_size": 10} if classes == 4 else {}
-    model = build_policy("vrnn", X, Y, latent=latent, discrete_kind=kind, discrete_classes=classes,
-                         hidden_size=8, head_units=8, recurrence_hparams={"units": 8}, **sizes)
+    model = build_policy(
+        "vrnn",
+        X,
+        Y,
+        latent=latent,
+        discrete_kind=kind,
+        discrete_classes=classes,
+        hidden_size=8,
+        head_units=8,
+        recurrence_hparams={"units": 8},
+        **sizes,
+    )
     assert model.latent.size == size  # section 4: every paper variant feeds γ 120 numbers
     with torch.no_grad():
         _, state = model.step(torch.randn(5, X))
-    one_hot = state.z[:, model.latent.gaussian:].reshape(5, groups, classes) if groups else None
+    one_hot = state.z[:, model.latent.gaussian :].reshape(5, groups, classes) if groups else None
     if one_hot is not None:
         assert torch.equal(one_hot.sum(-1), torch.ones(5, groups))
         assert set(one_hot.unique().tolist()) <= {0.0, 1.0}
@@ -242,8 +306,9 @@ def test_bernoulli_is_the_two_class_categorical_with_logits_zero_and_a():
     a = torch.randn(7, 3)
     z = space.sample(a, torch.Generator().manual_seed(0))
     bit = z.view(7, 3, 2)[..., 1]
-    expected = (bit * torch.nn.functional.logsigmoid(a)
-                + (1 - bit) * torch.nn.functional.logsigmoid(-a)).sum(-1)
+    expected = (
+        bit * torch.nn.functional.logsigmoid(a) + (1 - bit) * torch.nn.functional.logsigmoid(-a)
+    ).sum(-1)
     torch.testing.assert_close(space.log_prob(a, z), expected)
 
 
@@ -257,8 +322,7 @@ def test_bad_latent_settings_are_refused_by_name():
 def test_exp_concrete_density_matches_torch():
     logits = torch.randn(5, 3, 4)
     value = ExpRelaxedCategorical(torch.tensor(0.7), logits=logits).sample()
-    expected = ExpRelaxedCategorical(torch.tensor(0.7),
-                                                         logits=logits).log_prob(value).sum(-1)
+    expected = ExpRelaxedCategorical(torch.tensor(0.7), logits=logits).log_prob(value).sum(-1)
     torch.testing.assert_close(exp_concrete_log_prob(value, logits, 0.7), expected)
 
 
@@ -292,9 +356,15 @@ def test_parameters_split_into_theta_and_phi():
 
 def test_save_load_round_trips(tmp_path):
     torch.manual_seed(0)
-    model = small(recurrence="lstm", recurrence_hparams={"units": 8}, decoder="mixture",
-                  gaussian_size=3, discrete_size=4, discrete_kind="categorical",
-                  discrete_classes=2)
+    model = small(
+        recurrence="lstm",
+        recurrence_hparams={"units": 8},
+        decoder="mixture",
+        gaussian_size=3,
+        discrete_size=4,
+        discrete_kind="categorical",
+        discrete_classes=2,
+    )
     flymimic.save(model, tmp_path / "vrnn")
     loaded = flymimic.load(tmp_path / "vrnn")
     assert type(loaded) is type(model) and loaded.config == model.config

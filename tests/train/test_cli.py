@@ -6,16 +6,47 @@ from .conftest import TINY
 
 def test_train_prints_progress_and_runs_lists_the_run(tmp_path, capsys):
     overrides = [o for o in TINY if not o.startswith("train.progress")]
-    assert main(["train", "defaults", *overrides, "--name", "osc", "--runs", str(tmp_path),
-                 "train.epochs=1"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "defaults",
+                *overrides,
+                "--name",
+                "osc",
+                "--runs",
+                str(tmp_path),
+                "train.epochs=1",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr()
     assert "step/s" in out.err or "step]" in out.err or "1/" in out.err  # the tqdm bar
     assert "best epoch 1" in out.out and str(tmp_path / "osc") in out.out
-    for f in ("config.yaml", "metrics.csv", "summary.json", "checkpoints/best/config.json",
-              "checkpoints/last/training_state/state.json"):
+    for f in (
+        "config.yaml",
+        "metrics.csv",
+        "summary.json",
+        "checkpoints/best/config.json",
+        "checkpoints/last/training_state/state.json",
+    ):
         assert (tmp_path / "osc" / f).is_file(), f
-    assert main(["train", "defaults", "--name", "osc", "--runs", str(tmp_path), "--resume",
-                 "train.epochs=2"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "defaults",
+                "--name",
+                "osc",
+                "--runs",
+                str(tmp_path),
+                "--resume",
+                "train.epochs=2",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     assert main(["runs", "--runs", str(tmp_path)]) == 0
     table = capsys.readouterr().out

@@ -31,7 +31,9 @@ def test_unknown_key_is_refused_with_its_name_and_the_allowed_keys(tmp_path):
 def test_wrong_types_and_choices_are_refused_naming_the_key():
     with pytest.raises(ConfigError, match=r"data\.window: expected an integer, got 'long'"):
         load_config(None, ["data.window=long"])
-    with pytest.raises(ConfigError, match=r"train\.select_by: expected one of 'train', 'val', 'sum'"):
+    with pytest.raises(
+        ConfigError, match=r"train\.select_by: expected one of 'train', 'val', 'sum'"
+    ):
         load_config(None, ["train.select_by=best"])
     with pytest.raises(ConfigError, match=r"train\.grad_clip: expected a number or null"):
         load_config(None, ["train.grad_clip=[1]"])

@@ -64,8 +64,10 @@ def test_masked_loss_ignores_padding():
 
 
 def test_split_is_by_episode_and_train_only_sources_never_validate():
-    sources = {"demos": [ramp(30 + i) for i in range(40)],
-               "synthetic": [ramp(100 + i) for i in range(10)]}
+    sources = {
+        "demos": [ramp(30 + i) for i in range(40)],
+        "synthetic": [ramp(100 + i) for i in range(10)],
+    }
     train, val = split_episodes(sources, 0.05, train_only=["synthetic"], seed=3)
     assert len(val) == 2 and len(train) == 48  # 5 % of the 40 splittable episodes
     assert not {id(e) for e in train} & {id(e) for e in val}

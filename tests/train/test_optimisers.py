@@ -22,7 +22,9 @@ from flymimic.train.trainer import (
 )
 
 # no dropout: the first step can then be recomputed here without replaying the RNG
-NO_DROPOUT = "model.hparams={units: 8, backbone_units: 8, backbone_layers: 1, backbone_dropout: 0.0}"
+NO_DROPOUT = (
+    "model.hparams={units: 8, backbone_units: 8, backbone_layers: 1, backbone_dropout: 0.0}"
+)
 
 
 def is_theta(name):
@@ -45,8 +47,10 @@ class TwoTerms(Objective):
 
     def __call__(self, model, batch):
         y = run_model(model, batch)
-        return {"fit": masked_mean((y - batch["targets"]) ** 2, batch["mask"]),
-                "sleep": masked_mean((y + 1.0) ** 2, batch["mask"])}
+        return {
+            "fit": masked_mean((y - batch["targets"]) ** 2, batch["mask"]),
+            "sleep": masked_mean((y + 1.0) ** 2, batch["mask"]),
+        }
 
 
 @pytest.fixture
@@ -54,8 +58,9 @@ def two_terms(tiny_config):
     OBJECTIVES.add(TwoTerms.name, TwoTerms)
 
     def make(*overrides):
-        return with_overrides(tiny_config(NO_DROPOUT, *overrides),
-                              objective={"name": TwoTerms.name})
+        return with_overrides(
+            tiny_config(NO_DROPOUT, *overrides), objective={"name": TwoTerms.name}
+        )
 
     yield make
     OBJECTIVES.remove(TwoTerms.name)
@@ -82,8 +87,9 @@ def clipped(grads, clip):
 
 @pytest.mark.parametrize("clip", [None, 1e-3])
 def test_each_optimiser_steps_only_its_parameters_on_its_own_term(two_terms, tmp_path, clip):
-    config = two_terms("train.steps=1", "train.lr=0.01",
-                       *([f"train.grad_clip={clip}"] if clip else []))
+    config = two_terms(
+        "train.steps=1", "train.lr=0.01", *([f"train.grad_clip={clip}"] if clip else [])
+    )
     result = train(config, tmp_path / "run")
     assert result.step == 1
     last = tmp_path / "run" / "checkpoints" / "last"
@@ -96,16 +102,22 @@ def test_each_optimiser_steps_only_its_parameters_on_its_own_term(two_terms, tmp
     torch.manual_seed(config.seed)
     model = build_model(config, prepared)
     initial = {n: p.detach().clone() for n, p in model.named_parameters()}
-    batch = next(iter(make_loader(prepared.train_set, config.data.batch_size, shuffle=True,
-                                  seed=config.seed, epoch=0)))
+    batch = next(
+        iter(
+            make_loader(
+                prepared.train_set, config.data.batch_size, shuffle=True, seed=config.seed, epoch=0
+            )
+        )
+    )
     terms = TwoTerms()(model, batch)
     groups = named_params(model)
     grad = {}
     for name, term in (("theta", "fit"), ("phi", "sleep")):
         params = [p for _, p in groups[name]]
         own = torch.autograd.grad(terms[term], params, retain_graph=True)
-        other = torch.autograd.grad(terms["sleep" if term == "fit" else "fit"], params,
-                                    retain_graph=True)
+        other = torch.autograd.grad(
+            terms["sleep" if term == "fit" else "fit"], params, retain_graph=True
+        )
         # the two terms pull differently, so the test can tell which one was used
         assert not all(torch.allclose(a, b, rtol=0.1) for a, b in zip(own, other, strict=True))
         grad[name] = clipped(list(own), clip)
@@ -153,8 +165,11 @@ def test_both_optimiser_states_are_saved_and_restored(two_terms, tmp_path):
                 assert torch.equal(entry[field], saved[f"optimiser/{name}/{i}/{field}"])
             assert float(entry["step"]) == 3
     with pytest.raises(ValueError, match="psi"):
-        checkpoints.restore(last, model, {**optimisers, "psi": torch.optim.Adam(
-            [torch.nn.Parameter(torch.zeros(1))])})
+        checkpoints.restore(
+            last,
+            model,
+            {**optimisers, "psi": torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))])},
+        )
 
 
 def test_exact_resume_with_two_optimisers(two_terms, tmp_path):
@@ -162,12 +177,14 @@ def test_exact_resume_with_two_optimisers(two_terms, tmp_path):
     straight = train(two_terms("train.steps=10", "train.grad_clip=0.5"), tmp_path / "straight")
     half = train(two_terms("train.steps=5", "train.grad_clip=0.5"), tmp_path / "split")
     assert half.status == "step_budget" and half.step == 5
-    resumed = train(two_terms("train.steps=10", "train.grad_clip=0.5"), tmp_path / "split",
-                    resume=True)
+    resumed = train(
+        two_terms("train.steps=10", "train.grad_clip=0.5"), tmp_path / "split", resume=True
+    )
     assert straight.step == resumed.step == 10
     a, b = (tmp_path / r / "checkpoints" / "last" for r in ("straight", "split"))
-    assert_same_tensors(load_file(str(a / "model.safetensors")),
-                        load_file(str(b / "model.safetensors")))
+    assert_same_tensors(
+        load_file(str(a / "model.safetensors")), load_file(str(b / "model.safetensors"))
+    )
     state_a = load_file(str(a / "training_state" / "tensors.safetensors"))
     state_b = load_file(str(b / "training_state" / "tensors.safetensors"))
     assert any(k.startswith("optimiser/phi/") for k in state_a)
@@ -175,8 +192,9 @@ def test_exact_resume_with_two_optimisers(two_terms, tmp_path):
     assert_same_tensors(state_a, state_b)
     full = [r for r in read_metrics(tmp_path / "straight" / "metrics.csv") if r["complete"]]
     split = [r for r in read_metrics(tmp_path / "split" / "metrics.csv") if r["complete"]]
-    assert [(r["train_fit"], r["train_sleep"]) for r in full] == \
-        [(r["train_fit"], r["train_sleep"]) for r in split]
+    assert [(r["train_fit"], r["train_sleep"]) for r in full] == [
+        (r["train_fit"], r["train_sleep"]) for r in split
+    ]
 
 
 def test_bad_optimiser_groups_are_refused_by_name(two_terms, tmp_path):
@@ -186,8 +204,10 @@ def test_bad_optimiser_groups_are_refused_by_name(two_terms, tmp_path):
 
     class Overlap(TwoTerms):
         def optimisers(self, model):
-            return {"theta": (list(model.parameters()), "fit"),
-                    "phi": (list(model.readout.parameters()), "sleep")}
+            return {
+                "theta": (list(model.parameters()), "fit"),
+                "phi": (list(model.readout.parameters()), "sleep"),
+            }
 
     with pytest.raises(ValueError, match="'theta' and 'phi'"):
         optimiser_groups(Overlap(), model)
@@ -202,7 +222,9 @@ def test_bad_optimiser_groups_are_refused_by_name(two_terms, tmp_path):
     OBJECTIVES.add(MissingTerm.name, MissingTerm)
     try:
         with pytest.raises(KeyError, match="'wake'.*fit, sleep"):
-            train(with_overrides(config, objective={"name": MissingTerm.name}, train={"steps": 1}),
-                  tmp_path / "missing")
+            train(
+                with_overrides(config, objective={"name": MissingTerm.name}, train={"steps": 1}),
+                tmp_path / "missing",
+            )
     finally:
         OBJECTIVES.remove(MissingTerm.name)

@@ -20,9 +20,15 @@ TASK = dict(episodes=12, min_length=20, max_length=40)  # the tiny config's data
 
 def changed(task, scale=3.0, offset=1.0):
     """The same episodes with inputs and targets rescaled: other statistics."""
-    sources = {name: [Episode(e.inputs * scale + offset, e.targets * scale - offset,
-                              e.timespans, dict(e.meta)) for e in episodes]
-               for name, episodes in task.sources.items()}
+    sources = {
+        name: [
+            Episode(
+                e.inputs * scale + offset, e.targets * scale - offset, e.timespans, dict(e.meta)
+            )
+            for e in episodes
+        ]
+        for name, episodes in task.sources.items()
+    }
     return TaskData(sources, task.input_size, task.target_size)
 
 
@@ -30,8 +36,9 @@ def stored(run, which="last"):
     return Normaliser.read(checkpoints.resolve(run / "checkpoints" / which))
 
 
-def test_a_resumed_run_keeps_the_stored_statistics_when_the_data_changed(tiny_config, tmp_path,
-                                                                          monkeypatch):
+def test_a_resumed_run_keeps_the_stored_statistics_when_the_data_changed(
+    tiny_config, tmp_path, monkeypatch
+):
     run = tmp_path / "run"
     config = tiny_config("data.normalise_targets=true")
     train(config, run, task=oscillator_task(**TASK))
@@ -49,8 +56,12 @@ def test_a_resumed_run_keeps_the_stored_statistics_when_the_data_changed(tiny_co
         return prepared
 
     monkeypatch.setattr(trainer_module, "prepare_data", spy)
-    resumed = train(tiny_config("data.normalise_targets=true", "train.epochs=3"), run,
-                    resume=True, task=new_task)
+    resumed = train(
+        tiny_config("data.normalise_targets=true", "train.epochs=3"),
+        run,
+        resume=True,
+        task=new_task,
+    )
     assert resumed.epochs == 3
     (prepared,) = seen
     assert prepared.normaliser == before
@@ -58,7 +69,7 @@ def test_a_resumed_run_keeps_the_stored_statistics_when_the_data_changed(tiny_co
     # the windows the resumed run trains on are the new data under the old statistics
     w = prepared.train_set.windows[0]
     episode = prepared.train_set.episodes[w.episode]
-    raw = torch.as_tensor(np.asarray(episode.inputs[w.start:w.start + config.data.window]))
+    raw = torch.as_tensor(np.asarray(episode.inputs[w.start : w.start + config.data.window]))
     assert torch.allclose(prepared.train_set[0]["inputs"], before.normalise_inputs(raw))
     for which in ("last", "best"):  # and the checkpoints go on recording them
         assert stored(run, which) == before
@@ -70,8 +81,10 @@ def test_resume_with_unchanged_data_is_unaffected(tiny_config, tmp_path):
     train(config, tmp_path / "straight")
     train(tiny_config("data.normalise_targets=true", "train.steps=5"), tmp_path / "split")
     train(config, tmp_path / "split", resume=True)
-    a, b = (load_file(str(tmp_path / r / "checkpoints" / "last" / "model.safetensors"))
-            for r in ("straight", "split"))
+    a, b = (
+        load_file(str(tmp_path / r / "checkpoints" / "last" / "model.safetensors"))
+        for r in ("straight", "split")
+    )
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
@@ -83,8 +96,7 @@ def test_resume_refuses_a_checkpoint_without_normalisation(tiny_config, tmp_path
         train(tiny_config("train.epochs=2"), run, resume=True)
 
 
-def test_resume_refuses_normalisation_settings_the_run_was_not_trained_with(tiny_config,
-                                                                             tmp_path):
+def test_resume_refuses_normalisation_settings_the_run_was_not_trained_with(tiny_config, tmp_path):
     run = tmp_path / "run"
     train(tiny_config("train.epochs=1"), run)  # inputs normalised, targets not
     with pytest.raises(ConfigError, match="data.normalise_targets: is true.*without"):

@@ -16,15 +16,23 @@ from flymimic.train.synthetic import oscillator_task
 from flymimic.train.trainer import read_metrics, train, with_overrides
 
 X, Y = 4, 2
-TINY_VRNN = {"hidden_size": 8, "head_units": 8, "recurrence_hparams": {"units": 8},
-             "gaussian_size": 2, "discrete_size": 3}
+TINY_VRNN = {
+    "hidden_size": 8,
+    "head_units": 8,
+    "recurrence_hparams": {"units": 8},
+    "gaussian_size": 2,
+    "discrete_size": 3,
+}
 
 
 def batch(b=3, steps=5, seed=0):
     g = torch.Generator().manual_seed(seed)
-    return {"inputs": torch.randn(b, steps, X, generator=g),
-            "targets": torch.randn(b, steps, Y, generator=g),
-            "mask": torch.ones(b, steps), "timespans": torch.ones(b, steps)}
+    return {
+        "inputs": torch.randn(b, steps, X, generator=g),
+        "targets": torch.randn(b, steps, Y, generator=g),
+        "mask": torch.ones(b, steps),
+        "timespans": torch.ones(b, steps),
+    }
 
 
 def particle_terms(model, data, latents):
@@ -69,22 +77,32 @@ def test_wake_phi_and_wake_theta_gradients_carry_no_score_function_term():
     got_phi, got_theta = grads(terms["wake_phi_loss"], phi), grads(terms["loss"], theta)
 
     torch.manual_seed(7)  # the same draws again, now keeping the latents
-    latents = model.bound(data["inputs"], data["targets"], particles=4, mask=data["mask"],
-                          return_latents=True).latents
+    latents = model.bound(
+        data["inputs"], data["targets"], particles=4, mask=data["mask"], return_latents=True
+    ).latents
     log_p, log_q = particle_terms(model, data, latents)
     frames = data["mask"].sum()
     w = (log_p - log_q).softmax(-1)
-    torch.testing.assert_close(-((log_p - log_q).logsumexp(-1) - np.log(4)).sum() / frames,
-                               terms["loss"], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(
+        -((log_p - log_q).logsumexp(-1) - np.log(4)).sum() / frames,
+        terms["loss"],
+        rtol=1e-5,
+        atol=1e-5,
+    )
     assert_grads_close(got_phi, grads(-(w.detach() * log_q).sum() / frames, phi))
     assert_grads_close(got_theta, grads(-(w.detach() * log_p).sum() / frames, theta))
 
     not_stopped = grads(-(w * log_q).sum() / frames, phi)
-    score = grads(-(w.detach() * log_q).sum() / frames
-                  - ((log_p - log_q).detach().logsumexp(-1) * log_q.sum(-1)).sum() / frames, phi)
+    score = grads(
+        -(w.detach() * log_q).sum() / frames
+        - ((log_p - log_q).detach().logsumexp(-1) * log_q.sum(-1)).sum() / frames,
+        phi,
+    )
     for other in (not_stopped, score):
-        assert any(not torch.allclose(a, b, rtol=1e-3, atol=1e-6)
-                   for a, b in zip(got_phi, other, strict=True))
+        assert any(
+            not torch.allclose(a, b, rtol=1e-3, atol=1e-6)
+            for a, b in zip(got_phi, other, strict=True)
+        )
     # the proposal's inputs are stopped: the φ term reaches no θ parameter at all
     assert all(g is None or not g.abs().sum() for g in grads(terms["wake_phi_loss"], theta))
 
@@ -107,8 +125,11 @@ def test_smc_objective_reports_ess_and_resamples_below_the_threshold():
 def vrnn_config(tiny_config):
     def make(objective, model="vrnn", hparams=None, *overrides):
         config = tiny_config("train.epochs=6", "train.lr=0.02", *overrides)
-        return with_overrides(config, objective={"name": objective},
-                              model={"name": model, "hparams": hparams or TINY_VRNN})
+        return with_overrides(
+            config,
+            objective={"name": objective},
+            model={"name": model, "hparams": hparams or TINY_VRNN},
+        )
 
     return make
 
@@ -121,8 +142,9 @@ def test_vrnn_trains_through_the_trainer_and_the_loss_goes_down(vrnn_config, tmp
     assert result.status == "finished" and len(rows) == 6
     assert rows[-1]["train_loss"] < rows[0]["train_loss"] - 0.1, [r["train_loss"] for r in rows]
     assert all(np.isfinite(r["val_loss"]) for r in rows)
-    state = load_file(str(tmp_path / "run" / "checkpoints" / "last" / "training_state"
-                          / "tensors.safetensors"))
+    state = load_file(
+        str(tmp_path / "run" / "checkpoints" / "last" / "training_state" / "tensors.safetensors")
+    )
     optimisers = {k.split("/")[1] for k in state if k.startswith("optimiser/")}
     assert optimisers == ({"main"} if objective == "relaxed_elbo" else {"theta", "phi"})
     if objective != "relaxed_elbo":
@@ -142,16 +164,22 @@ def test_both_theta_and_phi_are_trained(vrnn_config, tmp_path):
     torch.manual_seed(0)
     fresh = build_policy("vrnn", 3, 1, **TINY_VRNN)
     for group in ("theta_parameters", "phi_parameters"):
-        moved = [not torch.equal(a, b) for a, b in zip(getattr(model, group)(),
-                                                        getattr(fresh, group)(), strict=True)]
+        moved = [
+            not torch.equal(a, b)
+            for a, b in zip(getattr(model, group)(), getattr(fresh, group)(), strict=True)
+        ]
         assert any(moved), group
 
 
 def test_stochastic_rnn_trains_by_exact_nll_with_percentile_bins(vrnn_config, tmp_path):
     task = oscillator_task(episodes=12, min_length=20, max_length=40)
     targets = np.concatenate([e.targets for e in task.sources["demonstrations"]])
-    hparams = {"units": 8, "recurrence_hparams": {"units": 8}, "bins": 11,
-               "bin_edges": percentile_edges(targets, 11)}
+    hparams = {
+        "units": 8,
+        "recurrence_hparams": {"units": 8},
+        "bins": 11,
+        "bin_edges": percentile_edges(targets, 11),
+    }
     torch.manual_seed(0)
     train(vrnn_config("exact_nll", "srnn", hparams), tmp_path / "run")
     rows = read_metrics(tmp_path / "run" / "metrics.csv")
@@ -171,7 +199,9 @@ def test_a_config_file_selects_wake_sleep_with_its_options(tiny_config):
     from flymimic.train.config import ConfigError
     from flymimic.train.trainer import prepare_data
 
-    config = tiny_config("objective.name=rws_smc", "objective.options={particles: 3, ess_threshold: 0.25}")
+    config = tiny_config(
+        "objective.name=rws_smc", "objective.options={particles: 3, ess_threshold: 0.25}"
+    )
     prepared = prepare_data(config)
     assert prepared.objective.particles == 3
     assert prepared.objective.ess_threshold == 0.25

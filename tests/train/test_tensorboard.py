@@ -61,8 +61,9 @@ class BrokenInstall:
         return None
 
 
-def test_a_broken_tensorboard_install_warns_and_training_goes_on(tiny_config, tmp_path,
-                                                                 monkeypatch):
+def test_a_broken_tensorboard_install_warns_and_training_goes_on(
+    tiny_config, tmp_path, monkeypatch
+):
     monkeypatch.delitem(sys.modules, "torch.utils.tensorboard", raising=False)
     monkeypatch.setattr(sys, "meta_path", [BrokenInstall(), *sys.meta_path])
     with pytest.warns(UserWarning, match="TensorBoard logging is off.*protobuf"):

@@ -37,7 +37,9 @@ def test_resume_is_bit_for_bit(tiny_config, tmp_path):
     assert [r["train_loss"] for r in full] == [r["train_loss"] for r in split]
 
 
-def test_a_crash_mid_save_leaves_the_previous_checkpoint_loadable(tiny_config, tmp_path, monkeypatch):
+def test_a_crash_mid_save_leaves_the_previous_checkpoint_loadable(
+    tiny_config, tmp_path, monkeypatch
+):
     run = tmp_path / "run"
     train(tiny_config("train.epochs=1"), run)
     before = weights(run / "checkpoints" / "last")
@@ -54,8 +56,9 @@ def test_a_crash_mid_save_leaves_the_previous_checkpoint_loadable(tiny_config, t
     assert load_trained(run / "checkpoints" / "last") is not None
 
 
-def test_a_crash_between_the_renames_leaves_the_previous_checkpoint_aside(tiny_config, tmp_path,
-                                                                           monkeypatch):
+def test_a_crash_between_the_renames_leaves_the_previous_checkpoint_aside(
+    tiny_config, tmp_path, monkeypatch
+):
     run = tmp_path / "run"
     train(tiny_config("train.epochs=1"), run)
     before = weights(run / "checkpoints" / "last")
@@ -89,7 +92,9 @@ def test_normalisation_is_stored_with_the_checkpoint_and_reapplied_on_load(tiny_
     x = torch.as_tensor(episode.inputs).unsqueeze(0)
     with torch.no_grad():
         y_raw, _ = trained(x)
-        z = (x - torch.tensor(trained.normaliser.input_mean)) / torch.tensor(trained.normaliser.input_std)
+        z = (x - torch.tensor(trained.normaliser.input_mean)) / torch.tensor(
+            trained.normaliser.input_std
+        )
         y_model, _ = trained.model(z)
     std, mean = trained.normaliser.target_std[0], trained.normaliser.target_mean[0]
     assert torch.allclose(y_raw, y_model * std + mean)
@@ -107,8 +112,12 @@ def test_best_checkpoint_is_the_epoch_with_the_lowest_selection_figure(tiny_conf
 
 def test_early_stop_after_patience_epochs_without_improvement(tiny_config, tmp_path):
     # lr 0: the validation loss never improves after the first epoch
-    result = train(tiny_config("train.epochs=10", "train.lr=0", "train.select_by=val",
-                               "train.early_stop_patience=2"), tmp_path / "run")
+    result = train(
+        tiny_config(
+            "train.epochs=10", "train.lr=0", "train.select_by=val", "train.early_stop_patience=2"
+        ),
+        tmp_path / "run",
+    )
     assert result.status == "early_stopped" and result.epochs == 3
 
 
@@ -117,13 +126,18 @@ def test_learning_rate_decays_per_epoch_or_in_steps(tiny_config):
     assert learning_rate(per_epoch, epoch=2, step=999) == pytest.approx(0.025)
     staircase = tiny_config("train.lr=0.1", "train.lr_decay=0.5", "train.decay_steps=10")
     assert [learning_rate(staircase, 0, s) for s in (0, 9, 10, 25)] == pytest.approx(
-        [0.1, 0.1, 0.05, 0.025])
+        [0.1, 0.1, 0.05, 0.025]
+    )
 
 
 def test_learning_rate_warms_up_linearly_then_follows_its_schedule(tiny_config):
     config = tiny_config("train.lr=0.1", "train.lr_decay=0.5", "train.warmup_steps=4")
-    assert [learning_rate(config, 0, s) for s in range(6)] == pytest.approx([0.025, 0.05, 0.075, 0.1, 0.1, 0.1])
-    assert learning_rate(config, epoch=1, step=1) == pytest.approx(0.025)  # the ramp counts steps, not epochs
+    assert [learning_rate(config, 0, s) for s in range(6)] == pytest.approx(
+        [0.025, 0.05, 0.075, 0.1, 0.1, 0.1]
+    )
+    assert learning_rate(config, epoch=1, step=1) == pytest.approx(
+        0.025
+    )  # the ramp counts steps, not epochs
 
 
 def test_a_run_folder_is_never_overwritten(tiny_config, tmp_path):
@@ -134,7 +148,9 @@ def test_a_run_folder_is_never_overwritten(tiny_config, tmp_path):
 
 @pytest.mark.parametrize("objective", ["gaussian_nll", "mse"])
 def test_objectives_train_and_reduce_the_loss(tiny_config, tmp_path, objective):
-    result = train(tiny_config("train.epochs=6", f"objective.name={objective}",
-                               "data.validation_split=0"), tmp_path / objective)
+    result = train(
+        tiny_config("train.epochs=6", f"objective.name={objective}", "data.validation_split=0"),
+        tmp_path / objective,
+    )
     first, last = result.history[0]["train_loss"], result.history[-1]["train_loss"]
     assert math.isfinite(last) and last < first

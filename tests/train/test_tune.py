@@ -5,15 +5,25 @@ from flymimic.train.config import dump_yaml, load_config
 
 from .conftest import TINY
 
-SPACE = {"model.hparams.units": {"type": "int", "low": 4, "high": 8},
-         "model.hparams.backbone_units": {"type": "int", "low": 4, "high": 8},
-         "model.hparams.backbone_layers": {"type": "int", "low": 1, "high": 1},
-         "train.weight_decay": {"type": "float", "low": 0.0, "high": 0.0}}
+SPACE = {
+    "model.hparams.units": {"type": "int", "low": 4, "high": 8},
+    "model.hparams.backbone_units": {"type": "int", "low": 4, "high": 8},
+    "model.hparams.backbone_layers": {"type": "int", "low": 1, "high": 1},
+    "train.weight_decay": {"type": "float", "low": 0.0, "high": 0.0},
+}
 
 
 def write_config(path, trials):
-    config = load_config(None, [*TINY, "name=study", f"tune.trials={trials}",
-                                "tune.warmup_epochs=1", "tune.startup_trials=1"])
+    config = load_config(
+        None,
+        [
+            *TINY,
+            "name=study",
+            f"tune.trials={trials}",
+            "tune.warmup_epochs=1",
+            "tune.startup_trials=1",
+        ],
+    )
     config.tune.space = SPACE  # small models, so that a trial takes a fraction of a second
     path.write_text(dump_yaml(config))
     return path
@@ -25,8 +35,10 @@ def test_two_workers_share_one_sqlite_study_without_losing_or_repeating_trials(t
 
     cfg = write_config(tmp_path / "tune.yaml", trials=6)
     cmd = [sys.executable, "-m", "flymimic.cli", "tune", str(cfg), "--runs", str(tmp_path)]
-    workers = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-               for _ in range(2)]
+    workers = [
+        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
     outputs = [w.communicate(timeout=240) for w in workers]
     assert all(w.returncode == 0 for w in workers), outputs
     study = optuna.load_study(study_name="study", storage=f"sqlite:///{tmp_path}/study/study.db")
@@ -49,7 +61,14 @@ def test_the_pruner_follows_the_thesis():
     from flymimic.train.tune import SPACES
 
     config = load_config()
-    assert (config.tune.trials, config.tune.startup_trials, config.tune.warmup_epochs) == (40, 3, 10)
+    assert (config.tune.trials, config.tune.startup_trials, config.tune.warmup_epochs) == (
+        40,
+        3,
+        10,
+    )
     assert {"train.lr", "train.lr_decay", "model.hparams.seed"} <= set(SPACES["ncp"])
-    assert {"model.hparams.backbone_units", "model.hparams.forget_bias",
-            "train.weight_decay"} <= set(SPACES["cfc"])
+    assert {
+        "model.hparams.backbone_units",
+        "model.hparams.forget_bias",
+        "train.weight_decay",
+    } <= set(SPACES["cfc"])

@@ -26,8 +26,9 @@ def assert_same_batches(a, b):
             assert x[k].dtype == y[k].dtype and torch.equal(x[k], y[k]), k
 
 
-@pytest.mark.parametrize("kwargs", [dict(shuffle=True, seed=3, epoch=1, skip=1),
-                                    dict(shuffle=False)])
+@pytest.mark.parametrize(
+    "kwargs", [dict(shuffle=True, seed=3, epoch=1, skip=1), dict(shuffle=False)]
+)
 def test_batches_are_the_same_with_0_and_2_workers(tiny_config, kwargs):
     train_set = prepare_data(tiny_config()).train_set
     assert len(train_set) > 16  # several batches, so both workers serve some
@@ -36,10 +37,14 @@ def test_batches_are_the_same_with_0_and_2_workers(tiny_config, kwargs):
 
 def test_training_is_the_same_with_0_and_2_workers(tiny_config, tmp_path):
     # dropout is on (tiny config): workers must not draw from the model's RNG either
-    runs = {w: train(tiny_config("train.epochs=2", f"data.num_workers={w}"), tmp_path / f"w{w}")
-            for w in (0, 2)}
-    weights = {w: load_file(str(tmp_path / f"w{w}" / "checkpoints" / "last" / "model.safetensors"))
-               for w in runs}
+    runs = {
+        w: train(tiny_config("train.epochs=2", f"data.num_workers={w}"), tmp_path / f"w{w}")
+        for w in (0, 2)
+    }
+    weights = {
+        w: load_file(str(tmp_path / f"w{w}" / "checkpoints" / "last" / "model.safetensors"))
+        for w in runs
+    }
     assert weights[0].keys() == weights[2].keys()
     for k in weights[0]:
         assert torch.equal(weights[0][k], weights[2][k]), k
@@ -93,8 +98,11 @@ def test_lazy_image_episodes_are_read_window_by_window_in_the_workers(tmp_path):
     reads = read.reads()
     assert reads and all(int(pid) != os.getpid() for pid, _ in reads)  # only in the workers
     # each window read exactly its own frames: no episode was loaded whole
-    expected = sorted(f"{dataset.episodes[w.episode].inputs.paths[w.start + j]}"
-                      for w in dataset.windows for j in range(4))
+    expected = sorted(
+        f"{dataset.episodes[w.episode].inputs.paths[w.start + j]}"
+        for w in dataset.windows
+        for j in range(4)
+    )
     assert sorted(path for _, path in reads) == expected
 
     assert_same_batches(batches(dataset, 0, shuffle=True, seed=1), two)
@@ -118,8 +126,7 @@ def vector_task(folder, read, episodes=10, length=24):
         for t in range(length):
             paths.append(folder / f"v{e}_{t:03d}.npy")
             np.save(paths[-1], x[t])
-        out.append(Episode(LazyFrames(paths, read), x[:, :1].cumsum(0) * 0.1,
-                           meta={"id": f"v{e}"}))
+        out.append(Episode(LazyFrames(paths, read), x[:, :1].cumsum(0) * 0.1, meta={"id": f"v{e}"}))
     return TaskData(sources={"demonstrations": out}, input_size=3, target_size=1)
 
 
@@ -133,6 +140,8 @@ def test_training_on_lazy_episodes_through_workers(tiny_config, tmp_path):
     zero = train(tiny_config(*overrides), tmp_path / "w0", task=task)
     assert two.history[-1]["train_loss"] == zero.history[-1]["train_loss"]
     assert two.history[-1]["val_loss"] == zero.history[-1]["val_loss"]
-    a, b = (load_file(str(tmp_path / r / "checkpoints" / "last" / "model.safetensors"))
-            for r in ("w2", "w0"))
+    a, b = (
+        load_file(str(tmp_path / r / "checkpoints" / "last" / "model.safetensors"))
+        for r in ("w2", "w0")
+    )
     assert all(torch.equal(a[k], b[k]) for k in a)

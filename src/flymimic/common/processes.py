@@ -40,7 +40,9 @@ def map_in_processes(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int
     from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 
     with sigterm_raises():
-        pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn"))
+        pool = ProcessPoolExecutor(
+            min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn")
+        )
         try:
             futures = [pool.submit(fn, job) for job in jobs]
             done, _ = wait(futures, return_when=FIRST_EXCEPTION)  # a failure surfaces at once,

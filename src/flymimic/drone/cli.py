@@ -1,14 +1,14 @@
 """``flymimic drone``: collect, fly, select, synthesize, train, dagger, benchmark.
 
-    flymimic drone collect --env training_woods --flights 100 --out data/
-    flymimic drone fly --policy expert --env urban_patio --flights 20 --out runs/expert_patio
-    flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
-    flymimic drone fly --policy runs/a/policy runs/b/policy --reduce median --env urban_patio   # an ensemble
-    flymimic drone select --policy runs/s{0,100,200,300}/dagger/cfc --env docs/scenes/heldout_plaza.yaml --top 3
-    flymimic drone synthesize --data data/ --out synthetic/
-    flymimic drone train --model ncp --profile quick --data data/ --out runs/drone/ncp_quick
-    flymimic drone dagger --policy runs/drone/gru --data data_cmd/ --rounds 4 --out runs/drone/gru_dagger
-    flymimic drone benchmark --profile quick --out runs/drone_benchmark
+flymimic drone collect --env training_woods --flights 100 --out data/
+flymimic drone fly --policy expert --env urban_patio --flights 20 --out runs/expert_patio
+flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
+flymimic drone fly --policy runs/a/policy runs/b/policy --reduce median --env urban_patio   # an ensemble
+flymimic drone select --policy runs/s{0,100,200,300}/dagger/cfc --env docs/scenes/heldout_plaza.yaml --top 3
+flymimic drone synthesize --data data/ --out synthetic/
+flymimic drone train --model ncp --profile quick --data data/ --out runs/drone/ncp_quick
+flymimic drone dagger --policy runs/drone/gru --data data_cmd/ --rounds 4 --out runs/drone/gru_dagger
+flymimic drone benchmark --profile quick --out runs/drone_benchmark
 """
 
 from __future__ import annotations
@@ -21,94 +21,293 @@ from flymimic.drone.world.scene import available_scenes
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("drone", help="the simulated drone world: collect demonstrations, fly the closed-loop protocol")
+    p = subparsers.add_parser(
+        "drone",
+        help="the simulated drone world: collect demonstrations, fly the closed-loop protocol",
+    )
     sub = p.add_subparsers(dest="drone_command", metavar="SUBCOMMAND")
     envs = ", ".join(available_scenes())
 
-    c = sub.add_parser("collect", help="record expert demonstrations (long runs over the five targets + per-target slices)")
+    c = sub.add_parser(
+        "collect",
+        help="record expert demonstrations (long runs over the five targets + per-target slices)",
+    )
     c.add_argument("--env", default="training_woods", help=f"preset ({envs}) or scene .yaml")
-    c.add_argument("--flights", type=int, default=100, help="number of long runs (the thesis has ~100)")
-    c.add_argument("--out", type=Path, default=Path("data/drone"), help="output folder; runs go to OUT/ENV/run_NNNN[_target]")
+    c.add_argument(
+        "--flights", type=int, default=100, help="number of long runs (the thesis has ~100)"
+    )
+    c.add_argument(
+        "--out",
+        type=Path,
+        default=Path("data/drone"),
+        help="output folder; runs go to OUT/ENV/run_NNNN[_target]",
+    )
     c.add_argument("--seed", type=int, default=0, help="run i uses seed SEED + i")
     c.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
-    c.add_argument("--labels", default="imu", choices=["imu", "command"],
-                   help="imu: measured velocities and yaw rate, as the thesis (default); command: the expert's commands")
+    c.add_argument(
+        "--labels",
+        default="imu",
+        choices=["imu", "command"],
+        help="imu: measured velocities and yaw rate, as the thesis (default); command: the expert's commands",
+    )
     c.set_defaults(run=run_collect)
 
-    f = sub.add_parser("fly", help="fly a policy under the closed-loop test protocol (Tables 5.1 / 5.2)")
-    f.add_argument("--policy", required=True, nargs="+",
-                   help="'expert', 'hover', or a trained policy: a run folder or a checkpoint folder; several folders fly as one ensemble")
-    f.add_argument("--reduce", choices=["mean", "median"], help="how an ensemble combines its members' commands (default mean; needs two or more --policy)")
+    f = sub.add_parser(
+        "fly", help="fly a policy under the closed-loop test protocol (Tables 5.1 / 5.2)"
+    )
+    f.add_argument(
+        "--policy",
+        required=True,
+        nargs="+",
+        help="'expert', 'hover', or a trained policy: a run folder or a checkpoint folder; several folders fly as one ensemble",
+    )
+    f.add_argument(
+        "--reduce",
+        choices=["mean", "median"],
+        help="how an ensemble combines its members' commands (default mean; needs two or more --policy)",
+    )
     f.add_argument("--env", default="training_woods", help=f"preset ({envs}) or scene .yaml")
-    f.add_argument("--flights", type=int, default=20, help="flights per start distance (Table 5.1: 20)")
-    f.add_argument("--distances", type=float, nargs="+", default=[10.0], help="start distances in m (range test: 10 20 30 45)")
-    f.add_argument("--out", type=Path, default=None, help="results folder (default runs/fly/POLICY_ENV)")
+    f.add_argument(
+        "--flights", type=int, default=20, help="flights per start distance (Table 5.1: 20)"
+    )
+    f.add_argument(
+        "--distances",
+        type=float,
+        nargs="+",
+        default=[10.0],
+        help="start distances in m (range test: 10 20 30 45)",
+    )
+    f.add_argument(
+        "--out", type=Path, default=None, help="results folder (default runs/fly/POLICY_ENV)"
+    )
     f.add_argument("--seed", type=int, default=0, help="flight i uses seed SEED + i")
     f.add_argument("--workers", type=int, default=1, help="parallel worker processes")
-    f.add_argument("--video", action="store_true", help="write an MP4 (or GIF) per flight: camera beside a top-down map")
+    f.add_argument(
+        "--video",
+        action="store_true",
+        help="write an MP4 (or GIF) per flight: camera beside a top-down map",
+    )
     f.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
     f.set_defaults(run=run_fly)
 
-    s = sub.add_parser("select", help="fly trained policies (seeds of one recipe) in a validation scene, rank them, keep the top k")
-    s.add_argument("--policy", required=True, nargs="+", help="candidate trained policies (run or checkpoint folders); ties keep this order")
-    s.add_argument("--env", required=True, help="the validation scene: a preset or scene .yaml that is neither the training scene nor the test")
-    s.add_argument("--flights", type=int, default=100, help="flights per candidate, the same starts for each")
+    s = sub.add_parser(
+        "select",
+        help="fly trained policies (seeds of one recipe) in a validation scene, rank them, keep the top k",
+    )
+    s.add_argument(
+        "--policy",
+        required=True,
+        nargs="+",
+        help="candidate trained policies (run or checkpoint folders); ties keep this order",
+    )
+    s.add_argument(
+        "--env",
+        required=True,
+        help="the validation scene: a preset or scene .yaml that is neither the training scene nor the test",
+    )
+    s.add_argument(
+        "--flights", type=int, default=100, help="flights per candidate, the same starts for each"
+    )
     s.add_argument("--seed", type=int, default=0, help="flight i uses seed SEED + i")
     s.add_argument("--top", type=int, default=3, help="how many to keep")
-    s.add_argument("--reduce", choices=["mean", "median"], default="median", help="how the printed command combines the chosen")
-    s.add_argument("--out", type=Path, default=Path("runs/select"), help="output folder: candidate_NN/ flights, selection.json (a stopped selection resumes)")
+    s.add_argument(
+        "--reduce",
+        choices=["mean", "median"],
+        default="median",
+        help="how the printed command combines the chosen",
+    )
+    s.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/select"),
+        help="output folder: candidate_NN/ flights, selection.json (a stopped selection resumes)",
+    )
     s.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     s.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
     s.set_defaults(run=run_select)
 
-    y = sub.add_parser("synthesize", help="closed-loop synthetic sequences from recordings (Algorithm 1), training-only")
-    y.add_argument("--data", type=Path, default=Path("data/drone"), help="folder of run folders (searched recursively)")
-    y.add_argument("--out", type=Path, default=Path("data/synthetic"), help="output folder: OUT/ENV/syn_RUN_K, summary.json, crops.png (Figure 4-1E)")
+    y = sub.add_parser(
+        "synthesize",
+        help="closed-loop synthetic sequences from recordings (Algorithm 1), training-only",
+    )
+    y.add_argument(
+        "--data",
+        type=Path,
+        default=Path("data/drone"),
+        help="folder of run folders (searched recursively)",
+    )
+    y.add_argument(
+        "--out",
+        type=Path,
+        default=Path("data/synthetic"),
+        help="output folder: OUT/ENV/syn_RUN_K, summary.json, crops.png (Figure 4-1E)",
+    )
     y.add_argument("--per-run", type=int, default=2, help="sequences per run")
-    y.add_argument("--target", default=None, help="only frames of this target (the fine-tuning set, e.g. red_camping_chair)")
-    y.add_argument("--boxes", type=Path, default=None, help="CSV of target boxes for real recordings: run,frame,x0,y0,x1,y1 (default: each run's boxes.csv, else the simulator's meta)")
+    y.add_argument(
+        "--target",
+        default=None,
+        help="only frames of this target (the fine-tuning set, e.g. red_camping_chair)",
+    )
+    y.add_argument(
+        "--boxes",
+        type=Path,
+        default=None,
+        help="CSV of target boxes for real recordings: run,frame,x0,y0,x1,y1 (default: each run's boxes.csv, else the simulator's meta)",
+    )
     y.add_argument("--seed", type=int, default=0)
     y.set_defaults(run=run_synthesize)
 
-    t = sub.add_parser("train", help="train a policy from pixels (Algorithm 2): all runs + synthetic, fine-tune on one target, best of S seeds")
-    t.add_argument("--model", default="ncp", help="sequence model of the zoo after the CNN head (ncp, cfc, sparse_cfc, ltc, ctrnn, gruode, lstm, tcn)")
-    t.add_argument("--profile", default="quick", choices=["quick", "paper"], help="quick: 72x128, few epochs and seeds; paper: Tables 4.3/4.4")
-    t.add_argument("--data", type=Path, default=Path("data/drone"), help="folder of recorded runs (long runs + per-target slices)")
-    t.add_argument("--synthetic", type=Path, default=None, help="synthetic runs for the first phase (default: generate OUT/synthetic)")
+    t = sub.add_parser(
+        "train",
+        help="train a policy from pixels (Algorithm 2): all runs + synthetic, fine-tune on one target, best of S seeds",
+    )
+    t.add_argument(
+        "--model",
+        default="ncp",
+        help="sequence model of the zoo after the CNN head (ncp, cfc, sparse_cfc, ltc, ctrnn, gruode, lstm, tcn)",
+    )
+    t.add_argument(
+        "--profile",
+        default="quick",
+        choices=["quick", "paper"],
+        help="quick: 72x128, few epochs and seeds; paper: Tables 4.3/4.4",
+    )
+    t.add_argument(
+        "--data",
+        type=Path,
+        default=Path("data/drone"),
+        help="folder of recorded runs (long runs + per-target slices)",
+    )
+    t.add_argument(
+        "--synthetic",
+        type=Path,
+        default=None,
+        help="synthetic runs for the first phase (default: generate OUT/synthetic)",
+    )
     t.add_argument("--target", default="red_camping_chair", help="the fine-tuning target")
-    t.add_argument("--out", type=Path, default=None, help="run folder (default runs/drone/MODEL_PROFILE)")
+    t.add_argument(
+        "--out", type=Path, default=None, help="run folder (default runs/drone/MODEL_PROFILE)"
+    )
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--epochs", type=int, default=None, help="first-phase epochs (default: the profile's)")
-    t.add_argument("--finetune-epochs", type=int, default=None, help="fine-tuning epochs (default: the profile's)")
-    t.add_argument("--seeds", type=int, default=None, help="fine-tuning seeds S, lowest training loss kept (default: the profile's)")
-    t.add_argument("--no-pretrain", action="store_true", help="leave out the first phase (all runs): train on the target's slices + synthetic sequences alone")
-    t.add_argument("overrides", nargs="*", help="dotted config overrides for both phases, e.g. data.batch_size=8 train.threads=1")
+    t.add_argument(
+        "--epochs", type=int, default=None, help="first-phase epochs (default: the profile's)"
+    )
+    t.add_argument(
+        "--finetune-epochs",
+        type=int,
+        default=None,
+        help="fine-tuning epochs (default: the profile's)",
+    )
+    t.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help="fine-tuning seeds S, lowest training loss kept (default: the profile's)",
+    )
+    t.add_argument(
+        "--no-pretrain",
+        action="store_true",
+        help="leave out the first phase (all runs): train on the target's slices + synthetic sequences alone",
+    )
+    t.add_argument(
+        "overrides",
+        nargs="*",
+        help="dotted config overrides for both phases, e.g. data.batch_size=8 train.threads=1",
+    )
     t.set_defaults(run=run_train)
 
-    g = sub.add_parser("dagger", help="DAgger (ours, beyond the thesis): fly a trained policy, label its frames with the expert's commands, fine-tune, repeat")
-    g.add_argument("--policy", type=Path, required=True, help="a `drone train` output folder (trained on --labels command recordings)")
-    g.add_argument("--data", type=Path, required=True, help="the recordings the policy was trained on (collected with --labels command)")
-    g.add_argument("--out", type=Path, required=True, help="output folder: onpolicy/ flights, round<i>/ runs, checkpoints/best, summary.json")
+    g = sub.add_parser(
+        "dagger",
+        help="DAgger (ours, beyond the thesis): fly a trained policy, label its frames with the expert's commands, fine-tune, repeat",
+    )
+    g.add_argument(
+        "--policy",
+        type=Path,
+        required=True,
+        help="a `drone train` output folder (trained on --labels command recordings)",
+    )
+    g.add_argument(
+        "--data",
+        type=Path,
+        required=True,
+        help="the recordings the policy was trained on (collected with --labels command)",
+    )
+    g.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output folder: onpolicy/ flights, round<i>/ runs, checkpoints/best, summary.json",
+    )
     g.add_argument("--rounds", type=int, default=4)
-    g.add_argument("--flights", type=int, default=30, help="protocol flights per round (seeds 20000 + 1000 i + k)")
+    g.add_argument(
+        "--flights",
+        type=int,
+        default=30,
+        help="protocol flights per round (seeds 20000 + 1000 i + k)",
+    )
     g.add_argument("--steps", type=int, default=200, help="fine-tuning optimiser steps per round")
-    g.add_argument("--env", default="training_woods", help="environment the policy flies in (a preset name or a scene YAML)")
+    g.add_argument(
+        "--env",
+        default="training_woods",
+        help="environment the policy flies in (a preset name or a scene YAML)",
+    )
     g.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
-    g.add_argument("overrides", nargs="*", help="dotted config overrides for the fine-tuning, e.g. train.lr=1e-3")
+    g.add_argument(
+        "overrides",
+        nargs="*",
+        help="dotted config overrides for the fine-tuning, e.g. train.lr=1e-3",
+    )
     g.set_defaults(run=run_dagger)
 
-    b = sub.add_parser("benchmark", help="chapter 5 end to end: train every architecture, Tables 5.1/5.2 (+ no-synthetic ablation), stress test, saliency, report")
-    b.add_argument("--profile", default="quick", choices=["tiny", "quick", "paper"], help="quick: this 2-core machine in under 90 min; paper: the thesis's sizes")
-    b.add_argument("--out", type=Path, default=Path("runs/drone_benchmark"), help="output folder (a stopped run resumes where it was)")
-    b.add_argument("--data", type=Path, default=None, help="recorded runs to train on (default: collect OUT/data)")
-    b.add_argument("--archs", nargs="+", default=None, help="only these architectures (default: all eight)")
+    b = sub.add_parser(
+        "benchmark",
+        help="chapter 5 end to end: train every architecture, Tables 5.1/5.2 (+ no-synthetic ablation), stress test, saliency, report",
+    )
+    b.add_argument(
+        "--profile",
+        default="quick",
+        choices=["tiny", "quick", "paper"],
+        help="quick: this 2-core machine in under 90 min; paper: the thesis's sizes",
+    )
+    b.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/drone_benchmark"),
+        help="output folder (a stopped run resumes where it was)",
+    )
+    b.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help="recorded runs to train on (default: collect OUT/data)",
+    )
+    b.add_argument(
+        "--archs", nargs="+", default=None, help="only these architectures (default: all eight)"
+    )
     b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--train-env", default=None,
-                   help="where demonstrations are collected and DAgger flies: a preset or a scene .yaml (default: the profile's, training_woods)")
-    b.add_argument("--dagger-rounds", type=int, default=None, help="DAgger rounds after Algorithm 2 (default: the profile's; 0: cloning alone)")
-    b.add_argument("--dagger-lr", type=float, default=None, help="DAgger's fine-tuning learning rate (default: the training's)")
-    b.add_argument("--flights", type=int, default=None,
-                   help="Table 5.1's flights per cell (default: the profile's, 20 as the thesis; starts SEED .. SEED+N-1)")
+    b.add_argument(
+        "--train-env",
+        default=None,
+        help="where demonstrations are collected and DAgger flies: a preset or a scene .yaml (default: the profile's, training_woods)",
+    )
+    b.add_argument(
+        "--dagger-rounds",
+        type=int,
+        default=None,
+        help="DAgger rounds after Algorithm 2 (default: the profile's; 0: cloning alone)",
+    )
+    b.add_argument(
+        "--dagger-lr",
+        type=float,
+        default=None,
+        help="DAgger's fine-tuning learning rate (default: the training's)",
+    )
+    b.add_argument(
+        "--flights",
+        type=int,
+        default=None,
+        help="Table 5.1's flights per cell (default: the profile's, 20 as the thesis; starts SEED .. SEED+N-1)",
+    )
     b.set_defaults(run=run_benchmark)
     p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
 
@@ -131,7 +330,9 @@ def run_collect(args: argparse.Namespace) -> int:
             total += len(meta["segments"])
     finally:
         world.close()
-    print(f"wrote {args.flights} runs and {total} per-target slices to {root} ({held}/{total} targets held)")
+    print(
+        f"wrote {args.flights} runs and {total} per-target slices to {root} ({held}/{total} targets held)"
+    )
     return 0
 
 
@@ -151,7 +352,9 @@ def _policy_factory(name: str, command: str = "fly"):  # noqa: ANN202
         except (OSError, ValueError) as err:
             raise SystemExit(f"flymimic drone {command}: --policy {name}: {err}") from None
         return PolicyFactory(path)
-    raise SystemExit(f"flymimic drone {command}: --policy {name!r} is neither 'expert', 'hover' nor an existing folder")
+    raise SystemExit(
+        f"flymimic drone {command}: --policy {name!r} is neither 'expert', 'hover' nor an existing folder"
+    )
 
 
 def _require_trained(names: list[str], command: str, refusal: str) -> None:
@@ -202,7 +405,9 @@ def run_fly(args: argparse.Namespace) -> int:
     _check_scene(args.env, "fly")
     if len(args.policy) == 1:
         if args.reduce is not None:  # silently flying one policy would hide a forgotten member
-            raise SystemExit("flymimic drone fly: --reduce combines an ensemble's members; give two or more --policy folders")
+            raise SystemExit(
+                "flymimic drone fly: --reduce combines an ensemble's members; give two or more --policy folders"
+            )
         factory = _policy_factory(args.policy[0])
         name = Path(args.policy[0]).name
     else:
@@ -236,9 +441,18 @@ def run_select(args: argparse.Namespace) -> int:
     _check_scene(args.env, "select")
     _require_trained(args.policy, "select", "candidates are trained policies")
     try:
-        selection = select_policies(args.policy, args.env, args.out, flights=args.flights, seed=args.seed, top=args.top,
-                                    reduce=args.reduce, workers=args.workers,
-                                    world_cfg=WorldConfig(renderer=args.renderer), progress=True)
+        selection = select_policies(
+            args.policy,
+            args.env,
+            args.out,
+            flights=args.flights,
+            seed=args.seed,
+            top=args.top,
+            reduce=args.reduce,
+            workers=args.workers,
+            world_cfg=WorldConfig(renderer=args.renderer),
+            progress=True,
+        )
     except ValueError as err:
         raise SystemExit(f"flymimic drone select: {err}") from None
     print(selection_table(selection))
@@ -251,11 +465,21 @@ def run_synthesize(args: argparse.Namespace) -> int:
     from flymimic.drone.learn.synthetic import synthesize
 
     try:
-        s = synthesize(args.data, args.out, per_run=args.per_run, seed=args.seed, target=args.target, boxes=args.boxes, progress=True)
+        s = synthesize(
+            args.data,
+            args.out,
+            per_run=args.per_run,
+            seed=args.seed,
+            target=args.target,
+            boxes=args.boxes,
+            progress=True,
+        )
     except (RecordingError, FileExistsError) as err:
         raise SystemExit(f"flymimic drone synthesize: {err}") from None
     b = s["balance"]
-    print(f"wrote {s['sequences']} synthetic sequences ({s['frames']} frames) from {s['runs']} runs to {args.out}; mean yaw {b['yaw_mean']:+.4f} rad/s, mean throttle {b['throttle_mean']:+.4f} m/s; crops: {args.out / 'crops.png'}")
+    print(
+        f"wrote {s['sequences']} synthetic sequences ({s['frames']} frames) from {s['runs']} runs to {args.out}; mean yaw {b['yaw_mean']:+.4f} rad/s, mean throttle {b['throttle_mean']:+.4f} m/s; crops: {args.out / 'crops.png'}"
+    )
     return 0
 
 
@@ -266,14 +490,31 @@ def run_train(args: argparse.Namespace) -> int:
 
     out = args.out or Path("runs") / "drone" / f"{args.model}_{args.profile}"
     try:
-        s = train_drone_policy(args.model, args.data, out, args.profile, synthetic=args.synthetic, target=args.target, seed=args.seed,
-                               overrides=args.overrides, epochs=args.epochs, finetune_epochs=args.finetune_epochs, seeds=args.seeds,
-                               pretrain=not args.no_pretrain)
+        s = train_drone_policy(
+            args.model,
+            args.data,
+            out,
+            args.profile,
+            synthetic=args.synthetic,
+            target=args.target,
+            seed=args.seed,
+            overrides=args.overrides,
+            epochs=args.epochs,
+            finetune_epochs=args.finetune_epochs,
+            seeds=args.seeds,
+            pretrain=not args.no_pretrain,
+        )
     except (RecordingError, ConfigError, FileExistsError, ValueError) as err:
         raise SystemExit(f"flymimic drone train: {err}") from None
     f = s["finetune"]
-    first = f"pretrain train loss {s['pretrain']['train_loss']:.4f}; " if s["pretrain"] else "no pretraining; "
-    print(f"trained {args.model} ({args.profile}) in {s['seconds']:.0f} s: {first}fine-tuned seed {f['selected_seed']} train loss {f['best']['train_loss']:.4f}")
+    first = (
+        f"pretrain train loss {s['pretrain']['train_loss']:.4f}; "
+        if s["pretrain"]
+        else "no pretraining; "
+    )
+    print(
+        f"trained {args.model} ({args.profile}) in {s['seconds']:.0f} s: {first}fine-tuned seed {f['selected_seed']} train loss {f['best']['train_loss']:.4f}"
+    )
     print(f"policy: {out} (flymimic drone fly --policy {out})")
     return 0
 
@@ -285,12 +526,23 @@ def run_dagger(args: argparse.Namespace) -> int:
     from flymimic.train.config import ConfigError
 
     try:
-        s = dagger(args.policy, args.data, args.out, rounds=args.rounds, flights=args.flights, steps=args.steps,
-                   env=args.env, overrides=args.overrides, world_config=WorldConfig(renderer=args.renderer))
+        s = dagger(
+            args.policy,
+            args.data,
+            args.out,
+            rounds=args.rounds,
+            flights=args.flights,
+            steps=args.steps,
+            env=args.env,
+            overrides=args.overrides,
+            world_config=WorldConfig(renderer=args.renderer),
+        )
     except (RecordingError, ConfigError, FileExistsError, ValueError, OSError) as err:
         raise SystemExit(f"flymimic drone dagger: {err}") from None
     for r in s["rounds"]:
-        print(f"round {r['round']}: {r['outcomes'].get('success', 0)}/{r['flights']} successes, {r['within_2m']} within 2 m")
+        print(
+            f"round {r['round']}: {r['outcomes'].get('success', 0)}/{r['flights']} successes, {r['within_2m']} within 2 m"
+        )
     print(f"policy: {args.out} (flymimic drone fly --policy {args.out})")
     return 0
 
@@ -303,7 +555,12 @@ def run_benchmark(args: argparse.Namespace) -> int:
     from flymimic.drone.world.scene import load_scene
     from flymimic.train.config import ConfigError
 
-    given = (("train_env", args.train_env), ("dagger_rounds", args.dagger_rounds), ("dagger_lr", args.dagger_lr), ("flights", args.flights))
+    given = (
+        ("train_env", args.train_env),
+        ("dagger_rounds", args.dagger_rounds),
+        ("dagger_lr", args.dagger_lr),
+        ("flights", args.flights),
+    )
     changes = {k: v for k, v in given if v is not None}
     try:
         if args.train_env is not None:
@@ -314,7 +571,13 @@ def run_benchmark(args: argparse.Namespace) -> int:
             raise ValueError(f"--dagger-lr must be positive, got {args.dagger_lr}")
         if args.flights is not None and args.flights < 1:
             raise ValueError(f"--flights must be 1 or more, got {args.flights}")
-        r = benchmark(replace(PROFILES[args.profile], **changes), args.out, data=args.data, seed=args.seed, archs=args.archs)
+        r = benchmark(
+            replace(PROFILES[args.profile], **changes),
+            args.out,
+            data=args.data,
+            seed=args.seed,
+            archs=args.archs,
+        )
     except (RecordingError, ConfigError, ValueError, OSError) as err:
         raise SystemExit(f"flymimic drone benchmark: {err}") from None
     env = r["config"]["profile"]["envs"][0]

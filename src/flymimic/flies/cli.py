@@ -18,8 +18,12 @@ _EPILOG = """examples:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("flies", help="the fly world: simulate, import, show",
-                              epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "flies",
+        help="the fly world: simulate, import, show",
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = p.add_subparsers(dest="flies_command", metavar="SUBCOMMAND")
     p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
 
@@ -51,7 +55,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     w.add_argument("--png", type=Path, default=None, help="default: PATH with .png")
     w.set_defaults(run=run_show)
 
-    c = sub.add_parser("continue", help="closed-loop continuations of held-out seeds -> tracks, PNG")
+    c = sub.add_parser(
+        "continue", help="closed-loop continuations of held-out seeds -> tracks, PNG"
+    )
     _model_args(c)
     c.add_argument("--seed-steps", type=int, default=50, help="true steps S that seed the policy")
     c.add_argument("--steps", type=int, default=200, help="sampled steps after the seed")
@@ -67,25 +73,43 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--max-windows", type=int, default=None, help="score at most this many")
     e.set_defaults(run=run_evaluate)
 
-    b = sub.add_parser("benchmark", help="train the paper's models on one dataset, evaluate "
-                                         "all -> metrics.json, report.md, figures")
-    b.add_argument("--profile", choices=("tiny", "demo", "quick", "long", "paper"), default="quick",
-                   help="tiny: seconds (tests); demo: the `make demo` run, ~30 s; quick: < 15 min "
-                        "on 2 cores; long: quick trained 3x longer, ~40 min; paper: its sizes")
-    b.add_argument("--data", type=Path, default=None,
-                   help="dataset .h5 (simulate/import) instead of generating one")
+    b = sub.add_parser(
+        "benchmark",
+        help="train the paper's models on one dataset, evaluate "
+        "all -> metrics.json, report.md, figures",
+    )
+    b.add_argument(
+        "--profile",
+        choices=("tiny", "demo", "quick", "long", "paper"),
+        default="quick",
+        help="tiny: seconds (tests); demo: the `make demo` run, ~30 s; quick: < 15 min "
+        "on 2 cores; long: quick trained 3x longer, ~40 min; paper: its sizes",
+    )
+    b.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help="dataset .h5 (simulate/import) instead of generating one",
+    )
     b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
-                   help="models trained at once, one process and thread each (default: "
-                        "2, or 1 on a one-core machine); the numbers do not depend on it")
+    b.add_argument(
+        "--workers",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="models trained at once, one process and thread each (default: "
+        "2, or 1 on a one-core machine); the numbers do not depend on it",
+    )
     b.add_argument("--out", type=Path, required=True, help="output folder (must not exist)")
     b.set_defaults(run=run_benchmark)
 
 
 def _model_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", required=True,
-                   help="run folder or checkpoint (vrnn, srnn, gaussian_nll zoo model), "
-                        "or 'reference' for the data's own reference fly")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="run folder or checkpoint (vrnn, srnn, gaussian_nll zoo model), "
+        "or 'reference' for the data's own reference fly",
+    )
     p.add_argument("--data", type=Path, required=True, help="dataset .h5 (simulate/import)")
     p.add_argument("--split", default="test", help="held-out split (falls back if empty)")
     p.add_argument("--arenas", type=int, default=4, help="seed sequences (one per arena)")
@@ -118,12 +142,23 @@ def run_simulate(args: argparse.Namespace) -> int:
         return rc
     _one_thread()
     with tqdm(total=args.steps, desc="simulate", unit="step") as bar:
-        rec = simulate(args.arenas, args.steps, args.behaviour, Arena(radius=args.arena_radius),
-                       args.seed, args.flies, progress=lambda k: bar.update(1))
-    counts = write_dataset(args.out, sequences_from_recording(rec), rec.meta,
-                           window=args.window, seed=args.seed)
-    print(json.dumps({"out": str(args.out), "windows": counts,
-                      "clipped_fraction": rec.clipped_fraction}))
+        rec = simulate(
+            args.arenas,
+            args.steps,
+            args.behaviour,
+            Arena(radius=args.arena_radius),
+            args.seed,
+            args.flies,
+            progress=lambda k: bar.update(1),
+        )
+    counts = write_dataset(
+        args.out, sequences_from_recording(rec), rec.meta, window=args.window, seed=args.seed
+    )
+    print(
+        json.dumps(
+            {"out": str(args.out), "windows": counts, "clipped_fraction": rec.clipped_fraction}
+        )
+    )
     return 0
 
 
@@ -152,10 +187,17 @@ def run_import(args: argparse.Namespace) -> int:
         print("error: no stretch long enough survived the gap policy; lower --min-length")
         return 2
     assert arena is not None
-    meta = {"source": "import", "files": [str(p) for p in args.paths], "gaps": reports,
-            "gap_policy": {"max_interp": args.max_interp, "min_length": args.min_length},
-            "arena_radius": arena.radius, "ppm": arena.ppm, "fps": arena.fps, "units": "px",
-            "vision": "inverse"}
+    meta = {
+        "source": "import",
+        "files": [str(p) for p in args.paths],
+        "gaps": reports,
+        "gap_policy": {"max_interp": args.max_interp, "min_length": args.min_length},
+        "arena_radius": arena.radius,
+        "ppm": arena.ppm,
+        "fps": arena.fps,
+        "units": "px",
+        "vision": "inverse",
+    }
     counts = write_dataset(args.out, seqs, meta, window=args.window, seed=args.seed)
     print(json.dumps({"out": str(args.out), "windows": counts, "gaps": reports}))
     return 0
@@ -194,16 +236,27 @@ def run_continue(args: argparse.Namespace) -> int:
     try:
         seqs, _, _, meta = held_out(args.data, args.split)
         actor = _actor(args.model, meta)
-        arena = Arena(radius=float(meta.get("arena_radius", 65.0)),
-                      margin=float(meta.get("arena_margin", 1.0)))
-        c = continue_sequences(actor, seqs[: args.arenas], args.seed_steps, args.steps,
-                               args.samples, args.seed, arena, str(meta.get("vision", "inverse")))
+        arena = Arena(
+            radius=float(meta.get("arena_radius", 65.0)),
+            margin=float(meta.get("arena_margin", 1.0)),
+        )
+        c = continue_sequences(
+            actor,
+            seqs[: args.arenas],
+            args.seed_steps,
+            args.steps,
+            args.samples,
+            args.seed,
+            arena,
+            str(meta.get("vision", "inverse")),
+        )
     except (ValueError, OSError) as e:
         print(f"error: {e}")
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    c.meta.update({"model": str(args.model), "data": str(args.data),
-                   "split": meta["evaluated_split"]})
+    c.meta.update(
+        {"model": str(args.model), "data": str(args.data), "split": meta["evaluated_split"]}
+    )
     tracks = c.save(args.out / "tracks.npz")
     png = draw_continuation(c, args.out / "continuation.png")
     print(json.dumps({"tracks": str(tracks), "png": str(png), "shape": list(c.state.shape)}))
@@ -217,8 +270,18 @@ def run_evaluate(args: argparse.Namespace) -> int:
     try:
         meta = held_out(args.data, args.split)[3]
         actor = _actor(args.model, meta, args.particles)
-        result = evaluate(actor, args.data, args.out, args.seed_steps, args.steps, args.samples,
-                          args.arenas, args.seed, args.split, args.max_windows)
+        result = evaluate(
+            actor,
+            args.data,
+            args.out,
+            args.seed_steps,
+            args.steps,
+            args.samples,
+            args.arenas,
+            args.seed,
+            args.split,
+            args.max_windows,
+        )
     except (ValueError, OSError) as e:
         print(f"error: {e}")
         return 2
@@ -241,9 +304,21 @@ def run_benchmark(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as e:
         print(f"error: {e}")
         return 2
-    summary = {k: {"nll_per_step": m["nll_per_step"], "hist_l1_mean":
-                   sum(m["hist_l1"].values()) / max(len(m["hist_l1"]), 1)}
-               for k, m in result["models"].items()}
-    print(json.dumps({"out": str(args.out), "floor_nll_per_step": result["floor_nll_per_step"],
-                      "models": summary}, indent=2))
+    summary = {
+        k: {
+            "nll_per_step": m["nll_per_step"],
+            "hist_l1_mean": sum(m["hist_l1"].values()) / max(len(m["hist_l1"]), 1),
+        }
+        for k, m in result["models"].items()
+    }
+    print(
+        json.dumps(
+            {
+                "out": str(args.out),
+                "floor_nll_per_step": result["floor_nll_per_step"],
+                "models": summary,
+            },
+            indent=2,
+        )
+    )
     return 0

@@ -26,7 +26,9 @@ def model_config(model: Any) -> dict[str, Any]:
         return conv_sequence_config(model)
     return {
         "format_version": FORMAT_VERSION,
-        "kind": getattr(model, "checkpoint_kind", "sequence_model"),  # stochastic_policy: nn/policies.py
+        "kind": getattr(
+            model, "checkpoint_kind", "sequence_model"
+        ),  # stochastic_policy: nn/policies.py
         "name": model.name,
         "input_size": model.input_size,
         "output_size": model.output_size,
@@ -84,12 +86,15 @@ def load(path: str | Path, map_location: str | torch.device = "cpu") -> Any:
     elif config["kind"] == "stochastic_policy":  # vrnn, srnn (nn/policies.py)
         from flymimic.nn import build_policy
 
-        model = build_policy(config["name"], config["input_size"], config["output_size"],
-                             **config["hparams"])
+        model = build_policy(
+            config["name"], config["input_size"], config["output_size"], **config["hparams"]
+        )
     elif config["kind"] != "sequence_model":
         raise ValueError(f"{path / CONFIG_FILE}: unknown checkpoint kind {config['kind']!r}")
     else:
-        model = build(config["name"], config["input_size"], config["output_size"], **config["hparams"])
+        model = build(
+            config["name"], config["input_size"], config["output_size"], **config["hparams"]
+        )
     weights_file = path / WEIGHTS_FILE
     if not weights_file.is_file():
         raise FileNotFoundError(f"{path}: {WEIGHTS_FILE} is missing")
@@ -118,6 +123,8 @@ def build_conv_sequence(config: dict[str, Any], path: Path) -> Any:
     if "head" not in config:
         raise ValueError(f"{path / CONFIG_FILE}: missing field 'head' (kind conv_sequence_model)")
     try:
-        return ConvSequenceModel.build(config["name"], config["output_size"], head=config["head"], **config["hparams"])
+        return ConvSequenceModel.build(
+            config["name"], config["output_size"], head=config["head"], **config["hparams"]
+        )
     except (TypeError, ValueError) as e:
         raise ValueError(f"{path / CONFIG_FILE}: {e}") from None

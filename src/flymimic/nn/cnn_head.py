@@ -112,7 +112,9 @@ class CNNHead(nn.Module):
         mean = torch.as_tensor(mean, dtype=torch.float32).reshape(-1)
         var = torch.as_tensor(var, dtype=torch.float32).reshape(-1)
         if mean.numel() != c or var.numel() != c:
-            raise ValueError(f"CNN head: expected {c} means and variances, got {mean.numel()} and {var.numel()}")
+            raise ValueError(
+                f"CNN head: expected {c} means and variances, got {mean.numel()} and {var.numel()}"
+            )
         self.mean.copy_(mean)
         self.var.copy_(var)
 
@@ -239,7 +241,9 @@ class ConvSequenceModel(nn.Module):
         timespan: torch.Tensor | float | None = None,
     ) -> tuple[torch.Tensor, State]:
         if frame.dim() != 4:
-            raise ValueError(f"expected one frame per flight [B, H, W, C], got {tuple(frame.shape)}")
+            raise ValueError(
+                f"expected one frame per flight [B, H, W, C], got {tuple(frame.shape)}"
+            )
         return self.core.step(self.head(frame), state, timespan)
 
 
@@ -247,5 +251,7 @@ def _head_config(values: dict[str, Any]) -> CNNHeadConfig:
     fields = {f.name for f in dataclasses.fields(CNNHeadConfig)}
     unknown = sorted(set(values) - fields)
     if unknown:
-        raise TypeError(f"CNN head: unknown field(s) {', '.join(unknown)}; allowed: {', '.join(sorted(fields))}")
+        raise TypeError(
+            f"CNN head: unknown field(s) {', '.join(unknown)}; allowed: {', '.join(sorted(fields))}"
+        )
     return CNNHeadConfig(**values)

@@ -53,8 +53,9 @@ def policy_class(name: str) -> type[SequenceModel]:
     try:
         return _POLICIES[name]
     except KeyError:
-        raise ValueError(f"unknown stochastic policy {name!r}; available: "
-                         f"{', '.join(available_policies())}") from None
+        raise ValueError(
+            f"unknown stochastic policy {name!r}; available: {', '.join(available_policies())}"
+        ) from None
 
 
 def build_policy(name: str, input_size: int, output_size: int, **hparams: Any) -> SequenceModel:

@@ -25,12 +25,19 @@ def upsample_ones(s: torch.Tensor, kernel: int, stride: int, size: tuple[int, in
     """s: [N, h, w] -> [N, *size]: transposed convolution with a ones kernel (kernel, stride)."""
     pad = [size[d] - ((s.shape[1 + d] - 1) * stride + kernel) for d in range(2)]
     if min(pad) < 0 or max(pad) >= stride:
-        raise ValueError(f"a {tuple(s.shape[1:])} map with kernel {kernel}, stride {stride} cannot grow to {size}")
+        raise ValueError(
+            f"a {tuple(s.shape[1:])} map with kernel {kernel}, stride {stride} cannot grow to {size}"
+        )
     ones = torch.ones(1, 1, kernel, kernel, dtype=s.dtype, device=s.device)
     return F.conv_transpose2d(s.unsqueeze(1), ones, stride=stride, output_padding=tuple(pad))[:, 0]
 
 
-def visual_backprop(maps: Sequence[torch.Tensor], layers: Sequence[tuple[int, int]], input_size: tuple[int, int], normalise: bool = True) -> torch.Tensor:
+def visual_backprop(
+    maps: Sequence[torch.Tensor],
+    layers: Sequence[tuple[int, int]],
+    input_size: tuple[int, int],
+    normalise: bool = True,
+) -> torch.Tensor:
     """Saliency [N, H, W] from the activations ``maps`` ([N, C_i, H_i, W_i], first layer first)
     of convolutions with (kernel, stride) ``layers``, for inputs of ``input_size`` (H, W)."""
     if len(maps) != len(layers) or not maps:

@@ -56,8 +56,12 @@ class StochasticRNNConfig:
     """half-width of the default uniform bins (normalised targets)"""
 
 
-def percentile_edges(targets: np.ndarray | torch.Tensor, bins: int = 51,
-                     edge_margin: float = 0.1, min_width: float = 1e-6) -> list[list[float]]:
+def percentile_edges(
+    targets: np.ndarray | torch.Tensor,
+    bins: int = 51,
+    edge_margin: float = 0.1,
+    min_width: float = 1e-6,
+) -> list[list[float]]:
     """Per-dimension percentile bin edges [D][bins + 1] of targets [N, D] (or [..., D]).
 
     Edges are the 0, 1/bins, ..., 1 quantiles; the outer two are pushed out by ``edge_margin``
@@ -95,8 +99,10 @@ class StochasticRNN(SequenceModel):
         else:
             edges = torch.tensor(c.bin_edges, dtype=torch.float32)
             if edges.shape != (output_size, c.bins + 1):
-                raise ValueError(f"srnn: bin_edges must be [{output_size}][{c.bins + 1}], got "
-                                 f"{list(edges.shape)}")
+                raise ValueError(
+                    f"srnn: bin_edges must be [{output_size}][{c.bins + 1}], got "
+                    f"{list(edges.shape)}"
+                )
         if not bool((edges.diff(dim=-1) > 0).all()):
             raise ValueError("srnn: bin_edges must increase strictly along each dimension")
         self.register_buffer("edges", edges.clone().contiguous())
@@ -106,8 +112,9 @@ class StochasticRNN(SequenceModel):
         checkpoint rebuilds them)."""
         edges = percentile_edges(targets, self.config.bins, edge_margin)
         if len(edges) != self.output_size:
-            raise ValueError(f"srnn.fit_bins: targets have {len(edges)} features, the model "
-                             f"{self.output_size}")
+            raise ValueError(
+                f"srnn.fit_bins: targets have {len(edges)} features, the model {self.output_size}"
+            )
         self.config.bin_edges = edges
         self.edges.copy_(torch.tensor(edges, dtype=self.edges.dtype))
 
@@ -136,8 +143,9 @@ class StochasticRNN(SequenceModel):
         log_width = width.gather(-1, index.unsqueeze(-1))[..., 0].log()
         return (log_mass - log_width).sum(-1)
 
-    def sample_bins(self, logits: torch.Tensor, generator: torch.Generator | None = None
-                    ) -> torch.Tensor:
+    def sample_bins(
+        self, logits: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         """A bin by Gumbel-max, then a uniform value inside it: logits [..., D, bins] -> [..., D]."""
         index = (logits + gumbel(logits.shape, logits, generator)).argmax(-1)
         lower = self.edges[:, :-1].to(logits.dtype).expand(*index.shape[:-1], -1, -1)
@@ -156,18 +164,24 @@ class StochasticRNN(SequenceModel):
     # ----------------------------------------------------------------- state
     def initial_state(self, batch_size, device=None, dtype=None) -> tuple:
         """(layer-1 state, layer-2 state, y_{t-1})."""
-        return (self.layer1.initial_state(batch_size, device=device, dtype=dtype),
-                self.layer2.initial_state(batch_size, device=device, dtype=dtype),
-                self.zeros(batch_size, self.output_size, device=device, dtype=dtype))
+        return (
+            self.layer1.initial_state(batch_size, device=device, dtype=dtype),
+            self.layer2.initial_state(batch_size, device=device, dtype=dtype),
+            self.zeros(batch_size, self.output_size, device=device, dtype=dtype),
+        )
 
     def _logits(self, h1: torch.Tensor, h2: torch.Tensor) -> torch.Tensor:
         out = self.readout(torch.cat([h1, h2], -1))
         return out.reshape(*out.shape[:-1], self.output_size, self.config.bins)
 
     # ----------------------------------------------------------------- interface
-    def step(self, x_t: torch.Tensor, state: tuple | None = None,
-             timespan: torch.Tensor | float | None = None,
-             generator: torch.Generator | None = None) -> tuple[torch.Tensor, tuple]:
+    def step(
+        self,
+        x_t: torch.Tensor,
+        state: tuple | None = None,
+        timespan: torch.Tensor | float | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, tuple]:
         """Sample y_t [B, D] given x_t [B, input_size]; the state carries y_t forward."""
         self._check_step_input(x_t)
         if state is None:
@@ -179,23 +193,33 @@ class StochasticRNN(SequenceModel):
         y = self.sample_bins(self._logits(h1, h2), generator)
         return y, (s1, s2, y)
 
-    def forward(self, x: torch.Tensor, state: tuple | None = None,
-                timespans: torch.Tensor | float | None = None,
-                generator: torch.Generator | None = None) -> tuple[torch.Tensor, tuple]:
+    def forward(
+        self,
+        x: torch.Tensor,
+        state: tuple | None = None,
+        timespans: torch.Tensor | float | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, tuple]:
         """Open-loop sampling over x [B, T, input_size]: the same draws as ``step`` T times."""
         self._check_input(x)
         timespans = self._check_timespans(timespans, x.shape[0], x.shape[1], x)
         ys = []
         for t in range(x.shape[1]):
-            y, state = self.step(x[:, t], state, None if timespans is None else timespans[:, t],
-                                 generator)
+            y, state = self.step(
+                x[:, t], state, None if timespans is None else timespans[:, t], generator
+            )
             ys.append(y)
         return torch.stack(ys, 1), state
 
     sample = forward
 
-    def log_prob(self, x: torch.Tensor, y: torch.Tensor, state: State | tuple | None = None,
-                 timespans: torch.Tensor | float | None = None) -> torch.Tensor:
+    def log_prob(
+        self,
+        x: torch.Tensor,
+        y: torch.Tensor,
+        state: State | tuple | None = None,
+        timespans: torch.Tensor | float | None = None,
+    ) -> torch.Tensor:
         """Exact teacher-forced log p(y_t | x_{≤t}, y_{<t}) per step: [B, T] (nats)."""
         self._check_input(x)
         b, steps = x.shape[:2]

@@ -101,8 +101,9 @@ def _gaussian_log_prob(z: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -
     return (-0.5 * ((z - mean) / std) ** 2 - std.log() - 0.5 * LOG_2PI).sum(-1)
 
 
-def exp_concrete_log_prob(value: torch.Tensor, logits: torch.Tensor, temperature: float
-                          ) -> torch.Tensor:
+def exp_concrete_log_prob(
+    value: torch.Tensor, logits: torch.Tensor, temperature: float
+) -> torch.Tensor:
     """log density of the ExpConcrete (log-space Gumbel-softmax) distribution, summed over groups.
 
     value, logits: [..., groups, classes]; value lies on the log-simplex (logsumexp = 0).
@@ -126,13 +127,17 @@ class LatentSpace:
 
     def __init__(self, gaussian: int, discrete: int, classes: int, kind: str, min_std: float):
         if gaussian < 0 or discrete < 0 or gaussian + discrete == 0:
-            raise ValueError(f"vrnn: the latent needs at least one variable, got "
-                             f"gaussian_size={gaussian}, discrete_size={discrete}")
+            raise ValueError(
+                f"vrnn: the latent needs at least one variable, got "
+                f"gaussian_size={gaussian}, discrete_size={discrete}"
+            )
         if discrete and classes < 2:
             raise ValueError(f"vrnn: discrete_classes must be >= 2, got {classes}")
         if kind == "bernoulli" and discrete and classes != 2:
-            raise ValueError(f"vrnn: discrete_kind 'bernoulli' needs discrete_classes=2, got "
-                             f"{classes}; use discrete_kind 'categorical' for K-way groups")
+            raise ValueError(
+                f"vrnn: discrete_kind 'bernoulli' needs discrete_classes=2, got "
+                f"{classes}; use discrete_kind 'categorical' for K-way groups"
+            )
         self.gaussian, self.discrete, self.classes, self.kind = gaussian, discrete, classes, kind
         self.min_std = min_std
         logits = discrete if kind == "bernoulli" else discrete * classes
@@ -141,8 +146,8 @@ class LatentSpace:
 
     def _split(self, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         g = self.gaussian
-        mean, std = params[..., :g], _std(params[..., g:2 * g], self.min_std)
-        logits = params[..., 2 * g:]
+        mean, std = params[..., :g], _std(params[..., g : 2 * g], self.min_std)
+        logits = params[..., 2 * g :]
         if self.kind == "bernoulli":
             logits = torch.stack([torch.zeros_like(logits), logits], -1)
         else:
@@ -150,10 +155,11 @@ class LatentSpace:
         return mean, std, logits
 
     def _one_hot(self, z: torch.Tensor) -> torch.Tensor:
-        return z[..., self.gaussian:].reshape(*z.shape[:-1], self.discrete, self.classes)
+        return z[..., self.gaussian :].reshape(*z.shape[:-1], self.discrete, self.classes)
 
-    def sample(self, params: torch.Tensor, generator: torch.Generator | None = None
-               ) -> torch.Tensor:
+    def sample(
+        self, params: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         """An exact (not reparameterised) sample, encoded: [N, size]; no gradient flows."""
         mean, std, logits = self._split(params.detach())
         parts = []
@@ -169,14 +175,14 @@ class LatentSpace:
         mean, std, logits = self._split(params)
         total = params.new_zeros(params.shape[:-1])
         if self.gaussian:
-            total = total + _gaussian_log_prob(z[..., :self.gaussian], mean, std)
+            total = total + _gaussian_log_prob(z[..., : self.gaussian], mean, std)
         if self.discrete:
             total = total + (self._one_hot(z) * logits.log_softmax(-1)).sum((-1, -2))
         return total
 
-    def relaxed_sample(self, params: torch.Tensor, temperature: float,
-                       generator: torch.Generator | None = None
-                       ) -> tuple[torch.Tensor, torch.Tensor]:
+    def relaxed_sample(
+        self, params: torch.Tensor, temperature: float, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised sample: (encoded z [N, size], the value its density is of).
 
         The Gaussian part is mean + std ε; each discrete group is the Gumbel-softmax
@@ -192,18 +198,19 @@ class LatentSpace:
             g = gumbel(logits.shape, logits, generator)
             parts.append(((logits + g) / temperature).log_softmax(-1).flatten(-2))
         value = torch.cat(parts, -1)
-        z = torch.cat([value[..., :self.gaussian], value[..., self.gaussian:].exp()], -1)
+        z = torch.cat([value[..., : self.gaussian], value[..., self.gaussian :].exp()], -1)
         return z, value
 
-    def relaxed_log_prob(self, params: torch.Tensor, value: torch.Tensor, temperature: float
-                         ) -> torch.Tensor:
+    def relaxed_log_prob(
+        self, params: torch.Tensor, value: torch.Tensor, temperature: float
+    ) -> torch.Tensor:
         """log density of a ``relaxed_sample`` value under these parameters: [N]."""
         mean, std, logits = self._split(params)
         total = params.new_zeros(params.shape[:-1])
         if self.gaussian:
-            total = total + _gaussian_log_prob(value[..., :self.gaussian], mean, std)
+            total = total + _gaussian_log_prob(value[..., : self.gaussian], mean, std)
         if self.discrete:
-            v = value[..., self.gaussian:].reshape(logits.shape)
+            v = value[..., self.gaussian :].reshape(logits.shape)
             total = total + exp_concrete_log_prob(v, logits, temperature)
         return total
 
@@ -222,12 +229,15 @@ class ActionDecoder:
     def _split(self, params: torch.Tensor):
         if self.kind == "gaussian":
             mean, raw = params.chunk(2, -1)
-            return params.new_zeros(*params.shape[:-1], 1), mean.unsqueeze(-2), \
-                _std(raw, self.min_std).unsqueeze(-2)
+            return (
+                params.new_zeros(*params.shape[:-1], 1),
+                mean.unsqueeze(-2),
+                _std(raw, self.min_std).unsqueeze(-2),
+            )
         m, d = self.components, self.size
         logits = params[..., :m]
-        mean = params[..., m:m + m * d].reshape(*params.shape[:-1], m, d)
-        std = _std(params[..., m + m * d:], self.min_std).reshape(*params.shape[:-1], m, d)
+        mean = params[..., m : m + m * d].reshape(*params.shape[:-1], m, d)
+        std = _std(params[..., m + m * d :], self.min_std).reshape(*params.shape[:-1], m, d)
         return logits, mean, std
 
     def log_prob(self, params: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -240,8 +250,9 @@ class ActionDecoder:
         logits, mean, _ = self._split(params)
         return (logits.softmax(-1).unsqueeze(-1) * mean).sum(-2)
 
-    def sample(self, params: torch.Tensor, generator: torch.Generator | None = None
-               ) -> torch.Tensor:
+    def sample(
+        self, params: torch.Tensor, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         logits, mean, std = self._split(params.detach())
         if self.components > 1:
             k = (logits + gumbel(logits.shape, logits, generator)).argmax(-1)
@@ -302,14 +313,16 @@ def normalised_ess(log_w: torch.Tensor) -> torch.Tensor:
     return 1.0 / (w**2).sum(-1) / w.shape[-1]
 
 
-def systematic_resample(log_w: torch.Tensor, generator: torch.Generator | None = None
-                        ) -> torch.Tensor:
+def systematic_resample(
+    log_w: torch.Tensor, generator: torch.Generator | None = None
+) -> torch.Tensor:
     """Ancestor indices [B, K] by systematic resampling of the normalised weights of log_w."""
     b, k = log_w.shape
     cdf = log_w.softmax(-1).cumsum(-1)
     cdf[:, -1] = 1.0
-    u = (uniform((b, 1), log_w, generator) + torch.arange(k, device=log_w.device,
-                                                           dtype=log_w.dtype)) / k
+    u = (
+        uniform((b, 1), log_w, generator) + torch.arange(k, device=log_w.device, dtype=log_w.dtype)
+    ) / k
     return torch.searchsorted(cdf.contiguous(), u.contiguous()).clamp_max(k - 1)
 
 
@@ -325,27 +338,36 @@ class VRNN(SequenceModel):
         discrete = {"gaussian": 0, "discrete": 60, "mixed": 30}[c.latent]
         if c.gaussian_size is not None:
             if c.latent == "discrete" and c.gaussian_size:
-                raise ValueError("vrnn: a 'discrete' latent has no Gaussian part; "
-                                 "use latent 'mixed' or leave gaussian_size unset")
+                raise ValueError(
+                    "vrnn: a 'discrete' latent has no Gaussian part; "
+                    "use latent 'mixed' or leave gaussian_size unset"
+                )
             gaussian = c.gaussian_size if c.latent != "discrete" else 0
         if c.discrete_size is not None:
             if c.latent == "gaussian" and c.discrete_size:
-                raise ValueError("vrnn: a 'gaussian' latent has no discrete part; "
-                                 "use latent 'mixed' or leave discrete_size unset")
+                raise ValueError(
+                    "vrnn: a 'gaussian' latent has no discrete part; "
+                    "use latent 'mixed' or leave discrete_size unset"
+                )
             discrete = c.discrete_size if c.latent != "gaussian" else 0
-        self.latent = LatentSpace(gaussian, discrete, c.discrete_classes, c.discrete_kind,
-                                  c.min_std)
+        self.latent = LatentSpace(
+            gaussian, discrete, c.discrete_classes, c.discrete_kind, c.min_std
+        )
         self.action = ActionDecoder(output_size, c.decoder, c.mixture_components, c.min_std)
         self.units = c.hidden_size
         z = self.latent.size
-        self.recurrence = build(c.recurrence, input_size + output_size + z, c.hidden_size,
-                                **c.recurrence_hparams)
+        self.recurrence = build(
+            c.recurrence, input_size + output_size + z, c.hidden_size, **c.recurrence_hparams
+        )
         self.continuous_time = self.recurrence.continuous_time
         self.prior = _mlp(c.hidden_size, self.latent.param_size, c.head_units, c.head_layers)
-        self.decoder = _mlp(c.hidden_size + z, self.action.param_size, c.head_units,
-                            c.head_layers)
-        self.proposal = _mlp(c.hidden_size + input_size + output_size, self.latent.param_size,
-                             c.head_units, c.head_layers)
+        self.decoder = _mlp(c.hidden_size + z, self.action.param_size, c.head_units, c.head_layers)
+        self.proposal = _mlp(
+            c.hidden_size + input_size + output_size,
+            self.latent.param_size,
+            c.head_units,
+            c.head_layers,
+        )
 
     # ----------------------------------------------------------------- parameter groups
     def phi_parameters(self) -> list[nn.Parameter]:
@@ -365,9 +387,11 @@ class VRNN(SequenceModel):
 
     # ----------------------------------------------------------------- state
     def initial_state(self, batch_size, device=None, dtype=None) -> VRNNState:
-        return VRNNState(self.recurrence.initial_state(batch_size, device=device, dtype=dtype),
-                         self.zeros(batch_size, self.latent.size, device=device, dtype=dtype),
-                         self.zeros(batch_size, self.output_size, device=device, dtype=dtype))
+        return VRNNState(
+            self.recurrence.initial_state(batch_size, device=device, dtype=dtype),
+            self.zeros(batch_size, self.latent.size, device=device, dtype=dtype),
+            self.zeros(batch_size, self.output_size, device=device, dtype=dtype),
+        )
 
     def _state(self, state: VRNNState | None, x: torch.Tensor) -> VRNNState:
         if state is None:
@@ -384,9 +408,13 @@ class VRNN(SequenceModel):
         return self.recurrence.step(inputs, state.recurrent, timespan)
 
     # ----------------------------------------------------------------- generation
-    def step(self, x_t: torch.Tensor, state: VRNNState | None = None,
-             timespan: torch.Tensor | float | None = None,
-             generator: torch.Generator | None = None) -> tuple[torch.Tensor, VRNNState]:
+    def step(
+        self,
+        x_t: torch.Tensor,
+        state: VRNNState | None = None,
+        timespan: torch.Tensor | float | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, VRNNState]:
         """The policy acting: z_t ~ p(z_t | h_t), y_t ~ p(y_t | h_t, z_t); x_t [B, input_size]
         -> y_t [B, output_size]. ``generator`` fixes the draws (None: the global RNG)."""
         self._check_step_input(x_t)
@@ -396,9 +424,13 @@ class VRNN(SequenceModel):
         y = self.action.sample(self.decoder(torch.cat([h, z], -1)), generator)
         return y, VRNNState(recurrent, z, y)
 
-    def forward(self, x: torch.Tensor, state: VRNNState | None = None,
-                timespans: torch.Tensor | float | None = None,
-                generator: torch.Generator | None = None) -> tuple[torch.Tensor, VRNNState]:
+    def forward(
+        self,
+        x: torch.Tensor,
+        state: VRNNState | None = None,
+        timespans: torch.Tensor | float | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, VRNNState]:
         """Sample actions for a given perception sequence (open loop): x [B, T, input_size] ->
         y [B, T, output_size]; the same draws as ``step`` T times with the same generator."""
         self._check_input(x)
@@ -414,11 +446,17 @@ class VRNN(SequenceModel):
     sample = forward
 
     # ----------------------------------------------------------------- inference
-    def propose(self, x_t: torch.Tensor, y_t: torch.Tensor, state: VRNNState,
-                timespan: torch.Tensor | float | None = None, z: torch.Tensor | None = None,
-                generator: torch.Generator | None = None, detach_proposal_input: bool = True,
-                relaxed_temperature: float | None = None
-                ) -> tuple[VRNNState, dict[str, torch.Tensor]]:
+    def propose(
+        self,
+        x_t: torch.Tensor,
+        y_t: torch.Tensor,
+        state: VRNNState,
+        timespan: torch.Tensor | float | None = None,
+        z: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+        detach_proposal_input: bool = True,
+        relaxed_temperature: float | None = None,
+    ) -> tuple[VRNNState, dict[str, torch.Tensor]]:
         """One teacher-forced step: z_t ~ q(z_t | h_t, x_t, y_t) (or the given ``z``), scored.
 
         Returns the next state and [N] tensors ``log_prior`` = log p(z_t|h_t), ``log_lik`` =
@@ -449,13 +487,21 @@ class VRNN(SequenceModel):
         terms = {"log_prior": log_prior, "log_lik": log_lik, "log_q": log_q, "z": z}
         return VRNNState(recurrent, z, y_t), terms
 
-    def bound(self, x: torch.Tensor, y: torch.Tensor, particles: int = 8,
-              resample: Literal["never", "ess", "always"] = "never",
-              ess_threshold: float = 0.5, mask: torch.Tensor | None = None,
-              timespans: torch.Tensor | float | None = None, state: VRNNState | None = None,
-              generator: torch.Generator | None = None, detach_proposal_input: bool = True,
-              relaxed_temperature: float | None = None, return_latents: bool = False
-              ) -> ParticleEstimate:
+    def bound(
+        self,
+        x: torch.Tensor,
+        y: torch.Tensor,
+        particles: int = 8,
+        resample: Literal["never", "ess", "always"] = "never",
+        ess_threshold: float = 0.5,
+        mask: torch.Tensor | None = None,
+        timespans: torch.Tensor | float | None = None,
+        state: VRNNState | None = None,
+        generator: torch.Generator | None = None,
+        detach_proposal_input: bool = True,
+        relaxed_temperature: float | None = None,
+        return_latents: bool = False,
+    ) -> ParticleEstimate:
         """Estimate log p(y_{1:T} | x_{1:T}) with K = ``particles`` proposals per sequence.
 
         x [B, T, input_size], y [B, T, output_size], mask [B, T] (0 on padding: that step's
@@ -489,8 +535,10 @@ class VRNN(SequenceModel):
         self._check_input(x)
         b, steps, k = x.shape[0], x.shape[1], particles
         if y.shape != (b, steps, self.output_size):
-            raise ValueError(f"vrnn.bound: expected y of shape [{b}, {steps}, "
-                             f"{self.output_size}], got {tuple(y.shape)}")
+            raise ValueError(
+                f"vrnn.bound: expected y of shape [{b}, {steps}, "
+                f"{self.output_size}], got {tuple(y.shape)}"
+            )
         mask = x.new_ones(b, steps) if mask is None else mask.to(x.dtype)
         timespans = self._check_timespans(timespans, b, steps, x)
         rep = lambda t: t.repeat_interleave(k, 0)  # noqa: E731  row b -> rows b*K..b*K+K-1
@@ -505,10 +553,16 @@ class VRNN(SequenceModel):
         ess, resampled, latents = [], [], []
         for t in range(steps):
             dt = None if timespans is None else rep(timespans[:, t])
-            state, terms = self.propose(xs[:, t], ys[:, t], state, dt, generator=generator,
-                                        detach_proposal_input=detach_proposal_input,
-                                        relaxed_temperature=relaxed_temperature)
-            m = mask[:, t:t + 1]
+            state, terms = self.propose(
+                xs[:, t],
+                ys[:, t],
+                state,
+                dt,
+                generator=generator,
+                detach_proposal_input=detach_proposal_input,
+                relaxed_temperature=relaxed_temperature,
+            )
+            m = mask[:, t : t + 1]
             incr = (terms["log_prior"] + terms["log_lik"] - terms["log_q"]).view(b, k) * m
             log_q = terms["log_q"].view(b, k) * m
             if return_latents:
@@ -529,8 +583,9 @@ class VRNN(SequenceModel):
             now = now & (m[:, 0] > 0)
             resampled.append(now.to(x.dtype))
             if t < steps - 1 and bool(now.any()):
-                log_z = log_z + torch.where(now, log_w.logsumexp(-1) - math.log(k),
-                                            torch.zeros_like(log_z))
+                log_z = log_z + torch.where(
+                    now, log_w.logsumexp(-1) - math.log(k), torch.zeros_like(log_z)
+                )
                 ancestors = systematic_resample(log_w.detach(), generator)
                 keep = torch.arange(k, device=x.device).expand(b, k)
                 ancestors = torch.where(now.unsqueeze(1), ancestors, keep)
@@ -544,6 +599,11 @@ class VRNN(SequenceModel):
         if resample == "never":
             wake_phi = (log_w.detach().softmax(-1) * log_q_path).sum(-1)
         return ParticleEstimate(
-            log_marginal=log_z, wake_phi=wake_phi, log_weights=log_w.detach(),
-            ess=torch.stack(ess, 1), resampled=torch.stack(resampled, 1), state=state,
-            latents=torch.stack(latents, 2) if return_latents else None)
+            log_marginal=log_z,
+            wake_phi=wake_phi,
+            log_weights=log_w.detach(),
+            ess=torch.stack(ess, 1),
+            resampled=torch.stack(resampled, 1),
+            state=state,
+            latents=torch.stack(latents, 2) if return_latents else None,
+        )

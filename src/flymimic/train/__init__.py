@@ -1,9 +1,9 @@
 """Task-agnostic training: sequence datasets, objectives, the trainer, run folders, tuning.
 
-    config = load_config("run.yaml", ["--train.lr", "3e-4"])
-    result = train(config, "runs/my-run")             # one seed
-    summary = train_seeds(config, "runs/my-run")      # Algorithm 2: config.seeds seeds, keep best
-    policy = load_trained("runs/my-run")              # checkpoints/best with its normalisation
+config = load_config("run.yaml", ["--train.lr", "3e-4"])
+result = train(config, "runs/my-run")             # one seed
+summary = train_seeds(config, "runs/my-run")      # Algorithm 2: config.seeds seeds, keep best
+policy = load_trained("runs/my-run")              # checkpoints/best with its normalisation
 """
 
 from flymimic.train.checkpoints import TrainedModel, load_trained

@@ -50,12 +50,14 @@ def _optimiser_state(name: str, meta: dict, tensors: dict[str, torch.Tensor]) ->
     prefix = f"optimiser/{name}/"
     for key, value in tensors.items():
         if key.startswith(prefix):
-            index, field = key[len(prefix):].split("/", 1)
+            index, field = key[len(prefix) :].split("/", 1)
             state.setdefault(int(index), {})[field] = value
     for key, value in meta["scalars"].items():
         index, field = key.split("/", 1)
         state.setdefault(int(index), {})[field] = value
-    groups = [{k: tuple(v) if k == "betas" else v for k, v in g.items()} for g in meta["param_groups"]]
+    groups = [
+        {k: tuple(v) if k == "betas" else v for k, v in g.items()} for g in meta["param_groups"]
+    ]
     return {"state": state, "param_groups": groups}
 
 
@@ -65,8 +67,10 @@ def rng_state() -> tuple[dict, dict[str, torch.Tensor]]:
         "python": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
         "numpy": [np_state[0], np_state[2], np_state[3], np_state[4]],
     }
-    tensors = {"rng/torch": torch.get_rng_state(),
-               "rng/numpy_keys": torch.from_numpy(np_state[1].astype(np.int64))}
+    tensors = {
+        "rng/torch": torch.get_rng_state(),
+        "rng/numpy_keys": torch.from_numpy(np_state[1].astype(np.int64)),
+    }
     return meta, tensors
 
 
@@ -74,13 +78,19 @@ def set_rng_state(meta: dict, tensors: dict[str, torch.Tensor]) -> None:
     version, internal, gauss = meta["python"]
     random.setstate((version, tuple(internal), gauss))
     kind, pos, has_gauss, cached = meta["numpy"]
-    np.random.set_state((kind, tensors["rng/numpy_keys"].numpy().astype(np.uint32), pos, has_gauss,
-                         cached))
+    np.random.set_state(
+        (kind, tensors["rng/numpy_keys"].numpy().astype(np.uint32), pos, has_gauss, cached)
+    )
     torch.set_rng_state(tensors["rng/torch"])
 
 
-def _write(folder: Path, model: torch.nn.Module, normaliser: Normaliser,
-           optimisers: dict[str, torch.optim.Optimizer] | None, state: dict | None) -> None:
+def _write(
+    folder: Path,
+    model: torch.nn.Module,
+    normaliser: Normaliser,
+    optimisers: dict[str, torch.optim.Optimizer] | None,
+    state: dict | None,
+) -> None:
     model_checkpoint.save(model, folder)
     (folder / Normaliser.FILE).write_text(normaliser.to_json())
     if optimisers is None:
@@ -99,9 +109,13 @@ def _write(folder: Path, model: torch.nn.Module, normaliser: Normaliser,
     (folder / STATE_DIR / "state.json").write_text(json.dumps(payload, indent=1))
 
 
-def save(folder: str | Path, model: torch.nn.Module, normaliser: Normaliser,
-         optimisers: dict[str, torch.optim.Optimizer] | None = None,
-         state: dict | None = None) -> Path:
+def save(
+    folder: str | Path,
+    model: torch.nn.Module,
+    normaliser: Normaliser,
+    optimisers: dict[str, torch.optim.Optimizer] | None = None,
+    state: dict | None = None,
+) -> Path:
     """Write a checkpoint folder at ``folder`` atomically (see the module docstring)."""
     folder = Path(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -140,13 +154,15 @@ def load_training_state(folder: str | Path) -> tuple[dict, dict[str, torch.Tenso
         raise FileNotFoundError(f"{state_dir}: no training state to resume from")
     meta = json.loads((state_dir / "state.json").read_text())
     if meta.get("format_version") != 1:
-        raise ValueError(f"{state_dir / 'state.json'}: unsupported format_version "
-                         f"{meta.get('format_version')!r}")
+        raise ValueError(
+            f"{state_dir / 'state.json'}: unsupported format_version {meta.get('format_version')!r}"
+        )
     return meta, load_file(str(state_dir / "tensors.safetensors"))
 
 
-def restore(folder: str | Path, model: torch.nn.Module,
-            optimisers: dict[str, torch.optim.Optimizer]) -> dict:
+def restore(
+    folder: str | Path, model: torch.nn.Module, optimisers: dict[str, torch.optim.Optimizer]
+) -> dict:
     """Load weights, optimiser and RNG states into the given objects; return the trainer state."""
     path = resolve(folder)
     meta, tensors = load_training_state(path)

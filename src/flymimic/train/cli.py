@@ -1,8 +1,8 @@
 """``flymimic train CONFIG [overrides]``: one run (or ``seeds`` runs, Algorithm 2) of a config.
 
-    flymimic train run.yaml --model.name cfc --train.lr 3e-4
-    flymimic train run.yaml --resume              # continue runs/<name>/ bit-for-bit
-    flymimic train defaults --train.epochs 5      # no file: the defaults (oscillator task)
+flymimic train run.yaml --model.name cfc --train.lr 3e-4
+flymimic train run.yaml --resume              # continue runs/<name>/ bit-for-bit
+flymimic train defaults --train.epochs 5      # no file: the defaults (oscillator task)
 """
 
 from __future__ import annotations
@@ -79,14 +79,18 @@ def _run(args: argparse.Namespace) -> int:
             summary = train_seeds(config, run_dir, resume=args.resume)
             print(f"selected seed {summary['selected_seed']} by {summary['select_by']} loss")
             for s in summary["seeds"]:
-                print(f"  seed {s['seed']}: train {s['train_loss']:.4g}  val {s['val_loss']:.4g}  "
-                      f"sum {s['sum_loss']:.4g}  (best epoch {s['best_epoch']})")
+                print(
+                    f"  seed {s['seed']}: train {s['train_loss']:.4g}  val {s['val_loss']:.4g}  "
+                    f"sum {s['sum_loss']:.4g}  (best epoch {s['best_epoch']})"
+                )
         else:
             r = train(config, run_dir, resume=args.resume)
             b = r.best
-            print(f"{r.status} after {r.epochs} epochs ({r.step} steps); best epoch "
-                  f"{r.best_epoch} by {config.train.select_by}: train {b['train_loss']:.4g}  "
-                  f"val {b['val_loss']:.4g}  sum {b['sum_loss']:.4g}")
+            print(
+                f"{r.status} after {r.epochs} epochs ({r.step} steps); best epoch "
+                f"{r.best_epoch} by {config.train.select_by}: train {b['train_loss']:.4g}  "
+                f"val {b['val_loss']:.4g}  sum {b['sum_loss']:.4g}"
+            )
     except (ConfigError, FileExistsError, FileNotFoundError, ValueError) as e:
         raise SystemExit(f"flymimic train: {e}") from None
     print(f"run folder: {run_dir}")
@@ -95,12 +99,17 @@ def _run(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "train", help="train a sequence model from a YAML/JSON config with dotted overrides",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "train",
+        help="train a sequence model from a YAML/JSON config with dotted overrides",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("config", help="YAML or JSON file, or 'defaults' for the built-in defaults")
-    parser.add_argument("overrides", nargs=argparse.REMAINDER,
-                        help="dotted overrides: --train.lr 3e-4 or train.lr=3e-4")
+    parser.add_argument(
+        "overrides",
+        nargs=argparse.REMAINDER,
+        help="dotted overrides: --train.lr 3e-4 or train.lr=3e-4",
+    )
     parser.add_argument("--resume", action="store_true", help="continue runs/<name>/")
     parser.add_argument("--name", help="run name (overrides the config's)")
     parser.add_argument("--runs", default="runs", help="folder of run folders")

@@ -98,7 +98,9 @@ class SlicingReport:
     dropped: int = 0  # short episodes dropped
 
     def __str__(self) -> str:
-        return f"{self.windows} windows ({self.padded} short episodes padded, {self.dropped} dropped)"
+        return (
+            f"{self.windows} windows ({self.padded} short episodes padded, {self.dropped} dropped)"
+        )
 
 
 def slice_episodes(
@@ -141,8 +143,10 @@ def split_episodes(
     or validation-only source go to validation, chosen by a permutation seeded with ``seed``.
     Every episode of a validation-only source validates (a data set's own held-out split:
     its arenas never reach training, which a split by window cannot promise)."""
-    for option, names in (("train_only_sources", train_only),
-                          ("validation_sources", validation_only)):
+    for option, names in (
+        ("train_only_sources", train_only),
+        ("validation_sources", validation_only),
+    ):
         unknown = sorted(set(names) - set(sources))
         if unknown:
             raise ValueError(
@@ -151,8 +155,9 @@ def split_episodes(
             )
     both = sorted(set(train_only) & set(validation_only))
     if both:
-        raise ValueError(f"data: source(s) {', '.join(both)} cannot be both train-only and "
-                         "validation-only")
+        raise ValueError(
+            f"data: source(s) {', '.join(both)} cannot be both train-only and validation-only"
+        )
     if not 0.0 <= validation_split < 1.0:
         raise ValueError(f"data.validation_split must be in [0, 1), got {validation_split}")
     train: list[Episode] = []
@@ -268,7 +273,9 @@ class WindowDataset(Dataset):
     ):
         self.episodes = list(episodes)
         self.window, self.stride = window, stride
-        self.windows, self.report = slice_episodes(self.episodes, window, shift, stride, short_episodes)
+        self.windows, self.report = slice_episodes(
+            self.episodes, window, shift, stride, short_episodes
+        )
         self.normaliser = normaliser or Normaliser()
 
     def __len__(self) -> int:
@@ -291,7 +298,7 @@ class WindowDataset(Dataset):
         mask = np.ones(self.window, dtype=np.float32)
         pad = self.window - w.frames
         if pad:
-            mask[w.frames:] = 0.0
+            mask[w.frames :] = 0.0
             x = np.concatenate([x, np.zeros((pad, *x.shape[1:]), x.dtype)])
             y = np.concatenate([y, np.zeros((pad, *y.shape[1:]), y.dtype)])
             dt = np.concatenate([dt, np.ones(pad, dt.dtype)])
@@ -309,8 +316,9 @@ class EpochBatchSampler(Sampler[list[int]]):
     A pure function of its arguments, so a resumed run replays the same batches exactly.
     """
 
-    def __init__(self, n: int, batch_size: int, shuffle: bool, seed: int = 0, epoch: int = 0,
-                 skip: int = 0):
+    def __init__(
+        self, n: int, batch_size: int, shuffle: bool, seed: int = 0, epoch: int = 0, skip: int = 0
+    ):
         self.n, self.batch_size, self.shuffle = n, batch_size, shuffle
         self.seed, self.epoch, self.skip = seed, epoch, skip
 
@@ -329,11 +337,23 @@ class EpochBatchSampler(Sampler[list[int]]):
         return math.ceil(self.n / self.batch_size)
 
 
-def make_loader(dataset: WindowDataset, batch_size: int, shuffle: bool, seed: int = 0,
-                epoch: int = 0, skip: int = 0, num_workers: int = 0) -> DataLoader:
+def make_loader(
+    dataset: WindowDataset,
+    batch_size: int,
+    shuffle: bool,
+    seed: int = 0,
+    epoch: int = 0,
+    skip: int = 0,
+    num_workers: int = 0,
+) -> DataLoader:
     sampler = EpochBatchSampler(len(dataset), batch_size, shuffle, seed, epoch, skip)
     # its own generator: a DataLoader otherwise draws its worker base seed from the global RNG,
     # and the extra loader a resumed run opens would shift the model's dropout noise
     generator = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
-    return DataLoader(dataset, batch_sampler=sampler, num_workers=num_workers,
-                      persistent_workers=False, generator=generator)
+    return DataLoader(
+        dataset,
+        batch_sampler=sampler,
+        num_workers=num_workers,
+        persistent_workers=False,
+        generator=generator,
+    )

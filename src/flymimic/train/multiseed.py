@@ -31,14 +31,16 @@ def pick_best(figures: list[dict[str, Any]], select_by: str) -> int:
     return min(finite, key=lambda i: values[i])
 
 
-def train_seeds(config: RunConfig, run_dir: str | Path, resume: bool = False,
-                task: TaskData | None = None) -> dict[str, Any]:
+def train_seeds(
+    config: RunConfig, run_dir: str | Path, resume: bool = False, task: TaskData | None = None
+) -> dict[str, Any]:
     run_dir = Path(run_dir)
     if config.seeds < 1:
         raise ValueError(f"seeds: expected at least 1, got {config.seeds}")
     if not resume and (run_dir / "config.yaml").exists():
-        raise FileExistsError(f"{run_dir} holds a run already; resume it (--resume) or choose "
-                              "another name (--name)")
+        raise FileExistsError(
+            f"{run_dir} holds a run already; resume it (--resume) or choose another name (--name)"
+        )
     run_dir.mkdir(parents=True, exist_ok=True)
     _atomic_text(run_dir / "config.yaml", dump_yaml(config))
     seeds = []
@@ -47,13 +49,26 @@ def train_seeds(config: RunConfig, run_dir: str | Path, resume: bool = False,
         seed_dir = run_dir / f"seed-{seed}"
         seed_config = replace(config, seed=seed, seeds=1, name=f"{config.name}/seed-{seed}")
         summary_file = seed_dir / "summary.json"
-        done = summary_file.is_file() and json.loads(summary_file.read_text())["status"] != "running"
+        done = (
+            summary_file.is_file() and json.loads(summary_file.read_text())["status"] != "running"
+        )
         if not done:
-            train(seed_config, seed_dir, resume=resume and (seed_dir / "checkpoints").is_dir(),
-                  task=task)
+            train(
+                seed_config,
+                seed_dir,
+                resume=resume and (seed_dir / "checkpoints").is_dir(),
+                task=task,
+            )
         s = json.loads(summary_file.read_text())
-        seeds.append({"seed": seed, "folder": seed_dir.name, "best_epoch": s["best_epoch"],
-                      "status": s["status"], **s["best"]})
+        seeds.append(
+            {
+                "seed": seed,
+                "folder": seed_dir.name,
+                "best_epoch": s["best_epoch"],
+                "status": s["status"],
+                **s["best"],
+            }
+        )
     chosen = pick_best(seeds, config.train.select_by)
     best_src = run_dir / seeds[chosen]["folder"] / "checkpoints" / "best"
     tmp = run_dir / "checkpoints" / f".best.tmp-{os.getpid()}"
@@ -62,10 +77,16 @@ def train_seeds(config: RunConfig, run_dir: str | Path, resume: bool = False,
     if (run_dir / "checkpoints" / "best").exists():
         shutil.rmtree(run_dir / "checkpoints" / "best")
     os.replace(tmp, run_dir / "checkpoints" / "best")
-    summary = {"name": config.name, "model": config.model.name, "task": config.data.task,
-               "status": "finished", "select_by": config.train.select_by,
-               "selected_seed": seeds[chosen]["seed"], "best": {k: seeds[chosen][k] for k in
-                                                                ("train_loss", "val_loss", "sum_loss")},
-               "best_epoch": seeds[chosen]["best_epoch"], "seeds": seeds}
+    summary = {
+        "name": config.name,
+        "model": config.model.name,
+        "task": config.data.task,
+        "status": "finished",
+        "select_by": config.train.select_by,
+        "selected_seed": seeds[chosen]["seed"],
+        "best": {k: seeds[chosen][k] for k in ("train_loss", "val_loss", "sum_loss")},
+        "best_epoch": seeds[chosen]["best_epoch"],
+        "seeds": seeds,
+    }
     _atomic_text(run_dir / "summary.json", json.dumps(summary, indent=2))
     return summary

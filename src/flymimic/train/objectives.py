@@ -76,9 +76,13 @@ class GaussianNLL(Objective):
         y = run_model(model, batch)
         mean, log_var = y.chunk(2, dim=-1)
         log_var = log_var.clamp(-12.0, 12.0)  # keeps exp finite early in training
-        nll = 0.5 * (log_var + (batch["targets"] - mean) ** 2 / log_var.exp() + math.log(2 * math.pi))
-        return {"loss": masked_mean(nll.sum(-1), batch["mask"]),
-                "mse": masked_mean((mean - batch["targets"]) ** 2, batch["mask"]).detach()}
+        nll = 0.5 * (
+            log_var + (batch["targets"] - mean) ** 2 / log_var.exp() + math.log(2 * math.pi)
+        )
+        return {
+            "loss": masked_mean(nll.sum(-1), batch["mask"]),
+            "mse": masked_mean((mean - batch["targets"]) ** 2, batch["mask"]).detach(),
+        }
 
 
 class CategoricalNLL(Objective):
@@ -89,8 +93,10 @@ class CategoricalNLL(Objective):
 
     def output_size(self, target_size: int) -> int:
         if self.classes is None:
-            raise ValueError("categorical_nll: the number of classes is not known; the task must "
-                             "give `classes` in its TaskData")
+            raise ValueError(
+                "categorical_nll: the number of classes is not known; the task must "
+                "give `classes` in its TaskData"
+            )
         return self.classes
 
     def __call__(self, model, batch):
@@ -102,8 +108,10 @@ class CategoricalNLL(Objective):
             logits.reshape(-1, logits.shape[-1]), target.reshape(-1).long(), reduction="none"
         ).reshape(target.shape)
         accuracy = (logits.argmax(-1) == target).float()
-        return {"loss": masked_mean(nll, batch["mask"]),
-                "accuracy": masked_mean(accuracy, batch["mask"]).detach()}
+        return {
+            "loss": masked_mean(nll, batch["mask"]),
+            "accuracy": masked_mean(accuracy, batch["mask"]).detach(),
+        }
 
 
 OBJECTIVES: Registry[type[Objective]] = Registry("objective", group="flymimic.objectives")

@@ -54,8 +54,10 @@ def _timespans(model: nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor
 
 def _needs(model: nn.Module, method: str, objective: str) -> None:
     if not hasattr(model, method):
-        raise TypeError(f"objective {objective!r} needs a model with `{method}` (vrnn, srnn); "
-                        f"got {type(model).__name__}")
+        raise TypeError(
+            f"objective {objective!r} needs a model with `{method}` (vrnn, srnn); "
+            f"got {type(model).__name__}"
+        )
 
 
 class ReweightedWakeSleep(Objective):
@@ -71,24 +73,34 @@ class ReweightedWakeSleep(Objective):
 
     def optimisers(self, model):
         _needs(model, "phi_parameters", self.name)
-        return {"theta": (model.theta_parameters(), "loss"),
-                "phi": (model.phi_parameters(), "wake_phi_loss")}
+        return {
+            "theta": (model.theta_parameters(), "loss"),
+            "phi": (model.phi_parameters(), "wake_phi_loss"),
+        }
 
     def __call__(self, model, batch):
         _needs(model, "bound", self.name)
-        estimate = model.bound(batch["inputs"], batch["targets"], particles=self.particles,
-                               resample=self.resample, ess_threshold=self.ess_threshold,
-                               mask=batch["mask"], timespans=_timespans(model, batch))
+        estimate = model.bound(
+            batch["inputs"],
+            batch["targets"],
+            particles=self.particles,
+            resample=self.resample,
+            ess_threshold=self.ess_threshold,
+            mask=batch["mask"],
+            timespans=_timespans(model, batch),
+        )
         frames = _frames(batch)
         if self.resample == "never":
             ess = estimate.final_ess.mean()
         else:
             real = batch["mask"]
             ess = (estimate.ess * real).sum() / frames
-        return {"loss": -estimate.log_marginal.sum() / frames,
-                "wake_phi_loss": -estimate.wake_phi.sum() / frames,
-                "ess": ess.detach(),
-                "resample_rate": ((estimate.resampled * batch["mask"]).sum() / frames).detach()}
+        return {
+            "loss": -estimate.log_marginal.sum() / frames,
+            "wake_phi_loss": -estimate.wake_phi.sum() / frames,
+            "ess": ess.detach(),
+            "resample_rate": ((estimate.resampled * batch["mask"]).sum() / frames).detach(),
+        }
 
 
 class ReweightedWakeSleepSMC(ReweightedWakeSleep):
@@ -111,12 +123,19 @@ class RelaxedIWAE(Objective):
 
     def __call__(self, model, batch):
         _needs(model, "bound", self.name)
-        estimate = model.bound(batch["inputs"], batch["targets"], particles=self.particles,
-                               mask=batch["mask"], timespans=_timespans(model, batch),
-                               detach_proposal_input=False,
-                               relaxed_temperature=self.temperature)
-        return {"loss": -estimate.log_marginal.sum() / _frames(batch),
-                "ess": estimate.final_ess.mean().detach()}
+        estimate = model.bound(
+            batch["inputs"],
+            batch["targets"],
+            particles=self.particles,
+            mask=batch["mask"],
+            timespans=_timespans(model, batch),
+            detach_proposal_input=False,
+            relaxed_temperature=self.temperature,
+        )
+        return {
+            "loss": -estimate.log_marginal.sum() / _frames(batch),
+            "ess": estimate.final_ess.mean().detach(),
+        }
 
 
 class RelaxedELBO(RelaxedIWAE):
@@ -135,10 +154,16 @@ class ExactNLL(Objective):
 
     def __call__(self, model, batch):
         _needs(model, "log_prob", self.name)
-        log_p = model.log_prob(batch["inputs"], batch["targets"],
-                               timespans=_timespans(model, batch))
+        log_p = model.log_prob(
+            batch["inputs"], batch["targets"], timespans=_timespans(model, batch)
+        )
         return {"loss": -(log_p * batch["mask"]).sum() / _frames(batch)}
 
 
 STOCHASTIC_OBJECTIVES: tuple[type[Objective], ...] = (
-    ReweightedWakeSleep, ReweightedWakeSleepSMC, RelaxedIWAE, RelaxedELBO, ExactNLL)
+    ReweightedWakeSleep,
+    ReweightedWakeSleepSMC,
+    RelaxedIWAE,
+    RelaxedELBO,
+    ExactNLL,
+)

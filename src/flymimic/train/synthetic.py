@@ -47,8 +47,10 @@ def oscillator_episodes(
 ) -> list[Episode]:
     """``count`` episodes with lengths uniform in [min_length, max_length]."""
     if count < 0 or min_length < 1 or max_length < min_length:
-        raise ValueError(f"oscillator: need count >= 0 and 1 <= min_length <= max_length, got "
-                         f"{count}, {min_length}, {max_length}")
+        raise ValueError(
+            f"oscillator: need count >= 0 and 1 <= min_length <= max_length, got "
+            f"{count}, {min_length}, {max_length}"
+        )
     if count == 0:
         return []
     generator = torch.Generator().manual_seed(seed)
@@ -57,8 +59,14 @@ def oscillator_episodes(
     episodes = []
     for i, n in enumerate(lengths):
         inputs = torch.cat([u[i, :n], dt[i, :n, None]], -1) if dt_as_input else u[i, :n]
-        episodes.append(Episode(inputs.numpy(), y[i, :n].numpy(), dt[i, :n].numpy(),
-                                meta={"id": f"oscillator-{seed}-{i}"}))
+        episodes.append(
+            Episode(
+                inputs.numpy(),
+                y[i, :n].numpy(),
+                dt[i, :n].numpy(),
+                meta={"id": f"oscillator-{seed}-{i}"},
+            )
+        )
     return episodes
 
 
@@ -74,10 +82,11 @@ def oscillator_task(
     ``synthetic`` (same process, other seed) to exercise train-only sources."""
     from flymimic.train.tasks import TaskData
 
-    sources = {"demonstrations": oscillator_episodes(episodes, min_length, max_length, seed,
-                                                     dt_as_input)}
+    sources = {
+        "demonstrations": oscillator_episodes(episodes, min_length, max_length, seed, dt_as_input)
+    }
     if synthetic_episodes:
-        sources["synthetic"] = oscillator_episodes(synthetic_episodes, min_length, max_length,
-                                                   seed + 7919, dt_as_input)
+        sources["synthetic"] = oscillator_episodes(
+            synthetic_episodes, min_length, max_length, seed + 7919, dt_as_input
+        )
     return TaskData(sources=sources, input_size=3 if dt_as_input else 2, target_size=1)
-

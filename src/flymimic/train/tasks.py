@@ -51,8 +51,10 @@ def resolve_task(name: str) -> TaskLoader:
             return getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as e:
             raise ValueError(f"data.task: cannot load {name!r} ({e})") from None
-    raise ValueError(f"data.task: unknown task {name!r}; available: {', '.join(TASKS)} "
-                     f"or 'package.module:function'")
+    raise ValueError(
+        f"data.task: unknown task {name!r}; available: {', '.join(TASKS)} "
+        f"or 'package.module:function'"
+    )
 
 
 def load_task(name: str, options: dict) -> TaskData:
@@ -61,6 +63,8 @@ def load_task(name: str, options: dict) -> TaskData:
     if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
         unknown = sorted(set(options) - set(params))
         if unknown:
-            raise ValueError(f"data.options.{unknown[0]}: unknown option of task {name!r}; "
-                             f"allowed: {', '.join(params)}")
+            raise ValueError(
+                f"data.options.{unknown[0]}: unknown option of task {name!r}; "
+                f"allowed: {', '.join(params)}"
+            )
     return loader(**options)

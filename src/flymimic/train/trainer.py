@@ -98,8 +98,9 @@ class Prepared:
     objective: Objective
 
 
-def prepare_data(config: RunConfig, task: TaskData | None = None,
-                 normaliser: Normaliser | None = None) -> Prepared:
+def prepare_data(
+    config: RunConfig, task: TaskData | None = None, normaliser: Normaliser | None = None
+) -> Prepared:
     """Load, split and slice the task's data. ``normaliser``: use these statistics (a resumed
     run's, read from its checkpoint) instead of fitting them on the training episodes."""
     d = config.data
@@ -112,21 +113,29 @@ def prepare_data(config: RunConfig, task: TaskData | None = None,
         objective.classes = task.classes
         if d.normalise_targets:
             raise ConfigError("data.normalise_targets: class-index targets cannot be normalised")
-    train_eps, val_eps = split_episodes(task.sources, d.validation_split, d.train_only_sources,
-                                        d.split_seed, d.validation_sources)
+    train_eps, val_eps = split_episodes(
+        task.sources, d.validation_split, d.train_only_sources, d.split_seed, d.validation_sources
+    )
     if normaliser is None:
         normaliser = Normaliser.fit(train_eps, d.normalise_inputs, d.normalise_targets)
     train_set = WindowDataset(train_eps, d.window, d.shift, d.stride, d.short_episodes, normaliser)
-    val_set = (WindowDataset(val_eps, d.window, d.shift, d.stride, d.short_episodes, normaliser)
-               if val_eps else None)
+    val_set = (
+        WindowDataset(val_eps, d.window, d.shift, d.stride, d.short_episodes, normaliser)
+        if val_eps
+        else None
+    )
     if len(train_set) == 0:
-        raise ValueError(f"no training windows: {train_set.report}; shorten data.window or set "
-                         "data.short_episodes to pad")
+        raise ValueError(
+            f"no training windows: {train_set.report}; shorten data.window or set "
+            "data.short_episodes to pad"
+        )
     if val_set is not None and len(val_set) == 0:
         val_set = None
     if val_set is None and config.train.select_by != "train":
-        raise ConfigError(f"train.select_by: {config.train.select_by!r} needs a validation set, "
-                          "but data.validation_split left none; allowed here: 'train'")
+        raise ConfigError(
+            f"train.select_by: {config.train.select_by!r} needs a validation set, "
+            "but data.validation_split left none; allowed here: 'train'"
+        )
     return Prepared(task, train_set, val_set, normaliser, objective)
 
 
@@ -157,8 +166,10 @@ def build_model(config: RunConfig, prepared: Prepared) -> torch.nn.Module:
     if head_from is not None:
         donor = checkpoints.load_trained(head_from).model
         if not isinstance(donor, ConvSequenceModel) or donor.head.config != model.head.config:
-            raise ConfigError(f"model.hparams.head_from: {head_from} has no CNN head of this config "
-                              f"({model.head.config})")
+            raise ConfigError(
+                f"model.hparams.head_from: {head_from} has no CNN head of this config "
+                f"({model.head.config})"
+            )
         model.head.load_state_dict(donor.head.state_dict())
     if isinstance(model, ConvSequenceModel) and init_from is None and head_from is None:
         model.head.set_normalisation(*pixel_statistics(prepared.train_set))
@@ -167,12 +178,16 @@ def build_model(config: RunConfig, prepared: Prepared) -> torch.nn.Module:
     return model
 
 
-def pixel_statistics(dataset: WindowDataset, windows: int = 32) -> tuple[torch.Tensor, torch.Tensor]:
+def pixel_statistics(
+    dataset: WindowDataset, windows: int = 32
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-channel mean and variance of pixels scaled to [0, 1] over ``windows`` training
     windows spread evenly through ``dataset`` (padding left out): what a fresh CNN head
     normalises with (Table 4.3; the thesis's Keras Normalization layer was adapted to its
     recordings the same way)."""
-    picks = np.unique(np.linspace(0, len(dataset) - 1, min(windows, len(dataset))).round().astype(int))
+    picks = np.unique(
+        np.linspace(0, len(dataset) - 1, min(windows, len(dataset))).round().astype(int)
+    )
     total = square = 0.0
     count = 0
     for i in picks:
@@ -189,8 +204,13 @@ def pixel_statistics(dataset: WindowDataset, windows: int = 32) -> tuple[torch.T
 
 
 @torch.no_grad()
-def evaluate(model: torch.nn.Module, objective: Objective, dataset: WindowDataset,
-             batch_size: int, num_workers: int = 0) -> dict[str, float]:
+def evaluate(
+    model: torch.nn.Module,
+    objective: Objective,
+    dataset: WindowDataset,
+    batch_size: int,
+    num_workers: int = 0,
+) -> dict[str, float]:
     """Frame-weighted mean of every term over ``dataset``, in eval mode, without touching the
     global RNG."""
     was_training = model.training
@@ -222,18 +242,23 @@ def read_metrics(path: Path) -> list[dict[str, Any]]:
     if not path.is_file():
         return []
     with path.open() as f:
-        return [{k: (float(v) if v not in ("", None) else math.nan) for k, v in row.items()}
-                for row in csv.DictReader(f)]
+        return [
+            {k: (float(v) if v not in ("", None) else math.nan) for k, v in row.items()}
+            for row in csv.DictReader(f)
+        ]
 
 
-def optimiser_groups(objective: Objective, model: torch.nn.Module
-                     ) -> dict[str, tuple[list[torch.nn.Parameter], str]]:
+def optimiser_groups(
+    objective: Objective, model: torch.nn.Module
+) -> dict[str, tuple[list[torch.nn.Parameter], str]]:
     """``objective.optimisers(model)`` with each parameter iterable made a list (it is used
     for the optimiser and again for every backward pass, so a generator would be spent), and
     checked: at least one optimiser, none empty, no parameter in two of them. Frozen parameters
     (``requires_grad`` off, e.g. a shared CNN head) are left out."""
-    groups = {name: ([p for p in params if p.requires_grad], term)
-              for name, (params, term) in objective.optimisers(model).items()}
+    groups = {
+        name: ([p for p in params if p.requires_grad], term)
+        for name, (params, term) in objective.optimisers(model).items()
+    }
     if not groups:
         raise ValueError(f"objective {objective.name!r}: optimisers() returned no optimiser")
     owner: dict[int, str] = {}
@@ -242,15 +267,19 @@ def optimiser_groups(objective: Objective, model: torch.nn.Module
             raise ValueError(f"objective {objective.name!r}: optimiser {name!r} has no parameters")
         for p in params:
             if id(p) in owner and owner[id(p)] != name:
-                raise ValueError(f"objective {objective.name!r}: a parameter is in optimisers "
-                                 f"{owner[id(p)]!r} and {name!r}; each may belong to one only")
+                raise ValueError(
+                    f"objective {objective.name!r}: a parameter is in optimisers "
+                    f"{owner[id(p)]!r} and {name!r}; each may belong to one only"
+                )
             owner[id(p)] = name
     return groups
 
 
 def _missing_term(objective: Objective, terms: dict, term: str, what: str) -> KeyError:
-    return KeyError(f"objective {objective.name!r}: {what} {term!r} is not among the terms it "
-                    f"returned ({', '.join(terms)})")
+    return KeyError(
+        f"objective {objective.name!r}: {what} {term!r} is not among the terms it "
+        f"returned ({', '.join(terms)})"
+    )
 
 
 def inherited_normaliser(config: RunConfig, init_from: str | Path) -> Normaliser:
@@ -268,17 +297,21 @@ def stored_normaliser(config: RunConfig, checkpoint: Path) -> Normaliser:
     """
     file = checkpoint / Normaliser.FILE
     if not file.is_file():
-        raise FileNotFoundError(f"{file}: missing; cannot resume without the normalisation "
-                                "statistics the run was trained with")
+        raise FileNotFoundError(
+            f"{file}: missing; cannot resume without the normalisation "
+            "statistics the run was trained with"
+        )
     stored = Normaliser.read(checkpoint)
     for key, wanted, have in (
         ("data.normalise_inputs", config.data.normalise_inputs, stored.input_mean is not None),
         ("data.normalise_targets", config.data.normalise_targets, stored.target_mean is not None),
     ):
         if wanted != have:
-            raise ConfigError(f"{key}: is {str(wanted).lower()}, but the run was trained "
-                              f"{'with' if have else 'without'} it ({file}); resume with "
-                              f"{key}={str(have).lower()} or start a new run")
+            raise ConfigError(
+                f"{key}: is {str(wanted).lower()}, but the run was trained "
+                f"{'with' if have else 'without'} it ({file}); resume with "
+                f"{key}={str(have).lower()} or start a new run"
+            )
     return stored
 
 
@@ -312,8 +345,9 @@ def train(
     if resume:
         checkpoints.resolve(last_dir)  # fail early, with the path, if there is nothing to resume
     elif (run_dir / "config.yaml").exists():
-        raise FileExistsError(f"{run_dir} holds a run already; resume it (--resume) or choose "
-                              "another name (--name)")
+        raise FileExistsError(
+            f"{run_dir} holds a run already; resume it (--resume) or choose another name (--name)"
+        )
     run_dir.mkdir(parents=True, exist_ok=True)
     _atomic_text(run_dir / "config.yaml", dump_yaml(config))
 
@@ -333,10 +367,21 @@ def train(
     objective = prepared.objective
     groups = optimiser_groups(objective, model)
     selected = objective.selection_term
-    optimisers = {name: torch.optim.Adam(params, lr=t.lr, weight_decay=t.weight_decay)
-                  for name, (params, _) in groups.items()}
-    state = {"step": 0, "epoch": 0, "batch": 0, "sums": {}, "batches": 0, "best": math.inf,
-             "best_epoch": -1, "best_row": {}, "stale_epochs": 0}
+    optimisers = {
+        name: torch.optim.Adam(params, lr=t.lr, weight_decay=t.weight_decay)
+        for name, (params, _) in groups.items()
+    }
+    state = {
+        "step": 0,
+        "epoch": 0,
+        "batch": 0,
+        "sums": {},
+        "batches": 0,
+        "best": math.inf,
+        "best_epoch": -1,
+        "best_row": {},
+        "stale_epochs": 0,
+    }
     rows = read_metrics(run_dir / "metrics.csv") if resume else []
     if resume:
         state = checkpoints.restore(last_dir, model, optimisers)
@@ -345,16 +390,29 @@ def train(
     steps_per_epoch = len(make_loader(prepared.train_set, config.data.batch_size, True))
     total = t.steps if t.steps is not None else t.epochs * steps_per_epoch
     writer = _tensorboard(run_dir)
-    bar = tqdm(total=total, initial=state["step"], disable=not t.progress, unit="step",
-               desc=config.name, dynamic_ncols=True, leave=True)
+    bar = tqdm(
+        total=total,
+        initial=state["step"],
+        disable=not t.progress,
+        unit="step",
+        desc=config.name,
+        dynamic_ncols=True,
+        leave=True,
+    )
     status = "finished"
     model.train()
     try:
         while state["step"] < total and state["epoch"] < (t.epochs if t.steps is None else 10**12):
             epoch, started = state["epoch"], time.perf_counter()
-            loader = make_loader(prepared.train_set, config.data.batch_size, shuffle=True,
-                                 seed=config.seed, epoch=epoch, skip=state["batch"],
-                                 num_workers=config.data.num_workers)
+            loader = make_loader(
+                prepared.train_set,
+                config.data.batch_size,
+                shuffle=True,
+                seed=config.seed,
+                epoch=epoch,
+                skip=state["batch"],
+                num_workers=config.data.num_workers,
+            )
             for batch in loader:
                 lr = learning_rate(config, epoch, state["step"])
                 for opt in optimisers.values():
@@ -386,13 +444,24 @@ def train(
                 if state["step"] >= total:
                     break
             finished_epoch = state["batch"] >= steps_per_epoch
-            row: dict[str, Any] = {"epoch": epoch + 1, "step": state["step"], "lr": lr,
-                                   "complete": int(finished_epoch)}
-            row.update({f"train_{k}": v / max(state["batches"], 1) for k, v in state["sums"].items()})
+            row: dict[str, Any] = {
+                "epoch": epoch + 1,
+                "step": state["step"],
+                "lr": lr,
+                "complete": int(finished_epoch),
+            }
+            row.update(
+                {f"train_{k}": v / max(state["batches"], 1) for k, v in state["sums"].items()}
+            )
             row["train_loss"] = row[f"train_{selected}"]  # train/val/sum_loss: the selection term
             if prepared.val_set is not None:
-                val = evaluate(model, objective, prepared.val_set, config.data.batch_size,
-                               config.data.num_workers)
+                val = evaluate(
+                    model,
+                    objective,
+                    prepared.val_set,
+                    config.data.batch_size,
+                    config.data.num_workers,
+                )
                 row.update({f"val_{k}": v for k, v in val.items()})
                 row["val_loss"] = row[f"val_{selected}"]
             else:
@@ -402,8 +471,12 @@ def train(
             figure = selection_figure(row, t.select_by)
             improved = figure < state["best"]
             if improved:
-                state.update(best=figure, best_epoch=epoch + 1, stale_epochs=0,
-                             best_row={k: row[k] for k in ("train_loss", "val_loss", "sum_loss")})
+                state.update(
+                    best=figure,
+                    best_epoch=epoch + 1,
+                    stale_epochs=0,
+                    best_row={k: row[k] for k in ("train_loss", "val_loss", "sum_loss")},
+                )
             else:
                 state["stale_epochs"] += 1
             row["best"] = int(improved)
@@ -430,15 +503,31 @@ def train(
         if writer is not None:
             writer.close()
     _write_summary(run_dir, config, state, status, len(rows))
-    return TrainResult(run_dir, state["best_epoch"], state["best_row"], state["best"],
-                       state["step"], state["epoch"], status, rows)
+    return TrainResult(
+        run_dir,
+        state["best_epoch"],
+        state["best_row"],
+        state["best"],
+        state["step"],
+        state["epoch"],
+        status,
+        rows,
+    )
 
 
 def _write_summary(run_dir: Path, config: RunConfig, state: dict, status: str, epochs: int) -> None:
-    summary = {"name": config.name, "model": config.model.name, "task": config.data.task,
-               "seed": config.seed, "status": status, "epochs": epochs, "step": state["step"],
-               "select_by": config.train.select_by, "best_epoch": state["best_epoch"],
-               "best": state["best_row"]}
+    summary = {
+        "name": config.name,
+        "model": config.model.name,
+        "task": config.data.task,
+        "seed": config.seed,
+        "status": status,
+        "epochs": epochs,
+        "step": state["step"],
+        "select_by": config.train.select_by,
+        "best_epoch": state["best_epoch"],
+        "best": state["best_row"],
+    }
     _atomic_text(run_dir / "summary.json", json.dumps(summary, indent=2))
 
 

@@ -51,11 +51,14 @@ COMMON = {"train.lr": LR, "train.lr_decay": DECAY}
 SPACES: dict[str, dict[str, dict[str, Any]]] = {
     "ncp": {**COMMON, "model.hparams.seed": SEED},
     "sparse_cfc": {**COMMON},  # wiring and seed fixed to the NCP's (Table 4.1 (c))
-    "cfc": {**COMMON, "model.hparams.units": UNITS,
-            "model.hparams.backbone_units": {"type": "int", "low": 32, "high": 256},
-            "model.hparams.backbone_layers": {"type": "int", "low": 1, "high": 3},
-            "model.hparams.forget_bias": {"type": "float", "low": 0.5, "high": 5.0},
-            "train.weight_decay": {"type": "float", "low": 1e-9, "high": 1e-4, "log": True}},
+    "cfc": {
+        **COMMON,
+        "model.hparams.units": UNITS,
+        "model.hparams.backbone_units": {"type": "int", "low": 32, "high": 256},
+        "model.hparams.backbone_layers": {"type": "int", "low": 1, "high": 3},
+        "model.hparams.forget_bias": {"type": "float", "low": 0.5, "high": 5.0},
+        "train.weight_decay": {"type": "float", "low": 1e-9, "high": 1e-4, "log": True},
+    },
     "ctrnn": {**COMMON, "model.hparams.units": UNITS},
     "gruode": {**COMMON, "model.hparams.units": UNITS},
     "ltc": {**COMMON, "model.hparams.units": {"type": "int", "low": 16, "high": 128}},
@@ -77,8 +80,9 @@ def search_space(config: RunConfig) -> dict[str, dict[str, Any]]:
             if not {"low", "high"} <= set(spec):
                 raise ConfigError(f"tune.space.{key}: needs 'low' and 'high'")
         else:
-            raise ConfigError(f"tune.space.{key}.type: expected one of int, float, categorical; "
-                              f"got {kind!r}")
+            raise ConfigError(
+                f"tune.space.{key}.type: expected one of int, float, categorical; got {kind!r}"
+            )
     return space
 
 
@@ -86,10 +90,13 @@ def suggest(trial, space: dict[str, dict[str, Any]]) -> list[tuple[str, Any]]:
     values = []
     for key, spec in space.items():
         if spec["type"] == "int":
-            v = trial.suggest_int(key, int(spec["low"]), int(spec["high"]), log=spec.get("log", False))
+            v = trial.suggest_int(
+                key, int(spec["low"]), int(spec["high"]), log=spec.get("log", False)
+            )
         elif spec["type"] == "float":
-            v = trial.suggest_float(key, float(spec["low"]), float(spec["high"]),
-                                    log=spec.get("log", False))
+            v = trial.suggest_float(
+                key, float(spec["low"]), float(spec["high"]), log=spec.get("log", False)
+            )
         else:
             v = trial.suggest_categorical(key, spec["choices"])
         values.append((key, v))
@@ -118,12 +125,21 @@ def open_study(config: RunConfig, run_dir: Path, storage: str | None = None, cre
     engine_kwargs = {"connect_args": {"timeout": 120}} if url.startswith("sqlite") else {}
     rdb = _open_storage(optuna, url, engine_kwargs)
     sampler = optuna.samplers.TPESampler(seed=config.tune.sampler_seed, constant_liar=True)
-    pruner = optuna.pruners.MedianPruner(n_startup_trials=config.tune.startup_trials,
-                                         n_warmup_steps=config.tune.warmup_epochs)
+    pruner = optuna.pruners.MedianPruner(
+        n_startup_trials=config.tune.startup_trials, n_warmup_steps=config.tune.warmup_epochs
+    )
     if not create:
-        return optuna.load_study(study_name=config.name, storage=rdb, sampler=sampler, pruner=pruner)
-    return optuna.create_study(study_name=config.name, storage=rdb, sampler=sampler, pruner=pruner,
-                               direction="minimize", load_if_exists=True)
+        return optuna.load_study(
+            study_name=config.name, storage=rdb, sampler=sampler, pruner=pruner
+        )
+    return optuna.create_study(
+        study_name=config.name,
+        storage=rdb,
+        sampler=sampler,
+        pruner=pruner,
+        direction="minimize",
+        load_if_exists=True,
+    )
 
 
 def run_trial(config: RunConfig, run_dir: Path, trial) -> float:
@@ -143,8 +159,9 @@ def run_trial(config: RunConfig, run_dir: Path, trial) -> float:
             raise optuna.TrialPruned(f"pruned at epoch {epoch}")
 
     result = train(trial_config, run_dir / "trials" / f"trial-{trial.number:04d}", on_epoch=report)
-    figures = [r["sum_loss"] if not math.isnan(r["sum_loss"]) else r["train_loss"]
-               for r in result.history]
+    figures = [
+        r["sum_loss"] if not math.isnan(r["sum_loss"]) else r["train_loss"] for r in result.history
+    ]
     return min(figures)
 
 
@@ -198,13 +215,14 @@ def report(config: RunConfig, run_dir: str | Path, storage: str | None = None, t
     warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
     run_dir = Path(run_dir)
     study = open_study(config, run_dir, storage, create=False)
-    done = [t for t in study.get_trials(deepcopy=False)
-            if t.state == TrialState.COMPLETE]
+    done = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
     pruned = sum(t.state == TrialState.PRUNED for t in study.get_trials(deepcopy=False))
     lines = [f"study {study.study_name}: {len(done)} complete, {pruned} pruned"]
     for t in sorted(done, key=lambda t: t.value)[:top]:
-        params = ", ".join(f"{k.split('.')[-1]}={v:.4g}" if isinstance(v, float) else
-                           f"{k.split('.')[-1]}={v}" for k, v in t.params.items())
+        params = ", ".join(
+            f"{k.split('.')[-1]}={v:.4g}" if isinstance(v, float) else f"{k.split('.')[-1]}={v}"
+            for k, v in t.params.items()
+        )
         lines.append(f"  trial {t.number:>4}  train+val {t.value:.4g}  {params}")
     out = run_dir / "report"
     out.mkdir(exist_ok=True)
@@ -248,8 +266,10 @@ def _run(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "tune", help="tune hyperparameters with Optuna TPE (many workers may share a study)",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "tune",
+        help="tune hyperparameters with Optuna TPE (many workers may share a study)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("config", help="YAML or JSON file")
     parser.add_argument("overrides", nargs=argparse.REMAINDER, help="dotted overrides")

@@ -21,17 +21,24 @@ def _run(argv):
 
 
 def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
-    monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 8.0)  # short demonstrations (with an approach after the search)
+    monkeypatch.setattr(
+        collect, "MAX_TIME_PER_TARGET", 8.0
+    )  # short demonstrations (with an approach after the search)
     out = tmp_path / "bench"
     flown = []
     factory = benchmark._factory
-    monkeypatch.setattr(benchmark, "_factory", lambda policy: flown.append(policy) or factory(policy))
+    monkeypatch.setattr(
+        benchmark, "_factory", lambda policy: flown.append(policy) or factory(policy)
+    )
     argv = ["drone", "benchmark", "--profile", "tiny", "--out", str(out), "--dagger-lr", "1e-3"]
     assert _run(argv) == 0
     m = json.loads((out / "metrics.json").read_text())
     p = benchmark.PROFILES["tiny"]
     envs = list(p.envs)
-    assert set(m["closed_loop"]) == {"expert", "cfc", "gru_head"} and set(m["no_synthetic"]) == {"cfc", "gru_head"}
+    assert set(m["closed_loop"]) == {"expert", "cfc", "gru_head"} and set(m["no_synthetic"]) == {
+        "cfc",
+        "gru_head",
+    }
     for table in (m["closed_loop"], m["no_synthetic"]):
         for row in table.values():
             assert list(row) == envs
@@ -39,19 +46,28 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
                 assert cell["flights"] == p.flights and 0 <= cell["success_rate"] <= 1
                 assert cell["ci95"][0] <= cell["success_rate"] <= cell["ci95"][1]
                 assert sum(cell["outcomes"].values()) == p.flights
-                assert cell["outcomes"]["success"] <= cell["reached_radius"] <= p.flights  # success needs the radius
+                assert (
+                    cell["outcomes"]["success"] <= cell["reached_radius"] <= p.flights
+                )  # success needs the radius
     assert list(m["range"]["cfc"]) == ["10", "20"] and m["range"]["expert"]["10"]["flights"] == 1
     # DAgger: the tables fly its kept policy; round 0 (the cloned policy) and round 1 each flew once
     for kind, folder in (("closed_loop", "dagger"), ("no_synthetic", "dagger_no_synthetic")):
         d = m["dagger"][kind]["cfc"]
         assert len(d["successes"]) == p.dagger_rounds + 1 and d["flights"] == p.dagger_flights
         summary = json.loads((out / folder / "cfc" / "summary.json").read_text())
-        assert summary["policy"] == str(out / ("policies" if kind == "closed_loop" else "policies_no_synthetic") / "cfc")
+        assert summary["policy"] == str(
+            out / ("policies" if kind == "closed_loop" else "policies_no_synthetic") / "cfc"
+        )
         assert (out / folder / "cfc" / "checkpoints" / "best").is_dir()
         assert out / folder / "cfc" in flown and out / "policies" / "cfc" not in flown
     assert json.loads((out / "data" / "collected.json").read_text())["labels"] == "command"
-    assert "DAgger rounds (ours)" in report_text(out) and "fine-tuning steps at lr 0.001" in report_text(out)
-    assert json.loads((out / "dagger" / "cfc" / "summary.json").read_text())["overrides"][-1] == "train.lr=0.001"
+    assert "DAgger rounds (ours)" in report_text(
+        out
+    ) and "fine-tuning steps at lr 0.001" in report_text(out)
+    assert (
+        json.loads((out / "dagger" / "cfc" / "summary.json").read_text())["overrides"][-1]
+        == "train.lr=0.001"
+    )
     assert m["training"]["closed_loop"]["cfc"]["closed_loop"] is True
     assert m["training"]["no_synthetic"]["cfc"]["closed_loop"] is False
     no_syn = json.loads((out / "policies_no_synthetic" / "cfc" / "summary.json").read_text())
@@ -60,17 +76,28 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
     assert set(m["saliency_in_target"]["cfc"]) == set(envs)
     assert (out / m["figures"]["stress"]).is_file() and (out / m["figures"]["saliency"]).is_file()
     assert set(m["openloop"]) == {"cfc", "gru_head"}
-    assert 0 <= m["openloop"]["cfc"]["yaw_lag_steps"] <= 15 and set(m["openloop"]["cfc"]["vx"]) == {"corr", "r2"}
+    assert 0 <= m["openloop"]["cfc"]["yaw_lag_steps"] <= 15 and set(m["openloop"]["cfc"]["vx"]) == {
+        "corr",
+        "r2",
+    }
     report = (out / "report.md").read_text()
     assert "Open-loop agreement" in report
-    assert "Table 5.1" in report and "Table 5.2" in report and "Without closed-loop augmentation" in report
+    assert (
+        "Table 5.1" in report
+        and "Table 5.2" in report
+        and "Without closed-loop augmentation" in report
+    )
     assert all(c["reached_radius"] == p.flights for c in m["closed_loop"]["expert"].values())
     # a second run finds every stage's output and only rewrites the report
     mtime = (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns
     assert _run(argv) == 0
     assert (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns == mtime
     again = json.loads((out / "metrics.json").read_text())
-    assert again["closed_loop"] == m["closed_loop"] and again["stress"] == m["stress"] and again["openloop"] == m["openloop"]
+    assert (
+        again["closed_loop"] == m["closed_loop"]
+        and again["stress"] == m["stress"]
+        and again["openloop"] == m["openloop"]
+    )
     assert again["config"]["invocations"] == 2
 
 
@@ -89,35 +116,68 @@ def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatc
     # in the jittered training woods (train_env), not the default scene, and DAgger fine-tunes
     # at its own learning rate (dagger_lr), not the training's
     monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 8.0)
-    p = replace(benchmark.PROFILES["tiny"], archs=("cfc", "lstm"), train_workers=2, shared_head=None,
-                train_env="training_woods_jittered", dagger_lr=5e-4)
+    p = replace(
+        benchmark.PROFILES["tiny"],
+        archs=("cfc", "lstm"),
+        train_workers=2,
+        shared_head=None,
+        train_env="training_woods_jittered",
+        dagger_lr=5e-4,
+    )
     data = benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, p.labels, p.train_env)
     assert [d.name for d in data.iterdir() if d.is_dir()] == ["training_woods_jittered"]
-    figures = benchmark.train_policies(p, data, tmp_path / "policies", p.archs, True, 0, None, None,
-                                       dagger_out=tmp_path / "dagger")
+    figures = benchmark.train_policies(
+        p, data, tmp_path / "policies", p.archs, True, 0, None, None, dagger_out=tmp_path / "dagger"
+    )
     assert set(figures) == {"cfc", "lstm"}
     for arch in p.archs:
         trained = json.loads((tmp_path / "policies" / arch / "summary.json").read_text())
         assert trained["model"] == arch and "train.threads=1" in trained["overrides"]
         assert figures[arch]["dagger"]["successes"] == [
-            r["outcomes"].get("success", 0) for r in json.loads((tmp_path / "dagger" / arch / "summary.json").read_text())["rounds"]]
+            r["outcomes"].get("success", 0)
+            for r in json.loads((tmp_path / "dagger" / arch / "summary.json").read_text())["rounds"]
+        ]
         assert (tmp_path / "dagger" / arch / "checkpoints" / "best").is_dir()
         summary = json.loads((tmp_path / "dagger" / arch / "summary.json").read_text())
-        assert summary["env"] == "training_woods_jittered" and summary["overrides"][-1] == "train.lr=0.0005"
-        assert yaml.safe_load((tmp_path / "dagger" / arch / "round0" / "config.yaml").read_text())["train"]["lr"] == 5e-4
-        assert yaml.safe_load((tmp_path / "policies" / arch / "finetune" / "config.yaml").read_text())["train"]["lr"] != 5e-4
-    with pytest.raises(ValueError, match="command-labelled"):  # a collection is not reused with other labels
+        assert (
+            summary["env"] == "training_woods_jittered"
+            and summary["overrides"][-1] == "train.lr=0.0005"
+        )
+        assert (
+            yaml.safe_load((tmp_path / "dagger" / arch / "round0" / "config.yaml").read_text())[
+                "train"
+            ]["lr"]
+            == 5e-4
+        )
+        assert (
+            yaml.safe_load((tmp_path / "policies" / arch / "finetune" / "config.yaml").read_text())[
+                "train"
+            ]["lr"]
+            != 5e-4
+        )
+    with pytest.raises(
+        ValueError, match="command-labelled"
+    ):  # a collection is not reused with other labels
         benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, "imu", p.train_env)
-    with pytest.raises(ValueError, match="from training_woods_jittered, .* from training_woods;"):  # nor scene
+    with pytest.raises(
+        ValueError, match="from training_woods_jittered, .* from training_woods;"
+    ):  # nor scene
         benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, p.labels)
 
 
-@pytest.mark.parametrize("flag, value, message", [("--train-env", "nowhere", "unknown environment 'nowhere'"),
-                                                  ("--train-env", "missing.yaml", "missing.yaml"),
-                                                  ("--dagger-rounds", "-1", "--dagger-rounds must be 0 or more, got -1"),
-                                                  ("--dagger-lr", "0", "--dagger-lr must be positive, got 0.0"),
-                                                  ("--flights", "0", "--flights must be 1 or more, got 0")])
-def test_benchmark_refuses_a_bad_training_scene_round_count_or_lr_before_collecting(tmp_path, flag, value, message):
+@pytest.mark.parametrize(
+    "flag, value, message",
+    [
+        ("--train-env", "nowhere", "unknown environment 'nowhere'"),
+        ("--train-env", "missing.yaml", "missing.yaml"),
+        ("--dagger-rounds", "-1", "--dagger-rounds must be 0 or more, got -1"),
+        ("--dagger-lr", "0", "--dagger-lr must be positive, got 0.0"),
+        ("--flights", "0", "--flights must be 1 or more, got 0"),
+    ],
+)
+def test_benchmark_refuses_a_bad_training_scene_round_count_or_lr_before_collecting(
+    tmp_path, flag, value, message
+):
     with pytest.raises(SystemExit, match=message):
         _run(["drone", "benchmark", "--profile", "tiny", "--out", str(tmp_path / "b"), flag, value])
     assert not (tmp_path / "b").exists()
@@ -133,18 +193,29 @@ def test_a_cell_is_reused_only_for_the_same_starts(tmp_path, monkeypatch):
 
     def fake_run_flights(env, factory, flights, **kwargs):
         flown.append([f.seed for f in flights])
-        return [FlightResult(f.seed, f.slot, f.distance, "success" if f.seed % 2 else "timeout", 1.0, 0.5, None) for f in flights]
+        return [
+            FlightResult(
+                f.seed, f.slot, f.distance, "success" if f.seed % 2 else "timeout", 1.0, 0.5, None
+            )
+            for f in flights
+        ]
 
     monkeypatch.setattr(protocol, "run_flights", fake_run_flights)
     cell = tmp_path / "cell"
     assert benchmark.fly_cell(None, "urban_patio", balanced_flights(4, 0), cell, 1)["flights"] == 4
-    assert benchmark.fly_cell(None, "urban_patio", balanced_flights(4, 0), cell, 1)["success_rate"] == 0.5
+    assert (
+        benchmark.fly_cell(None, "urban_patio", balanced_flights(4, 0), cell, 1)["success_rate"]
+        == 0.5
+    )
     assert flown == [[0, 1, 2, 3]]  # the second call read the cell back
     wider = benchmark.fly_cell(None, "urban_patio", balanced_flights(6, 0), cell, 1)
     assert wider["flights"] == 6 and wider["ci95"] == list(wilson_interval(3, 6))
     moved = benchmark.fly_cell(None, "urban_patio", balanced_flights(2, 10), cell, 1)
     assert moved["outcomes"]["success"] == 1 and flown[1:] == [[0, 1, 2, 3, 4, 5], [10, 11]]
-    assert sorted(f.name for f in (cell / "flights").iterdir()) == ["flight_00010_10m.json", "flight_00011_10m.json"]
+    assert sorted(f.name for f in (cell / "flights").iterdir()) == [
+        "flight_00010_10m.json",
+        "flight_00011_10m.json",
+    ]
 
 
 def test_benchmark_flags_reach_the_profile(tmp_path, monkeypatch):
@@ -155,6 +226,26 @@ def test_benchmark_flags_reach_the_profile(tmp_path, monkeypatch):
         return {"config": {"profile": {"envs": list(p.envs)}}, "closed_loop": {}}
 
     monkeypatch.setattr(benchmark, "benchmark", fake_benchmark)
-    assert _run(["drone", "benchmark", "--profile", "quick", "--out", str(tmp_path), "--flights", "100", "--seed", "7"]) == 0
-    assert seen["profile"] == replace(benchmark.PROFILES["quick"], flights=100) and seen["seed"] == 7
-    assert seen["profile"].range_flights == benchmark.PROFILES["quick"].range_flights  # Table 5.2 keeps its own n
+    assert (
+        _run(
+            [
+                "drone",
+                "benchmark",
+                "--profile",
+                "quick",
+                "--out",
+                str(tmp_path),
+                "--flights",
+                "100",
+                "--seed",
+                "7",
+            ]
+        )
+        == 0
+    )
+    assert (
+        seen["profile"] == replace(benchmark.PROFILES["quick"], flights=100) and seen["seed"] == 7
+    )
+    assert (
+        seen["profile"].range_flights == benchmark.PROFILES["quick"].range_flights
+    )  # Table 5.2 keeps its own n

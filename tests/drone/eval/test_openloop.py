@@ -18,13 +18,18 @@ def _signals(n=3, t=80, seed=0):
 def test_identical_outputs_agree_perfectly_at_lag_zero():
     labels = _signals()
     rep = agreement([x.copy() for x in labels], labels)
-    assert all(rep[c]["corr"] == pytest.approx(1.0) and rep[c]["r2"] == pytest.approx(1.0) for c in ("vx", "vy", "vz", "omega_z"))
+    assert all(
+        rep[c]["corr"] == pytest.approx(1.0) and rep[c]["r2"] == pytest.approx(1.0)
+        for c in ("vx", "vy", "vz", "omega_z")
+    )
     assert rep["yaw_lag_steps"] == 0
 
 
 def test_a_delayed_copy_is_found_at_its_delay():
     labels = _signals(t=120)
-    delayed = [np.concatenate([np.repeat(x[:1], 6, 0), x[:-6]]) for x in labels]  # output[t] = label[t - 6]
+    delayed = [
+        np.concatenate([np.repeat(x[:1], 6, 0), x[:-6]]) for x in labels
+    ]  # output[t] = label[t - 6]
     assert best_lag(delayed, labels, channel=3)[0] == 6
     assert best_lag(delayed, labels, channel=3)[1] == pytest.approx(1.0)
     assert agreement(delayed, labels)["omega_z"]["r2"] < agreement(labels, labels)["omega_z"]["r2"]
@@ -41,7 +46,9 @@ class _Replay:
     """A policy that answers each frame with the label recorded for it (keyed by the frame)."""
 
     def __init__(self, sequences):
-        self.table = {s.frames[i].tobytes(): s.labels[i] for s in sequences for i in range(len(s.frames))}
+        self.table = {
+            s.frames[i].tobytes(): s.labels[i] for s in sequences for i in range(len(s.frames))
+        }
 
     def reset(self):
         pass
@@ -51,7 +58,9 @@ class _Replay:
 
 
 def test_expert_sequences_pair_each_frame_with_its_label_and_the_replay_agrees():
-    seqs = expert_sequences("training_woods", flights=3, seconds=1.0, world_config=WorldConfig(renderer="tiny"))
+    seqs = expert_sequences(
+        "training_woods", flights=3, seconds=1.0, world_config=WorldConfig(renderer="tiny")
+    )
     assert [s.slot for s in seqs] == ["left", "centre", "right"]
     for s in seqs:
         assert s.frames.dtype == np.uint8 and len(s.frames) == len(s.labels) == len(s.dt) == 10
@@ -64,7 +73,9 @@ def test_expert_sequences_pair_each_frame_with_its_label_and_the_replay_agrees()
 def test_command_labels_lead_the_measured_ones():
     cfg = WorldConfig(renderer="tiny")
     imu = expert_sequences("training_woods", flights=1, seconds=2.0, world_config=cfg)[0]
-    cmd = expert_sequences("training_woods", flights=1, seconds=2.0, world_config=cfg, labels="command")[0]
+    cmd = expert_sequences(
+        "training_woods", flights=1, seconds=2.0, world_config=cfg, labels="command"
+    )[0]
     assert np.array_equal(imu.frames, cmd.frames)  # the same flight
     # the flight controller's first-order lag: the measured yaw rate follows the command late
     assert best_lag([imu.labels], [cmd.labels], channel=3)[0] >= 1

@@ -16,8 +16,16 @@ from flymimic.drone.world.scene import load_scene
 
 def _traj(seconds, distance, in_view=True, offset=(0.0, 0.0), dt=0.1):
     t = np.arange(1, int(round(seconds / dt)) + 1) * dt
-    d = np.broadcast_to(np.asarray(distance, float), t.shape) if np.ndim(distance) == 0 else np.asarray(distance)
-    v = np.broadcast_to(np.asarray(in_view), t.shape) if np.ndim(in_view) == 0 else np.asarray(in_view)
+    d = (
+        np.broadcast_to(np.asarray(distance, float), t.shape)
+        if np.ndim(distance) == 0
+        else np.asarray(distance)
+    )
+    v = (
+        np.broadcast_to(np.asarray(in_view), t.shape)
+        if np.ndim(in_view) == 0
+        else np.asarray(in_view)
+    )
     o = np.broadcast_to(np.asarray(offset, float), (len(t), 2))
     return t, d, v, o
 
@@ -71,7 +79,9 @@ def test_range_test_deadline_scales_with_start_distance():
     t, d, v, o = _traj(200.0, 9.0)
     assert score_trajectory(t, d, v, o, distance_start=45.0)[1] == pytest.approx(135.0, abs=0.11)
     fixed = ProtocolConfig(timeout_scales_with_distance=False)
-    assert score_trajectory(t, d, v, o, cfg=fixed, distance_start=45.0)[1] == pytest.approx(30.0, abs=0.11)
+    assert score_trajectory(t, d, v, o, cfg=fixed, distance_start=45.0)[1] == pytest.approx(
+        30.0, abs=0.11
+    )
 
 
 def test_flying_into_the_target_is_a_crash():
@@ -112,7 +122,10 @@ def test_flight_seed_alone_fixes_start_and_wind():
 def test_summary_counts_outcomes():
     from flymimic.drone.eval.protocol import FlightResult
 
-    rs = [FlightResult(i, "centre", 10.0, o, 1.0, 1.0, None) for i, o in enumerate(["success", "success", "timeout", "lost_target"])]
+    rs = [
+        FlightResult(i, "centre", 10.0, o, 1.0, 1.0, None)
+        for i, o in enumerate(["success", "success", "timeout", "lost_target"])
+    ]
     s = summarise(rs, "urban_patio", "expert")
     assert s["success_rate"] == 0.5
     assert s["outcomes"] == {"success": 2, "lost_target": 1, "timeout": 1, "crash": 0}

@@ -12,15 +12,30 @@ from tests.drone.policies.test_ensemble import save_policies
 
 def summary(name: str, outcomes: str) -> dict:
     """A summary whose flights succeed where ``outcomes`` has an 's'."""
-    return {"candidate": name, "per_flight": [{"seed": i, "outcome": "success" if c == "s" else "crash"} for i, c in enumerate(outcomes)]}
+    return {
+        "candidate": name,
+        "per_flight": [
+            {"seed": i, "outcome": "success" if c == "s" else "crash"}
+            for i, c in enumerate(outcomes)
+        ],
+    }
 
 
 def test_ranking_is_by_successes_and_keeps_the_given_order_on_ties():
-    rows = rank_candidates([summary("a", "sxxx"), summary("b", "ssxs"), summary("c", "xsxx"), summary("d", "ssss")])
-    assert [r["policy"] for r in rows] == ["d", "b", "a", "c"]  # a and c tie at 1 of 4: a was given first
+    rows = rank_candidates(
+        [summary("a", "sxxx"), summary("b", "ssxs"), summary("c", "xsxx"), summary("d", "ssss")]
+    )
+    assert [r["policy"] for r in rows] == [
+        "d",
+        "b",
+        "a",
+        "c",
+    ]  # a and c tie at 1 of 4: a was given first
     assert [r["successes"] for r in rows] == [4, 3, 1, 1] and rows[1]["success_rate"] == 0.75
     lo, hi = rows[0]["interval"]
-    assert hi == pytest.approx(1.0) and lo == pytest.approx(0.510, abs=1e-3)  # Wilson at 4 of 4: [0.510, 1]
+    assert hi == pytest.approx(1.0) and lo == pytest.approx(
+        0.510, abs=1e-3
+    )  # Wilson at 4 of 4: [0.510, 1]
 
 
 def fake_flights(wins_by_policy: dict[str, int], calls: list[str]):
@@ -29,8 +44,18 @@ def fake_flights(wins_by_policy: dict[str, int], calls: list[str]):
     def run(scene, factory, flights, **kwargs):
         calls.append(factory.path)
         wins = wins_by_policy[factory.path]
-        return [FlightResult(seed=f.seed, slot=f.slot, distance=f.distance, outcome="success" if i < wins else "lost_target",
-                             time=1.0, closest_distance=1.0, variant=None) for i, f in enumerate(flights)]
+        return [
+            FlightResult(
+                seed=f.seed,
+                slot=f.slot,
+                distance=f.distance,
+                outcome="success" if i < wins else "lost_target",
+                time=1.0,
+                closest_distance=1.0,
+                variant=None,
+            )
+            for i, f in enumerate(flights)
+        ]
 
     return run
 
@@ -54,9 +79,13 @@ def test_select_keeps_the_top_k_and_writes_the_command(tmp_path, monkeypatch):
     on_disk = json.loads((out / "selection.json").read_text())
     assert on_disk["ranking"][0]["successes"] == 5 and on_disk["seed"] == 40
     flown = json.loads((out / "candidate_03" / "summary.json").read_text())
-    assert [f["seed"] for f in flown["per_flight"]] == list(range(40, 46)) and flown["candidate"] == "p3"
+    assert [f["seed"] for f in flown["per_flight"]] == list(range(40, 46)) and flown[
+        "candidate"
+    ] == "p3"
     one = select_policies(list(wins), "urban_lawn", out, flights=6, seed=40, top=1, reduce="mean")
-    assert one["command"] == "flymimic drone fly --policy p1 --env TEST_SCENE"  # one policy: no --reduce
+    assert (
+        one["command"] == "flymimic drone fly --policy p1 --env TEST_SCENE"
+    )  # one policy: no --reduce
 
 
 def test_select_resumes_only_what_is_flown_and_unchanged(tmp_path, monkeypatch):
@@ -69,12 +98,16 @@ def test_select_resumes_only_what_is_flown_and_unchanged(tmp_path, monkeypatch):
 
     def again(**kwargs) -> list[str]:
         calls.clear()
-        sel = select_policies(list(wins), kwargs.pop("scene", "urban_lawn"), out, flights=6, top=1, **kwargs)
+        sel = select_policies(
+            list(wins), kwargs.pop("scene", "urban_lawn"), out, flights=6, top=1, **kwargs
+        )
         assert sel["ranking"] == first["ranking"]
         return list(calls)
 
     assert again() == []  # everything was flown already
-    (out / "candidate_01" / "summary.json").write_text('{"candidate": "p1", "per_fl')  # cut off mid-write
+    (out / "candidate_01" / "summary.json").write_text(
+        '{"candidate": "p1", "per_fl'
+    )  # cut off mid-write
     assert again() == ["p1"]
     digests["p2"] = "v2"  # trained again in the same folder
     assert again() == ["p2"]
@@ -90,7 +123,9 @@ def test_select_resumes_only_what_is_flown_and_unchanged(tmp_path, monkeypatch):
     select_policies(list(wins), str(scene), out, flights=6, seed=6, top=1)
     assert calls == list(wins)  # other starts
     kept = sorted(f.name for f in (out / "candidate_00" / "flights").iterdir())
-    assert kept == [f"flight_{s:05d}_10m.json" for s in range(6, 12)]  # none of the old starts' files
+    assert kept == [
+        f"flight_{s:05d}_10m.json" for s in range(6, 12)
+    ]  # none of the old starts' files
 
 
 def test_bad_selections_are_refused(tmp_path):
@@ -107,16 +142,70 @@ def test_bad_selections_are_refused(tmp_path):
 def test_select_cli_flies_saved_policies_and_prints_the_ranking(tmp_path, capsys):
     paths = save_policies(tmp_path)
     out = tmp_path / "select"
-    argv = ["drone", "select", "--policy", *paths, "--env", "urban_lawn", "--flights", "1", "--top", "1", "--renderer", "tiny", "--out", str(out)]
+    argv = [
+        "drone",
+        "select",
+        "--policy",
+        *paths,
+        "--env",
+        "urban_lawn",
+        "--flights",
+        "1",
+        "--top",
+        "1",
+        "--renderer",
+        "tiny",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     sel = json.loads((out / "selection.json").read_text())
     assert len(sel["chosen"]) == 1 and {r["policy"] for r in sel["ranking"]} == set(paths)
     assert "| 1 |" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="candidates are trained policies, not 'expert'"):
-        main(["drone", "select", "--policy", paths[0], "expert", "--env", "urban_lawn", "--out", str(out)])
+        main(
+            [
+                "drone",
+                "select",
+                "--policy",
+                paths[0],
+                "expert",
+                "--env",
+                "urban_lawn",
+                "--out",
+                str(out),
+            ]
+        )
     with pytest.raises(SystemExit, match="drone select: --policy 'nowhere' is neither"):
-        main(["drone", "select", "--policy", paths[0], "nowhere", "--env", "urban_lawn", "--out", str(out)])
+        main(
+            [
+                "drone",
+                "select",
+                "--policy",
+                paths[0],
+                "nowhere",
+                "--env",
+                "urban_lawn",
+                "--out",
+                str(out),
+            ]
+        )
     with pytest.raises(SystemExit, match="drone select: --env beech"):
         main(["drone", "select", "--policy", *paths, "--env", "beech", "--out", str(out)])
     with pytest.raises(SystemExit, match="top must be between"):
-        main(["drone", "select", "--policy", *paths, "--env", "urban_lawn", "--top", "5", "--renderer", "tiny", "--out", str(out)])
+        main(
+            [
+                "drone",
+                "select",
+                "--policy",
+                *paths,
+                "--env",
+                "urban_lawn",
+                "--top",
+                "5",
+                "--renderer",
+                "tiny",
+                "--out",
+                str(out),
+            ]
+        )

@@ -15,7 +15,10 @@ def runs(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(collect, "MAX_TIME_PER_TARGET", 5.0)
         try:
-            metas = {k: collect.collect_run(world, 3, out / k / "run_0003", labels=k) for k in ("imu", "command")}
+            metas = {
+                k: collect.collect_run(world, 3, out / k / "run_0003", labels=k)
+                for k in ("imu", "command")
+            }
         finally:
             world.close()
     return out, metas
@@ -27,7 +30,9 @@ def test_command_labels_are_the_expert_commands_the_imu_labels_follow(runs):
     assert metas["imu"]["poses"] == metas["command"]["poses"]  # the same flight, labelled two ways
     a = load_run(out / "imu" / "run_0003", frames=False).actions
     b = load_run(out / "command" / "run_0003", frames=False).actions
-    assert not np.allclose(a, b) and np.abs(b[:, 3]).max() <= 1.2  # within the flight controller's limit
+    assert (
+        not np.allclose(a, b) and np.abs(b[:, 3]).max() <= 1.2
+    )  # within the flight controller's limit
     # the measured yaw rate is the command through the flight controller's lag
     assert best_lag([a], [b], channel=3)[0] >= 1
 
@@ -47,7 +52,10 @@ def test_slices_start_where_the_search_ends(runs):
             assert not sl.exists()  # never left the search: nothing to slice
             continue
         m = load_run(sl, frames=False).meta
-        assert m["rows"] == [seg["approach"], seg["stop"]] and m["poses"] == meta["poses"][seg["approach"]:seg["stop"]]
+        assert (
+            m["rows"] == [seg["approach"], seg["stop"]]
+            and m["poses"] == meta["poses"][seg["approach"] : seg["stop"]]
+        )
         # the approach begins with the target near the view's centre line (the pilot reacts to
         # what it saw up to 0.3 s before, so allow for that much turning past the search's band)
         _, x, y, _, yaw = m["poses"][0]

@@ -24,7 +24,11 @@ def members() -> list[LearnedPolicy]:
     out = []
     for seed, core in enumerate(["cfc", "gru", "lstm"]):
         torch.manual_seed(seed)
-        out.append(LearnedPolicy(pixel_policy_model(core, H, W, units=8), [1.0, 0, 0, 0], [0.5 + seed, 1, 2, 0.2]))
+        out.append(
+            LearnedPolicy(
+                pixel_policy_model(core, H, W, units=8), [1.0, 0, 0, 0], [0.5 + seed, 1, 2, 0.2]
+            )
+        )
     return out
 
 
@@ -37,9 +41,15 @@ def flown(policy, xs: np.ndarray, dt: float = 0.1) -> np.ndarray:
 def test_mean_and_median_of_members_flown_alone(batch):
     xs = frames(5, batch)
     alone = np.stack([flown(m, xs) for m in members()])  # [3, T, (B,) 4], each member from reset
-    np.testing.assert_allclose(flown(EnsemblePolicy(members(), "mean"), xs), alone.mean(axis=0), rtol=1e-6)
-    np.testing.assert_allclose(flown(EnsemblePolicy(members(), "median"), xs), np.median(alone, axis=0), rtol=1e-6)
-    assert not np.allclose(alone[0], alone[1])  # the members do differ, so the combination is tested
+    np.testing.assert_allclose(
+        flown(EnsemblePolicy(members(), "mean"), xs), alone.mean(axis=0), rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        flown(EnsemblePolicy(members(), "median"), xs), np.median(alone, axis=0), rtol=1e-6
+    )
+    assert not np.allclose(
+        alone[0], alone[1]
+    )  # the members do differ, so the combination is tested
 
 
 def test_one_member_is_that_policy_and_reset_restarts_every_member():
@@ -80,18 +90,63 @@ def test_factory_pickles_paths_and_loads_the_saved_members(tmp_path):
     xs = frames(3)
     want = np.median(np.stack([flown(m, xs) for m in members()[:2]]), axis=0)
     np.testing.assert_allclose(flown(policy, xs), want, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(flown(load_ensemble(paths, "median"), xs), want, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        flown(load_ensemble(paths, "median"), xs), want, rtol=1e-5, atol=1e-6
+    )
 
 
 def test_fly_cli_flies_an_ensemble_and_names_its_members(tmp_path):
     paths = save_policies(tmp_path)
     out = tmp_path / "fly"
-    assert main(["drone", "fly", "--policy", *paths, "--reduce", "median", "--flights", "1", "--renderer", "tiny", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "drone",
+                "fly",
+                "--policy",
+                *paths,
+                "--reduce",
+                "median",
+                "--flights",
+                "1",
+                "--renderer",
+                "tiny",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     s = json.loads((out / "summary.json").read_text())
     assert s["policy"] == "ensemble_median_2" and s["members"] == paths and s["flights"] == 1
     with pytest.raises(SystemExit, match="ensemble is of trained policies, not 'expert'"):
         main(["drone", "fly", "--policy", paths[0], "expert", "--flights", "1", "--out", str(out)])
     with pytest.raises(SystemExit, match="config.json is missing"):
-        main(["drone", "fly", "--policy", paths[0], str(tmp_path), "--flights", "1", "--out", str(out)])
+        main(
+            [
+                "drone",
+                "fly",
+                "--policy",
+                paths[0],
+                str(tmp_path),
+                "--flights",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
     with pytest.raises(SystemExit, match="--reduce combines an ensemble's members"):
-        main(["drone", "fly", "--policy", paths[0], "--reduce", "median", "--flights", "1", "--out", str(out)])
+        main(
+            [
+                "drone",
+                "fly",
+                "--policy",
+                paths[0],
+                "--reduce",
+                "median",
+                "--flights",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )

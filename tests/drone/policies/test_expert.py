@@ -13,13 +13,17 @@ ENVS = ["training_woods", "alternative_woods", "urban_lawn", "urban_patio"]
 def test_expert_succeeds_in_every_flight_of_a_small_sample(env):
     # the expert sees the true state, so rendering is skipped here; bench/drone_world.py
     # flies the full 200 per environment with the renderer on
-    results = run_flights(env, ExpertFactory(), balanced_flights(12, seed=100), world_cfg=WorldConfig(renderer="none"))
+    results = run_flights(
+        env, ExpertFactory(), balanced_flights(12, seed=100), world_cfg=WorldConfig(renderer="none")
+    )
     assert [r.outcome for r in results] == ["success"] * 12
 
 
 def test_expert_succeeds_from_the_range_test_distances():
     flights = [f for d in (20.0, 45.0) for f in balanced_flights(3, seed=200, distance=d)]
-    results = run_flights("training_woods", ExpertFactory(), flights, world_cfg=WorldConfig(renderer="none"))
+    results = run_flights(
+        "training_woods", ExpertFactory(), flights, world_cfg=WorldConfig(renderer="none")
+    )
     assert all(r.outcome == "success" for r in results)
 
 

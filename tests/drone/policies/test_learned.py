@@ -20,7 +20,15 @@ def frames(b: int, t: int, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, 256, (b, t, H, W, 3), dtype=np.uint8)
 
 
-@pytest.mark.parametrize("core,hparams", [("cfc", {"units": 8}), ("lstm", {"units": 8}), ("ncp", {}), ("tcn", {"filters": 8, "dilations": [1, 2]})])
+@pytest.mark.parametrize(
+    "core,hparams",
+    [
+        ("cfc", {"units": 8}),
+        ("lstm", {"units": 8}),
+        ("ncp", {}),
+        ("tcn", {"filters": 8, "dilations": [1, 2]}),
+    ],
+)
 def test_act_over_frames_equals_forward(core, hparams):
     torch.manual_seed(0)
     model = pixel_policy_model(core, H, W, **hparams).eval()
@@ -67,7 +75,16 @@ def test_save_load_round_trip_from_checkpoint_and_run_folder(tmp_path):
     model = pixel_policy_model("ncp", H, W).eval()
     best = tmp_path / "run" / "checkpoints" / "best"
     checkpoint.save(model, best)
-    (best / "normalisation.json").write_text(json.dumps({"input_mean": None, "input_std": None, "target_mean": [0.5, 0, 0, 0], "target_std": [2, 1, 1, 1]}))
+    (best / "normalisation.json").write_text(
+        json.dumps(
+            {
+                "input_mean": None,
+                "input_std": None,
+                "target_mean": [0.5, 0, 0, 0],
+                "target_std": [2, 1, 1, 1],
+            }
+        )
+    )
     x = frames(1, 5, seed=3)[0]
     want = LearnedPolicy(model, [0.5, 0, 0, 0], [2, 1, 1, 1])
     for source in (best, tmp_path / "run"):
@@ -100,8 +117,13 @@ def test_fly_cli_flies_a_saved_policy(tmp_path):
     from flymimic.drone.eval.protocol import ProtocolConfig
 
     cfg = ProtocolConfig(reach_timeout_s=1.0, hold_s=0.5)
-    res = run_flights("training_woods", factory, [FlightSpec(seed=0)], cfg, WorldConfig(renderer="tiny"))
-    assert res[0].outcome in ("success", "lost_target", "timeout", "crash") and len(res[0].commands) > 3
+    res = run_flights(
+        "training_woods", factory, [FlightSpec(seed=0)], cfg, WorldConfig(renderer="tiny")
+    )
+    assert (
+        res[0].outcome in ("success", "lost_target", "timeout", "crash")
+        and len(res[0].commands) > 3
+    )
     with pytest.raises(SystemExit, match="config.json"):
         (tmp_path / "empty").mkdir()
         cli._policy_factory(str(tmp_path / "empty"))

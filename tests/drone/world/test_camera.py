@@ -47,7 +47,17 @@ def _marker_scene(point) -> SceneInstance:
         "glare": 0.0,
         "shadow_strength": 0.0,
     }
-    return SceneInstance(SceneSpec(name="marker"), None, [prim], GroundSpec("matte", (0.0, 0.0, 0.0)), {}, {}, lighting, [], 0.0)
+    return SceneInstance(
+        SceneSpec(name="marker"),
+        None,
+        [prim],
+        GroundSpec("matte", (0.0, 0.0, 0.0)),
+        {},
+        {},
+        lighting,
+        [],
+        0.0,
+    )
 
 
 @pytest.mark.parametrize("backend", ["gl", "tiny"])

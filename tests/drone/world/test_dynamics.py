@@ -37,7 +37,9 @@ def test_steady_forward_speed_and_yaw_rate_fly_a_circle_of_radius_v_over_omega()
     s = _fly([v, 0, 0, w], t, cfg, state=s0)
     # from the origin heading +x, turning left on a circle of radius R centred at (0, R)
     r = v / w
-    np.testing.assert_allclose(s.position[:2], [r * np.sin(w * t), r * (1 - np.cos(w * t))], atol=2e-3)
+    np.testing.assert_allclose(
+        s.position[:2], [r * np.sin(w * t), r * (1 - np.cos(w * t))], atol=2e-3
+    )
     assert s.yaw == pytest.approx(np.arctan2(np.sin(w * t), np.cos(w * t)))
 
 

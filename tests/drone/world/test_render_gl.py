@@ -29,7 +29,17 @@ def _lighting(**over) -> dict:
 
 
 def _scene(prims, ground=(0.0, 0.0, 0.0), **lighting) -> SceneInstance:
-    return SceneInstance(SceneSpec(name="test"), None, prims, GroundSpec("matte", ground), {}, {}, _lighting(**lighting), [], 0.0)
+    return SceneInstance(
+        SceneSpec(name="test"),
+        None,
+        prims,
+        GroundSpec("matte", ground),
+        {},
+        {},
+        _lighting(**lighting),
+        [],
+        0.0,
+    )
 
 
 def test_mesh_vertices_matches_per_primitive_triangles():
@@ -45,7 +55,16 @@ def test_mesh_vertices_matches_per_primitive_triangles():
         rows = []
         for p in prims:
             pos, nrm = primitive_triangles(p, lod)
-            rows.append(np.hstack([pos, nrm, np.tile(p.colour, (len(pos), 1)), np.full((len(pos), 1), MATERIALS[p.material])]))
+            rows.append(
+                np.hstack(
+                    [
+                        pos,
+                        nrm,
+                        np.tile(p.colour, (len(pos), 1)),
+                        np.full((len(pos), 1), MATERIALS[p.material]),
+                    ]
+                )
+            )
         np.testing.assert_allclose(v, np.vstack(rows).astype(np.float32), atol=1e-6)
 
 
@@ -55,9 +74,22 @@ def _check_every_cube_drawn(renderer) -> None:
     # one contiguous run of primitives): all must show
     cam = CameraConfig()
     eye, yaw = np.array([0.0, 0.0, 1.5]), 0.0
-    points = [np.array([x, y, z]) for x in (8.0, 13.0) for y in np.linspace(-4.5, 4.5, 8) for z in (0.6, 1.6, 2.6)]
-    shown = [Primitive("box", tuple(p), (0.3, 0.3, 0.3), (1.0, 1.0, 1.0), "emissive" if i % 2 else "matte") for i, p in enumerate(points)]
-    hidden = [Primitive("box", (-p[0], p[1], p[2]), (0.3, 0.3, 0.3), (1.0, 0.0, 0.0), "matte") for p in points]
+    points = [
+        np.array([x, y, z])
+        for x in (8.0, 13.0)
+        for y in np.linspace(-4.5, 4.5, 8)
+        for z in (0.6, 1.6, 2.6)
+    ]
+    shown = [
+        Primitive(
+            "box", tuple(p), (0.3, 0.3, 0.3), (1.0, 1.0, 1.0), "emissive" if i % 2 else "matte"
+        )
+        for i, p in enumerate(points)
+    ]
+    hidden = [
+        Primitive("box", (-p[0], p[1], p[2]), (0.3, 0.3, 0.3), (1.0, 0.0, 0.0), "matte")
+        for p in points
+    ]
     renderer.load(_scene([q for pair in zip(shown, hidden, strict=True) for q in pair]))
     img = renderer.render(eye, yaw)
     pix, _ = project(np.array([p.anchor for p in shown]), eye, yaw, cam)
@@ -72,7 +104,12 @@ def test_every_primitive_in_view_is_drawn(gl_renderer):
 @pytest.mark.parametrize("env", ["alternative_woods", "urban_patio"])
 def test_view_culling_drops_nothing_visible(env, gl_renderer):
     world = DroneWorld(env, renderer=gl_renderer)
-    world.reset(4, start_pose(world.spec, FlightSpec(4, "left"), ProtocolConfig(), world.config.camera.hfov_deg))
+    world.reset(
+        4,
+        start_pose(
+            world.spec, FlightSpec(4, "left"), ProtocolConfig(), world.config.camera.hfov_deg
+        ),
+    )
     eye = world.camera_eye()
     culled = gl_renderer._visible
     try:
@@ -93,13 +130,26 @@ def test_baked_shadow_falls_where_the_sun_projects(back, gl_renderer):
     sun = np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4)])
     post = Primitive("box", (0.0, 0.0, 2.0), (1.0, 1.0, 4.0), (0.5, 0.5, 0.5))
     strength = 0.5
-    gl_renderer.load(_scene([post], ground=(0.5, 0.5, 0.5), sun_dir=sun, sun_intensity=1.0, ambient=0.3, shadow_strength=strength))
+    gl_renderer.load(
+        _scene(
+            [post],
+            ground=(0.5, 0.5, 0.5),
+            sun_dir=sun,
+            sun_intensity=1.0,
+            ambient=0.3,
+            shadow_strength=strength,
+        )
+    )
     eye, yaw = np.array([-2.5, -back, 0.2 * back]), np.pi / 2  # south of the shadow, looking north
     img = gl_renderer.render(eye, yaw).astype(float)
-    pts = np.array([[-2.5, 0.0, 0.0], [-5.5, 0.0, 0.0], [-2.5, -2.0, 0.0]])  # in shadow, past its end, beside it
+    pts = np.array(
+        [[-2.5, 0.0, 0.0], [-5.5, 0.0, 0.0], [-2.5, -2.0, 0.0]]
+    )  # in shadow, past its end, beside it
     pix, _ = project(pts, eye, yaw, cam)
     assert ((pix >= 1) & (pix < [cam.width - 1, cam.height - 1])).all()
-    shade, past, beside = (img[int(r) - 1 : int(r) + 2, int(c) - 1 : int(c) + 2].mean() for c, r in pix)
+    shade, past, beside = (
+        img[int(r) - 1 : int(r) + 2, int(c) - 1 : int(c) + 2].mean() for c, r in pix
+    )
     lit = 255 * 0.5 * (0.3 + sun[2])
     assert past == pytest.approx(lit, abs=4) and beside == pytest.approx(lit, abs=4)
     assert shade == pytest.approx(lit * (1 - strength), abs=4)
@@ -110,7 +160,12 @@ def test_renderer_keeps_drawing_while_other_worlds_come_and_go(gl_renderer):
     # renderer must make its own context current before drawing (several worlds in one
     # process, a test session)
     world = DroneWorld("urban_lawn")
-    world.reset(0, start_pose(world.spec, FlightSpec(0, "centre"), ProtocolConfig(), world.config.camera.hfov_deg))
+    world.reset(
+        0,
+        start_pose(
+            world.spec, FlightSpec(0, "centre"), ProtocolConfig(), world.config.camera.hfov_deg
+        ),
+    )
     world.step(np.zeros(4))
     _check_every_cube_drawn(gl_renderer)
     world.step(np.zeros(4))
@@ -122,10 +177,18 @@ def test_per_vertex_lighting_of_matte_objects_matches_per_fragment(gl_renderer):
     from flymimic.drone.world.render_gl import GLRenderer
 
     world = DroneWorld("training_woods", renderer=gl_renderer)
-    world.reset(2, start_pose(world.spec, FlightSpec(2, "centre"), ProtocolConfig(), world.config.camera.hfov_deg), variant="summer")
+    world.reset(
+        2,
+        start_pose(
+            world.spec, FlightSpec(2, "centre"), ProtocolConfig(), world.config.camera.hfov_deg
+        ),
+        variant="summer",
+    )
     eye, yaw = world.camera_eye(), world.state.yaw
     fast = gl_renderer.render(eye, yaw).astype(float)
-    gl_renderer._program = lambda m, shadowed, per_vertex=False: GLRenderer._program(gl_renderer, m, shadowed, False)
+    gl_renderer._program = lambda m, shadowed, per_vertex=False: GLRenderer._program(
+        gl_renderer, m, shadowed, False
+    )
     try:
         gl_renderer.load(world.scene)
         exact = gl_renderer.render(eye, yaw).astype(float)

@@ -10,7 +10,9 @@ PRESETS = ["alternative_woods", "training_woods", "urban_lawn", "urban_patio"]
 
 def test_four_thesis_environments_are_presets():
     # and two training scenes of ours: the jittered and the randomised training woods
-    assert available_scenes() == sorted([*PRESETS, "training_woods_jittered", "training_woods_randomised"])
+    assert available_scenes() == sorted(
+        [*PRESETS, "training_woods_jittered", "training_woods_randomised"]
+    )
 
 
 def test_training_woods_has_the_three_seasons():
@@ -25,8 +27,13 @@ def test_same_seed_same_world_and_fixed_layout_is_shared_between_flights():
     spec = load_scene("training_woods")
     a, b = instantiate(spec, 4, variant="summer"), instantiate(spec, 4, variant="summer")
     assert a.primitives == b.primitives
-    trees = lambda inst: {(round(x, 3), round(y, 3)) for k, x, y, _ in inst.footprints if k == "tree"}  # noqa: E731
-    assert trees(instantiate(spec, 1, variant="summer")) == trees(instantiate(spec, 2, variant="summer"))
+
+    def trees(inst):
+        return {(round(x, 3), round(y, 3)) for k, x, y, _ in inst.footprints if k == "tree"}  # noqa: E731
+
+    assert trees(instantiate(spec, 1, variant="summer")) == trees(
+        instantiate(spec, 2, variant="summer")
+    )
 
 
 def test_corridor_is_kept_clear_of_objects():
@@ -61,13 +68,19 @@ def test_unknown_keys_kinds_and_targets_are_refused_by_name():
 
 def test_a_new_environment_is_a_yaml_file(tmp_path):
     f = tmp_path / "beach.yaml"
-    f.write_text("name: beach\nground: {material: matte, colour: [0.9, 0.85, 0.6]}\ngroups:\n  - {kind: rock, count: 5, ring: [4, 10]}\n")
+    f.write_text(
+        "name: beach\nground: {material: matte, colour: [0.9, 0.85, 0.6]}\ngroups:\n  - {kind: rock, count: 5, ring: [4, 10]}\n"
+    )
     inst = instantiate(load_scene(f), 0)
     assert sum(k == "rock" for k, *_ in inst.footprints) == 5
 
 
 def test_ground_colour_jitter_moves_only_the_ground_and_stays_in_bounds():
-    base = {"name": "x", "ground": {"material": "matte", "colour": [0.5, 0.3, 0.02]}, "groups": [{"kind": "rock", "count": 4, "ring": [3, 8]}]}
+    base = {
+        "name": "x",
+        "ground": {"material": "matte", "colour": [0.5, 0.3, 0.02]},
+        "groups": [{"kind": "rock", "count": 4, "ring": [3, 8]}],
+    }
     still = scene_from_dict(base)
     jittered = scene_from_dict({**base, "ground": {**base["ground"], "colour_jitter": 0.1}})
     colours = []
@@ -79,14 +92,21 @@ def test_ground_colour_jitter_moves_only_the_ground_and_stays_in_bounds():
         assert all(np.array_equal(a.lighting[k], b.lighting[k]) for k in a.lighting)
         colours.append(b.ground.colour)
     c = np.array(colours)
-    assert np.all(np.abs(c - [0.5, 0.3, 0.02]) <= 0.1 + 1e-12) and c.min() >= 0.0  # blue clipped at 0
+    assert (
+        np.all(np.abs(c - [0.5, 0.3, 0.02]) <= 0.1 + 1e-12) and c.min() >= 0.0
+    )  # blue clipped at 0
     assert np.all(c.max(0) - c.min(0) > 0.1)  # every channel moves, from flight to flight
     assert instantiate(jittered, 3).ground.colour == instantiate(jittered, 3).ground.colour
 
 
 def test_a_variant_inherits_the_ground_jitter_and_keeps_its_own_colour():
-    spec = scene_from_dict({"name": "x", "ground": {"material": "leaves", "colour": [0.3, 0.3, 0.1], "colour_jitter": 0.05},
-                            "variants": {"snowy": {"ground": {"material": "snow", "colour": [0.9, 0.9, 0.9]}}}})
+    spec = scene_from_dict(
+        {
+            "name": "x",
+            "ground": {"material": "leaves", "colour": [0.3, 0.3, 0.1], "colour_jitter": 0.05},
+            "variants": {"snowy": {"ground": {"material": "snow", "colour": [0.9, 0.9, 0.9]}}},
+        }
+    )
     snowy = spec.variant("snowy").ground
     assert snowy.colour_jitter == 0.05 and snowy.colour == (0.9, 0.9, 0.9)
     colours = {instantiate(spec, s, variant="snowy").ground.colour for s in range(3)}
@@ -106,10 +126,14 @@ def _positions(inst, kind):
     return sorted((x, y) for k, x, y, _ in inst.footprints if k == kind)
 
 
-@pytest.mark.parametrize("name, source, preset, jitter", [
-    ("patio_grey_ground", DOCS_SCENES / "patio_grey_ground.yaml", "urban_patio", 0.0),
-    ("woods_brick_ground", DOCS_SCENES / "woods_brick_ground.yaml", "training_woods", 0.0),
-    ("training_woods_jittered", "training_woods_jittered", "training_woods", 0.15)])
+@pytest.mark.parametrize(
+    "name, source, preset, jitter",
+    [
+        ("patio_grey_ground", DOCS_SCENES / "patio_grey_ground.yaml", "urban_patio", 0.0),
+        ("woods_brick_ground", DOCS_SCENES / "woods_brick_ground.yaml", "training_woods", 0.0),
+        ("training_woods_jittered", "training_woods_jittered", "training_woods", 0.15),
+    ],
+)
 def test_the_documented_scenes_change_only_the_ground(name, source, preset, jitter):
     spec = load_scene(source)
     base = load_scene(preset)
@@ -126,7 +150,10 @@ def test_the_diagnosis_scene_files_parse_and_change_what_their_names_say():
     files = {f.stem: load_scene(f) for f in sorted((DOCS_SCENES / "diagnosis").glob("*.yaml"))}
     assert len(files) == 10 and all(spec.name == name for name, spec in files.items())
     kinds = lambda spec: {g.kind: g.count for g in spec.groups}  # noqa: E731
-    assert kinds(files["patio_nochairs"])["chair"] == 0 and kinds(load_scene("urban_patio"))["chair"] != 0
+    assert (
+        kinds(files["patio_nochairs"])["chair"] == 0
+        and kinds(load_scene("urban_patio"))["chair"] != 0
+    )
     assert {k for k, n in kinds(files["patio_bare"]).items() if n != 0} == {"chair"}
     assert files["patio_bare_grassmat"].ground.material == "grass"
     assert files["patio_bare_grassmat"].ground.colour == load_scene("urban_patio").ground.colour
@@ -143,7 +170,13 @@ def test_the_randomised_woods_keep_the_geometry_and_draw_ground_glare_and_shadow
         assert a.variant == b.variant and a.primitives == b.primitives
         assert np.max(np.abs(np.subtract(a.ground.colour, b.ground.colour))) <= 0.3 + 1e-9
         assert 0.0 <= a.lighting["glare"] <= 0.5 and 0.25 <= a.lighting["shadow_strength"] <= 0.65
-        seen.append((a.ground.colour[0] - b.ground.colour[0], a.lighting["glare"], a.lighting["shadow_strength"]))
+        seen.append(
+            (
+                a.ground.colour[0] - b.ground.colour[0],
+                a.lighting["glare"],
+                a.lighting["shadow_strength"],
+            )
+        )
     lo, hi = np.min(seen, axis=0), np.max(seen, axis=0)
     # the whole ranges are drawn from, not a corner of them
     assert lo[0] < -0.2 and hi[0] > 0.2 and hi[1] - lo[1] > 0.3 and hi[2] - lo[2] > 0.25
@@ -156,7 +189,9 @@ def test_the_woods_with_distractor_chairs_move_them_every_flight_and_keep_the_tr
     layouts = []
     for seed in range(6):
         a = instantiate(spec, seed, variant="summer")
-        assert _positions(a, "tree") == _positions(instantiate(load_scene("training_woods"), seed, variant="summer"), "tree")
+        assert _positions(a, "tree") == _positions(
+            instantiate(load_scene("training_woods"), seed, variant="summer"), "tree"
+        )
         near = [np.hypot(x, y) for x, y in _positions(a, "chair")]
         assert 1 <= len(near) <= 6 and all(2.6 <= r <= 7.0 for r in near)
         layouts.append(tuple(_positions(a, "chair")))
@@ -167,10 +202,14 @@ def test_a_scene_extends_a_preset_or_a_file_and_states_only_what_differs(tmp_pat
     from dataclasses import replace
 
     base = load_scene("urban_patio")
-    (tmp_path / "grey.yaml").write_text("extends: urban_patio\nname: grey\nground: {colour: [0.4, 0.4, 0.4]}\n")
+    (tmp_path / "grey.yaml").write_text(
+        "extends: urban_patio\nname: grey\nground: {colour: [0.4, 0.4, 0.4]}\n"
+    )
     (tmp_path / "sub").mkdir()
     # a file named by a path relative to the file that extends it, not to the working directory
-    (tmp_path / "sub" / "windy.yaml").write_text("extends: ../grey.yaml\nname: windy\nwind: {sigma: [0.5, 0.6]}\n")
+    (tmp_path / "sub" / "windy.yaml").write_text(
+        "extends: ../grey.yaml\nname: windy\nwind: {sigma: [0.5, 0.6]}\n"
+    )
     grey = load_scene(tmp_path / "grey.yaml")
     assert grey == replace(base, name="grey", ground=replace(base.ground, colour=(0.4, 0.4, 0.4)))
     windy = load_scene(tmp_path / "sub" / "windy.yaml")

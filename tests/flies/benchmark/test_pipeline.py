@@ -17,8 +17,9 @@ def bench(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "tiny"
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())
-    args = parser.parse_args(["flies", "benchmark", "--profile", "tiny", "--workers", "2",
-                              "--out", str(out)])
+    args = parser.parse_args(
+        ["flies", "benchmark", "--profile", "tiny", "--workers", "2", "--out", str(out)]
+    )
     assert args.run(args) == 0
     return out
 
@@ -61,8 +62,9 @@ def test_models_trained_in_parallel_score_as_one_at_a_time(bench, tmp_path):
 
     parallel = json.loads((bench / "metrics.json").read_text())
     assert parallel["config"]["workers"] == 2
-    serial = benchmark("tiny", tmp_path / "serial", seed=0, models=("srnn", "vrnn_discrete"),
-                       workers=1)
+    serial = benchmark(
+        "tiny", tmp_path / "serial", seed=0, models=("srnn", "vrnn_discrete"), workers=1
+    )
     for name in ("srnn", "vrnn_discrete"):
         a, b = parallel["models"][name], serial["models"][name]
         assert a["nll_per_step"] == b["nll_per_step"] and a["hist_l1"] == b["hist_l1"], name

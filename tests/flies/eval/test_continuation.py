@@ -30,8 +30,9 @@ def rec():
 def tiny(kind):
     torch.manual_seed(0)
     if kind == "vrnn":
-        return build_policy("vrnn", 151, 9, hidden_size=8, head_units=8, gaussian_size=2,
-                            discrete_size=3)
+        return build_policy(
+            "vrnn", 151, 9, hidden_size=8, head_units=8, gaussian_size=2, discrete_size=3
+        )
     if kind == "srnn":
         return build_policy("srnn", 151, 9, units=8, bins=7)
     return build("gru", 151, 18, units=8)
@@ -42,8 +43,17 @@ def actors():
 
 
 def run(actor, rec, seed=0, samples=3, steps=T):
-    return continue_tracks(actor, rec.state, rec.perception, rec.action, rec.clipped, S, steps,
-                           samples=samples, seed=seed)
+    return continue_tracks(
+        actor,
+        rec.state,
+        rec.perception,
+        rec.action,
+        rec.clipped,
+        S,
+        steps,
+        samples=samples,
+        seed=seed,
+    )
 
 
 def test_actor_for_picks_the_right_actor():
@@ -59,12 +69,15 @@ def test_seed_steps_are_the_data_then_the_rollout_diverges(actor, rec):
     c = run(actor, rec)
     A, F = rec.state.shape[:2]
     assert c.state.shape == (A, 3, F, S + T + 1, 9)
-    np.testing.assert_array_equal(c.state[:, :, :, : S + 1],
-                                  np.broadcast_to(rec.state[:, None, :, : S + 1], (A, 3, F, S + 1, 9)))
-    np.testing.assert_array_equal(c.action[:, :, :, :S],
-                                  np.broadcast_to(rec.action[:, None, :, :S], (A, 3, F, S, 9)))
+    np.testing.assert_array_equal(
+        c.state[:, :, :, : S + 1],
+        np.broadcast_to(rec.state[:, None, :, : S + 1], (A, 3, F, S + 1, 9)),
+    )
+    np.testing.assert_array_equal(
+        c.action[:, :, :, :S], np.broadcast_to(rec.action[:, None, :, :S], (A, 3, F, S, 9))
+    )
     # after the seed the samples differ from the data and from one another
-    assert not np.allclose(c.state[:, 0, :, S + 1:], rec.state[:, :, S + 1: S + T + 1])
+    assert not np.allclose(c.state[:, 0, :, S + 1 :], rec.state[:, :, S + 1 : S + T + 1])
     assert not np.allclose(c.state[:, 0, :, -1], c.state[:, 1, :, -1])
     # the world kept every fly in the dish
     r = np.hypot(c.state[..., 0], c.state[..., 1])
@@ -75,7 +88,7 @@ def test_seed_steps_are_the_data_then_the_rollout_diverges(actor, rec):
 def test_same_seed_same_rollout(actor, rec):
     a, b, other = run(actor, rec, seed=5), run(actor, rec, seed=5), run(actor, rec, seed=6)
     np.testing.assert_array_equal(a.state, b.state)
-    assert not np.allclose(a.state[..., S + 1:, :], other.state[..., S + 1:, :])
+    assert not np.allclose(a.state[..., S + 1 :, :], other.state[..., S + 1 :, :])
 
 
 def test_batched_world_equals_a_loop_over_arenas_and_samples(rec):
@@ -90,8 +103,9 @@ def test_batched_world_equals_a_loop_over_arenas_and_samples(rec):
             world.reset(0, state=FlyState.from_stacked(start))
             for t in range(S, S + T):
                 world.step(torch.as_tensor(c.action[a, m, :, t][None]))
-                np.testing.assert_allclose(world.state.stack()[0].numpy(), c.state[a, m, :, t + 1],
-                                           rtol=0, atol=1e-9)
+                np.testing.assert_allclose(
+                    world.state.stack()[0].numpy(), c.state[a, m, :, t + 1], rtol=0, atol=1e-9
+                )
 
 
 def test_policy_rows_are_independent_batched_equals_looped(rec):
@@ -100,8 +114,15 @@ def test_policy_rows_are_independent_batched_equals_looped(rec):
     actor = actor_for(tiny("gru"))
     both = run(actor, rec, samples=1, steps=0)
     for a in range(rec.state.shape[0]):
-        one = continue_tracks(actor, rec.state[a:a + 1], rec.perception[a:a + 1],
-                              rec.action[a:a + 1], rec.clipped[a:a + 1], S, 0)
+        one = continue_tracks(
+            actor,
+            rec.state[a : a + 1],
+            rec.perception[a : a + 1],
+            rec.action[a : a + 1],
+            rec.clipped[a : a + 1],
+            S,
+            0,
+        )
         np.testing.assert_array_equal(one.state[0], both.state[a])
     x = torch.as_tensor(rec.perception[:, :, :S]).flatten(0, 1)
     y = torch.as_tensor(rec.action[:, :, :S]).flatten(0, 1)
@@ -109,16 +130,17 @@ def test_policy_rows_are_independent_batched_equals_looped(rec):
     g = torch.Generator().manual_seed(0)
     batched = actor.seed(x, y, obs, 1, g)
     for r in range(x.shape[0]):
-        looped = actor.seed(x[r:r + 1], y[r:r + 1], obs[r:r + 1], 1, g)
-        torch.testing.assert_close(looped, batched[r:r + 1], rtol=1e-5, atol=1e-6)
+        looped = actor.seed(x[r : r + 1], y[r : r + 1], obs[r : r + 1], 1, g)
+        torch.testing.assert_close(looped, batched[r : r + 1], rtol=1e-5, atol=1e-6)
 
 
 def test_vrnn_seed_filters_one_particle_per_sample(rec):
     actor = actor_for(tiny("vrnn"))
     x = torch.as_tensor(rec.perception[:, :, :S]).flatten(0, 1)
     y = torch.as_tensor(rec.action[:, :, :S]).flatten(0, 1)
-    state = actor.seed(x, y, torch.ones(x.shape[:2], dtype=torch.bool), 4,
-                       torch.Generator().manual_seed(0))
+    state = actor.seed(
+        x, y, torch.ones(x.shape[:2], dtype=torch.bool), 4, torch.Generator().manual_seed(0)
+    )
     assert state.z.shape[0] == x.shape[0] * 4
     # the filtered state carries the last true action into the first sampled step
     torch.testing.assert_close(state.y[::4], y[:, -1].float())

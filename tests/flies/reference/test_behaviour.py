@@ -79,9 +79,14 @@ def test_reference_fly_tracks_show_the_described_behaviours():
     assert occ["idle"] == max(occ.values())  # mostly idle
     assert all(v > 0.005 for v in occ.values())  # every behaviour occurs
     speed = abs(r.action[..., 1])
-    assert (speed[r.mode == names.index("run")].mean() > 2 * speed[r.mode == names.index("walk")].mean())
+    assert (
+        speed[r.mode == names.index("run")].mean() > 2 * speed[r.mode == names.index("walk")].mean()
+    )
     wing = abs(r.state[:, :, 1:, 6])
-    assert wing[r.mode == names.index("threat")].mean() > 2 * wing[r.mode == names.index("idle")].mean()
+    assert (
+        wing[r.mode == names.index("threat")].mean()
+        > 2 * wing[r.mode == names.index("idle")].mean()
+    )
     assert r.clipped_fraction < 0.005
 
 

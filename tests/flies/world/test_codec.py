@@ -34,7 +34,9 @@ def test_encode_then_apply_reproduces_random_tracks_across_wraparound():
         rebuilt = apply_actions(s, y)
         for name in STATE_FIELDS:
             assert torch.allclose(getattr(rebuilt, name), getattr(nxt, name), atol=1e-12), name
-        crossings += int(((s.ori > 2.5) & (nxt.ori < -2.5) | (s.ori < -2.5) & (nxt.ori > 2.5)).sum())
+        crossings += int(
+            ((s.ori > 2.5) & (nxt.ori < -2.5) | (s.ori < -2.5) & (nxt.ori > 2.5)).sum()
+        )
     assert crossings > 10
 
 

@@ -81,8 +81,12 @@ def test_fly_vision_wraps_around_behind():
     arena = Arena(radius=R)
     eps = math.radians(2.0)
     # Slice 0 is just counter-clockwise of straight behind, slice 71 just clockwise of it.
-    left_behind = perceive(make_state([{}, _fly_at(math.pi - eps, 40.0, major=1.0, minor=1.0)]), arena)
-    right_behind = perceive(make_state([{}, _fly_at(math.pi + eps, 40.0, major=1.0, minor=1.0)]), arena)
+    left_behind = perceive(
+        make_state([{}, _fly_at(math.pi - eps, 40.0, major=1.0, minor=1.0)]), arena
+    )
+    right_behind = perceive(
+        make_state([{}, _fly_at(math.pi + eps, 40.0, major=1.0, minor=1.0)]), arena
+    )
     assert torch.nonzero(left_behind[0, 0, 72:144]).flatten().tolist() == [0]
     assert torch.nonzero(right_behind[0, 0, 72:144]).flatten().tolist() == [71]
     # A large fly behind covers slices on both sides of the wrap, contiguously.
@@ -97,7 +101,8 @@ def test_fly_vision_distance_to_body_not_centre():
     x = perceive(s, Arena(radius=R))[0, 0]
     assert 1 / x[72 + 35].item() == pytest.approx(
         # ray at 2.5° off the x axis against the ellipse (x-20)^2/4 + y^2/25 = 1
-        _ray_ellipse(0, 0, math.radians(2.5), 20, 0, math.pi / 2, 5, 2), rel=1e-9
+        _ray_ellipse(0, 0, math.radians(2.5), 20, 0, math.pi / 2, 5, 2),
+        rel=1e-9,
     )
     assert 1 / x[72 + 35].item() == pytest.approx(18.0, abs=0.05)
 
@@ -159,10 +164,18 @@ def test_fly_vision_matches_dense_ray_casting():
                 rays = np.linspace(top - SLICE_WIDTH, top, 101)[1:-1]
                 hits = [
                     min(
-                        _ray_ellipse(s.x[b, i].item(), s.y[b, i].item(), th, s.x[b, j].item(),
-                                     s.y[b, j].item(), s.ori[b, j].item(),
-                                     s.major[b, j].item() / 2, s.minor[b, j].item() / 2)
-                        for j in range(3) if j != i
+                        _ray_ellipse(
+                            s.x[b, i].item(),
+                            s.y[b, i].item(),
+                            th,
+                            s.x[b, j].item(),
+                            s.y[b, j].item(),
+                            s.ori[b, j].item(),
+                            s.major[b, j].item() / 2,
+                            s.minor[b, j].item() / 2,
+                        )
+                        for j in range(3)
+                        if j != i
                     )
                     for th in rays
                 ]
@@ -198,8 +211,9 @@ def test_no_other_fly_is_zero_and_transforms_are_selectable():
 
 
 def test_body_values_are_absolute_and_float32_works():
-    s = make_state([dict(ori=1.0, wing_l_len=5.0, wing_l_ang=-0.7, major=9.0, minor=3.5)],
-                   dtype=torch.float32)
+    s = make_state(
+        [dict(ori=1.0, wing_l_len=5.0, wing_l_ang=-0.7, major=9.0, minor=3.5)], dtype=torch.float32
+    )
     x = perceive(s, Arena(radius=R))
     assert x.dtype == torch.float32 and x.shape == (1, 1, 151)
     assert x[0, 0, 144:].tolist() == pytest.approx([1.0, 5.0, -0.7, 6.0, 0.2, 9.0, 3.5], rel=1e-6)

@@ -1,2 +1,1 @@
-"""The thesis's chapter 5 end to end: composes ``learn`` and ``eval`` into tables and figures.
-"""
+"""The thesis's chapter 5 end to end: composes ``learn`` and ``eval`` into tables and figures."""

@@ -34,8 +34,12 @@ PANELS = [
 ]
 
 
-def environment_montage(seed: int = 3, distance: float = 6.0, backend: str = "auto",
-                        panels: list[tuple[str, str | None, str]] | None = None) -> Image.Image:
+def environment_montage(
+    seed: int = 3,
+    distance: float = 6.0,
+    backend: str = "auto",
+    panels: list[tuple[str, str | None, str]] | None = None,
+) -> Image.Image:
     """A 2-column grid of labelled frames, one per (scene, variant, label) of ``panels``
     (default :data:`PANELS`); a scene is a preset name or a scene file."""
     cam = CameraConfig()
@@ -44,7 +48,9 @@ def environment_montage(seed: int = 3, distance: float = 6.0, backend: str = "au
     try:
         for env, variant, label in panels or PANELS:
             world = DroneWorld(load_scene(env), renderer=renderer)
-            start = start_pose(world.spec, FlightSpec(seed, "centre"), ProtocolConfig(), cam.hfov_deg)
+            start = start_pose(
+                world.spec, FlightSpec(seed, "centre"), ProtocolConfig(), cam.hfov_deg
+            )
             world.reset(seed, start, variant=variant or "random")
             target = world.target_position()
             eye = world.camera_eye()
@@ -69,7 +75,11 @@ def main() -> None:
     ap.add_argument("out", type=Path, nargs="?", default=Path("docs/img/drone_envs.png"))
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--scale", type=int, default=1, help="integer upscaling of the saved image")
-    ap.add_argument("--scenes", nargs="+", help="preset names or scene .yaml files instead of the six default panels")
+    ap.add_argument(
+        "--scenes",
+        nargs="+",
+        help="preset names or scene .yaml files instead of the six default panels",
+    )
     args = ap.parse_args()
     panels = [(s, "random", load_scene(s).name) for s in args.scenes] if args.scenes else None
     img = environment_montage(args.seed, panels=panels)

@@ -23,7 +23,14 @@ from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
 class FlyToTargetEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, env: str = "training_woods", distance: float = 10.0, render_mode: str | None = None, world_config: WorldConfig | None = None, protocol: ProtocolConfig | None = None) -> None:
+    def __init__(
+        self,
+        env: str = "training_woods",
+        distance: float = 10.0,
+        render_mode: str | None = None,
+        world_config: WorldConfig | None = None,
+        protocol: ProtocolConfig | None = None,
+    ) -> None:
         self.world = DroneWorld(env, world_config)
         self.protocol = protocol or ProtocolConfig()
         self.distance = distance
@@ -31,7 +38,9 @@ class FlyToTargetEnv(gym.Env):
         cam = self.world.config.camera
         dyn = self.world.config.dynamics
         self.observation_space = spaces.Box(0, 255, (cam.height, cam.width, 3), dtype=np.uint8)
-        lim = np.array([dyn.max_speed, dyn.max_speed, dyn.max_climb, dyn.max_yaw_rate], dtype=np.float32)
+        lim = np.array(
+            [dyn.max_speed, dyn.max_speed, dyn.max_climb, dyn.max_yaw_rate], dtype=np.float32
+        )
         self.action_space = spaces.Box(-lim, lim, dtype=np.float32)
         self._frame = np.zeros(self.observation_space.shape, np.uint8)
         self._episode = 0
@@ -50,15 +59,24 @@ class FlyToTargetEnv(gym.Env):
             "yaw": self.world.state.yaw,
         }
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         """options: ``slot`` ("left" | "centre" | "right"), ``distance`` (m)."""
         super().reset(seed=seed)
         options = options or {}
         flight_seed = int(self.np_random.integers(2**31))
         slot = options.get("slot", SLOTS[int(self.np_random.integers(3))])
-        flight = FlightSpec(seed=flight_seed, slot=slot, distance=float(options.get("distance", self.distance)))
-        self._frame = self.world.reset(flight.seed, start_pose(self.world.spec, flight, self.protocol, self.world.config.camera.hfov_deg))
-        self._judge = Judge(self.protocol, self.world.scene.target_radius[self.world.target], flight.distance)
+        flight = FlightSpec(
+            seed=flight_seed, slot=slot, distance=float(options.get("distance", self.distance))
+        )
+        self._frame = self.world.reset(
+            flight.seed,
+            start_pose(self.world.spec, flight, self.protocol, self.world.config.camera.hfov_deg),
+        )
+        self._judge = Judge(
+            self.protocol, self.world.scene.target_radius[self.world.target], flight.distance
+        )
         self._max_t = self._judge.deadline + self.protocol.hold_s + 1.0
         self._last_distance = self.world.target_view().distance
         return self._frame, self._info(None, 0.0)
@@ -66,7 +84,9 @@ class FlyToTargetEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self._frame, dt = self.world.step(np.asarray(action, dtype=np.float64))
         v = self.world.target_view()
-        outcome = self._judge.update(self.world.time, v.distance, v.in_view, v.offset, float(self.world.state.position[2]))
+        outcome = self._judge.update(
+            self.world.time, v.distance, v.in_view, v.offset, float(self.world.state.position[2])
+        )
         if outcome is None and self.world.time >= self._max_t:
             outcome = "timeout"
         reward = float(self._last_distance - v.distance) * 0.1
@@ -86,7 +106,9 @@ class FlyToTargetEnv(gym.Env):
 
 def register() -> None:
     if "flymimic/FlyToTarget-v0" not in gym.registry:
-        gym.register(id="flymimic/FlyToTarget-v0", entry_point="flymimic.drone.eval.gym_env:FlyToTargetEnv")
+        gym.register(
+            id="flymimic/FlyToTarget-v0", entry_point="flymimic.drone.eval.gym_env:FlyToTargetEnv"
+        )
 
 
 register()

@@ -42,9 +42,15 @@ class ExpertSequence:
     slot: str
 
 
-def expert_sequences(env: str, flights: int = 6, seconds: float = 8.0, seed: int = 5000,
-                     world_config: WorldConfig | None = None,
-                     protocol: ProtocolConfig | None = None, labels: str = "imu") -> list[ExpertSequence]:
+def expert_sequences(
+    env: str,
+    flights: int = 6,
+    seconds: float = 8.0,
+    seed: int = 5000,
+    world_config: WorldConfig | None = None,
+    protocol: ProtocolConfig | None = None,
+    labels: str = "imu",
+) -> list[ExpertSequence]:
     """The expert's first ``seconds`` of ``flights`` balanced protocol flights in ``env``
     (flight i has seed ``seed + i``; the default seeds are not the benchmark's flight seeds),
     labelled as ``collect_run`` labels with ``labels`` ("imu" or "command")."""
@@ -62,8 +68,12 @@ def expert_sequences(env: str, flights: int = 6, seconds: float = 8.0, seed: int
     return out
 
 
-def _fly_expert(world: DroneWorld, flight: FlightSpec, cfg: ProtocolConfig, steps: int, labels: str) -> ExpertSequence:
-    frame = world.reset(flight.seed, start_pose(world.spec, flight, cfg, world.config.camera.hfov_deg))
+def _fly_expert(
+    world: DroneWorld, flight: FlightSpec, cfg: ProtocolConfig, steps: int, labels: str
+) -> ExpertSequence:
+    frame = world.reset(
+        flight.seed, start_pose(world.spec, flight, cfg, world.config.camera.hfov_deg)
+    )
     pilot = ExpertPilot(flight.seed)
     dt = world.nominal_dt
     frames, out, dts = [], [], []
@@ -83,8 +93,14 @@ def policy_outputs(policy: Policy, sequences: list[ExpertSequence]) -> list[np.n
     outs = []
     for seq in sequences:
         policy.reset()
-        outs.append(np.stack([np.asarray(policy.act(f, d), dtype=np.float64).reshape(OUTPUTS)
-                              for f, d in zip(seq.frames, seq.dt, strict=True)]))
+        outs.append(
+            np.stack(
+                [
+                    np.asarray(policy.act(f, d), dtype=np.float64).reshape(OUTPUTS)
+                    for f, d in zip(seq.frames, seq.dt, strict=True)
+                ]
+            )
+        )
     return outs
 
 
@@ -94,8 +110,9 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a, b)[0, 1])
 
 
-def best_lag(outputs: list[np.ndarray], labels: list[np.ndarray], channel: int = 3,
-             max_lag: int = 15) -> tuple[int, float]:
+def best_lag(
+    outputs: list[np.ndarray], labels: list[np.ndarray], channel: int = 3, max_lag: int = 15
+) -> tuple[int, float]:
     """(k, corr) with k in 0..max_lag maximising corr(output[t], label[t - k]) over all sequences."""
     best = (0, -np.inf)
     for k in range(max_lag + 1):

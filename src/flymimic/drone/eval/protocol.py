@@ -105,15 +105,26 @@ def start_pose(spec: SceneSpec, flight: FlightSpec, cfg: ProtocolConfig, hfov_de
 class Judge:
     """Scores one flight step by step; :meth:`update` returns an outcome once decided."""
 
-    def __init__(self, cfg: ProtocolConfig, target_radius: float = 0.45, distance: float = 10.0) -> None:
+    def __init__(
+        self, cfg: ProtocolConfig, target_radius: float = 0.45, distance: float = 10.0
+    ) -> None:
         self.cfg = cfg
-        self.deadline = cfg.reach_timeout_s * (max(1.0, distance / 10.0) if cfg.timeout_scales_with_distance else 1.0)
+        self.deadline = cfg.reach_timeout_s * (
+            max(1.0, distance / 10.0) if cfg.timeout_scales_with_distance else 1.0
+        )
         self.target_radius = target_radius
         self.hold_start: float | None = None
         self.lost_since: float | None = None
         self.closest = np.inf
 
-    def update(self, t: float, distance: float, in_view: bool, offset: Sequence[float], altitude: float = 1.0) -> str | None:
+    def update(
+        self,
+        t: float,
+        distance: float,
+        in_view: bool,
+        offset: Sequence[float],
+        altitude: float = 1.0,
+    ) -> str | None:
         cfg = self.cfg
         self.closest = min(self.closest, distance)
         if distance < self.target_radius or altitude < cfg.min_altitude:
@@ -124,7 +135,11 @@ class Judge:
             self.lost_since = t if self.lost_since is None else self.lost_since
             if t - self.lost_since > cfg.lost_grace_s - 1e-9:
                 return "lost_target"
-        centred = in_view and abs(offset[0]) <= cfg.centre_tolerance[0] and abs(offset[1]) <= cfg.centre_tolerance[1]
+        centred = (
+            in_view
+            and abs(offset[0]) <= cfg.centre_tolerance[0]
+            and abs(offset[1]) <= cfg.centre_tolerance[1]
+        )
         if distance <= cfg.success_radius and centred:
             self.hold_start = t if self.hold_start is None else self.hold_start
             if t - self.hold_start >= cfg.hold_s - 1e-9:
@@ -160,7 +175,13 @@ def score_trajectory(
     return "timeout", float(times[-1]) if len(times) else 0.0
 
 
-def fly_one(world: DroneWorld, policy: Policy, flight: FlightSpec, cfg: ProtocolConfig, keep_frames: bool = False) -> tuple[FlightResult, list[np.ndarray]]:
+def fly_one(
+    world: DroneWorld,
+    policy: Policy,
+    flight: FlightSpec,
+    cfg: ProtocolConfig,
+    keep_frames: bool = False,
+) -> tuple[FlightResult, list[np.ndarray]]:
     """Run one flight under the protocol; returns its result (and the frames when asked)."""
     start = start_pose(world.spec, flight, cfg, world.config.camera.hfov_deg)
     frame = world.reset(flight.seed, start)
@@ -169,23 +190,43 @@ def fly_one(world: DroneWorld, policy: Policy, flight: FlightSpec, cfg: Protocol
     judge = Judge(cfg, world.scene.target_radius[world.target], flight.distance)
     dt = world.nominal_dt
     frames = [frame] if keep_frames else []
-    res = FlightResult(flight.seed, flight.slot, flight.distance, "timeout", 0.0, np.inf, world.scene.variant, target=world.target_position().tolist())
+    res = FlightResult(
+        flight.seed,
+        flight.slot,
+        flight.distance,
+        "timeout",
+        0.0,
+        np.inf,
+        world.scene.variant,
+        target=world.target_position().tolist(),
+    )
     res.lookalikes_in_view = int(world.in_view(lookalike_centres(world.scene, world.target)).sum())
     max_t = judge.deadline + cfg.hold_s + 1.0
     outcome = None
     while outcome is None and world.time < max_t:
         if privileged:
-            policy.observe_truth(Truth(world.time, world.state.position.copy(), world.state.yaw, world.target_position()))
+            policy.observe_truth(
+                Truth(
+                    world.time,
+                    world.state.position.copy(),
+                    world.state.yaw,
+                    world.target_position(),
+                )
+            )
         cmd = np.asarray(policy.act(frame, dt), dtype=np.float64).reshape(4)
         frame, dt = world.step(cmd)
         view = world.target_view()
         s = world.state
-        res.path.append([round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)])
+        res.path.append(
+            [round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)]
+        )
         res.commands.append([round(float(v), 4) for v in cmd])
         res.in_view.append(view.in_view)
         if keep_frames:
             frames.append(frame)
-        outcome = judge.update(world.time, view.distance, view.in_view, view.offset, float(s.position[2]))
+        outcome = judge.update(
+            world.time, view.distance, view.in_view, view.offset, float(s.position[2])
+        )
     res.outcome = outcome or "timeout"
     res.time = round(world.time, 4)
     res.closest_distance = round(float(judge.closest), 4)
@@ -197,7 +238,9 @@ def fly_one(world: DroneWorld, policy: Policy, flight: FlightSpec, cfg: Protocol
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(scene: str, world_cfg: WorldConfig, factory: Callable[[int], Policy], pooled: bool = False) -> None:
+def _worker_init(
+    scene: str, world_cfg: WorldConfig, factory: Callable[[int], Policy], pooled: bool = False
+) -> None:
     _WORKER["world"] = DroneWorld(scene, world_cfg)
     _WORKER["factory"] = factory
     _WORKER["pooled"] = pooled
@@ -214,7 +257,12 @@ def _worker_fly(args: tuple[FlightSpec, ProtocolConfig, str | None]) -> dict[str
     if video_dir is not None:
         from flymimic.drone.eval.video import write_flight_video
 
-        write_flight_video(Path(video_dir) / f"flight_{flight.seed:05d}_{flight.distance:g}m", frames, res, _WORKER["world"].scene)
+        write_flight_video(
+            Path(video_dir) / f"flight_{flight.seed:05d}_{flight.distance:g}m",
+            frames,
+            res,
+            _WORKER["world"].scene,
+        )
     return asdict(res)
 
 
@@ -263,7 +311,12 @@ def run_flights(
         # spawn: each worker makes its own GL context; a forked copy of a live one is unsafe
         ctx = mp.get_context("spawn")
         # the pool's exit terminates its workers, on SIGTERM too
-        with sigterm_raises(), ctx.Pool(workers, initializer=_worker_init, initargs=(scene, world_cfg, factory, True)) as pool:
+        with (
+            sigterm_raises(),
+            ctx.Pool(
+                workers, initializer=_worker_init, initargs=(scene, world_cfg, factory, True)
+            ) as pool,
+        ):
             for r in pool.imap(_worker_fly, jobs):
                 out.append(r)
                 if bar:
@@ -279,7 +332,10 @@ def summarise(results: list[FlightResult], scene: str, policy: str) -> dict[str,
     by_distance: dict[str, dict[str, Any]] = {}
     for d in sorted({r.distance for r in results}):
         rs = [r for r in results if r.distance == d]
-        by_distance[f"{d:g}"] = {"flights": len(rs), "success_rate": sum(r.outcome == "success" for r in rs) / len(rs)}
+        by_distance[f"{d:g}"] = {
+            "flights": len(rs),
+            "success_rate": sum(r.outcome == "success" for r in rs) / len(rs),
+        }
     return {
         "environment": scene,
         "policy": policy,
@@ -318,7 +374,9 @@ def summary_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def write_results(out_dir: str | Path, results: list[FlightResult], summary: dict[str, Any]) -> Path:
+def write_results(
+    out_dir: str | Path, results: list[FlightResult], summary: dict[str, Any]
+) -> Path:
     """DIR/summary.json, DIR/summary.md and DIR/flights/flight_SEED.json (with the path)."""
     out = Path(out_dir)
     (out / "flights").mkdir(parents=True, exist_ok=True)

@@ -48,8 +48,15 @@ def rank_candidates(summaries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
         wins = sum(f["outcome"] == "success" for f in s["per_flight"])
         n = len(s["per_flight"])
         lo, hi = wilson_interval(wins, n)
-        rows.append({"policy": s["candidate"], "successes": wins, "flights": n,
-                     "success_rate": wins / n if n else 0.0, "interval": [lo, hi]})
+        rows.append(
+            {
+                "policy": s["candidate"],
+                "successes": wins,
+                "flights": n,
+                "success_rate": wins / n if n else 0.0,
+                "interval": [lo, hi],
+            }
+        )
     return sorted(rows, key=lambda r: -r["successes"])
 
 
@@ -67,13 +74,18 @@ def _scene_digest(scene: str) -> str:
     return hashlib.sha256(spec.encode()).hexdigest()[:16]
 
 
-def _flown_before(folder: Path, key: dict[str, Any], starts: list[tuple[int, str, float]]) -> dict[str, Any] | None:
+def _flown_before(
+    folder: Path, key: dict[str, Any], starts: list[tuple[int, str, float]]
+) -> dict[str, Any] | None:
     path = folder / "summary.json"
     try:
         summary = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):  # none yet, or cut off by a stopped run
         return None
-    same = all(summary.get(k) == v for k, v in key.items()) and flight_starts(summary["per_flight"]) == starts
+    same = (
+        all(summary.get(k) == v for k, v in key.items())
+        and flight_starts(summary["per_flight"]) == starts
+    )
     return summary if same else None
 
 
@@ -95,7 +107,9 @@ def select_policies(
     if len(set(names)) != len(names):
         raise ValueError(f"a candidate is given twice: {names}")
     if not 1 <= top <= len(names):
-        raise ValueError(f"top must be between 1 and the number of candidates ({len(names)}), got {top}")
+        raise ValueError(
+            f"top must be between 1 and the number of candidates ({len(names)}), got {top}"
+        )
     if reduce not in REDUCTIONS:
         raise ValueError(f"reduce must be one of {REDUCTIONS}, got {reduce!r}")
     if flights < 1:
@@ -108,12 +122,26 @@ def select_policies(
     summaries = []
     for i, name in enumerate(names):
         folder = out / f"candidate_{i:02d}"
-        key = {"candidate": name, "checkpoint_digest": _checkpoint_digest(name), "scene": scene,
-               "scene_digest": scene_digest, "renderer": world_cfg.renderer}
+        key = {
+            "candidate": name,
+            "checkpoint_digest": _checkpoint_digest(name),
+            "scene": scene,
+            "scene_digest": scene_digest,
+            "renderer": world_cfg.renderer,
+        }
         summary = _flown_before(folder, key, starts)
         if summary is None:
-            shutil.rmtree(folder / "flights", ignore_errors=True)  # as a benchmark cell: no files of old starts
-            results = run_flights(scene, PolicyFactory(name), plan, world_cfg=world_cfg, workers=workers, progress=progress)
+            shutil.rmtree(
+                folder / "flights", ignore_errors=True
+            )  # as a benchmark cell: no files of old starts
+            results = run_flights(
+                scene,
+                PolicyFactory(name),
+                plan,
+                world_cfg=world_cfg,
+                workers=workers,
+                progress=progress,
+            )
             summary = {**summarise(results, Path(scene).stem, Path(name).name), **key}
             write_results(folder, results, summary)
         summaries.append(summary)
@@ -121,10 +149,27 @@ def select_policies(
     chosen = [r["policy"] for r in ranking[:top]]
     # the test scene is the user's to name: flying the chosen in the validation scene again
     # would only repeat the selection
-    command = shlex.join(["flymimic", "drone", "fly", "--policy", *chosen, *(["--reduce", reduce] if top > 1 else [])])
+    command = shlex.join(
+        [
+            "flymimic",
+            "drone",
+            "fly",
+            "--policy",
+            *chosen,
+            *(["--reduce", reduce] if top > 1 else []),
+        ]
+    )
     command += " --env TEST_SCENE"
-    selection = {"scene": scene, "flights": flights, "seed": seed, "top": top, "reduce": reduce,
-                 "ranking": ranking, "chosen": chosen, "command": command}
+    selection = {
+        "scene": scene,
+        "flights": flights,
+        "seed": seed,
+        "top": top,
+        "reduce": reduce,
+        "ranking": ranking,
+        "chosen": chosen,
+        "command": command,
+    }
     out.mkdir(parents=True, exist_ok=True)
     (out / "selection.json").write_text(json.dumps(selection, indent=2))
     return selection
@@ -133,11 +178,24 @@ def select_policies(
 def selection_table(selection: dict[str, Any]) -> str:
     """The ranking as Markdown, the chosen rows marked."""
     chosen = set(selection["chosen"])
-    lines = [f"# {len(selection['ranking'])} candidates in {Path(selection['scene']).stem}, "
-             f"{selection['flights']} flights each (starts {selection['seed']}…{selection['seed'] + selection['flights'] - 1})",
-             "", "| rank | policy | successes | success rate | 95 % interval | chosen |", "|---:|---|---:|---:|---:|:---:|"]
+    lines = [
+        f"# {len(selection['ranking'])} candidates in {Path(selection['scene']).stem}, "
+        f"{selection['flights']} flights each (starts {selection['seed']}…{selection['seed'] + selection['flights'] - 1})",
+        "",
+        "| rank | policy | successes | success rate | 95 % interval | chosen |",
+        "|---:|---|---:|---:|---:|:---:|",
+    ]
     for k, r in enumerate(selection["ranking"], 1):
         lo, hi = r["interval"]
-        lines.append(f"| {k} | {r['policy']} | {r['successes']}/{r['flights']} | {100 * r['success_rate']:.0f}% "
-                     f"| {100 * lo:.0f}–{100 * hi:.0f}% | {'yes' if r['policy'] in chosen else ''} |")
-    return "\n".join(lines + ["", "fly the chosen (TEST_SCENE: the scene to test them in): " + selection["command"], ""])
+        lines.append(
+            f"| {k} | {r['policy']} | {r['successes']}/{r['flights']} | {100 * r['success_rate']:.0f}% "
+            f"| {100 * lo:.0f}–{100 * hi:.0f}% | {'yes' if r['policy'] in chosen else ''} |"
+        )
+    return "\n".join(
+        lines
+        + [
+            "",
+            "fly the chosen (TEST_SCENE: the scene to test them in): " + selection["command"],
+            "",
+        ]
+    )

@@ -25,7 +25,9 @@ _MAP_COLOURS = {
 }
 
 
-def top_down_map(scene: SceneInstance, result: FlightResult, upto: int, size: int, half_extent: float) -> Image.Image:
+def top_down_map(
+    scene: SceneInstance, result: FlightResult, upto: int, size: int, half_extent: float
+) -> Image.Image:
     """Map [size, size] centred on the target: objects, path so far, drone heading, target."""
     img = Image.new("RGB", (size, size), (235, 235, 225))
     d = ImageDraw.Draw(img)
@@ -56,7 +58,13 @@ def top_down_map(scene: SceneInstance, result: FlightResult, upto: int, size: in
     return img
 
 
-def write_flight_video(stem: str | Path, frames: list[np.ndarray], result: FlightResult, scene: SceneInstance, fps: int = 10) -> Path:
+def write_flight_video(
+    stem: str | Path,
+    frames: list[np.ndarray],
+    result: FlightResult,
+    scene: SceneInstance,
+    fps: int = 10,
+) -> Path:
     """Write ``stem.mp4`` (or ``stem.gif`` without ffmpeg); returns the path written."""
     if not frames:
         raise ValueError("no frames to write")

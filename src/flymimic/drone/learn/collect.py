@@ -28,6 +28,8 @@ from flymimic.drone.policies.expert import ExpertConfig, ExpertPilot
 from flymimic.drone.world.drone_world import LABEL_SOURCES, DroneWorld, Start, frame_label
 
 MAX_TIME_PER_TARGET = 45.0  # s; a target not held by then is given up and the run moves on
+
+
 def target_layout(world: DroneWorld, seed: int) -> dict[str, tuple[float, float]]:
     """Five targets spread around the clearing, on the scene's collection ring."""
     spec = world.spec
@@ -43,8 +45,13 @@ def target_layout(world: DroneWorld, seed: int) -> dict[str, tuple[float, float]
     return out
 
 
-def collect_run(world: DroneWorld, seed: int, out: str | Path, expert_config: ExpertConfig | None = None,
-                labels: str = "imu") -> dict[str, Any]:
+def collect_run(
+    world: DroneWorld,
+    seed: int,
+    out: str | Path,
+    expert_config: ExpertConfig | None = None,
+    labels: str = "imu",
+) -> dict[str, Any]:
     """Fly and write one long run to ``out`` plus ``out_<target>`` slices; returns its meta.
     ``labels``: "imu" (the thesis's: measured body-frame velocities and yaw rate) or "command"
     (the expert's commands, clipped to the flight controller's limits)."""
@@ -56,7 +63,9 @@ def collect_run(world: DroneWorld, seed: int, out: str | Path, expert_config: Ex
     order = [list(layout)[i] for i in rng.permutation(len(layout))]
     pts = [np.zeros(2)] + [np.array(layout[n]) for n in order]
     corridors = [(pts[i], pts[i + 1]) for i in range(len(pts) - 1)]
-    start = Start(position=np.array([0.0, 0.0, rng.uniform(1.4, 2.2)]), yaw=float(rng.uniform(-np.pi, np.pi)))
+    start = Start(
+        position=np.array([0.0, 0.0, rng.uniform(1.4, 2.2)]), yaw=float(rng.uniform(-np.pi, np.pi))
+    )
     frame = world.reset(seed, start, targets=layout, corridors=corridors)
     pilot = ExpertPilot(seed, expert_config, hold_forever=False)
     writer = RunWriter(out)
@@ -69,15 +78,27 @@ def collect_run(world: DroneWorld, seed: int, out: str | Path, expert_config: Ex
         approach = first  # the row after the last searching one: where the approach begins
         while not pilot.done and world.time - t0 < MAX_TIME_PER_TARGET:
             s = world.state
-            pilot.observe_truth(Truth(world.time, s.position.copy(), s.yaw, world.target_position(name)))
+            pilot.observe_truth(
+                Truth(world.time, s.position.copy(), s.yaw, world.target_position(name))
+            )
             cmd = pilot.act(frame, dt)
             if pilot.phase == "search":
                 approach = len(writer) + 1
             writer.add(frame, frame_label(world, cmd, labels), world.time)
-            poses.append([round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)])
+            poses.append(
+                [round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)]
+            )
             frame, dt = world.step(cmd)
         stop = len(writer)
-        segments.append({"target": name, "start": first, "approach": min(approach, stop), "stop": stop, "held": bool(pilot.done)})
+        segments.append(
+            {
+                "target": name,
+                "start": first,
+                "approach": min(approach, stop),
+                "stop": stop,
+                "held": bool(pilot.done),
+            }
+        )
     meta = {
         "environment": world.spec.name,
         "variant": world.scene.variant,
@@ -87,7 +108,12 @@ def collect_run(world: DroneWorld, seed: int, out: str | Path, expert_config: Ex
         "segments": segments,
         "poses": poses,
         "pose_columns": ["t", "x", "y", "z", "yaw"],
-        "camera": {"width": world.config.camera.width, "height": world.config.camera.height, "hfov_deg": world.config.camera.hfov_deg, "tilt_deg": world.config.camera.tilt_deg},
+        "camera": {
+            "width": world.config.camera.width,
+            "height": world.config.camera.height,
+            "hfov_deg": world.config.camera.hfov_deg,
+            "tilt_deg": world.config.camera.tilt_deg,
+        },
         "control_hz": world.config.control_hz,
         "labels": labels,
     }
@@ -96,5 +122,20 @@ def collect_run(world: DroneWorld, seed: int, out: str | Path, expert_config: Ex
         a, b = seg["approach"], seg["stop"]
         if b - a < 2:
             continue  # never got out of the search: no approach to slice
-        write_slice(out, out.parent / f"{out.name}_{seg['target']}", a, b, meta={**{k: meta[k] for k in ("environment", "variant", "seed", "camera", "control_hz", "labels")}, "target": seg["target"], "slice_of": out.name, "rows": [a, b], "poses": poses[a:b]})
+        write_slice(
+            out,
+            out.parent / f"{out.name}_{seg['target']}",
+            a,
+            b,
+            meta={
+                **{
+                    k: meta[k]
+                    for k in ("environment", "variant", "seed", "camera", "control_hz", "labels")
+                },
+                "target": seg["target"],
+                "slice_of": out.name,
+                "rows": [a, b],
+                "poses": poses[a:b],
+            },
+        )
     return meta

@@ -89,8 +89,16 @@ class ExpertLabelled:
         return self.policy.act(frame, dt)
 
 
-def label_flights(world: DroneWorld, policy: Policy, out: Path, flights: int, seed: int, target: str,
-                  prefix: str = "flight", protocol: ProtocolConfig | None = None) -> list[FlightResult]:
+def label_flights(
+    world: DroneWorld,
+    policy: Policy,
+    out: Path,
+    flights: int,
+    seed: int,
+    target: str,
+    prefix: str = "flight",
+    protocol: ProtocolConfig | None = None,
+) -> list[FlightResult]:
     """Fly ``flights`` balanced protocol flights (seeds ``seed`` + k) with ``policy`` in control and
     write each as an expert-labelled run folder ``out/<env>/<prefix>_<seed>``; returns the results."""
     protocol = protocol or ProtocolConfig()
@@ -99,11 +107,23 @@ def label_flights(world: DroneWorld, policy: Policy, out: Path, flights: int, se
         rec = ExpertLabelled(policy, ExpertPilot(flight.seed), world.config.dynamics)
         result, _ = fly_one(world, rec, flight, protocol)
         results.append(result)
-        meta = {"environment": world.spec.name, "variant": world.scene.variant, "seed": flight.seed,
-                "onpolicy": True, "target": target, "labels": "command", "outcome": result.outcome,
-                "control_hz": world.config.control_hz}
-        write_run(out / world.spec.name / f"{prefix}_{flight.seed}", rec.frames, np.stack(rec.labels),
-                  np.asarray(rec.times), meta=meta)
+        meta = {
+            "environment": world.spec.name,
+            "variant": world.scene.variant,
+            "seed": flight.seed,
+            "onpolicy": True,
+            "target": target,
+            "labels": "command",
+            "outcome": result.outcome,
+            "control_hz": world.config.control_hz,
+        }
+        write_run(
+            out / world.spec.name / f"{prefix}_{flight.seed}",
+            rec.frames,
+            np.stack(rec.labels),
+            np.asarray(rec.times),
+            meta=meta,
+        )
     return results
 
 
@@ -135,7 +155,9 @@ def dagger(
     fine-tuning (after the policy's own); ``protocol``: the flights' (default the thesis's)."""
     policy, data, out = Path(policy), Path(data), Path(out)
     if rounds < 1 or flights < 1 or steps < 1:
-        raise ValueError(f"rounds, flights and steps must be at least 1, got {rounds}, {flights}, {steps}")
+        raise ValueError(
+            f"rounds, flights and steps must be at least 1, got {rounds}, {flights}, {steps}"
+        )
     protocol = protocol or ProtocolConfig()
     if (out / "summary.json").is_file():
         raise FileExistsError(f"{out}: holds a DAgger run already; choose another --out")
@@ -143,11 +165,20 @@ def dagger(
     target = source["target"]
     _check_labels(data, target)
     prof = Profile(**source["profile"])
-    pairs = parse_overrides([*source.get("overrides", []), *(overrides or []), f"train.steps={steps}"])
+    pairs = parse_overrides(
+        [*source.get("overrides", []), *(overrides or []), f"train.steps={steps}"]
+    )
     onpolicy = out / "onpolicy"
     # every round fine-tunes on the same sources; the onpolicy folder grows by a round's flights
-    options = {"data": str(data), "target": target, "height": prof.height, "width": prof.width, "cache": prof.cache,
-               "onpolicy": str(onpolicy), **({"synthetic": source["synthetic_target"]} if source.get("synthetic_target") else {})}
+    options = {
+        "data": str(data),
+        "target": target,
+        "height": prof.height,
+        "width": prof.width,
+        "cache": prof.cache,
+        "onpolicy": str(onpolicy),
+        **({"synthetic": source["synthetic_target"]} if source.get("synthetic_target") else {}),
+    }
     world = DroneWorld(env, world_config)
     history: list[dict[str, Any]] = []
     current = policy
@@ -155,33 +186,71 @@ def dagger(
     try:
         for i in range(rounds + 1):
             t0 = time.perf_counter()
-            results = label_flights(world, load_policy(current), onpolicy, flights, FLIGHT_SEED + 1000 * i, target,
-                                    prefix=f"round{i}", protocol=protocol)
+            results = label_flights(
+                world,
+                load_policy(current),
+                onpolicy,
+                flights,
+                FLIGHT_SEED + 1000 * i,
+                target,
+                prefix=f"round{i}",
+                protocol=protocol,
+            )
             outcomes = Counter(r.outcome for r in results)
-            row = {"round": i, "flown_by": str(current), "flights": len(results), "outcomes": dict(outcomes),
-                   "success_rate": outcomes["success"] / len(results),
-                   "within_2m": sum(r.closest_distance <= protocol.success_radius for r in results),
-                   "fly_seconds": round(time.perf_counter() - t0, 1)}
+            row = {
+                "round": i,
+                "flown_by": str(current),
+                "flights": len(results),
+                "outcomes": dict(outcomes),
+                "success_rate": outcomes["success"] / len(results),
+                "within_2m": sum(r.closest_distance <= protocol.success_radius for r in results),
+                "fly_seconds": round(time.perf_counter() - t0, 1),
+            }
             history.append(row)
             if progress:
                 print(f"round {i}: {current.name} flew {dict(outcomes)}", flush=True)
             if i == rounds:
                 break  # the last policy's flights: only to judge it
-            cfg = phase_config(source["model"], prof, f"{out.name}/round{i}", source["seed"] + i, options, 10**6, 1,
-                               pairs, progress, init_from=current)
+            cfg = phase_config(
+                source["model"],
+                prof,
+                f"{out.name}/round{i}",
+                source["seed"] + i,
+                options,
+                10**6,
+                1,
+                pairs,
+                progress,
+                init_from=current,
+            )
             t0 = time.perf_counter()
             run = train(cfg, out / f"round{i}")
-            row.update(train=run.best, steps=run.step, train_seconds=round(time.perf_counter() - t0, 1))
+            row.update(
+                train=run.best, steps=run.step, train_seconds=round(time.perf_counter() - t0, 1)
+            )
             current = out / f"round{i}"
     finally:
         world.close()
     # the policy whose flights went best (the latest on a tie)
     selected = max(reversed(history), key=lambda r: r["success_rate"])
     publish_best(trained_checkpoint(selected["flown_by"]), out)
-    summary = {"policy": str(policy), "data": str(data), "env": env, "rounds": history, "target": target,
-               "model": source["model"], "seed": source["seed"], "synthetic_target": source.get("synthetic_target"), "profile": asdict(prof), "steps_per_round": steps,
-               "flights_per_round": flights, "selected": selected["flown_by"], "selected_round": selected["round"],
-               "selected_success_rate": selected["success_rate"], "overrides": [*source.get("overrides", []), *(overrides or [])],
-               "seconds": round(time.perf_counter() - started, 1)}
+    summary = {
+        "policy": str(policy),
+        "data": str(data),
+        "env": env,
+        "rounds": history,
+        "target": target,
+        "model": source["model"],
+        "seed": source["seed"],
+        "synthetic_target": source.get("synthetic_target"),
+        "profile": asdict(prof),
+        "steps_per_round": steps,
+        "flights_per_round": flights,
+        "selected": selected["flown_by"],
+        "selected_round": selected["round"],
+        "selected_success_rate": selected["success_rate"],
+        "overrides": [*source.get("overrides", []), *(overrides or [])],
+        "seconds": round(time.perf_counter() - started, 1),
+    }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

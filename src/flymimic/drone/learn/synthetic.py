@@ -106,7 +106,14 @@ class SyntheticSequence:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def crop_geometry(target: np.ndarray, size: tuple[int, int], offset: np.ndarray, length: int, still: int, config: SyntheticConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def crop_geometry(
+    target: np.ndarray,
+    size: tuple[int, int],
+    offset: np.ndarray,
+    length: int,
+    still: int,
+    config: SyntheticConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Crops [L, 4] (x0, y0, x1, y1), screen offsets d_t [L, 2] and crop fractions c_t [L].
 
     target: (col, row) source pixel; size: (W, H); offset: o = (o_x, o_y) px at 256x144.
@@ -126,18 +133,31 @@ def crop_geometry(target: np.ndarray, size: tuple[int, int], offset: np.ndarray,
 
 def fits(crops: np.ndarray, size: tuple[int, int]) -> bool:
     w, h = size
-    return bool((crops[:, 0] >= 0).all() and (crops[:, 1] >= 0).all() and (crops[:, 2] <= w).all() and (crops[:, 3] <= h).all())
+    return bool(
+        (crops[:, 0] >= 0).all()
+        and (crops[:, 1] >= 0).all()
+        and (crops[:, 2] <= w).all()
+        and (crops[:, 3] <= h).all()
+    )
 
 
-def commands_for(d: np.ndarray, c: np.ndarray, still: int, config: SyntheticConfig, distance: float | None = None) -> np.ndarray:
+def commands_for(
+    d: np.ndarray, c: np.ndarray, still: int, config: SyntheticConfig, distance: float | None = None
+) -> np.ndarray:
     """Algorithm 1's labels [L, 4]: vx = k_p c_t, vy = 0, vz = -k_t d_y, omega_z = -k_y d_x; zero
     on the still frames. With the source frame's target ``distance`` D, vx follows the approach
     law at the distance shown instead (see :class:`SyntheticConfig`)."""
     if distance is None:
         vx = config.pitch_gain * c
     else:
-        vx = np.clip(config.approach_gain * (distance * c / config.c0 - config.standoff), 0.0, config.cruise_speed)
-    cmd = np.stack([vx, np.zeros_like(c), -config.throttle_gain * d[:, 1], -config.yaw_gain * d[:, 0]], axis=1)
+        vx = np.clip(
+            config.approach_gain * (distance * c / config.c0 - config.standoff),
+            0.0,
+            config.cruise_speed,
+        )
+    cmd = np.stack(
+        [vx, np.zeros_like(c), -config.throttle_gain * d[:, 1], -config.yaw_gain * d[:, 0]], axis=1
+    )
     if still:
         cmd[-still:] = 0.0
     return cmd.astype(np.float32)
@@ -147,7 +167,12 @@ def render_crops(image: np.ndarray, crops: np.ndarray) -> np.ndarray:
     """Each crop (sub-pixel box) of ``image`` [H, W, 3] upscaled to [H, W]: uint8 [L, H, W, 3]."""
     src = Image.fromarray(np.asarray(image, dtype=np.uint8))
     size = src.size
-    return np.stack([np.asarray(src.resize(size, Image.BILINEAR, box=tuple(float(v) for v in box))) for box in crops])
+    return np.stack(
+        [
+            np.asarray(src.resize(size, Image.BILINEAR, box=tuple(float(v) for v in box)))
+            for box in crops
+        ]
+    )
 
 
 def synthetic_sequence(
@@ -171,7 +196,11 @@ def synthetic_sequence(
     target = np.asarray(target, dtype=np.float64)
     for _ in range(config.attempts):
         mag = np.array([rng.uniform(*config.offset_x), rng.uniform(*config.offset_y)])
-        offset = mag * (np.array(signs, dtype=np.float64) if signs is not None else rng.choice([-1.0, 1.0], size=2))
+        offset = mag * (
+            np.array(signs, dtype=np.float64)
+            if signs is not None
+            else rng.choice([-1.0, 1.0], size=2)
+        )
         crops, d, c = crop_geometry(target, (w, h), offset, length, still, config)
         if fits(crops, (w, h)):
             return SyntheticSequence(
@@ -196,14 +225,18 @@ def balance(commands: list[np.ndarray]) -> dict[str, float]:
 
 
 # ----------------------------------------------------------------- where the target is in a run
-def read_boxes(file: str | Path, run: str | None = None) -> dict[int, tuple[float, float, float, float]]:
+def read_boxes(
+    file: str | Path, run: str | None = None
+) -> dict[int, tuple[float, float, float, float]]:
     """frame -> (x0, y0, x1, y1) from a boxes CSV; with a ``run`` column, only that run's rows."""
     file = Path(file)
     with open(file, newline="") as fh:
         rows = list(csv.DictReader(fh))
     need = {"frame", "x0", "y0", "x1", "y1"}
     if not rows or not need <= set(rows[0]):
-        raise RecordingError(f"{file}: expected a header with {','.join(sorted(need))} (and optionally run)")
+        raise RecordingError(
+            f"{file}: expected a header with {','.join(sorted(need))} (and optionally run)"
+        )
     out = {}
     for i, r in enumerate(rows, start=2):
         if "run" in r and run is not None and r["run"] != run:
@@ -220,10 +253,14 @@ def _parent_meta(run: Path, meta: dict[str, Any]) -> dict[str, Any]:
     try:
         return json.loads((parent / "meta.json").read_text())
     except (OSError, json.JSONDecodeError) as err:
-        raise RecordingError(f"run {run}: its meta names slice_of {meta['slice_of']!r}, but {parent / 'meta.json'} cannot be read ({err})") from None
+        raise RecordingError(
+            f"run {run}: its meta names slice_of {meta['slice_of']!r}, but {parent / 'meta.json'} cannot be read ({err})"
+        ) from None
 
 
-def simulated_targets(run: Path, meta: dict[str, Any], target: str | None = None) -> dict[int, tuple[float, float, float, float, str]]:
+def simulated_targets(
+    run: Path, meta: dict[str, Any], target: str | None = None
+) -> dict[int, tuple[float, float, float, float, str]]:
     """frame -> (col, row, depth, distance, target name) for a simulated run, from its poses and
     camera: the run's current target (a slice's target, or the long run's segment), or only
     the frames where that is ``target``."""
@@ -233,8 +270,12 @@ def simulated_targets(run: Path, meta: dict[str, Any], target: str | None = None
 
     for key in ("poses", "camera"):
         if key not in meta:
-            raise RecordingError(f"run {run}: meta.json has no {key!r}; a real recording needs a boxes CSV (boxes.csv or --boxes)")
-    cam = CameraConfig(**{k: meta["camera"][k] for k in ("width", "height", "hfov_deg", "tilt_deg")})
+            raise RecordingError(
+                f"run {run}: meta.json has no {key!r}; a real recording needs a boxes CSV (boxes.csv or --boxes)"
+            )
+    cam = CameraConfig(
+        **{k: meta["camera"][k] for k in ("width", "height", "hfov_deg", "tilt_deg")}
+    )
     places = (_parent_meta(run, meta) if "slice_of" in meta else meta).get("targets", {})
     poses = np.asarray(meta["poses"], dtype=np.float64)  # [T, 5] t, x, y, z, yaw
     current: list[str | None] = [meta.get("target")] * len(poses)
@@ -249,11 +290,19 @@ def simulated_targets(run: Path, meta: dict[str, Any], target: str | None = None
         p = np.array([xy[0], xy[1], TARGETS[name].centre_height])
         eye = poses[i, 1:4] - np.array([0.0, 0.0, CAMERA_DROP])
         pix, depth = project(p[None], eye, float(poses[i, 4]), cam)
-        out[i] = (float(pix[0, 0]), float(pix[0, 1]), float(depth[0]), float(np.linalg.norm(p - eye)), name)
+        out[i] = (
+            float(pix[0, 0]),
+            float(pix[0, 1]),
+            float(depth[0]),
+            float(np.linalg.norm(p - eye)),
+            name,
+        )
     return out
 
 
-def target_pixels(run: Path, config: SyntheticConfig, target: str | None = None, boxes: str | Path | None = None) -> dict[int, tuple[float, float, str | None, float | None]]:
+def target_pixels(
+    run: Path, config: SyntheticConfig, target: str | None = None, boxes: str | Path | None = None
+) -> dict[int, tuple[float, float, str | None, float | None]]:
     """frame -> (col, row, target name or None, distance in m or None) for the usable frames of ``run``: the target in
     front, inside the frame by ``margin`` px and (simulated) ``min_distance`` to ``max_distance``
     away (a boxes CSV gives no distance: its frames are all used)."""
@@ -265,8 +314,15 @@ def target_pixels(run: Path, config: SyntheticConfig, target: str | None = None,
         w, h = im.size
     pix: dict[int, tuple[float, float, str | None, float | None]] = {}
     if boxes is not None or (run / "boxes.csv").is_file():
-        found = read_boxes(boxes if boxes is not None else run / "boxes.csv", run.name if boxes is not None else None)
-        pix = {i: ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2, target, None) for i, b in found.items() if 0 <= i < len(files)}
+        found = read_boxes(
+            boxes if boxes is not None else run / "boxes.csv",
+            run.name if boxes is not None else None,
+        )
+        pix = {
+            i: ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2, target, None)
+            for i, b in found.items()
+            if 0 <= i < len(files)
+        }
     else:
         for i, (col, row, depth, dist, name) in simulated_targets(run, meta, target).items():
             if depth > 0.3 and config.min_distance <= dist <= config.max_distance:
@@ -327,36 +383,65 @@ def synthesize(
             image = np.asarray(Image.open(files[i]).convert("RGB"))
             # yaw = -k_y d_x and throttle = -k_t d_y: offsets of the sign of the running sums pull
             # them back to zero; after 10 frames per sequence that fit no such offset, any signs
-            signs = (1 if sums[0] >= 0 else -1, 1 if sums[1] >= 0 else -1) if attempt < (made + 1) * 10 else None
-            seq = synthetic_sequence(image, pixels[i][:2], rng, config, signs=signs, distance=pixels[i][3])
+            signs = (
+                (1 if sums[0] >= 0 else -1, 1 if sums[1] >= 0 else -1)
+                if attempt < (made + 1) * 10
+                else None
+            )
+            seq = synthetic_sequence(
+                image, pixels[i][:2], rng, config, signs=signs, distance=pixels[i][3]
+            )
             if seq is None:
                 continue
             folder = out / env / f"syn_{run.name}_{made:02d}"
             times = np.arange(len(seq.frames)) / control_hz
-            write_run(folder, seq.frames, seq.commands, times=times, meta={
-                "synthetic": True,
-                "train_only": True,
-                "environment": env,
-                "source_run": str(run),
-                "source_frame": i,
-                "target_pixel": list(pixels[i][:2]),
-                "target_distance": pixels[i][3],
-                "target": pixels[i][2],
-                "offset_px": list(seq.offset),
-                "length": len(seq.frames),
-                "still": seq.still,
-                "crops": np.round(seq.crops, 3).tolist(),
-                "config": asdict(config),
-            })
+            write_run(
+                folder,
+                seq.frames,
+                seq.commands,
+                times=times,
+                meta={
+                    "synthetic": True,
+                    "train_only": True,
+                    "environment": env,
+                    "source_run": str(run),
+                    "source_frame": i,
+                    "target_pixel": list(pixels[i][:2]),
+                    "target_distance": pixels[i][3],
+                    "target": pixels[i][2],
+                    "offset_px": list(seq.offset),
+                    "length": len(seq.frames),
+                    "still": seq.still,
+                    "crops": np.round(seq.crops, 3).tolist(),
+                    "config": asdict(config),
+                },
+            )
             sums += [seq.commands[:, 3].sum(), seq.commands[:, 2].sum()]
             commands.append(seq.commands)
-            written.append({"folder": str(folder), "source_run": str(run), "frame": i, "length": len(seq.frames), "still": seq.still})
+            written.append(
+                {
+                    "folder": str(folder),
+                    "source_run": str(run),
+                    "frame": i,
+                    "length": len(seq.frames),
+                    "still": seq.still,
+                }
+            )
             if not figure_done:
                 out.mkdir(parents=True, exist_ok=True)
                 crops_figure(image, seq, out / "crops.png")
                 figure_done = True
             made += 1
-    summary = {"sequences": len(written), "frames": int(sum(s["length"] for s in written)), "runs": len(runs), "seed": seed, "target": target, "balance": balance(commands), "config": asdict(config), "written": written}
+    summary = {
+        "sequences": len(written),
+        "frames": int(sum(s["length"] for s in written)),
+        "runs": len(runs),
+        "seed": seed,
+        "target": target,
+        "balance": balance(commands),
+        "config": asdict(config),
+        "written": written,
+    }
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
@@ -369,7 +454,9 @@ def _is_synthetic(run: Path) -> bool:
         return False
 
 
-def crops_figure(image: np.ndarray, seq: SyntheticSequence, path: str | Path, shown: int = 6) -> Path:
+def crops_figure(
+    image: np.ndarray, seq: SyntheticSequence, path: str | Path, shown: int = 6
+) -> Path:
     """Figure 4-1E: the source frame with successive crop windows, and the frames they make."""
     import matplotlib
 
@@ -378,7 +465,9 @@ def crops_figure(image: np.ndarray, seq: SyntheticSequence, path: str | Path, sh
     from matplotlib.patches import Rectangle
 
     moving = len(seq.frames) - seq.still
-    picks = np.linspace(0, max(moving - 1, 0), shown - 1).round().astype(int).tolist() + [len(seq.frames) - 1]
+    picks = np.linspace(0, max(moving - 1, 0), shown - 1).round().astype(int).tolist() + [
+        len(seq.frames) - 1
+    ]
     fig = plt.figure(figsize=(2.2 * shown, 5.2))
     grid = fig.add_gridspec(2, shown, height_ratios=[2.2, 1])
     ax = fig.add_subplot(grid[0, :])
@@ -387,7 +476,9 @@ def crops_figure(image: np.ndarray, seq: SyntheticSequence, path: str | Path, sh
     for k, colour in zip(picks, colours, strict=True):
         x0, y0, x1, y1 = seq.crops[k]
         ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, ec=colour))
-    ax.set_title(f"crops of one synthetic sequence: {len(seq.frames)} frames, {seq.still} still; offset o = ({seq.offset[0]:.0f}, {seq.offset[1]:.0f}) px")
+    ax.set_title(
+        f"crops of one synthetic sequence: {len(seq.frames)} frames, {seq.still} still; offset o = ({seq.offset[0]:.0f}, {seq.offset[1]:.0f}) px"
+    )
     ax.axis("off")
     for j, (k, colour) in enumerate(zip(picks, colours, strict=True)):
         a = fig.add_subplot(grid[1, j])

@@ -84,15 +84,25 @@ def _meta(run: Path) -> dict[str, Any]:
     return json.loads(file.read_text()) if file.is_file() else {}
 
 
-def run_episode(run: Path, reader: ResizedFrameReader, meta: dict[str, Any], default_dt: float = 0.1) -> Episode:
+def run_episode(
+    run: Path, reader: ResizedFrameReader, meta: dict[str, Any], default_dt: float = 0.1
+) -> Episode:
     """One run folder as an episode: lazily read frames, commands [T, 4], timespans [T]."""
     files, actions, times, _ = check_run(run)
     if times is None:
         dt = np.full(len(actions), default_dt, dtype=np.float32)
     else:
-        dt = np.diff(times, prepend=times[0] - default_dt).astype(np.float32) if len(times) else np.zeros(0, np.float32)
-    return Episode(LazyFrames(files, reader), np.asarray(actions, np.float32), dt,
-                   {"id": str(run), "target": meta.get("target"), "synthetic": bool(meta.get("synthetic"))})
+        dt = (
+            np.diff(times, prepend=times[0] - default_dt).astype(np.float32)
+            if len(times)
+            else np.zeros(0, np.float32)
+        )
+    return Episode(
+        LazyFrames(files, reader),
+        np.asarray(actions, np.float32),
+        dt,
+        {"id": str(run), "target": meta.get("target"), "synthetic": bool(meta.get("synthetic"))},
+    )
 
 
 KINDS = ("recorded", "synthetic", "onpolicy")
@@ -102,10 +112,14 @@ def run_kind(meta: dict[str, Any]) -> str:
     """What a run folder holds: Algorithm 1's ``synthetic`` crops, ``onpolicy`` flights of a
     learned policy labelled by the expert (DAgger, :mod:`flymimic.drone.learn.dagger`), or a
     ``recorded`` demonstration (the default: real recordings carry no such mark)."""
-    return "synthetic" if meta.get("synthetic") else "onpolicy" if meta.get("onpolicy") else "recorded"
+    return (
+        "synthetic" if meta.get("synthetic") else "onpolicy" if meta.get("onpolicy") else "recorded"
+    )
 
 
-def runs_of_kind(roots: str | Path | list[str], kind: str = "recorded", target: str | None = None) -> list[tuple[Path, dict[str, Any]]]:
+def runs_of_kind(
+    roots: str | Path | list[str], kind: str = "recorded", target: str | None = None
+) -> list[tuple[Path, dict[str, Any]]]:
     """(run, meta) of the runs of ``kind`` under ``roots``; with ``target``, only that target's
     (for recorded runs: its slices, not the long runs)."""
     if kind not in KINDS:
@@ -119,7 +133,9 @@ def runs_of_kind(roots: str | Path | list[str], kind: str = "recorded", target: 
     return runs
 
 
-def recorded_runs(data: str | Path | list[str], target: str | None = None) -> list[tuple[Path, dict[str, Any]]]:
+def recorded_runs(
+    data: str | Path | list[str], target: str | None = None
+) -> list[tuple[Path, dict[str, Any]]]:
     """(run, meta) of the recorded runs under ``data``; with ``target``, only its slices."""
     return runs_of_kind(data, "recorded", target)
 
@@ -150,7 +166,9 @@ def drone_task(
             continue
         eps = [run_episode(r, reader, m) for r, m in runs_of_kind(roots, kind, target)]
         if not eps:
-            raise ValueError(f"data.options.{kind}: no {kind} runs{f' of {target!r}' if target else ''} under {roots}")
+            raise ValueError(
+                f"data.options.{kind}: no {kind} runs{f' of {target!r}' if target else ''} under {roots}"
+            )
         sources[kind] = eps
     return TaskData(sources, input_size=3, target_size=OUTPUTS)
 

@@ -85,15 +85,36 @@ class Profile:
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile(),
-    "quick": Profile(height=72, width=128, epochs=3, finetune_epochs=2, seeds=2, batch_size=16, cache=True),
+    "quick": Profile(
+        height=72, width=128, epochs=3, finetune_epochs=2, seeds=2, batch_size=16, cache=True
+    ),
     # the test suite's: seconds, learns nothing
-    "tiny": Profile(height=64, width=96, epochs=1, finetune_epochs=1, seeds=1, batch_size=4, synthetic_per_run=1, cache=True),
+    "tiny": Profile(
+        height=64,
+        width=96,
+        epochs=1,
+        finetune_epochs=1,
+        seeds=1,
+        batch_size=4,
+        synthetic_per_run=1,
+        cache=True,
+    ),
 }
 
 
-def phase_config(model: str, profile: Profile, name: str, seed: int, options: dict[str, Any], epochs: int,
-                 seeds: int, overrides: list[tuple[str, Any]], progress: bool, init_from: Path | None = None,
-                 head_from: Path | None = None) -> RunConfig:
+def phase_config(
+    model: str,
+    profile: Profile,
+    name: str,
+    seed: int,
+    options: dict[str, Any],
+    epochs: int,
+    seeds: int,
+    overrides: list[tuple[str, Any]],
+    progress: bool,
+    init_from: Path | None = None,
+    head_from: Path | None = None,
+) -> RunConfig:
     """The run configuration of one phase of Algorithm 2 (``head_from``: a trained policy whose
     CNN head this one starts from and keeps frozen)."""
     table = TABLE_4_1.get(model, {})
@@ -103,14 +124,26 @@ def phase_config(model: str, profile: Profile, name: str, seed: int, options: di
     if head_from is not None:
         hparams.update(head_from=str(head_from), freeze_head=True)
     data = {
-        "name": name, "seed": seed, "seeds": seeds,
+        "name": name,
+        "seed": seed,
+        "seeds": seeds,
         "model": {"name": model, "hparams": hparams},
-        "data": {"task": "drone", "options": options,
-                 "train_only_sources": [k for k in ("synthetic", "onpolicy") if k in options],
-                 "normalise_inputs": False,  # the CNN head normalises pixels itself (Table 4.3)
-                 "normalise_targets": True, "batch_size": profile.batch_size},
+        "data": {
+            "task": "drone",
+            "options": options,
+            "train_only_sources": [k for k in ("synthetic", "onpolicy") if k in options],
+            "normalise_inputs": False,  # the CNN head normalises pixels itself (Table 4.3)
+            "normalise_targets": True,
+            "batch_size": profile.batch_size,
+        },
         "objective": {"name": "drone_mse"},
-        "train": {"epochs": epochs, "select_by": "train", "progress": progress, "warmup_steps": WARMUP_STEPS, **table},
+        "train": {
+            "epochs": epochs,
+            "select_by": "train",
+            "progress": progress,
+            "warmup_steps": WARMUP_STEPS,
+            **table,
+        },
     }
     return from_dict(RunConfig, apply_overrides(data, overrides))
 
@@ -160,7 +193,14 @@ def train_drone_policy(
     trained on the recordings alone, "none of which flew"). ``pretrain=False``: the target phase
     alone, from fresh weights."""
     prof = PROFILES[profile] if isinstance(profile, str) else profile
-    prof = replace(prof, **{k: v for k, v in (("epochs", epochs), ("finetune_epochs", finetune_epochs), ("seeds", seeds)) if v is not None})
+    prof = replace(
+        prof,
+        **{
+            k: v
+            for k, v in (("epochs", epochs), ("finetune_epochs", finetune_epochs), ("seeds", seeds))
+            if v is not None
+        },
+    )
     data, out = Path(data), Path(out)
     if (out / "summary.json").is_file():
         raise FileExistsError(f"{out}: holds a trained policy already; choose another --out")
@@ -180,7 +220,18 @@ def train_drone_policy(
     head = Path(head_from) if head_from is not None else None
     first = None
     if pretrain:
-        pre = phase_config(model, prof, f"{out.name}/pretrain", seed, options, prof.epochs, 1, pairs, progress, head_from=head)
+        pre = phase_config(
+            model,
+            prof,
+            f"{out.name}/pretrain",
+            seed,
+            options,
+            prof.epochs,
+            1,
+            pairs,
+            progress,
+            head_from=head,
+        )
         first = train(pre, out / "pretrain")
     t_pretrain = time.perf_counter() - started
 
@@ -190,21 +241,52 @@ def train_drone_policy(
     elif synthetic_target is not None:
         syn_t = Path(synthetic_target)
     else:
-        syn_t = _synthesize(data, out / f"synthetic_{target}", prof.synthetic_per_run, seed + 1, target)
-    options = {"data": str(data), "target": target, **frames, **({"synthetic": str(syn_t)} if syn_t else {})}
-    fine = phase_config(model, prof, f"{out.name}/finetune", seed, options, prof.finetune_epochs, prof.seeds, pairs,
-                        progress, init_from=out / "pretrain" if pretrain else None, head_from=head)
+        syn_t = _synthesize(
+            data, out / f"synthetic_{target}", prof.synthetic_per_run, seed + 1, target
+        )
+    options = {
+        "data": str(data),
+        "target": target,
+        **frames,
+        **({"synthetic": str(syn_t)} if syn_t else {}),
+    }
+    fine = phase_config(
+        model,
+        prof,
+        f"{out.name}/finetune",
+        seed,
+        options,
+        prof.finetune_epochs,
+        prof.seeds,
+        pairs,
+        progress,
+        init_from=out / "pretrain" if pretrain else None,
+        head_from=head,
+    )
     finetune = train_seeds(fine, out / "finetune")
     seconds = time.perf_counter() - started
 
     # 5: the chosen checkpoint where `drone fly --policy OUT` looks
     publish_best(out / "finetune" / "checkpoints" / "best", out)
     summary = {
-        "model": model, "profile": asdict(prof), "target": target, "seed": seed, "overrides": list(overrides or []),
-        "closed_loop": closed_loop, "head_from": str(head) if head is not None else None,
-        "synthetic": str(syn) if syn else None, "synthetic_target": str(syn_t) if syn_t else None,
-        "pretrain": {"best_epoch": first.best_epoch, **first.best, "epochs": first.epochs,
-                     "steps": first.step, "seconds": round(t_pretrain, 1)} if first is not None else None,
+        "model": model,
+        "profile": asdict(prof),
+        "target": target,
+        "seed": seed,
+        "overrides": list(overrides or []),
+        "closed_loop": closed_loop,
+        "head_from": str(head) if head is not None else None,
+        "synthetic": str(syn) if syn else None,
+        "synthetic_target": str(syn_t) if syn_t else None,
+        "pretrain": {
+            "best_epoch": first.best_epoch,
+            **first.best,
+            "epochs": first.epochs,
+            "steps": first.step,
+            "seconds": round(t_pretrain, 1),
+        }
+        if first is not None
+        else None,
         "finetune": {k: finetune[k] for k in ("selected_seed", "best", "best_epoch", "seeds")},
         "seconds": round(seconds, 1),
     }

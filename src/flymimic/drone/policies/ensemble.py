@@ -47,7 +47,9 @@ class EnsemblePolicy:
         return commands.mean(axis=0) if self.reduce == "mean" else np.median(commands, axis=0)
 
 
-def load_ensemble(paths: Sequence[str | Path], reduce: str = "mean", timespan: str | float = "dt") -> EnsemblePolicy:
+def load_ensemble(
+    paths: Sequence[str | Path], reduce: str = "mean", timespan: str | float = "dt"
+) -> EnsemblePolicy:
     """An ensemble of the policies at ``paths`` (each as :func:`load_policy` takes it)."""
     return EnsemblePolicy([load_policy(p, timespan) for p in paths], reduce)
 
@@ -56,7 +58,9 @@ class EnsembleFactory:
     """Picklable ``factory(seed) -> policy`` like :class:`PolicyFactory`; loads every member
     once per process."""
 
-    def __init__(self, paths: Sequence[str | Path], reduce: str = "mean", timespan: str | float = "dt") -> None:
+    def __init__(
+        self, paths: Sequence[str | Path], reduce: str = "mean", timespan: str | float = "dt"
+    ) -> None:
         if reduce not in REDUCTIONS:
             raise ValueError(f"reduce must be one of {REDUCTIONS}, got {reduce!r}")
         self.paths = [str(p) for p in paths]
@@ -65,10 +69,14 @@ class EnsembleFactory:
         self._policy: EnsemblePolicy | None = None
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"paths": self.paths, "reduce": self.reduce, "timespan": self.timespan, "_policy": None}
+        return {
+            "paths": self.paths,
+            "reduce": self.reduce,
+            "timespan": self.timespan,
+            "_policy": None,
+        }
 
     def __call__(self, seed: int) -> EnsemblePolicy:
         if self._policy is None:
             self._policy = load_ensemble(self.paths, self.reduce, self.timespan)
         return self._policy  # the runner calls reset() before each flight
-

@@ -57,7 +57,9 @@ class ExpertConfig:
 class ExpertPilot:
     """A privileged policy: give it the truth with :meth:`observe_truth`, then :meth:`act`."""
 
-    def __init__(self, seed: int, config: ExpertConfig | None = None, hold_forever: bool = True) -> None:
+    def __init__(
+        self, seed: int, config: ExpertConfig | None = None, hold_forever: bool = True
+    ) -> None:
         self.config = config or ExpertConfig()
         self.seed = seed
         self.hold_forever = hold_forever
@@ -107,7 +109,10 @@ class ExpertPilot:
         d = float(np.hypot(fwd, left))
         beta = float(np.arctan2(left, fwd))
         half_fov = np.deg2rad(c.hfov_deg) / 2
-        self.drift += dt * (-self.drift / 3.0) + c.drift_speed * np.sqrt(2 * dt / 3.0) * self.rng.standard_normal()
+        self.drift += (
+            dt * (-self.drift / 3.0)
+            + c.drift_speed * np.sqrt(2 * dt / 3.0) * self.rng.standard_normal()
+        )
 
         if abs(beta) > 0.8 * half_fov:
             # target off to the side or behind: stop and turn towards it (searching)
@@ -120,7 +125,9 @@ class ExpertPilot:
                 self.overshooting = False  # the correction: back off to the usual stand-off
             vx = np.clip(self.k_d * (d - goal), -0.8, self.cruise) * np.cos(beta) ** 2
             # the camera hangs CAMERA_DROP below the drone: fly that much higher to centre it
-            z_goal = seen.target[2] + d * np.tan(-np.deg2rad(c.camera_tilt_deg)) + self.dz + CAMERA_DROP
+            z_goal = (
+                seen.target[2] + d * np.tan(-np.deg2rad(c.camera_tilt_deg)) + self.dz + CAMERA_DROP
+            )
             vz = np.clip(self.k_z * (z_goal - seen.position[2]), -0.8, 0.8)
             wz = np.clip(self.k_yaw * beta, -c.max_yaw_rate, c.max_yaw_rate)
             near = d < self.standoff + 0.6

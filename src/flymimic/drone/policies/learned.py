@@ -32,10 +32,14 @@ from flymimic.nn.cnn_head import CNNHeadConfig, ConvSequenceModel
 OUTPUTS = 4  # vx, vy, vz, omega_z (body frame)
 
 
-def pixel_policy_model(core: str, height: int = 144, width: int = 256, **hparams: Any) -> ConvSequenceModel:
+def pixel_policy_model(
+    core: str, height: int = 144, width: int = 256, **hparams: Any
+) -> ConvSequenceModel:
     """The shared CNN head (Table 4.3) at ``height`` x ``width`` followed by the zoo model
     ``core`` with 4 outputs; ``hparams`` are the core's."""
-    return ConvSequenceModel.build(core, OUTPUTS, head=CNNHeadConfig(height=height, width=width), **hparams)
+    return ConvSequenceModel.build(
+        core, OUTPUTS, head=CNNHeadConfig(height=height, width=width), **hparams
+    )
 
 
 def resize_frames(frames: torch.Tensor, height: int, width: int) -> torch.Tensor:
@@ -67,13 +71,23 @@ class LearnedPolicy:
         timespan: str | float = "dt",
     ) -> None:
         if model.output_size != OUTPUTS:
-            raise ValueError(f"a drone policy has {OUTPUTS} outputs (vx, vy, vz, omega_z); this model has {model.output_size}")
+            raise ValueError(
+                f"a drone policy has {OUTPUTS} outputs (vx, vy, vz, omega_z); this model has {model.output_size}"
+            )
         if timespan != "dt" and not isinstance(timespan, int | float):
             raise ValueError(f"timespan must be 'dt' or a number of seconds, got {timespan!r}")
         self.model = model.eval()
         self.timespan = timespan
-        self.mean = None if target_mean is None else torch.as_tensor(target_mean, dtype=torch.float32).reshape(OUTPUTS)
-        self.std = None if target_std is None else torch.as_tensor(target_std, dtype=torch.float32).reshape(OUTPUTS)
+        self.mean = (
+            None
+            if target_mean is None
+            else torch.as_tensor(target_mean, dtype=torch.float32).reshape(OUTPUTS)
+        )
+        self.std = (
+            None
+            if target_std is None
+            else torch.as_tensor(target_std, dtype=torch.float32).reshape(OUTPUTS)
+        )
         self.state = None
         self.batch: int | None = None
 
@@ -91,10 +105,14 @@ class LearnedPolicy:
         if single:
             frames = frames.unsqueeze(0)
         if frames.dim() != 4:
-            raise ValueError(f"act: expected a frame [H, W, 3] or frames [B, H, W, 3], got {tuple(frames.shape)}")
+            raise ValueError(
+                f"act: expected a frame [H, W, 3] or frames [B, H, W, 3], got {tuple(frames.shape)}"
+            )
         b = frames.shape[0]
         if self.batch is not None and b != self.batch:
-            raise ValueError(f"act: {b} frames but this flight set has {self.batch}; call reset() first")
+            raise ValueError(
+                f"act: {b} frames but this flight set has {self.batch}; call reset() first"
+            )
         self.batch = b
         cfg = self.model.head.config
         frames = resize_frames(frames, cfg.height, cfg.width)

@@ -61,7 +61,9 @@ def camera_axes(yaw: float, tilt: float) -> tuple[np.ndarray, np.ndarray, np.nda
     return f, r, u
 
 
-def project(points: np.ndarray, eye: np.ndarray, yaw: float, cam: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
+def project(
+    points: np.ndarray, eye: np.ndarray, yaw: float, cam: CameraConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """Pixel coordinates of world points.
 
     points: [N, 3] world; eye: [3] camera centre; yaw: rad.
@@ -76,7 +78,12 @@ def project(points: np.ndarray, eye: np.ndarray, yaw: float, cam: CameraConfig) 
     return np.stack([col, row], axis=1), z
 
 
-def view_matrix(eye: np.ndarray, yaw: float, cam: CameraConfig, axes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+def view_matrix(
+    eye: np.ndarray,
+    yaw: float,
+    cam: CameraConfig,
+    axes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
     """World -> OpenGL eye coordinates (x right, y up, looking down -z): [4, 4].
 
     ``axes``: :func:`camera_axes` for this yaw and the camera's tilt, when already computed."""

@@ -49,7 +49,12 @@ class Start:
 class DroneWorld:
     """One drone in one environment. Not thread-safe; one per process with the GL renderer."""
 
-    def __init__(self, scene: str | SceneSpec, config: WorldConfig | None = None, renderer: Renderer | None = None) -> None:
+    def __init__(
+        self,
+        scene: str | SceneSpec,
+        config: WorldConfig | None = None,
+        renderer: Renderer | None = None,
+    ) -> None:
         self.spec = load_scene(scene) if isinstance(scene, str) else scene
         self.config = config or WorldConfig()
         self.renderer = renderer or make_renderer(self.config.camera, self.config.renderer)
@@ -74,16 +79,25 @@ class DroneWorld:
         uint8 [H, W, 3]. ``targets``: name -> ground (x, y); default the scene's target at 0."""
         tg = targets if targets is not None else {self.spec.target: (0.0, 0.0)}
         if corridors is None:
-            corridors = [(np.asarray(start.position[:2], float), np.asarray(p, float)) for p in tg.values()]
+            corridors = [
+                (np.asarray(start.position[:2], float), np.asarray(p, float)) for p in tg.values()
+            ]
         self.scene = instantiate(self.spec, seed, corridors=corridors, targets=tg, variant=variant)
         self.target = self.spec.target if self.spec.target in tg else next(iter(tg))
         self.renderer.load(self.scene)
         rng = np.random.default_rng([seed, 1])
         self.rng = rng
-        self.gusts = Gusts(self.scene.wind_sigma * self.config.wind_scale, self.spec.wind.tau, self.spec.wind.mean, rng)
+        self.gusts = Gusts(
+            self.scene.wind_sigma * self.config.wind_scale,
+            self.spec.wind.tau,
+            self.spec.wind.mean,
+            rng,
+        )
         self.wind = self.gusts.value.copy() if self.config.wind_scale > 0 else np.zeros(3)
         self.sensor = SensorModel(self.config.camera, np.random.default_rng([seed, 2]))
-        self.state = DroneState(position=np.array(start.position, dtype=float), yaw=float(start.yaw))
+        self.state = DroneState(
+            position=np.array(start.position, dtype=float), yaw=float(start.yaw)
+        )
         self.time = 0.0
         self.frame = self.observe()
         return self.frame
@@ -137,12 +151,23 @@ class DroneWorld:
 
     def in_view(self, points: np.ndarray) -> np.ndarray:
         """bool [N]: which world points [N, 3] project into the image from the current pose."""
-        pix, depth = project(np.asarray(points, float).reshape(-1, 3), self.camera_eye(), self.state.yaw, self.config.camera)
+        pix, depth = project(
+            np.asarray(points, float).reshape(-1, 3),
+            self.camera_eye(),
+            self.state.yaw,
+            self.config.camera,
+        )
         return self._in_image(pix, depth)
 
     def _in_image(self, pix: np.ndarray, depth: np.ndarray) -> np.ndarray:
         cam = self.config.camera
-        return (depth > 0) & (pix[:, 0] >= 0) & (pix[:, 0] < cam.width) & (pix[:, 1] >= 0) & (pix[:, 1] < cam.height)
+        return (
+            (depth > 0)
+            & (pix[:, 0] >= 0)
+            & (pix[:, 0] < cam.width)
+            & (pix[:, 1] >= 0)
+            & (pix[:, 1] < cam.height)
+        )
 
     def target_view(self, name: str | None = None) -> TargetView:
         cam = self.config.camera
@@ -150,9 +175,13 @@ class DroneWorld:
         p = self.target_position(name)
         pix, depth = project(p[None], eye, self.state.yaw, cam)
         col, row = pix[0]
-        offset = np.array([(col - cam.width / 2) / (cam.width / 2), (row - cam.height / 2) / (cam.height / 2)])
+        offset = np.array(
+            [(col - cam.width / 2) / (cam.width / 2), (row - cam.height / 2) / (cam.height / 2)]
+        )
         in_view = bool(self._in_image(pix, depth)[0])
-        return TargetView(pixel=pix[0], offset=offset, in_view=in_view, distance=float(np.linalg.norm(p - eye)))
+        return TargetView(
+            pixel=pix[0], offset=offset, in_view=in_view, distance=float(np.linalg.norm(p - eye))
+        )
 
 
 LABEL_SOURCES = ("imu", "command")
@@ -163,4 +192,8 @@ def frame_label(world: DroneWorld, command: np.ndarray, labels: str = "imu") -> 
     """What a recording labels the current frame with [4]: the IMU-like measured body-frame
     motion while flying it ("imu"), or the expert's command clipped to the flight controller's
     limits ("command")."""
-    return world.state.measured(world.wind) if labels == "imu" else clip_command(command, world.config.dynamics)
+    return (
+        world.state.measured(world.wind)
+        if labels == "imu"
+        else clip_command(command, world.config.dynamics)
+    )

@@ -40,7 +40,9 @@ class DynamicsConfig:
 class DroneState:
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))  # world (x, y, z), m
     yaw: float = 0.0  # rad, counter-clockwise from world +x
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body (forward, left, up), m/s
+    velocity: np.ndarray = field(
+        default_factory=lambda: np.zeros(3)
+    )  # body (forward, left, up), m/s
     yaw_rate: float = 0.0  # rad/s
 
     def copy(self) -> DroneState:
@@ -61,7 +63,13 @@ def clip_command(u: np.ndarray, cfg: DynamicsConfig) -> np.ndarray:
     return np.clip(u, -lim, lim)
 
 
-def step(state: DroneState, command: np.ndarray, dt: float, cfg: DynamicsConfig, wind: np.ndarray | None = None) -> DroneState:
+def step(
+    state: DroneState,
+    command: np.ndarray,
+    dt: float,
+    cfg: DynamicsConfig,
+    wind: np.ndarray | None = None,
+) -> DroneState:
     """Advance ``state`` by ``dt`` seconds under a constant (clipped) command [4]; returns a new state."""
     u = clip_command(command, cfg)
     w = np.zeros(3) if wind is None else np.asarray(wind, dtype=np.float64)
@@ -76,7 +84,9 @@ def step(state: DroneState, command: np.ndarray, dt: float, cfg: DynamicsConfig,
         r_mean = u[3] + (s.yaw_rate - u[3]) * my
         yaw_mid = s.yaw + 0.5 * r_mean * h
         c, sn = np.cos(yaw_mid), np.sin(yaw_mid)
-        world = np.array([c * v_mean[0] - sn * v_mean[1], sn * v_mean[0] + c * v_mean[1], v_mean[2]])
+        world = np.array(
+            [c * v_mean[0] - sn * v_mean[1], sn * v_mean[0] + c * v_mean[1], v_mean[2]]
+        )
         s.position = s.position + (world + w) * h
         s.yaw = s.yaw + r_mean * h
         s.velocity = u[:3] + (s.velocity - u[:3]) * av
@@ -91,7 +101,9 @@ def step(state: DroneState, command: np.ndarray, dt: float, cfg: DynamicsConfig,
 class Gusts:
     """Ornstein-Uhlenbeck wind disturbance [3] (vertical gusts at a tenth of the horizontal sigma)."""
 
-    def __init__(self, sigma: float, tau: float, mean: tuple[float, float], rng: np.random.Generator) -> None:
+    def __init__(
+        self, sigma: float, tau: float, mean: tuple[float, float], rng: np.random.Generator
+    ) -> None:
         self.sigma = np.array([sigma, sigma, 0.1 * sigma])
         self.tau = tau
         self.mean = np.array([mean[0], mean[1], 0.0])
@@ -100,5 +112,9 @@ class Gusts:
 
     def step(self, dt: float) -> np.ndarray:
         a = np.exp(-dt / self.tau)
-        self.value = self.mean + (self.value - self.mean) * a + self.sigma * np.sqrt(1 - a * a) * self.rng.standard_normal(3)
+        self.value = (
+            self.mean
+            + (self.value - self.mean) * a
+            + self.sigma * np.sqrt(1 - a * a) * self.rng.standard_normal(3)
+        )
         return self.value

@@ -51,7 +51,9 @@ class Primitive:
         if self.kind not in ("box", "cylinder", "cone", "ellipsoid"):
             raise ValueError(f"unknown primitive kind {self.kind!r}")
         if self.material not in MATERIALS:
-            raise ValueError(f"unknown material {self.material!r}; expected one of {sorted(MATERIALS)}")
+            raise ValueError(
+                f"unknown material {self.material!r}; expected one of {sorted(MATERIALS)}"
+            )
 
 
 def _box_triangles() -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +107,9 @@ def _sphere_triangles(lod: int) -> tuple[np.ndarray, np.ndarray]:
     ph = np.linspace(0.0, 2.0 * np.pi, k + 1)
 
     def p(i: int, j: int) -> np.ndarray:
-        return np.array([np.sin(th[i]) * np.cos(ph[j]), np.sin(th[i]) * np.sin(ph[j]), np.cos(th[i])])
+        return np.array(
+            [np.sin(th[i]) * np.cos(ph[j]), np.sin(th[i]) * np.sin(ph[j]), np.cos(th[i])]
+        )
 
     pos = []
     for i in range(r):
@@ -200,15 +204,22 @@ def mesh_vertices(prims: list[Primitive], lod: int = 0) -> np.ndarray:
 
         def turn(v: np.ndarray, c: np.ndarray = c, s: np.ndarray = s) -> np.ndarray:
             # Rz(yaw) applied to [M, V, 3]
-            return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1], v[..., 2]], axis=-1)
+            return np.stack(
+                [c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1], v[..., 2]], axis=-1
+            )
 
         pos = turn(pos0[None] * size) + anchor
         nrm = turn(nrm0[None] / np.maximum(size, 1e-9))
         nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
         colour = np.array([prims[i].colour for i in ids], dtype=np.float64)[:, None, :]
-        material = np.array([MATERIALS[prims[i].material] for i in ids], dtype=np.float64)[:, None, None]
+        material = np.array([MATERIALS[prims[i].material] for i in ids], dtype=np.float64)[
+            :, None, None
+        ]
         m, v = len(ids), len(pos0)
-        block = np.concatenate([pos, nrm, np.broadcast_to(colour, (m, v, 3)), np.broadcast_to(material, (m, v, 1))], axis=-1)
+        block = np.concatenate(
+            [pos, nrm, np.broadcast_to(colour, (m, v, 3)), np.broadcast_to(material, (m, v, 1))],
+            axis=-1,
+        )
         rows = (first[ids][:, None] + np.arange(v)[None]).ravel()
         out[rows] = block.reshape(-1, 10)
     return out.astype(np.float32)

@@ -24,11 +24,19 @@ from flymimic.drone.world.geometry import Primitive
 from flymimic.drone.world.scene import SceneInstance
 
 
-def looks_like(obj: Sequence[Primitive], target: Sequence[Primitive], colour_tol: float = 0.15, shape_tol: float = 0.1) -> bool:
+def looks_like(
+    obj: Sequence[Primitive],
+    target: Sequence[Primitive],
+    colour_tol: float = 0.15,
+    shape_tol: float = 0.1,
+) -> bool:
     """Same primitive kinds, colours within ``colour_tol``, sizes one common factor apart."""
     if len(obj) != len(target) or any(a.kind != b.kind for a, b in zip(obj, target, strict=True)):
         return False
-    if any(np.max(np.abs(np.subtract(a.colour, b.colour))) > colour_tol for a, b in zip(obj, target, strict=True)):
+    if any(
+        np.max(np.abs(np.subtract(a.colour, b.colour))) > colour_tol
+        for a, b in zip(obj, target, strict=True)
+    ):
         return False
     ratio = np.array([a.size for a in obj], float) / np.array([b.size for b in target], float)
     return bool(ratio.max() <= ratio.min() * (1.0 + shape_tol))

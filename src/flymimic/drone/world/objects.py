@@ -24,7 +24,9 @@ def _jitter(colour: Colour, rng: np.random.Generator, amount: float) -> Colour:
     return (float(c[0]), float(c[1]), float(c[2]))
 
 
-def _local(x: float, y: float, yaw: float, dx: float, dy: float, z: float) -> tuple[float, float, float]:
+def _local(
+    x: float, y: float, yaw: float, dx: float, dy: float, z: float
+) -> tuple[float, float, float]:
     """Point (dx, dy) in the object's frame, turned by yaw and moved to (x, y)."""
     c, s = np.cos(yaw), np.sin(yaw)
     return (x + c * dx - s * dy, y + s * dx + c * dy, z)
@@ -34,7 +36,9 @@ def _pick(rng: np.random.Generator, options: list[Any]) -> Any:
     return options[int(rng.integers(len(options)))]
 
 
-def tree(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def tree(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     """Trunk cylinder plus a canopy (cone for conifers, ellipsoid for broadleaf, none when bare)."""
     h = rng.uniform(*p.get("height", (6.0, 12.0)))
     r = rng.uniform(*p.get("trunk_radius", (0.12, 0.3)))
@@ -46,32 +50,67 @@ def tree(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, 
         material = p.get("canopy_material", "matte")
         if kind == "conifer":
             cr = rng.uniform(1.2, 2.2)
-            out.append(Primitive("cone", (x, y, h * 0.25), (cr, cr, h * 0.85), canopy, material, yaw))
+            out.append(
+                Primitive("cone", (x, y, h * 0.25), (cr, cr, h * 0.85), canopy, material, yaw)
+            )
         else:
             cr = rng.uniform(1.6, 3.0)
-            out.append(Primitive("ellipsoid", (x, y, h * 0.72), (cr, cr * rng.uniform(0.8, 1.1), h * 0.35), canopy, material, yaw))
+            out.append(
+                Primitive(
+                    "ellipsoid",
+                    (x, y, h * 0.72),
+                    (cr, cr * rng.uniform(0.8, 1.1), h * 0.35),
+                    canopy,
+                    material,
+                    yaw,
+                )
+            )
     else:
         # a leafless tree: a few slanted branches so it reads as a tree against snow, not a pole
         for k in range(3):
             a = yaw + k * 2.1
             z0 = h * (0.45 + 0.15 * k)
-            out.append(Primitive("cylinder", _local(x, y, a, 0.5, 0.0, z0), (r * 0.35, r * 0.35, h * 0.3), _jitter(trunk, rng, 0.1), "matte", a))
+            out.append(
+                Primitive(
+                    "cylinder",
+                    _local(x, y, a, 0.5, 0.0, z0),
+                    (r * 0.35, r * 0.35, h * 0.3),
+                    _jitter(trunk, rng, 0.1),
+                    "matte",
+                    a,
+                )
+            )
     return out
 
 
-def bush(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def bush(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     s = rng.uniform(*p.get("radius", (0.4, 1.0)))
     colour = _jitter(_pick(rng, p.get("colours", [(0.2, 0.35, 0.12)])), rng, 0.2)
-    return [Primitive("ellipsoid", (x, y, s * 0.6), (s, s * rng.uniform(0.7, 1.2), s * 0.75), colour, p.get("material", "matte"), yaw)]
+    return [
+        Primitive(
+            "ellipsoid",
+            (x, y, s * 0.6),
+            (s, s * rng.uniform(0.7, 1.2), s * 0.75),
+            colour,
+            p.get("material", "matte"),
+            yaw,
+        )
+    ]
 
 
-def rock(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def rock(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     s = rng.uniform(*p.get("radius", (0.2, 0.6)))
     colour = _jitter(p.get("colour", (0.45, 0.44, 0.42)), rng, 0.15)
     return [Primitive("ellipsoid", (x, y, s * 0.3), (s, s * 0.8, s * 0.55), colour, "matte", yaw)]
 
 
-def building(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def building(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     """A block with rows of windows on its two long faces and an optional metal panel."""
     w = rng.uniform(*p.get("width", (12.0, 30.0)))
     d = rng.uniform(*p.get("depth", (8.0, 15.0)))
@@ -94,76 +133,193 @@ def building(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[s
     return out
 
 
-def metal_structure(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def metal_structure(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     """A large reflective sculpture / canopy frame: slanted steel slabs on posts."""
     h = rng.uniform(*p.get("height", (3.0, 7.0)))
     w = rng.uniform(2.0, 5.0)
     steel = (0.78, 0.8, 0.84)
-    out = [Primitive("cylinder", _local(x, y, yaw, sx * w / 2, 0.0, 0.0), (0.12, 0.12, h), steel, "metal", yaw) for sx in (-1, 1)]
+    out = [
+        Primitive(
+            "cylinder",
+            _local(x, y, yaw, sx * w / 2, 0.0, 0.0),
+            (0.12, 0.12, h),
+            steel,
+            "metal",
+            yaw,
+        )
+        for sx in (-1, 1)
+    ]
     out.append(Primitive("box", (x, y, h), (w + 0.6, 1.6, 0.15), steel, "metal", yaw))
-    out.append(Primitive("box", _local(x, y, yaw, 0.0, 0.4, h * 0.55), (w * 0.8, 0.08, h * 0.6), steel, "metal", yaw))
+    out.append(
+        Primitive(
+            "box",
+            _local(x, y, yaw, 0.0, 0.4, h * 0.55),
+            (w * 0.8, 0.08, h * 0.6),
+            steel,
+            "metal",
+            yaw,
+        )
+    )
     return out
 
 
-def lamp_post(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def lamp_post(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     h = rng.uniform(*p.get("height", (3.5, 4.5)))
     pole = (0.12, 0.12, 0.13)
     return [
         Primitive("cylinder", (x, y, 0.0), (0.07, 0.07, h), pole, "metal", yaw),
-        Primitive("ellipsoid", (x, y, h + 0.2), (0.22, 0.22, 0.28), (0.95, 0.93, 0.82), "emissive", yaw),
+        Primitive(
+            "ellipsoid", (x, y, h + 0.2), (0.22, 0.22, 0.28), (0.95, 0.93, 0.82), "emissive", yaw
+        ),
     ]
 
 
-def patio(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def patio(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     """A raised slab of brick paving (the ground material can be brick too; this is a terrace)."""
     w = rng.uniform(*p.get("width", (8.0, 16.0)))
     d = rng.uniform(*p.get("depth", (8.0, 16.0)))
-    return [Primitive("box", (x, y, 0.01), (w, d, 0.02), tuple(p.get("colour", (0.55, 0.25, 0.18))), "brick", yaw)]
+    return [
+        Primitive(
+            "box",
+            (x, y, 0.01),
+            (w, d, 0.02),
+            tuple(p.get("colour", (0.55, 0.25, 0.18))),
+            "brick",
+            yaw,
+        )
+    ]
 
 
-def bench(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def bench(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     wood = _jitter(p.get("colour", (0.45, 0.3, 0.18)), rng, 0.1)
     out = [Primitive("box", (x, y, 0.45), (1.8, 0.45, 0.06), wood, "matte", yaw)]
-    out.append(Primitive("box", _local(x, y, yaw, 0.0, -0.2, 0.75), (1.8, 0.05, 0.4), wood, "matte", yaw))
+    out.append(
+        Primitive("box", _local(x, y, yaw, 0.0, -0.2, 0.75), (1.8, 0.05, 0.4), wood, "matte", yaw)
+    )
     for sx in (-0.8, 0.8):
-        out.append(Primitive("box", _local(x, y, yaw, sx, 0.0, 0.22), (0.06, 0.4, 0.44), (0.15, 0.15, 0.15), "metal", yaw))
+        out.append(
+            Primitive(
+                "box",
+                _local(x, y, yaw, sx, 0.0, 0.22),
+                (0.06, 0.4, 0.44),
+                (0.15, 0.15, 0.15),
+                "metal",
+                yaw,
+            )
+        )
     return out
 
 
-def chair(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def chair(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     """A chair of one of three styles: camping (fabric, armrests), plastic patio, or stool-like.
 
     ``p["colour"]`` fixes the colour (the target chair); otherwise one of ``p["colours"]``.
     ``p["style"]`` fixes the style; ``p["scale"]`` its size.
     """
-    colour = tuple(p["colour"]) if "colour" in p else _jitter(_pick(rng, p.get("colours", [(0.2, 0.3, 0.7)])), rng, 0.1)
+    colour = (
+        tuple(p["colour"])
+        if "colour" in p
+        else _jitter(_pick(rng, p.get("colours", [(0.2, 0.3, 0.7)])), rng, 0.1)
+    )
     style = p.get("style") or _pick(rng, p.get("styles", ["camping", "patio", "stool"]))
     k = float(p["scale"]) if "scale" in p else rng.uniform(*p.get("scale_range", (0.8, 1.15)))
     frame = (0.1, 0.1, 0.1)
     out: list[Primitive] = []
     if style == "camping":
-        out.append(Primitive("box", (x, y, 0.45 * k), (0.55 * k, 0.5 * k, 0.08 * k), colour, "matte", yaw))
-        out.append(Primitive("box", _local(x, y, yaw, 0.0, -0.27 * k, 0.72 * k), (0.55 * k, 0.06 * k, 0.55 * k), colour, "matte", yaw))
+        out.append(
+            Primitive("box", (x, y, 0.45 * k), (0.55 * k, 0.5 * k, 0.08 * k), colour, "matte", yaw)
+        )
+        out.append(
+            Primitive(
+                "box",
+                _local(x, y, yaw, 0.0, -0.27 * k, 0.72 * k),
+                (0.55 * k, 0.06 * k, 0.55 * k),
+                colour,
+                "matte",
+                yaw,
+            )
+        )
         for sx in (-1, 1):
-            out.append(Primitive("box", _local(x, y, yaw, sx * 0.3 * k, 0.0, 0.62 * k), (0.06 * k, 0.5 * k, 0.05 * k), frame, "matte", yaw))
+            out.append(
+                Primitive(
+                    "box",
+                    _local(x, y, yaw, sx * 0.3 * k, 0.0, 0.62 * k),
+                    (0.06 * k, 0.5 * k, 0.05 * k),
+                    frame,
+                    "matte",
+                    yaw,
+                )
+            )
             for sy in (-1, 1):
-                out.append(Primitive("cylinder", _local(x, y, yaw, sx * 0.26 * k, sy * 0.22 * k, 0.0), (0.02 * k, 0.02 * k, 0.45 * k), frame, "metal", yaw))
+                out.append(
+                    Primitive(
+                        "cylinder",
+                        _local(x, y, yaw, sx * 0.26 * k, sy * 0.22 * k, 0.0),
+                        (0.02 * k, 0.02 * k, 0.45 * k),
+                        frame,
+                        "metal",
+                        yaw,
+                    )
+                )
     elif style == "patio":
-        out.append(Primitive("box", (x, y, 0.42 * k), (0.45 * k, 0.45 * k, 0.05 * k), colour, "matte", yaw))
-        out.append(Primitive("box", _local(x, y, yaw, 0.0, -0.22 * k, 0.68 * k), (0.45 * k, 0.04 * k, 0.5 * k), colour, "matte", yaw))
+        out.append(
+            Primitive("box", (x, y, 0.42 * k), (0.45 * k, 0.45 * k, 0.05 * k), colour, "matte", yaw)
+        )
+        out.append(
+            Primitive(
+                "box",
+                _local(x, y, yaw, 0.0, -0.22 * k, 0.68 * k),
+                (0.45 * k, 0.04 * k, 0.5 * k),
+                colour,
+                "matte",
+                yaw,
+            )
+        )
         for sx in (-1, 1):
             for sy in (-1, 1):
-                out.append(Primitive("cylinder", _local(x, y, yaw, sx * 0.19 * k, sy * 0.19 * k, 0.0), (0.025 * k, 0.025 * k, 0.42 * k), colour, "matte", yaw))
+                out.append(
+                    Primitive(
+                        "cylinder",
+                        _local(x, y, yaw, sx * 0.19 * k, sy * 0.19 * k, 0.0),
+                        (0.025 * k, 0.025 * k, 0.42 * k),
+                        colour,
+                        "matte",
+                        yaw,
+                    )
+                )
     else:
-        out.append(Primitive("cylinder", (x, y, 0.0), (0.25 * k, 0.25 * k, 0.55 * k), colour, "matte", yaw))
-        out.append(Primitive("box", _local(x, y, yaw, 0.0, -0.2 * k, 0.8 * k), (0.4 * k, 0.05 * k, 0.5 * k), colour, "matte", yaw))
+        out.append(
+            Primitive("cylinder", (x, y, 0.0), (0.25 * k, 0.25 * k, 0.55 * k), colour, "matte", yaw)
+        )
+        out.append(
+            Primitive(
+                "box",
+                _local(x, y, yaw, 0.0, -0.2 * k, 0.8 * k),
+                (0.4 * k, 0.05 * k, 0.5 * k),
+                colour,
+                "matte",
+                yaw,
+            )
+        )
     return out
 
 
 # ---------------------------------------------------------------- the five thesis targets
 
 
-def red_bag(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def red_bag(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     red = (0.75, 0.06, 0.05)
     return [
         Primitive("box", (x, y, 0.2), (0.55, 0.3, 0.4), red, "matte", yaw),
@@ -171,11 +327,15 @@ def red_bag(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[st
     ]
 
 
-def red_camping_chair(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def red_camping_chair(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     return chair(x, y, yaw, rng, {"colour": (0.78, 0.05, 0.06), "style": "camping", "scale": 1.1})
 
 
-def orange_storage_box(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def orange_storage_box(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     orange = (0.95, 0.42, 0.05)
     return [
         Primitive("box", (x, y, 0.22), (0.7, 0.45, 0.44), orange, "matte", yaw),
@@ -183,22 +343,37 @@ def orange_storage_box(x: float, y: float, yaw: float, rng: np.random.Generator,
     ]
 
 
-def black_case(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def black_case(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     return [
         Primitive("box", (x, y, 0.25), (0.6, 0.22, 0.5), (0.04, 0.04, 0.045), "metal", yaw),
         Primitive("box", (x, y, 0.53), (0.2, 0.05, 0.06), (0.02, 0.02, 0.02), "matte", yaw),
     ]
 
 
-def burgundy_rc_car(x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]) -> list[Primitive]:
+def burgundy_rc_car(
+    x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
+) -> list[Primitive]:
     body = (0.45, 0.04, 0.12)
     out = [
         Primitive("box", (x, y, 0.14), (0.45, 0.24, 0.1), body, "metal", yaw),
-        Primitive("box", _local(x, y, yaw, -0.03, 0.0, 0.22), (0.22, 0.18, 0.07), body, "metal", yaw),
+        Primitive(
+            "box", _local(x, y, yaw, -0.03, 0.0, 0.22), (0.22, 0.18, 0.07), body, "metal", yaw
+        ),
     ]
     for sx in (-0.16, 0.16):
         for sy in (-0.14, 0.14):
-            out.append(Primitive("cylinder", _local(x, y, yaw, sx, sy - 0.03 * np.sign(sy), 0.07), (0.07, 0.07, 0.06), (0.05, 0.05, 0.05), "matte", yaw + np.pi / 2))
+            out.append(
+                Primitive(
+                    "cylinder",
+                    _local(x, y, yaw, sx, sy - 0.03 * np.sign(sy), 0.07),
+                    (0.07, 0.07, 0.06),
+                    (0.05, 0.05, 0.05),
+                    "matte",
+                    yaw + np.pi / 2,
+                )
+            )
     return out
 
 

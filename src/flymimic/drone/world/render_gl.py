@@ -229,7 +229,9 @@ _LOD_DISTANCE = 12.0  # m; nearer primitives get the fine mesh
 _SHADOW_NEAR = 32.0
 _SHADOW_FAR = 192.0
 _SHADOW_TEXELS = 1024  # per map; both share one texture, side by side, so a fragment fetches once
-_SHADOW_NEAR_DISTANCE = 10.0  # m from the eye; farther ground samples the coarse map (less aliasing)
+_SHADOW_NEAR_DISTANCE = (
+    10.0  # m from the eye; farther ground samples the coarse map (less aliasing)
+)
 _VERTEX_FORMAT = (("in_pos", 3), ("in_normal", 3), ("in_colour", 3), ("in_material", 1))
 
 
@@ -310,9 +312,14 @@ class GLRenderer:
         key = (material, shadowed, per_vertex)
         if key not in self._programs:
             if per_vertex:
-                self._programs[key] = self.ctx.program(vertex_shader=_OBJ_VS_LIT, fragment_shader=_LIT_FS)
+                self._programs[key] = self.ctx.program(
+                    vertex_shader=_OBJ_VS_LIT, fragment_shader=_LIT_FS
+                )
             else:
-                fs = f"#version 330\n#define MAT {material}\n#define SHADOWED {int(shadowed)}\n" + _OBJ_FS
+                fs = (
+                    f"#version 330\n#define MAT {material}\n#define SHADOWED {int(shadowed)}\n"
+                    + _OBJ_FS
+                )
                 self._programs[key] = self.ctx.program(vertex_shader=_OBJ_VS, fragment_shader=fs)
         return self._programs[key]
 
@@ -341,7 +348,11 @@ class GLRenderer:
         self._vaos, self._buffers, self._draws = [], [], []
 
     def _buffer(self, data: bytes | None = None, reserve: int = 0):  # noqa: ANN202
-        buf = self.ctx.buffer(data) if data is not None else self.ctx.buffer(reserve=max(reserve, 4), dynamic=True)
+        buf = (
+            self.ctx.buffer(data)
+            if data is not None
+            else self.ctx.buffer(reserve=max(reserve, 4), dynamic=True)
+        )
         self._buffers.append(buf)
         return buf
 
@@ -360,21 +371,37 @@ class GLRenderer:
         # ground-level surfaces (slabs): their material's program samples the shadow maps,
         # and they cast no shadow themselves
         # (a box's anchor is its centre; the other solids reach size z above their anchor)
-        top = np.array([p.anchor[2] + (p.size[2] / 2 if p.kind == "box" else p.size[2]) for p in prims])
+        top = np.array(
+            [p.anchor[2] + (p.size[2] / 2 if p.kind == "box" else p.size[2]) for p in prims]
+        )
         ground_level = top < 0.05
         low = set(mats[ground_level].tolist())
 
         # one vertex buffer: material-major, then level of detail, then primitive. A slot is
         # (lod, primitive); key = lod * n + primitive indexes the per-frame selection mask.
         per_lod = [mesh_vertices(prims, lod) for lod in range(LOD_LEVELS)] if n else []
-        counts = np.concatenate([vertex_counts(prims, lod) for lod in range(LOD_LEVELS)]) if n else np.zeros(0, np.int64)
-        src_first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)  # in the lod-major stack
+        counts = (
+            np.concatenate([vertex_counts(prims, lod) for lod in range(LOD_LEVELS)])
+            if n
+            else np.zeros(0, np.int64)
+        )
+        src_first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(
+            np.int64
+        )  # in the lod-major stack
         used = sorted(set(mats.tolist()))
-        key = np.concatenate([np.flatnonzero(mats == m) + lod * n for m in used for lod in range(LOD_LEVELS)]).astype(np.int64) if n else np.zeros(0, np.int64)
+        key = (
+            np.concatenate(
+                [np.flatnonzero(mats == m) + lod * n for m in used for lod in range(LOD_LEVELS)]
+            ).astype(np.int64)
+            if n
+            else np.zeros(0, np.int64)
+        )
         self._slot_key = key
         self._slot_count = counts[key]
         self._slot_start = np.concatenate([[0], np.cumsum(self._slot_count)[:-1]]).astype(np.int64)
-        self._slot_rank = np.searchsorted(np.array(used), mats[key % max(n, 1)]) if n else np.zeros(0, np.int64)
+        self._slot_rank = (
+            np.searchsorted(np.array(used), mats[key % max(n, 1)]) if n else np.zeros(0, np.int64)
+        )
         self._draws = []
         if n:
             total = int(self._slot_count.sum())
@@ -384,7 +411,10 @@ class GLRenderer:
             self._ibo = self._buffer(reserve=4 * total)
             shadowed = {m: m in low and self._shadows for m in used}
             per_vertex = {m: m == MATERIALS["matte"] and not shadowed[m] for m in used}
-            self._draws = [self._vao(self._program(m, shadowed[m], per_vertex[m]), vbuf, self._ibo) for m in used]
+            self._draws = [
+                self._vao(self._program(m, shadowed[m], per_vertex[m]), vbuf, self._ibo)
+                for m in used
+            ]
 
         g = _GROUND_HALF
         col = scene.ground.colour
@@ -406,8 +436,19 @@ class GLRenderer:
             _set(prog, "fog_density", float(lit["fog_density"]))
             _set(prog, "shadow_atlas", 0)
             _set(prog, "shadow_texel", 0.5 / _SHADOW_TEXELS)
-            _set(prog, "shadow_map", (1.0 / _SHADOW_NEAR, 1.0 / _SHADOW_FAR, float(lit["shadow_strength"]), _SHADOW_NEAR_DISTANCE))
-        used_progs = {id(p): p for p in [self._ground_prog] + [vao.program for vao in self._draws]}.values()
+            _set(
+                prog,
+                "shadow_map",
+                (
+                    1.0 / _SHADOW_NEAR,
+                    1.0 / _SHADOW_FAR,
+                    float(lit["shadow_strength"]),
+                    _SHADOW_NEAR_DISTANCE,
+                ),
+            )
+        used_progs = {
+            id(p): p for p in [self._ground_prog] + [vao.program for vao in self._draws]
+        }.values()
         self._per_frame_uniforms = [(p["vp"], p["eye"]) for p in used_progs]
         if self._shadows:
             casters = [p for p, flat in zip(prims, ground_level, strict=True) if not flat]
@@ -453,7 +494,11 @@ class GLRenderer:
         d = centre - eye
         x, y, z = d @ axes[1], d @ axes[2], d @ axes[0]
         ca, sa, cb, sb = self._frustum
-        return (z > -radius) & (np.abs(x) * ca - z * sa <= radius) & (np.abs(y) * cb - z * sb <= radius)
+        return (
+            (z > -radius)
+            & (np.abs(x) * ca - z * sa <= radius)
+            & (np.abs(y) * cb - z * sb <= radius)
+        )
 
     def render(self, eye: np.ndarray, yaw: float) -> np.ndarray:
         """Frame from camera centre ``eye`` [3] at ``yaw`` rad: uint8 [H, W, 3], row 0 at the top."""
@@ -464,7 +509,9 @@ class GLRenderer:
         cam = self.cam
         eye = np.asarray(eye, dtype=float)
         axes = camera_axes(yaw, np.deg2rad(cam.tilt_deg))
-        vp_bytes = (self._proj @ view_matrix(eye, yaw, cam, axes)).T.astype("f4").tobytes()  # GLSL: column-major
+        vp_bytes = (
+            (self._proj @ view_matrix(eye, yaw, cam, axes)).T.astype("f4").tobytes()
+        )  # GLSL: column-major
         eye_t = (float(eye[0]), float(eye[1]), float(eye[2]))
         c = self.ctx
         self.fbo.use()
@@ -486,9 +533,13 @@ class GLRenderer:
                 rank = self._slot_rank[slots]  # slots are in buffer order: grouped by material
                 cnt = self._slot_count[slots]
                 ends = np.cumsum(cnt)
-                idx = np.arange(ends[-1], dtype=np.int64) + np.repeat(self._slot_start[slots] - (ends - cnt), cnt)
+                idx = np.arange(ends[-1], dtype=np.int64) + np.repeat(
+                    self._slot_start[slots] - (ends - cnt), cnt
+                )
                 self._ibo.write(idx.astype(np.uint32))
-                bounds = np.concatenate([[0], ends])[np.searchsorted(rank, np.arange(len(self._draws) + 1))]
+                bounds = np.concatenate([[0], ends])[
+                    np.searchsorted(rank, np.arange(len(self._draws) + 1))
+                ]
                 # closed, outward-wound solids: culling back faces halves the fragment work
                 c.enable(mgl.CULL_FACE)
                 for vao, lo, hi in zip(self._draws, bounds[:-1], bounds[1:], strict=True):

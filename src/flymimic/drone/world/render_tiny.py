@@ -42,7 +42,9 @@ class TinyRenderer:
             key = tuple(round(c, 2) for c in prim.colour) + (prim.material == "emissive",)
             by_colour[key].append(pos)
         g = _GROUND_HALF
-        ground = np.array([[-g, -g, 0], [g, -g, 0], [g, g, 0], [-g, -g, 0], [g, g, 0], [-g, g, 0]], dtype=float)
+        ground = np.array(
+            [[-g, -g, 0], [g, -g, 0], [g, g, 0], [-g, -g, 0], [g, g, 0], [-g, g, 0]], dtype=float
+        )
         by_colour[("ground", *scene.ground.colour, False)] = [ground]
         self._unlit: dict[int, np.ndarray] = {}
         for key, blocks in by_colour.items():
@@ -93,11 +95,17 @@ class TinyRenderer:
         f, r, u = camera_axes(yaw, np.deg2rad(cam.tilt_deg))
         cols = (np.arange(cam.width) + 0.5 - cam.width / 2) / cam.focal
         rows = (cam.height / 2 - np.arange(cam.height) - 0.5) / cam.focal
-        d = f[None, None] + cols[None, :, None] * r[None, None] + rows[:, None, None] * u[None, None]
+        d = (
+            f[None, None]
+            + cols[None, :, None] * r[None, None]
+            + rows[:, None, None] * u[None, None]
+        )
         d /= np.linalg.norm(d, axis=2, keepdims=True)
         h = np.sqrt(np.clip(d[..., 2], 0.0, 1.0))[..., None]
         sky = (1 - h) * lit["sky_horizon"] + h * lit["sky_zenith"]
-        fog = np.exp(-lit["fog_density"] * z_lin * np.linalg.norm(d / (d @ f)[..., None], axis=2))[..., None]
+        fog = np.exp(-lit["fog_density"] * z_lin * np.linalg.norm(d / (d @ f)[..., None], axis=2))[
+            ..., None
+        ]
         img = np.where((seg < 0)[..., None], sky, fog * rgb + (1 - fog) * lit["fog_colour"])
         s = np.clip(d @ lit["sun_dir"], 0.0, 1.0)[..., None]
         img = img + lit["glare"] * lit["sun_colour"] * s**6

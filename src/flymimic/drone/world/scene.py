@@ -36,7 +36,13 @@ Range = Union[float, tuple[float, float]]  # noqa: UP007 - the alias is inspecte
 Colour = tuple[float, float, float]
 
 PRESET_DIR = Path(__file__).parent / "presets"
-THESIS_TARGETS = ["red_bag", "red_camping_chair", "orange_storage_box", "black_case", "burgundy_rc_car"]
+THESIS_TARGETS = [
+    "red_bag",
+    "red_camping_chair",
+    "orange_storage_box",
+    "black_case",
+    "burgundy_rc_car",
+]
 
 
 def sample_range(value: Range, rng: np.random.Generator) -> float:
@@ -80,7 +86,10 @@ class FogSpec:
 class WindSpec:
     """Gusts as an Ornstein-Uhlenbeck velocity disturbance per horizontal axis (see dynamics)."""
 
-    mean: tuple[float, float] = (0.0, 0.0)  # m/s, steady drift the flight controller does not reject
+    mean: tuple[float, float] = (
+        0.0,
+        0.0,
+    )  # m/s, steady drift the flight controller does not reject
     sigma: Range = (0.05, 0.25)  # m/s, stationary standard deviation of the gusts
     tau: float = 2.0  # s, gust correlation time
 
@@ -112,7 +121,10 @@ class SceneSpec:
     target_yaw_deg: Range = (0.0, 360.0)
     approach_heading_deg: Range = (0.0, 360.0)  # bearing of the start position seen from the target
     collect_targets: list[str] = field(default_factory=lambda: list(THESIS_TARGETS))
-    collect_ring: tuple[float, float] = (6.0, 11.0)  # collection runs spread the targets on this ring
+    collect_ring: tuple[float, float] = (
+        6.0,
+        11.0,
+    )  # collection runs spread the targets on this ring
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)
     variant_weights: dict[str, float] | None = None
 
@@ -121,7 +133,9 @@ class SceneSpec:
         if name is None:
             return self
         if name not in self.variants:
-            raise KeyError(f"scene {self.name!r} has no variant {name!r}; it has {sorted(self.variants)}")
+            raise KeyError(
+                f"scene {self.name!r} has no variant {name!r}; it has {sorted(self.variants)}"
+            )
         base = _to_plain(self)
         base.pop("variants")
         merged = _merge(base, self.variants[name])
@@ -207,7 +221,9 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
                 return _convert(a, value, where)
     if origin is tuple:
         if not isinstance(value, list | tuple):
-            raise ValueError(f"{where}: expected a list of {len(get_args(tp))} numbers, got {value!r}")
+            raise ValueError(
+                f"{where}: expected a list of {len(get_args(tp))} numbers, got {value!r}"
+            )
         args = get_args(tp)
         if len(value) != len(args):
             raise ValueError(f"{where}: expected {len(args)} values, got {len(value)}")
@@ -251,12 +267,18 @@ def scene_from_dict(data: dict[str, Any], source: str = "<dict>") -> SceneSpec:
     """Parse and check a scene spec; unknown keys, kinds, targets and materials are refused by name."""
     spec = _build(SceneSpec, data, source)
     if spec.ground.material not in MATERIALS:
-        raise ValueError(f"{source}.ground.material: {spec.ground.material!r} is not one of {sorted(MATERIALS)}")
+        raise ValueError(
+            f"{source}.ground.material: {spec.ground.material!r} is not one of {sorted(MATERIALS)}"
+        )
     if not 0.0 <= spec.ground.colour_jitter <= 1.0:
-        raise ValueError(f"{source}.ground.colour_jitter: {spec.ground.colour_jitter} is not in [0, 1]")
+        raise ValueError(
+            f"{source}.ground.colour_jitter: {spec.ground.colour_jitter} is not in [0, 1]"
+        )
     for i, g in enumerate(spec.groups):
         if g.kind not in BUILDERS:
-            raise ValueError(f"{source}.groups[{i}].kind: {g.kind!r} is not one of {sorted(BUILDERS)}")
+            raise ValueError(
+                f"{source}.groups[{i}].kind: {g.kind!r} is not one of {sorted(BUILDERS)}"
+            )
     for t in [spec.target, *spec.collect_targets]:
         if t not in TARGETS:
             raise ValueError(f"{source}: target {t!r} is not one of {sorted(TARGETS)}")
@@ -282,7 +304,9 @@ def _scene_path(name_or_path: str | Path, folder: Path | None = None) -> Path:
         return folder / path if folder is not None and not path.is_absolute() else path
     path = PRESET_DIR / f"{name_or_path}.yaml"
     if not path.exists():
-        raise ValueError(f"unknown environment {str(name_or_path)!r}; presets: {available_scenes()} (or give a .yaml path)")
+        raise ValueError(
+            f"unknown environment {str(name_or_path)!r}; presets: {available_scenes()} (or give a .yaml path)"
+        )
     return path
 
 
@@ -319,7 +343,9 @@ def _place_group(g: GroupSpec, rng: np.random.Generator) -> list[tuple[float, fl
         r = np.sqrt(rng.uniform(g.ring[0] ** 2, g.ring[1] ** 2))
         a = np.deg2rad(rng.uniform(*g.sector_deg))
         p = (float(r * np.cos(a)), float(r * np.sin(a)))
-        if g.min_spacing > 0 and any(np.hypot(p[0] - q[0], p[1] - q[1]) < g.min_spacing for q in pts):
+        if g.min_spacing > 0 and any(
+            np.hypot(p[0] - q[0], p[1] - q[1]) < g.min_spacing for q in pts
+        ):
             continue
         pts.append(p)
     return pts
@@ -371,7 +397,11 @@ def instantiate(
     for gi, g in enumerate(s.groups):
         # each fixed group draws from its own stream (stable across processes, unlike hash()),
         # so restyling one group in a variant does not move the others' objects
-        grng = np.random.default_rng([s.layout_seed, gi, zlib.crc32(g.kind.encode())]) if g.fixed_layout else rng
+        grng = (
+            np.random.default_rng([s.layout_seed, gi, zlib.crc32(g.kind.encode())])
+            if g.fixed_layout
+            else rng
+        )
         pts = _place_group(g, grng)
         radius = FOOTPRINT.get(g.kind, 1.0)
         for x, y in pts:
@@ -380,7 +410,10 @@ def instantiate(
             p = np.array([x, y])
             if radius > 0:
                 near_target = any(np.linalg.norm(p - t) < radius + 2.0 for t in keep_clear)
-                in_corridor = any(_segment_distance(p, np.asarray(a), np.asarray(b)) < radius + 1.0 for a, b in corridors)
+                in_corridor = any(
+                    _segment_distance(p, np.asarray(a), np.asarray(b)) < radius + 1.0
+                    for a, b in corridors
+                )
                 if near_target or in_corridor:
                     continue
             built = BUILDERS[g.kind](x, y, yaw, obj_rng, g.params)
@@ -406,7 +439,11 @@ def instantiate(
     wind_sigma = sample_range(s.wind.sigma, rng)
     ground = s.ground
     if ground.colour_jitter > 0:  # drawn last, so a jittered scene keeps the same objects and light
-        colour = np.clip(np.add(ground.colour, rng.uniform(-ground.colour_jitter, ground.colour_jitter, 3)), 0.0, 1.0)
+        colour = np.clip(
+            np.add(ground.colour, rng.uniform(-ground.colour_jitter, ground.colour_jitter, 3)),
+            0.0,
+            1.0,
+        )
         ground = dataclasses.replace(ground, colour=tuple(float(c) for c in colour))
     return SceneInstance(
         spec=s,

@@ -1,2 +1,1 @@
-"""The paper's comparison end to end: composes ``data``, training and ``eval`` into tables and figures.
-"""
+"""The paper's comparison end to end: composes ``data``, training and ``eval`` into tables and figures."""

@@ -89,7 +89,9 @@ class _ModelActor(Actor):
         return self.normaliser.normalise_inputs(torch.as_tensor(x).to(torch.float64)).to(self.dtype)
 
     def _y(self, y: torch.Tensor) -> torch.Tensor:
-        return self.normaliser.normalise_targets(torch.as_tensor(y).to(torch.float64)).to(self.dtype)
+        return self.normaliser.normalise_targets(torch.as_tensor(y).to(torch.float64)).to(
+            self.dtype
+        )
 
     def _y_raw(self, y: torch.Tensor) -> torch.Tensor:
         return self.normaliser.denormalise_targets(y.to(torch.float64))
@@ -114,8 +116,14 @@ class VRNNActor(_ModelActor):
 
     exact = False
 
-    def __init__(self, model, normaliser=None, particles: int = 256,
-                 resample: str = "ess", ess_threshold: float = 0.5):
+    def __init__(
+        self,
+        model,
+        normaliser=None,
+        particles: int = 256,
+        resample: str = "ess",
+        ess_threshold: float = 0.5,
+    ):
         super().__init__(model, normaliser)
         self.particles, self.resample, self.ess_threshold = particles, resample, ess_threshold
 
@@ -126,9 +134,15 @@ class VRNNActor(_ModelActor):
         rows = x.shape[0]
         if x.shape[1] == 0:
             return self.model.initial_state(rows * samples, dtype=self.dtype)
-        est = self.model.bound(self._x(x), self._y(y), particles=samples, resample="ess",
-                               ess_threshold=self.ess_threshold, mask=observed,
-                               generator=generator)
+        est = self.model.bound(
+            self._x(x),
+            self._y(y),
+            particles=samples,
+            resample="ess",
+            ess_threshold=self.ess_threshold,
+            mask=observed,
+            generator=generator,
+        )
         # one posterior draw per continuation: resample the final cloud by its weights
         ancestors = systematic_resample(est.log_weights, generator)
         flat = (ancestors + torch.arange(rows).unsqueeze(1) * samples).reshape(-1)
@@ -136,9 +150,15 @@ class VRNNActor(_ModelActor):
 
     @torch.no_grad()
     def log_prob(self, x, y, observed, generator=None):
-        est = self.model.bound(self._x(x), self._y(y), particles=self.particles,
-                               resample=self.resample, ess_threshold=self.ess_threshold,
-                               mask=observed, generator=generator)
+        est = self.model.bound(
+            self._x(x),
+            self._y(y),
+            particles=self.particles,
+            resample=self.resample,
+            ess_threshold=self.ess_threshold,
+            mask=observed,
+            generator=generator,
+        )
         self.last_ess = est.ess.mean().item()
         return est.log_marginal.to(torch.float64) + self._log_jacobian(observed)
 
@@ -221,8 +241,11 @@ class ReferenceActor(Actor):
 
     @torch.no_grad()
     def log_prob(self, x, y, observed, generator=None):
-        return self.fly.log_likelihood(torch.as_tensor(x, dtype=torch.float64),
-                                       torch.as_tensor(y, dtype=torch.float64), observed)
+        return self.fly.log_likelihood(
+            torch.as_tensor(x, dtype=torch.float64),
+            torch.as_tensor(y, dtype=torch.float64),
+            observed,
+        )
 
 
 def actor_for(model: torch.nn.Module, normaliser: Any = None, particles: int = 256) -> Actor:
@@ -234,9 +257,11 @@ def actor_for(model: torch.nn.Module, normaliser: Any = None, particles: int = 2
         return SRNNActor(model, normaliser)
     if getattr(model, "output_size", None) == 18:
         return GaussianActor(model, normaliser)
-    raise ValueError(f"model {name!r} has {getattr(model, 'output_size', '?')} outputs; a "
-                     "deterministic model needs a Gaussian head (18 = [mean | log variance] "
-                     "of the 9 actions, objective gaussian_nll) to be sampled and scored")
+    raise ValueError(
+        f"model {name!r} has {getattr(model, 'output_size', '?')} outputs; a "
+        "deterministic model needs a Gaussian head (18 = [mean | log variance] "
+        "of the 9 actions, objective gaussian_nll) to be sampled and scored"
+    )
 
 
 def actor_from_run(run: str | Path, particles: int = 256) -> Actor:
@@ -268,9 +293,15 @@ class Continuation:
         import json
 
         path = Path(path)
-        np.savez_compressed(path, state=self.state, action=self.action, clipped=self.clipped,
-                            truth=self.truth, seed_steps=self.seed_steps,
-                            meta=json.dumps(self.meta))
+        np.savez_compressed(
+            path,
+            state=self.state,
+            action=self.action,
+            clipped=self.clipped,
+            truth=self.truth,
+            seed_steps=self.seed_steps,
+            meta=json.dumps(self.meta),
+        )
         return path
 
     @classmethod
@@ -278,8 +309,14 @@ class Continuation:
         import json
 
         with np.load(path) as z:
-            return cls(z["state"], z["action"], z["clipped"], z["truth"], int(z["seed_steps"]),
-                       json.loads(str(z["meta"])))
+            return cls(
+                z["state"],
+                z["action"],
+                z["clipped"],
+                z["truth"],
+                int(z["seed_steps"]),
+                json.loads(str(z["meta"])),
+            )
 
 
 def continue_tracks(
@@ -309,8 +346,9 @@ def continue_tracks(
     arena = Arena() if arena is None else arena
     g = torch.Generator().manual_seed(int(seed))
     rows = lambda a: torch.as_tensor(np.ascontiguousarray(a[:, :, :S])).flatten(0, 1)  # noqa: E731
-    policy_state = actor.seed(rows(perception).to(torch.float64), rows(action).to(torch.float64),
-                              ~rows(clipped), M, g)
+    policy_state = actor.seed(
+        rows(perception).to(torch.float64), rows(action).to(torch.float64), ~rows(clipped), M, g
+    )
 
     start = np.repeat(state[:, None, :, S], M, axis=1).reshape(A * M, F, 9)
     world = DishWorld(arena, vision)
@@ -332,22 +370,46 @@ def continue_tracks(
         actions[:, :, :, S + t] = world.actual_actions.numpy().reshape(A, M, F, 9)
         clips[:, :, :, S + t] = world.clipped.numpy().reshape(A, M, F)
     L = min(T0, S + steps)
-    meta = {"policy": actor.name, "seed": int(seed), "samples": M, "steps": int(steps),
-            "seed_steps": S, "arena_radius": arena.radius, "arena_margin": arena.margin,
-            "vision": vision}
+    meta = {
+        "policy": actor.name,
+        "seed": int(seed),
+        "samples": M,
+        "steps": int(steps),
+        "seed_steps": S,
+        "arena_radius": arena.radius,
+        "arena_margin": arena.margin,
+        "vision": vision,
+    }
     return Continuation(states, actions, clips, np.array(state[:, :, : L + 1]), S, meta)
 
 
-def continue_sequences(actor: Actor, seqs: list, seed_steps: int, steps: int, samples: int = 1,
-                       seed: int = 0, arena: Arena | None = None, vision: str = "inverse"
-                       ) -> Continuation:
+def continue_sequences(
+    actor: Actor,
+    seqs: list,
+    seed_steps: int,
+    steps: int,
+    samples: int = 1,
+    seed: int = 0,
+    arena: Arena | None = None,
+    vision: str = "inverse",
+) -> Continuation:
     """:func:`continue_tracks` on dataset sequences (``flies.dataset.Sequence``), all cut to
     the length of the shortest, from their first frame."""
     T0 = min(s.action.shape[1] for s in seqs)
     stack = lambda name, n: np.stack([getattr(s, name)[:, :n] for s in seqs])  # noqa: E731
-    return continue_tracks(actor, stack("state", T0 + 1), stack("perception", T0),
-                           stack("action", T0), stack("clipped", T0), seed_steps, steps,
-                           samples, seed, arena, vision)
+    return continue_tracks(
+        actor,
+        stack("state", T0 + 1),
+        stack("perception", T0),
+        stack("action", T0),
+        stack("clipped", T0),
+        seed_steps,
+        steps,
+        samples,
+        seed,
+        arena,
+        vision,
+    )
 
 
 # ----------------------------------------------------------------------------- figure 3
@@ -370,8 +432,10 @@ def draw_continuation(c: Continuation, out: str | Path, sample: int = 0, columns
     fig, axes = plt.subplots(2, A, figsize=(3.0 * A, 6.2), squeeze=False, dpi=90)
     for a in range(A):
         for row, (tracks, label) in enumerate(
-            [(c.state[a, sample], f"{c.meta.get('policy', 'model')} (sample {sample})"),
-             (c.truth[a], "ground truth")]
+            [
+                (c.state[a, sample], f"{c.meta.get('policy', 'model')} (sample {sample})"),
+                (c.truth[a], "ground truth"),
+            ]
         ):
             ax = axes[row, a]
             ax.add_patch(Circle((0, 0), R, fill=False, color="k", lw=1))
@@ -381,9 +445,12 @@ def draw_continuation(c: Continuation, out: str | Path, sample: int = 0, columns
                 ax.plot(xy[: S + 1, 0], xy[: S + 1, 1], ".-", color=seed_c, ms=2, lw=0.8)
                 ax.plot(xy[S:, 0], xy[S:, 1], ".-", color=cont_c, ms=2, lw=0.8)
                 o = tracks[f, 0, 2]
-                ax.annotate("", xy=(xy[0, 0] + 6 * math.cos(o), xy[0, 1] + 6 * math.sin(o)),
-                            xytext=(xy[0, 0], xy[0, 1]),
-                            arrowprops={"arrowstyle": "->", "color": arrow, "lw": 1.5})
+                ax.annotate(
+                    "",
+                    xy=(xy[0, 0] + 6 * math.cos(o), xy[0, 1] + 6 * math.sin(o)),
+                    xytext=(xy[0, 0], xy[0, 1]),
+                    arrowprops={"arrowstyle": "->", "color": arrow, "lw": 1.5},
+                )
                 ax.plot(xy[-1, 0], xy[-1, 1], "x", color=end_c, ms=8, mew=2)
             ax.set_xlim(-R * 1.05, R * 1.05)
             ax.set_ylim(-R * 1.05, R * 1.05)

@@ -107,8 +107,15 @@ def figure(s: Sequence, meta: dict[str, Any], t: int, steps: int = 300):
         pax = fig.add_axes(box(_PANEL * (1 + f) + 0.45, 0.8, 3.0, 3.3), projection="polar")
         pax.set_theta_zero_location("N")  # heading up; counter-clockwise = the fly's left
         wmax = max(float(wall.max()), 1e-12)
-        bars = pax.bar(ego, wall / wmax, width=SLICE_WIDTH, bottom=0.0, color=cmap(norm(wall)),
-                       edgecolor="none", zorder=0.8)
+        bars = pax.bar(
+            ego,
+            wall / wmax,
+            width=SLICE_WIDTH,
+            bottom=0.0,
+            color=cmap(norm(wall)),
+            edgecolor="none",
+            zorder=0.8,
+        )
         for b in bars:
             b.set_gid(_WALL_GID)
         k = int(np.argmax(wall))
@@ -121,8 +128,14 @@ def figure(s: Sequence, meta: dict[str, Any], t: int, steps: int = 300):
         else:
             labels = [f"{wmax * r:.2g}" for r in radii]
         labels[0] = ""  # too close to the centre to read
-        pax.set_rgrids(radii, labels, angle=-112.5, fontsize=7, color="0.15",
-                       bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.8))
+        pax.set_rgrids(
+            radii,
+            labels,
+            angle=-112.5,
+            fontsize=7,
+            color="0.15",
+            bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.8),
+        )
         pax.yaxis.grid(True, color="tab:olive", lw=0.7, ls="-")
         # fly ring
         th = np.linspace(0, 2 * math.pi, 200)
@@ -131,8 +144,15 @@ def figure(s: Sequence, meta: dict[str, Any], t: int, steps: int = 300):
         seen = "no fly seen"
         if fmax > 0:
             other = _COLOURS[(1 - f) % len(_COLOURS)] if F == 2 else "0.3"
-            fb = pax.bar(ego, _FLY_HEIGHT * fly / fmax, width=SLICE_WIDTH, bottom=_FLY_BOTTOM,
-                         color=other, edgecolor="none", zorder=0.8)
+            fb = pax.bar(
+                ego,
+                _FLY_HEIGHT * fly / fmax,
+                width=SLICE_WIDTH,
+                bottom=_FLY_BOTTOM,
+                color=other,
+                edgecolor="none",
+                zorder=0.8,
+            )
             for b in fb:
                 b.set_gid(_FLY_GID)
             dfly = _distance(fmax, vision)
@@ -142,18 +162,30 @@ def figure(s: Sequence, meta: dict[str, Any], t: int, steps: int = 300):
         pax.set_ylim(0, _FLY_BOTTOM + _FLY_HEIGHT + 0.05)
         pax.plot([0], [0], marker="^", ms=7, color=c, zorder=4)
         dmin, dmax = _distance(wall.max(), vision), _distance(wall.min(), vision)
-        walls = (f"wall {dmin:.0f}-{dmax:.0f} {units}" if dmin is not None
-                 else f"wall {wall.min():.2g}-{wall.max():.2g}")
-        pax.set_title(f"fly {f + 1} vision, step {t}\n{walls}, {seen}", fontsize=10,
-                      pad=14)
+        walls = (
+            f"wall {dmin:.0f}-{dmax:.0f} {units}"
+            if dmin is not None
+            else f"wall {wall.min():.2g}-{wall.max():.2g}"
+        )
+        pax.set_title(f"fly {f + 1} vision, step {t}\n{walls}, {seen}", fontsize=10, pad=14)
     v = "1/d" if vision == "inverse" else "value"
     fig.legend(
-        [Line2D([], [], ls="", marker="^", color="0.3"), Line2D([], [], color="k", lw=1.4),
-         Patch(color=cmap(0.6)), Patch(fc="none", ec="0.3")],
-        ["the fly, heading up (vision panels)", "nearest wall",
-         f"wall slices: bar from the fly, length and colour ~ {v}",
-         f"fly slices: bar out from the dashed circle, length ~ {v}\n(colour of the fly seen)"],
-        loc="lower left", bbox_to_anchor=(0.005, 0.005), fontsize=8, frameon=False,
+        [
+            Line2D([], [], ls="", marker="^", color="0.3"),
+            Line2D([], [], color="k", lw=1.4),
+            Patch(color=cmap(0.6)),
+            Patch(fc="none", ec="0.3"),
+        ],
+        [
+            "the fly, heading up (vision panels)",
+            "nearest wall",
+            f"wall slices: bar from the fly, length and colour ~ {v}",
+            f"fly slices: bar out from the dashed circle, length ~ {v}\n(colour of the fly seen)",
+        ],
+        loc="lower left",
+        bbox_to_anchor=(0.005, 0.005),
+        fontsize=8,
+        frameon=False,
     )
     # colour bar of the wall value, ticks at round distances where the value is 1/d
     cax = fig.add_axes(box(_PANEL * (1 + F) + 0.1, 1.0, 0.15, 3.0))
@@ -170,7 +202,9 @@ def figure(s: Sequence, meta: dict[str, Any], t: int, steps: int = 300):
     return fig
 
 
-def draw(path: str | Path, out: str | Path, seq: int = 0, frame: int | None = None, steps: int = 300) -> Path:
+def draw(
+    path: str | Path, out: str | Path, seq: int = 0, frame: int | None = None, steps: int = 300
+) -> Path:
     """Draw sequence ``seq`` of dataset ``path`` into PNG ``out``; returns ``out``."""
     import matplotlib
 

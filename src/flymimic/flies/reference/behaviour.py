@@ -67,7 +67,9 @@ class Mode:
     major_scale: float = 1.0  # target major / rest major
     minor_scale: float = 1.0
     # σ of (d_ori, fwd, lat, d_wing_l_len, d_wing_l_ang, d_wing_r_len, d_wing_r_ang, d_major, d_minor)
-    sigma: list[float] = field(default_factory=lambda: [0.02, 0.05, 0.03, 0.1, 0.02, 0.1, 0.02, 0.05, 0.03])
+    sigma: list[float] = field(
+        default_factory=lambda: [0.02, 0.05, 0.03, 0.1, 0.02, 0.1, 0.02, 0.05, 0.03]
+    )
     initial: float = 1.0  # unnormalised p(a_1)
     drive: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # W[:, k] over φ
 
@@ -118,13 +120,17 @@ class BehaviourConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
-            raise ValueError(f"{source}: unknown behaviour key(s) {unknown}; known: {sorted(known)}")
+            raise ValueError(
+                f"{source}: unknown behaviour key(s) {unknown}; known: {sorted(known)}"
+            )
         mode_known = {f.name for f in dataclasses.fields(Mode)}
         modes = []
         for i, m in enumerate(d.pop("modes", [])):
             bad = sorted(set(m) - mode_known)
             if bad:
-                raise ValueError(f"{source}: modes[{i}] has unknown key(s) {bad}; known: {sorted(mode_known)}")
+                raise ValueError(
+                    f"{source}: modes[{i}] has unknown key(s) {bad}; known: {sorted(mode_known)}"
+                )
             modes.append(Mode(**m))
         if "transitions" not in d:
             raise ValueError(f"{source}: missing key 'transitions'")
@@ -138,19 +144,55 @@ def _default() -> BehaviourConfig:
     s = [0.02, 0.05, 0.03, 0.08, 0.02, 0.08, 0.02, 0.03, 0.02]
     modes = [
         Mode("idle", sigma=[0.01, 0.02, 0.01, 0.05, 0.01, 0.05, 0.01, 0.02, 0.01], initial=5.0),
-        Mode("walk", speed=0.6, steer_wall=0.15, wall_repel=0.1,
-             sigma=[0.06, 0.15, 0.05, *s[3:]], initial=2.0, drive=[1.0, 0.0, 0.0]),
-        Mode("run", speed=2.5, steer_wall=0.25, wall_repel=0.2,
-             sigma=[0.05, 0.4, 0.08, *s[3:]], initial=0.5, drive=[0.5, 0.0, 0.0]),
+        Mode(
+            "walk",
+            speed=0.6,
+            steer_wall=0.15,
+            wall_repel=0.1,
+            sigma=[0.06, 0.15, 0.05, *s[3:]],
+            initial=2.0,
+            drive=[1.0, 0.0, 0.0],
+        ),
+        Mode(
+            "run",
+            speed=2.5,
+            steer_wall=0.25,
+            wall_repel=0.2,
+            sigma=[0.05, 0.4, 0.08, *s[3:]],
+            initial=0.5,
+            drive=[0.5, 0.0, 0.0],
+        ),
         Mode("turn_left", turn=0.5, speed=0.1, sigma=[0.12, 0.05, 0.03, *s[3:]], initial=0.3),
         Mode("turn_right", turn=-0.5, speed=0.1, sigma=[0.12, 0.05, 0.03, *s[3:]], initial=0.3),
-        Mode("chase", speed=1.8, steer_fly=0.4, steer_wall=0.1, wall_repel=0.1,
-             sigma=[0.08, 0.35, 0.08, *s[3:]], initial=0.2, drive=[0.0, 1.0, 2.0]),
-        Mode("threat", speed=0.05, steer_fly=0.3, wing_ang=1.2, wing_len=7.0,
-             sigma=[0.05, 0.05, 0.03, 0.15, 0.06, 0.15, 0.06, 0.03, 0.02], initial=0.1,
-             drive=[0.0, 2.5, 0.5]),
-        Mode("climb", speed=0.2, major_scale=0.7, minor_scale=1.15,
-             sigma=[0.03, 0.08, 0.03, *s[3:7], 0.1, 0.05], initial=0.1, drive=[2.0, 0.0, 0.0]),
+        Mode(
+            "chase",
+            speed=1.8,
+            steer_fly=0.4,
+            steer_wall=0.1,
+            wall_repel=0.1,
+            sigma=[0.08, 0.35, 0.08, *s[3:]],
+            initial=0.2,
+            drive=[0.0, 1.0, 2.0],
+        ),
+        Mode(
+            "threat",
+            speed=0.05,
+            steer_fly=0.3,
+            wing_ang=1.2,
+            wing_len=7.0,
+            sigma=[0.05, 0.05, 0.03, 0.15, 0.06, 0.15, 0.06, 0.03, 0.02],
+            initial=0.1,
+            drive=[0.0, 2.5, 0.5],
+        ),
+        Mode(
+            "climb",
+            speed=0.2,
+            major_scale=0.7,
+            minor_scale=1.15,
+            sigma=[0.03, 0.08, 0.03, *s[3:7], 0.1, 0.05],
+            initial=0.1,
+            drive=[2.0, 0.0, 0.0],
+        ),
     ]
     # Rows: from-mode; sticky diagonals give bouts of ~1/(1-p) frames.
     transitions = [
@@ -186,7 +228,9 @@ def load_behaviour(spec: str | Path) -> BehaviourConfig:
         return PRESETS[str(spec)]()
     path = Path(spec)
     if not path.exists():
-        raise ValueError(f"behaviour {str(spec)!r} is neither a preset {sorted(PRESETS)} nor a file")
+        raise ValueError(
+            f"behaviour {str(spec)!r} is neither a preset {sorted(PRESETS)} nor a file"
+        )
     text = path.read_text()
     if path.suffix.lower() == ".json":
         data = json.loads(text)
@@ -219,9 +263,20 @@ class ReferenceFly:
         self.W = torch.tensor([m.drive for m in c.modes], dtype=torch.float64).T  # [3, K]
         self.sigma = torch.tensor([m.sigma for m in c.modes], dtype=torch.float64)  # [K, 9]
         col = lambda name: torch.tensor([getattr(m, name) for m in c.modes], dtype=torch.float64)  # noqa: E731
-        self.p = {n: col(n) for n in (
-            "speed", "turn", "steer_fly", "steer_wall", "wall_repel", "wing_ang", "wing_len",
-            "major_scale", "minor_scale")}
+        self.p = {
+            n: col(n)
+            for n in (
+                "speed",
+                "turn",
+                "steer_fly",
+                "steer_wall",
+                "wall_repel",
+                "wing_ang",
+                "wing_len",
+                "major_scale",
+                "minor_scale",
+            )
+        }
 
     # -- perception features -------------------------------------------------------------
     def features(self, x: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -25,7 +25,11 @@ class FlyParallelEnv(ParallelEnv):
     metadata = {"name": "flymimic_flies_v0", "render_modes": []}
 
     def __init__(
-        self, n_flies: int = 2, arena: Arena | None = None, vision: str = "inverse", max_steps: int = 1000
+        self,
+        n_flies: int = 2,
+        arena: Arena | None = None,
+        vision: str = "inverse",
+        max_steps: int = 1000,
     ) -> None:
         self.n_flies = n_flies
         self.world = DishWorld(arena, vision=vision)
@@ -71,14 +75,22 @@ class FlyParallelEnv(ParallelEnv):
         done = self._t >= self.max_steps
         assert self.world.clipped is not None and self.world.actual_actions is not None
         infos = {
-            a: {"clipped": bool(self.world.clipped[0, i]),
-                "actual_action": self.world.actual_actions[0, i].numpy().astype(np.float32)}
+            a: {
+                "clipped": bool(self.world.clipped[0, i]),
+                "actual_action": self.world.actual_actions[0, i].numpy().astype(np.float32),
+            }
             for i, a in enumerate(self.possible_agents)
         }
         rewards = {a: 0.0 for a in self.agents}
         terms = {a: False for a in self.agents}
         truncs = {a: done for a in self.agents}
-        out = ({a: obs[a] for a in self.agents}, rewards, terms, truncs, {a: infos[a] for a in self.agents})
+        out = (
+            {a: obs[a] for a in self.agents},
+            rewards,
+            terms,
+            truncs,
+            {a: infos[a] for a in self.agents},
+        )
         if done:
             self.agents = []
         return out
