@@ -1,4 +1,5 @@
 import math
+import os
 
 import pytest
 import torch
@@ -62,7 +63,7 @@ def test_a_crash_between_the_renames_leaves_the_previous_checkpoint_aside(
     run = tmp_path / "run"
     train(tiny_config("train.epochs=1"), run)
     before = weights(run / "checkpoints" / "last")
-    real_replace, calls = checkpoints.os.replace, []
+    real_replace, calls = os.replace, []
 
     def replace(src, dst):
         calls.append(dst)
@@ -70,7 +71,7 @@ def test_a_crash_between_the_renames_leaves_the_previous_checkpoint_aside(
             raise SystemExit("killed between renames")
         real_replace(src, dst)
 
-    monkeypatch.setattr(checkpoints.os, "replace", replace)
+    monkeypatch.setattr(os, "replace", replace)
     with pytest.raises(SystemExit):
         train(tiny_config("train.epochs=2"), run, resume=True)
     monkeypatch.undo()

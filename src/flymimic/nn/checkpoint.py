@@ -8,12 +8,13 @@ half-written checkpoint behind a valid name.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import torch
 from safetensors.torch import load_file, save_file
+
+from flymimic.common.files import atomic_write
 
 FORMAT_VERSION = 1
 CONFIG_FILE = "config.json"
@@ -36,20 +37,14 @@ def model_config(model: Any) -> dict[str, Any]:
     }
 
 
-def _atomic_write(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def save(model: Any, path: str | Path) -> Path:
     """Write ``model`` to the folder ``path`` (created if needed) and return the path."""
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
     config = model_config(model)
     tensors = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
-    _atomic_write(path / WEIGHTS_FILE, lambda p: save_file(tensors, str(p)))
-    _atomic_write(
+    atomic_write(path / WEIGHTS_FILE, lambda p: save_file(tensors, str(p)))
+    atomic_write(
         path / CONFIG_FILE, lambda p: p.write_text(json.dumps(config, indent=2, sort_keys=True))
     )
     return path

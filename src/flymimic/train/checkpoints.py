@@ -17,9 +17,7 @@ checkpoint under its name, or (between the two renames) the previous one aside, 
 from __future__ import annotations
 
 import json
-import os
 import random
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +25,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from flymimic.common.files import replace_folder
 from flymimic.nn import checkpoint as model_checkpoint
 from flymimic.train.data import Normaliser
 
@@ -117,23 +116,7 @@ def save(
     state: dict | None = None,
 ) -> Path:
     """Write a checkpoint folder at ``folder`` atomically (see the module docstring)."""
-    folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = folder.with_name(f".{folder.name}.tmp-{os.getpid()}")
-    aside = folder.with_name(f".{folder.name}.old-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
-        _write(tmp, model, normaliser, optimisers, state)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if folder.exists():
-        shutil.rmtree(aside, ignore_errors=True)
-        os.replace(folder, aside)
-    os.replace(tmp, folder)
-    shutil.rmtree(aside, ignore_errors=True)
-    return folder
+    return replace_folder(folder, lambda tmp: _write(tmp, model, normaliser, optimisers, state))
 
 
 def resolve(folder: str | Path) -> Path:

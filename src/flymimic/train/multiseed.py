@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from flymimic.common.files import atomic_write_text, copy_folder
 from flymimic.train.config import RunConfig, dump_yaml
 from flymimic.train.tasks import TaskData
-from flymimic.train.trainer import _atomic_text, train
+from flymimic.train.trainer import train
 
 
 def pick_best(figures: list[dict[str, Any]], select_by: str) -> int:
@@ -42,7 +41,7 @@ def train_seeds(
             f"{run_dir} holds a run already; resume it (--resume) or choose another name (--name)"
         )
     run_dir.mkdir(parents=True, exist_ok=True)
-    _atomic_text(run_dir / "config.yaml", dump_yaml(config))
+    atomic_write_text(run_dir / "config.yaml", dump_yaml(config))
     seeds = []
     for k in range(config.seeds):
         seed = config.seed + k
@@ -71,12 +70,7 @@ def train_seeds(
         )
     chosen = pick_best(seeds, config.train.select_by)
     best_src = run_dir / seeds[chosen]["folder"] / "checkpoints" / "best"
-    tmp = run_dir / "checkpoints" / f".best.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    shutil.copytree(best_src, tmp)
-    if (run_dir / "checkpoints" / "best").exists():
-        shutil.rmtree(run_dir / "checkpoints" / "best")
-    os.replace(tmp, run_dir / "checkpoints" / "best")
+    copy_folder(best_src, run_dir / "checkpoints" / "best")
     summary = {
         "name": config.name,
         "model": config.model.name,
@@ -88,5 +82,5 @@ def train_seeds(
         "best_epoch": seeds[chosen]["best_epoch"],
         "seeds": seeds,
     }
-    _atomic_text(run_dir / "summary.json", json.dumps(summary, indent=2))
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
     return summary

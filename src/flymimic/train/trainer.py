@@ -30,7 +30,6 @@ import csv
 import io
 import json
 import math
-import os
 import time
 import warnings
 from collections.abc import Callable
@@ -42,6 +41,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from flymimic.common.files import atomic_write_text
 from flymimic.nn import build_any
 from flymimic.nn.cnn_head import ConvSequenceModel
 from flymimic.train import checkpoints
@@ -61,12 +61,6 @@ class TrainResult:
     epochs: int
     status: str  # finished | early_stopped | step_budget
     history: list[dict[str, Any]] = field(default_factory=list)
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def learning_rate(config: RunConfig, epoch: int, step: int) -> float:
@@ -235,7 +229,7 @@ def _write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
     writer = csv.DictWriter(buffer, fieldnames=columns)
     writer.writeheader()
     writer.writerows(rows)
-    _atomic_text(path, buffer.getvalue())
+    atomic_write_text(path, buffer.getvalue())
 
 
 def read_metrics(path: Path) -> list[dict[str, Any]]:
@@ -349,7 +343,7 @@ def train(
             f"{run_dir} holds a run already; resume it (--resume) or choose another name (--name)"
         )
     run_dir.mkdir(parents=True, exist_ok=True)
-    _atomic_text(run_dir / "config.yaml", dump_yaml(config))
+    atomic_write_text(run_dir / "config.yaml", dump_yaml(config))
 
     # a resumed run normalises with the statistics its checkpoint stored, not refitted ones;
     # so does a fine-tuning run (hparams.init_from): its weights' outputs are in the units of
@@ -528,7 +522,7 @@ def _write_summary(run_dir: Path, config: RunConfig, state: dict, status: str, e
         "best_epoch": state["best_epoch"],
         "best": state["best_row"],
     }
-    _atomic_text(run_dir / "summary.json", json.dumps(summary, indent=2))
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
 
 
 def read_run_config(run_dir: str | Path) -> RunConfig:

@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from flymimic.common.files import atomic_write_text
 from flymimic.train.config import (
     ConfigError,
     RunConfig,
@@ -39,7 +40,7 @@ from flymimic.train.config import (
     parse_overrides,
     to_dict,
 )
-from flymimic.train.trainer import _atomic_text, train
+from flymimic.train.trainer import train
 
 LR = {"type": "float", "low": 1e-4, "high": 1e-2, "log": True}
 DECAY = {"type": "float", "low": 0.8, "high": 1.0}
@@ -175,7 +176,7 @@ def tune(config: RunConfig, run_dir: str | Path, storage: str | None = None) -> 
     if not (run_dir / "config.yaml").exists():
         from flymimic.train.config import dump_yaml
 
-        _atomic_text(run_dir / "config.yaml", dump_yaml(config))
+        atomic_write_text(run_dir / "config.yaml", dump_yaml(config))
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = open_study(config, run_dir, storage)
     ran = 0
@@ -240,7 +241,7 @@ def report(config: RunConfig, run_dir: str | Path, storage: str | None = None, t
             lines.append(f"no importance plot: {e}")
         plt.close("all")
     text = "\n".join(lines)
-    _atomic_text(out / "best_trials.txt", text + "\n")
+    atomic_write_text(out / "best_trials.txt", text + "\n")
     return text
 
 

@@ -41,13 +41,12 @@ are the profile's own.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from flymimic.common.files import copy_folder
 from flymimic.drone.learn.synthetic import SyntheticConfig, synthesize
 from flymimic.train.config import RunConfig, apply_overrides, from_dict, parse_overrides
 from flymimic.train.multiseed import train_seeds
@@ -151,12 +150,7 @@ def phase_config(
 def publish_best(checkpoint: Path, out: Path) -> None:
     """Copy ``checkpoint`` to ``out/checkpoints/best``, where ``drone fly --policy OUT`` looks
     (through a temporary folder, so a reader never sees half a checkpoint)."""
-    best = out / "checkpoints" / "best"
-    tmp = out / "checkpoints" / f".best.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    shutil.copytree(checkpoint, tmp)
-    shutil.rmtree(best, ignore_errors=True)
-    os.replace(tmp, best)
+    copy_folder(checkpoint, out / "checkpoints" / "best")
 
 
 def _synthesize(data: Path, out: Path, per_run: int, seed: int, target: str | None) -> Path | None:
