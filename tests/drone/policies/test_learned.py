@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
+from flymimic.drone.data.frames import resize_frames
 from flymimic.drone.policies.learned import (
     LearnedPolicy,
     PolicyFactory,
     load_policy,
     pixel_policy_model,
-    resize_frames,
 )
 from flymimic.nn import checkpoint
 

@@ -36,10 +36,11 @@ import torch
 import torch.nn.functional as F
 
 from flymimic.common.figures import save_figure
+from flymimic.drone.data.frames import resize_frames
 from flymimic.drone.eval.protocol import FlightSpec, ProtocolConfig, start_pose
 from flymimic.drone.policies.base import Truth
 from flymimic.drone.policies.expert import ExpertPilot
-from flymimic.drone.policies.learned import LearnedPolicy, resize_frames
+from flymimic.drone.policies.learned import LearnedPolicy
 from flymimic.drone.world.camera import project
 from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
 from flymimic.drone.world.geometry import Primitive, primitive_triangles

@@ -209,6 +209,56 @@ def stress_test(
          "config": {"severities", "fraction", "repeats", "seed", "default_dt", "runs", ...}}
     """
     severities = dict(THESIS_SEVERITIES if severities is None else severities)
+    _check_arguments(policies, runs, severities, fraction, repeats)
+    draws = _draws(severities, repeats, seed)
+    distances: dict[str, dict[tuple[str, float], list[float]]] = {name: {} for name in policies}
+    used: dict[str, int] = {}
+    bar = tqdm(total=len(policies) * len(runs), desc="stress test", disable=not progress)
+    for r, run in enumerate(runs):
+        frames, ts, hold = _first_frames(Path(run), fraction, default_dt)
+        used[str(run)] = len(frames)
+        for name, policy in policies.items():
+            final = _divergences(policy, frames, ts, hold, draws, r)
+            for (kind, sev, _), dist in zip(draws, final, strict=True):
+                distances[name].setdefault((kind, sev), []).append(float(dist))
+            bar.update()
+    bar.close()
+
+    kinds = [kind for kind in KINDS if kind in severities]
+    result: dict[str, Any] = {
+        name: {
+            kind: {
+                severity_key(sev): _summary(per[(kind, float(sev))], len(runs))
+                for sev in severities[kind]
+            }
+            for kind in kinds
+        }
+        for name, per in distances.items()
+    }
+    result["config"] = {
+        "severities": {kind: [float(s) for s in severities[kind]] for kind in kinds},
+        "fraction": fraction,
+        "repeats": repeats,
+        "seed": seed,
+        "default_dt": default_dt,
+        "runs": [str(r) for r in runs],
+        "frames_used": used,
+        "distance": "Euclidean |p_perturbed(n) - p_original(n)|, m",
+        "integration": "forward Euler, body-frame (forward, left, up, ccw yaw) rotated by yaw",
+    }
+    return result
+
+
+Draw = tuple[str, float, tuple[int, int, int, int]]  # kind, severity, seed (seed, kind, sev, draw)
+
+
+def _check_arguments(
+    policies: Mapping[str, Policy],
+    runs: Sequence[str | Path],
+    severities: Mapping[str, Sequence[float]],
+    fraction: float,
+    repeats: int,
+) -> None:
     for kind, sevs in severities.items():
         if kind not in KINDS:
             raise ValueError(
@@ -231,69 +281,44 @@ def stress_test(
     if repeats < 1:
         raise ValueError(f"stress_test: repeats must be >= 1, got {repeats}")
 
-    # one entry per perturbed flight: (kind, severity, seed); only noise is drawn more than once
-    draws = [
+
+def _draws(severities: Mapping[str, Sequence[float]], repeats: int, seed: int) -> list[Draw]:
+    """One entry per perturbed flight; only noise is drawn more than once."""
+    return [
         (kind, float(sev), (seed, k, j, d))
         for k, kind in enumerate(KINDS)
         if kind in severities
         for j, sev in enumerate(severities[kind])
         for d in range(repeats if kind == "noise" else 1)
     ]
-    distances: dict[str, dict[tuple[str, float], list[float]]] = {name: {} for name in policies}
-    used: dict[str, int] = {}
-    bar = tqdm(total=len(policies) * len(runs), desc="stress test", disable=not progress)
-    for r, run in enumerate(runs):
-        frames, ts, hold = _first_frames(Path(run), fraction, default_dt)
-        used[str(run)] = len(frames)
-        for name, policy in policies.items():
-            rngs = [np.random.default_rng((r, *s)) for _, _, s in draws]
-            policy.reset()
-            commands = []
-            for t in range(len(frames)):
-                x = frames[t : t + 1]
-                batch = [x.astype(np.float32)]
-                batch += [
-                    perturb(x, kind, sev, rng)
-                    for (kind, sev, _), rng in zip(draws, rngs, strict=True)
-                ]
-                commands.append(
-                    np.asarray(
-                        policy.act(np.concatenate(batch), np.full(len(batch), ts[t])),
-                        dtype=np.float64,
-                    )
-                )
-            paths, _ = integrate_path(np.stack(commands, axis=1), hold)  # [1 + D, n + 1, 3]
-            final = np.linalg.norm(paths[1:, -1] - paths[0, -1], axis=-1)
-            for (kind, sev, _), dist in zip(draws, final, strict=True):
-                distances[name].setdefault((kind, sev), []).append(float(dist))
-            bar.update()
-    bar.close()
 
-    result: dict[str, Any] = {
-        name: {
-            kind: {
-                severity_key(sev): _summary(per[(kind, float(sev))], len(runs))
-                for sev in severities[kind]
-            }
-            for kind in KINDS
-            if kind in severities
-        }
-        for name, per in distances.items()
-    }
-    result["config"] = {
-        "severities": {
-            kind: [float(s) for s in severities[kind]] for kind in KINDS if kind in severities
-        },
-        "fraction": fraction,
-        "repeats": repeats,
-        "seed": seed,
-        "default_dt": default_dt,
-        "runs": [str(r) for r in runs],
-        "frames_used": used,
-        "distance": "Euclidean |p_perturbed(n) - p_original(n)|, m",
-        "integration": "forward Euler, body-frame (forward, left, up, ccw yaw) rotated by yaw",
-    }
-    return result
+
+def _divergences(
+    policy: Policy,
+    frames: np.ndarray,
+    ts: np.ndarray,
+    hold: np.ndarray,
+    draws: list[Draw],
+    run_index: int,
+) -> np.ndarray:
+    """Final distance [D] of each perturbed flight from the original one: the original frames
+    and every draw's perturbed frames fly as one batch of 1 + D parallel flights."""
+    rngs = [np.random.default_rng((run_index, *s)) for _, _, s in draws]
+    policy.reset()
+    commands = []
+    for t in range(len(frames)):
+        x = frames[t : t + 1]
+        batch = [x.astype(np.float32)]
+        batch += [
+            perturb(x, kind, sev, rng) for (kind, sev, _), rng in zip(draws, rngs, strict=True)
+        ]
+        commands.append(
+            np.asarray(
+                policy.act(np.concatenate(batch), np.full(len(batch), ts[t])), dtype=np.float64
+            )
+        )
+    paths, _ = integrate_path(np.stack(commands, axis=1), hold)  # [1 + D, n + 1, 3]
+    return np.linalg.norm(paths[1:, -1] - paths[0, -1], axis=-1)
 
 
 def stress_figure(result: Mapping[str, Any], path: str | Path) -> Path:

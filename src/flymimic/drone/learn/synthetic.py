@@ -24,8 +24,8 @@ Pitch where the distance is known. A crop c_t of the frame shows the target as i
 D c_t / c_0, D its distance in the source frame; a simulated recording knows D, and there pitch
 is the expert's approach law at that distance, vx = clip(k_d (D c_t / c_0 - standoff), 0,
 cruise). The proportional law commands ~0.6 m/s even in a crop that shows the target at the
-stand-off, where the recorded pilot holds still, and policies trained on it flew into the
-chair. Sources nearer than ``min_distance`` are not used at all.
+stand-off, where the recorded pilot holds still, so it would teach flying on into the target.
+Sources nearer than ``min_distance`` are not used at all.
 
 Balance: the thesis balanced the synthetic set "such that the mean control signal across all
 generated data points was zero for the throttle and yaw channels". Here each new sequence takes
@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -65,7 +66,7 @@ THESIS_W, THESIS_H = 256, 144  # the offsets and gains of the thesis are in pixe
 class SyntheticConfig:
     offset_x: tuple[float, float] = (10.0, 70.0)  # |o_x| px at 256 wide (thesis ch. 4)
     offset_y: tuple[float, float] = (5.0, 40.0)  # |o_y| px at 144 high (thesis ch. 4)
-    max_zoom: float = 2.0  # k_z: the last crop is half the first (issue 7: "zoom to 2x")
+    max_zoom: float = 2.0  # k_z: the last crop is half the first (a 2x zoom)
     yaw_gain: float = 0.01  # k_y, rad/s per px (thesis ch. 4)
     throttle_gain: float = 0.01  # k_t, m/s per px (thesis ch. 4)
     pitch_gain: float = 1.5  # k_p, m/s for a full-frame crop; ours, the thesis gives none
@@ -254,7 +255,8 @@ def _parent_meta(run: Path, meta: dict[str, Any]) -> dict[str, Any]:
         return json.loads((parent / "meta.json").read_text())
     except (OSError, json.JSONDecodeError) as err:
         raise RecordingError(
-            f"run {run}: its meta names slice_of {meta['slice_of']!r}, but {parent / 'meta.json'} cannot be read ({err})"
+            f"run {run}: its meta names slice_of {meta['slice_of']!r}, "
+            f"but {parent / 'meta.json'} cannot be read ({err})"
         ) from None
 
 
@@ -271,7 +273,8 @@ def simulated_targets(
     for key in ("poses", "camera"):
         if key not in meta:
             raise RecordingError(
-                f"run {run}: meta.json has no {key!r}; a real recording needs a boxes CSV (boxes.csv or --boxes)"
+                f"run {run}: meta.json has no {key!r}; "
+                "a real recording needs a boxes CSV (boxes.csv or --boxes)"
             )
     cam = CameraConfig(
         **{k: meta["camera"][k] for k in ("width", "height", "hfov_deg", "tilt_deg")}
@@ -303,10 +306,11 @@ def simulated_targets(
 def target_pixels(
     run: Path, config: SyntheticConfig, target: str | None = None, boxes: str | Path | None = None
 ) -> dict[int, tuple[float, float, str | None, float | None]]:
-    """frame -> (col, row, target name or None, distance in m or None) for the usable frames of ``run``: the target in
-    front, inside the frame by ``margin`` px and (simulated) ``min_distance`` to ``max_distance``
-    away (a boxes CSV gives no distance: its frames are all used)."""
-    meta = json.loads((run / "meta.json").read_text()) if (run / "meta.json").is_file() else {}
+    """frame -> (col, row, target name or None, distance in m or None) for the usable frames of
+    ``run``: the target in front, inside the frame by ``margin`` px and (simulated)
+    ``min_distance`` to ``max_distance`` away (a boxes CSV gives no distance: its frames are all
+    used)."""
+    meta = _run_meta(run)
     files = frame_files(run)
     if not files:
         return {}
@@ -359,64 +363,17 @@ def synthesize(
     written: list[dict[str, Any]] = []
     commands: list[np.ndarray] = []
     sums = np.zeros(2)  # running sums of yaw and throttle, for the balance
-    iterator = runs
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(runs, desc="synthesizing", unit="run")
-    figure_done = False
-    for run in iterator:
-        meta = json.loads((run / "meta.json").read_text()) if (run / "meta.json").is_file() else {}
+    for run in _with_progress(runs, progress):
+        meta = _run_meta(run)
         if "slice_of" in meta and (run.parent / meta["slice_of"]) in names:
             continue
         pixels = target_pixels(run, config, target, boxes)
         if not pixels:
             continue
-        files = frame_files(run)
-        usable = sorted(pixels)
         env = meta.get("environment", run.parent.name)
-        made = 0
-        for attempt in range(per_run * 20):
-            if made == per_run:
-                break
-            i = usable[int(rng.integers(len(usable)))]
-            image = np.asarray(Image.open(files[i]).convert("RGB"))
-            # yaw = -k_y d_x and throttle = -k_t d_y: offsets of the sign of the running sums pull
-            # them back to zero; after 10 frames per sequence that fit no such offset, any signs
-            signs = (
-                (1 if sums[0] >= 0 else -1, 1 if sums[1] >= 0 else -1)
-                if attempt < (made + 1) * 10
-                else None
-            )
-            seq = synthetic_sequence(
-                image, pixels[i][:2], rng, config, signs=signs, distance=pixels[i][3]
-            )
-            if seq is None:
-                continue
-            folder = out / env / f"syn_{run.name}_{made:02d}"
-            times = np.arange(len(seq.frames)) / control_hz
-            write_run(
-                folder,
-                seq.frames,
-                seq.commands,
-                times=times,
-                meta={
-                    "synthetic": True,
-                    "train_only": True,
-                    "environment": env,
-                    "source_run": str(run),
-                    "source_frame": i,
-                    "target_pixel": list(pixels[i][:2]),
-                    "target_distance": pixels[i][3],
-                    "target": pixels[i][2],
-                    "offset_px": list(seq.offset),
-                    "length": len(seq.frames),
-                    "still": seq.still,
-                    "crops": np.round(seq.crops, 3).tolist(),
-                    "config": asdict(config),
-                },
-            )
-            sums += [seq.commands[:, 3].sum(), seq.commands[:, 2].sum()]
+        for k, i, image, seq in _balanced_sequences(run, pixels, per_run, rng, config, sums):
+            folder = out / env / f"syn_{run.name}_{k:02d}"
+            _write_sequence(folder, seq, run, i, pixels[i], env, config, control_hz)
             commands.append(seq.commands)
             written.append(
                 {
@@ -427,11 +384,9 @@ def synthesize(
                     "still": seq.still,
                 }
             )
-            if not figure_done:
+            if len(written) == 1:
                 out.mkdir(parents=True, exist_ok=True)
                 crops_figure(image, seq, out / "crops.png")
-                figure_done = True
-            made += 1
     summary = {
         "sequences": len(written),
         "frames": int(sum(s["length"] for s in written)),
@@ -445,6 +400,91 @@ def synthesize(
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
+
+
+def _balanced_sequences(
+    run: Path,
+    pixels: dict[int, tuple[float, float, str | None, float | None]],
+    per_run: int,
+    rng: np.random.Generator,
+    config: SyntheticConfig,
+    sums: np.ndarray,
+) -> Iterator[tuple[int, int, np.ndarray, SyntheticSequence]]:
+    """Up to ``per_run`` sequences (k, source frame, its image, sequence) from random usable
+    frames of ``run``, within ``20 per_run`` draws; ``sums`` (yaw, throttle) is updated in place
+    with every sequence given out.
+
+    yaw = -k_y d_x and throttle = -k_t d_y, so offsets of the sign of the running sums pull them
+    back to zero; after 10 draws per sequence that fit no such offset, any signs will do.
+    """
+    files = frame_files(run)
+    usable = sorted(pixels)
+    made = 0
+    for attempt in range(per_run * 20):
+        if made == per_run:
+            break
+        i = usable[int(rng.integers(len(usable)))]
+        image = np.asarray(Image.open(files[i]).convert("RGB"))
+        signs = (
+            (1 if sums[0] >= 0 else -1, 1 if sums[1] >= 0 else -1)
+            if attempt < (made + 1) * 10
+            else None
+        )
+        seq = synthetic_sequence(
+            image, pixels[i][:2], rng, config, signs=signs, distance=pixels[i][3]
+        )
+        if seq is None:
+            continue
+        yield made, i, image, seq
+        sums += [seq.commands[:, 3].sum(), seq.commands[:, 2].sum()]
+        made += 1
+
+
+def _write_sequence(
+    folder: Path,
+    seq: SyntheticSequence,
+    run: Path,
+    frame: int,
+    pixel: tuple[float, float, str | None, float | None],
+    env: str,
+    config: SyntheticConfig,
+    control_hz: float,
+) -> None:
+    """One sequence as a train-only run folder whose meta names its source frame and crops."""
+    write_run(
+        folder,
+        seq.frames,
+        seq.commands,
+        times=np.arange(len(seq.frames)) / control_hz,
+        meta={
+            "synthetic": True,
+            "train_only": True,
+            "environment": env,
+            "source_run": str(run),
+            "source_frame": frame,
+            "target_pixel": list(pixel[:2]),
+            "target_distance": pixel[3],
+            "target": pixel[2],
+            "offset_px": list(seq.offset),
+            "length": len(seq.frames),
+            "still": seq.still,
+            "crops": np.round(seq.crops, 3).tolist(),
+            "config": asdict(config),
+        },
+    )
+
+
+def _with_progress(runs: list[Path], progress: bool) -> Iterable[Path]:
+    if not progress:
+        return runs
+    from tqdm import tqdm
+
+    return tqdm(runs, desc="synthesizing", unit="run")
+
+
+def _run_meta(run: Path) -> dict[str, Any]:
+    file = run / "meta.json"
+    return json.loads(file.read_text()) if file.is_file() else {}
 
 
 def _is_synthetic(run: Path) -> bool:
@@ -477,7 +517,8 @@ def crops_figure(
         x0, y0, x1, y1 = seq.crops[k]
         ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, ec=colour))
     ax.set_title(
-        f"crops of one synthetic sequence: {len(seq.frames)} frames, {seq.still} still; offset o = ({seq.offset[0]:.0f}, {seq.offset[1]:.0f}) px"
+        f"crops of one synthetic sequence: {len(seq.frames)} frames, {seq.still} still; "
+        f"offset o = ({seq.offset[0]:.0f}, {seq.offset[1]:.0f}) px"
     )
     ax.axis("off")
     for j, (k, colour) in enumerate(zip(picks, colours, strict=True)):

@@ -15,7 +15,7 @@ Episodes (thesis chapter 4, Data Preparation; Algorithm 2):
                 policy labelled with the expert's commands (DAgger, ours); train-only too
 
 Inputs are the frames, read from disk only when a window asks for them and resized to
-``height`` x ``width`` with :func:`flymimic.drone.policies.learned.resize_frames` (the same
+``height`` x ``width`` with :func:`flymimic.drone.data.frames.resize_frames` (the same
 resize a policy applies in flight); targets are the four commands vx, vy, vz, omega_z;
 timespans are the recorded seconds between frames (continuous-time cores see them in flight
 too). The windows are Table 4.4's (64 frames, shift 16, stride 1: the trainer's defaults).
@@ -39,8 +39,9 @@ import torch
 from PIL import Image
 
 from flymimic.drone.data.augment import PhotometricConfig, augment_batch
+from flymimic.drone.data.frames import resize_frames
 from flymimic.drone.data.recording import check_run, list_runs
-from flymimic.drone.policies.learned import OUTPUTS, resize_frames
+from flymimic.drone.policies.learned import OUTPUTS
 from flymimic.train.data import Episode, LazyFrames
 from flymimic.train.objectives import MSE, OBJECTIVES
 from flymimic.train.tasks import TaskData, register_task

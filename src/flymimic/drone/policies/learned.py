@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
+from flymimic.drone.data.frames import resize_frames
 from flymimic.nn.cnn_head import CNNHeadConfig, ConvSequenceModel
 
 OUTPUTS = 4  # vx, vy, vz, omega_z (body frame)
@@ -40,19 +40,6 @@ def pixel_policy_model(
     return ConvSequenceModel.build(
         core, OUTPUTS, head=CNNHeadConfig(height=height, width=width), **hparams
     )
-
-
-def resize_frames(frames: torch.Tensor, height: int, width: int) -> torch.Tensor:
-    """[N, H, W, C] pixels -> [N, height, width, C] float (area-averaging / antialiased bilinear).
-
-    The world renders at the camera's resolution; a policy trained at a lower one (the quick
-    profile) sees frames resized by this function, in training and in flight alike.
-    """
-    if tuple(frames.shape[1:3]) == (height, width):
-        return frames
-    x = frames.permute(0, 3, 1, 2).to(torch.float32)
-    x = F.interpolate(x, size=(height, width), mode="bilinear", antialias=True, align_corners=False)
-    return x.permute(0, 2, 3, 1)
 
 
 class LearnedPolicy:

@@ -27,8 +27,8 @@ test skip the ground hidden behind objects and the sky hidden behind both:
 Speed notes (llvmpipe, 144x256): a multi-draw costs ~50 us per command (and moderngl's
 ``render_indirect`` reads 5-integer commands, so 4-integer array commands get misread),
 so culling is done in numpy and the visible primitives are drawn through an index buffer
-in one call per material; llvmpipe evaluates both sides of shader branches, so each material gets its
-own compiled program; its raster threads save about what their hand-offs cost at this
+in one call per material; llvmpipe evaluates both sides of shader branches, so each material
+gets its own compiled program; its raster threads save about what their hand-offs cost at this
 size, so ``LP_NUM_THREADS`` defaults to 0 (rasterise on the calling thread), which keeps
 parallel worker processes from oversubscribing the cores.
 """
@@ -77,7 +77,8 @@ in vec2 v_xy; out vec4 frag;
 void main() {
     vec3 d = normalize(cam_f + v_xy.x * tan_half.x * cam_r + v_xy.y * tan_half.y * cam_u);
     float s = max(dot(d, sun_dir), 0.0);
-    vec3 c = sky_colour(d) + sun_colour * (pow(s, 900.0) * 3.0 + pow(s, 12.0) * 0.15 * sun_intensity);
+    vec3 c = sky_colour(d)
+        + sun_colour * (pow(s, 900.0) * 3.0 + pow(s, 12.0) * 0.15 * sun_intensity);
     c += glare * sun_colour * pow(s, 6.0);
     frag = vec4(c, 1.0);
 }
@@ -136,7 +137,8 @@ uniform vec3 eye; uniform float ambient; uniform vec3 fog_colour; uniform float 
 uniform float glare;
 #if SHADOWED
 uniform sampler2D shadow_atlas;  // [near map | far map] side by side
-uniform vec4 shadow_map;  // 1 / near extent, 1 / far extent (full widths, m), strength, near-map distance
+// 1 / near extent, 1 / far extent (full widths, m), strength, near-map distance
+uniform vec4 shadow_map;
 uniform float shadow_texel;  // half a texel of one map, in [0, 1] map coordinates
 #endif
 in vec3 v_pos; in vec3 v_normal; in vec3 v_colour;
@@ -144,7 +146,8 @@ out vec4 frag;
 float hash(vec2 p) { return fract(sin(dot(p, vec2(127.1, 311.7))) * 43758.5453); }
 float vnoise(vec2 p) {
     vec2 i = floor(p); vec2 f = fract(p); vec2 u = f * f * (3.0 - 2.0 * f);
-    return mix(mix(hash(i), hash(i + vec2(1, 0)), u.x), mix(hash(i + vec2(0, 1)), hash(i + vec2(1, 1)), u.x), u.y);
+    return mix(mix(hash(i), hash(i + vec2(1, 0)), u.x),
+               mix(hash(i + vec2(0, 1)), hash(i + vec2(1, 1)), u.x), u.y);
 }
 void main() {
     vec3 to_eye = eye - v_pos;
@@ -189,7 +192,8 @@ void main() {
     // baked ground shadow: the fine map near the target, the coarse one beyond; one fetch
     vec2 un = q * shadow_map.x + 0.5;
     vec2 uf = q * shadow_map.y + 0.5;
-    bool in_near = max(abs(un.x - 0.5), abs(un.y - 0.5)) < 0.5 - shadow_texel && dist < shadow_map.w;
+    bool in_near = max(abs(un.x - 0.5), abs(un.y - 0.5)) < 0.5 - shadow_texel
+        && dist < shadow_map.w;
     bool in_far = max(abs(uf.x - 0.5), abs(uf.y - 0.5)) < 0.5 - shadow_texel;
     vec2 uv = in_near ? vec2(0.5 * un.x, un.y) : vec2(0.5 + 0.5 * uf.x, uf.y);
     float sh = texture(shadow_atlas, uv).r * float(in_near || in_far);
@@ -267,6 +271,31 @@ def _set(prog, name: str, value) -> None:  # noqa: ANN001
     u = prog.get(name, None)
     if u is not None:
         u.value = value
+
+
+def _set_lighting(prog, lit: dict) -> None:  # noqa: ANN001
+    """A flight's sun, sky, fog and shadow-map uniforms (``SceneInstance.lighting``)."""
+    _set(prog, "sky_zenith", tuple(lit["sky_zenith"]))
+    _set(prog, "sky_horizon", tuple(lit["sky_horizon"]))
+    _set(prog, "sun_dir", tuple(lit["sun_dir"]))
+    _set(prog, "sun_colour", tuple(lit["sun_colour"]))
+    _set(prog, "sun_intensity", float(lit["sun_intensity"]))
+    _set(prog, "glare", float(lit["glare"]))
+    _set(prog, "ambient", float(lit["ambient"]))
+    _set(prog, "fog_colour", tuple(lit["fog_colour"]))
+    _set(prog, "fog_density", float(lit["fog_density"]))
+    _set(prog, "shadow_atlas", 0)
+    _set(prog, "shadow_texel", 0.5 / _SHADOW_TEXELS)
+    _set(
+        prog,
+        "shadow_map",
+        (
+            1.0 / _SHADOW_NEAR,
+            1.0 / _SHADOW_FAR,
+            float(lit["shadow_strength"]),
+            _SHADOW_NEAR_DISTANCE,
+        ),
+    )
 
 
 class GLRenderer:
@@ -357,14 +386,14 @@ class GLRenderer:
         return buf
 
     def load(self, scene: SceneInstance) -> None:
-        """Upload a flight's geometry, compile its materials and bake its shadows (once per flight)."""
+        """Upload a flight's geometry, compile its materials and bake its shadows (once per
+        flight)."""
         _activate(self.ctx)
         self._release()
         self.scene = scene
         lit = scene.lighting
         self._shadows = float(lit["shadow_strength"]) > 0.0
         prims = scene.primitives
-        n = len(prims)
         mats = np.array([MATERIALS[p.material] for p in prims], dtype=np.int64)
         centre, radius = bounding_spheres(prims)
         self._centre, self._radius = centre, radius
@@ -375,10 +404,27 @@ class GLRenderer:
             [p.anchor[2] + (p.size[2] / 2 if p.kind == "box" else p.size[2]) for p in prims]
         )
         ground_level = top < 0.05
-        low = set(mats[ground_level].tolist())
+        self._upload_objects(prims, mats, set(mats[ground_level].tolist()))
+        self._upload_ground(scene)
+        for prog in [self.sky_prog, *(self._programs[k] for k in self._programs)]:
+            _set_lighting(prog, lit)
+        used_progs = {
+            id(p): p for p in [self._ground_prog] + [vao.program for vao in self._draws]
+        }.values()
+        self._per_frame_uniforms = [(p["vp"], p["eye"]) for p in used_progs]
+        if self._shadows:
+            casters = [p for p, flat in zip(prims, ground_level, strict=True) if not flat]
+            self._bake_shadows(mesh_vertices(casters, 0), lit["sun_dir"])
+        self.sky_prog["tan_half"].value = self._tan_half
 
-        # one vertex buffer: material-major, then level of detail, then primitive. A slot is
-        # (lod, primitive); key = lod * n + primitive indexes the per-frame selection mask.
+    def _upload_objects(self, prims: list, mats: np.ndarray, low: set[int]) -> None:
+        """One vertex buffer for every object, and a draw per material.
+
+        The buffer is material-major, then level of detail, then primitive. A slot is
+        (lod, primitive); key = lod * n + primitive indexes the per-frame selection mask.
+        ``low``: the materials of ground-level surfaces (shadowed when shadows are on).
+        """
+        n = len(prims)
         per_lod = [mesh_vertices(prims, lod) for lod in range(LOD_LEVELS)] if n else []
         counts = (
             np.concatenate([vertex_counts(prims, lod) for lod in range(LOD_LEVELS)])
@@ -403,19 +449,21 @@ class GLRenderer:
             np.searchsorted(np.array(used), mats[key % max(n, 1)]) if n else np.zeros(0, np.int64)
         )
         self._draws = []
-        if n:
-            total = int(self._slot_count.sum())
-            rows = np.arange(total) + np.repeat(src_first[key] - self._slot_start, self._slot_count)
-            verts = np.ascontiguousarray(np.vstack(per_lod)[rows], dtype="f4")
-            vbuf = self._buffer(verts.tobytes())
-            self._ibo = self._buffer(reserve=4 * total)
-            shadowed = {m: m in low and self._shadows for m in used}
-            per_vertex = {m: m == MATERIALS["matte"] and not shadowed[m] for m in used}
-            self._draws = [
-                self._vao(self._program(m, shadowed[m], per_vertex[m]), vbuf, self._ibo)
-                for m in used
-            ]
+        if not n:
+            return
+        total = int(self._slot_count.sum())
+        rows = np.arange(total) + np.repeat(src_first[key] - self._slot_start, self._slot_count)
+        verts = np.ascontiguousarray(np.vstack(per_lod)[rows], dtype="f4")
+        vbuf = self._buffer(verts.tobytes())
+        self._ibo = self._buffer(reserve=4 * total)
+        shadowed = {m: m in low and self._shadows for m in used}
+        per_vertex = {m: m == MATERIALS["matte"] and not shadowed[m] for m in used}
+        self._draws = [
+            self._vao(self._program(m, shadowed[m], per_vertex[m]), vbuf, self._ibo) for m in used
+        ]
 
+    def _upload_ground(self, scene: SceneInstance) -> None:
+        """The ground plane: two triangles of the scene's ground material and colour."""
         g = _GROUND_HALF
         col = scene.ground.colour
         gm = MATERIALS[scene.ground.material]
@@ -423,37 +471,6 @@ class GLRenderer:
         ground = np.array([[x, y, 0.0, 0.0, 0.0, 1.0, *col, gm] for x, y in corners], dtype="f4")
         self._ground_prog = self._program(gm, self._shadows)
         self.ground_vao = self._vao(self._ground_prog, self._buffer(ground.tobytes()))
-
-        for prog in [self.sky_prog, *(self._programs[k] for k in self._programs)]:
-            _set(prog, "sky_zenith", tuple(lit["sky_zenith"]))
-            _set(prog, "sky_horizon", tuple(lit["sky_horizon"]))
-            _set(prog, "sun_dir", tuple(lit["sun_dir"]))
-            _set(prog, "sun_colour", tuple(lit["sun_colour"]))
-            _set(prog, "sun_intensity", float(lit["sun_intensity"]))
-            _set(prog, "glare", float(lit["glare"]))
-            _set(prog, "ambient", float(lit["ambient"]))
-            _set(prog, "fog_colour", tuple(lit["fog_colour"]))
-            _set(prog, "fog_density", float(lit["fog_density"]))
-            _set(prog, "shadow_atlas", 0)
-            _set(prog, "shadow_texel", 0.5 / _SHADOW_TEXELS)
-            _set(
-                prog,
-                "shadow_map",
-                (
-                    1.0 / _SHADOW_NEAR,
-                    1.0 / _SHADOW_FAR,
-                    float(lit["shadow_strength"]),
-                    _SHADOW_NEAR_DISTANCE,
-                ),
-            )
-        used_progs = {
-            id(p): p for p in [self._ground_prog] + [vao.program for vao in self._draws]
-        }.values()
-        self._per_frame_uniforms = [(p["vp"], p["eye"]) for p in used_progs]
-        if self._shadows:
-            casters = [p for p, flat in zip(prims, ground_level, strict=True) if not flat]
-            self._bake_shadows(mesh_vertices(casters, 0), lit["sun_dir"])
-        self.sky_prog["tan_half"].value = self._tan_half
 
     def _bake_shadows(self, verts: np.ndarray, sun_dir) -> None:  # noqa: ANN001
         """Rasterise every (fine-mesh) object triangle's shadow on the ground into both maps."""
@@ -501,7 +518,8 @@ class GLRenderer:
         )
 
     def render(self, eye: np.ndarray, yaw: float) -> np.ndarray:
-        """Frame from camera centre ``eye`` [3] at ``yaw`` rad: uint8 [H, W, 3], row 0 at the top."""
+        """Frame from camera centre ``eye`` [3] at ``yaw`` rad: uint8 [H, W, 3], row 0 at the
+        top."""
         if self.scene is None:
             raise RuntimeError("GLRenderer.render before load(scene)")
         _activate(self.ctx)

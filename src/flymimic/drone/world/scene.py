@@ -197,6 +197,7 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def _convert(tp: Any, value: Any, where: str) -> Any:
+    """``value`` (from YAML) as type ``tp`` of a spec field, or a ValueError naming ``where``."""
     if dataclasses.is_dataclass(tp):
         return _build(tp, value, where)
     origin = get_origin(tp)
@@ -206,19 +207,7 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
             raise ValueError(f"{where}: expected a list, got {value!r}")
         return [_convert(item, v, f"{where}[{i}]") for i, v in enumerate(value)]
     if origin is Union or str(origin) == "<class 'types.UnionType'>":
-        args = get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        if isinstance(value, list | tuple):
-            tup = [a for a in args if get_origin(a) is tuple or get_origin(a) is list]
-            if tup:
-                return _convert(tup[0], value, where)
-        for a in args:
-            if a in (float, int) and isinstance(value, int | float) and not isinstance(value, bool):
-                return float(value) if a is float else value
-        for a in args:
-            if a is not type(None):
-                return _convert(a, value, where)
+        return _convert_union(get_args(tp), value, where)
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise ValueError(
@@ -232,22 +221,41 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         if not isinstance(value, dict):
             raise ValueError(f"{where}: expected a mapping, got {value!r}")
         return dict(value)
-    if tp is float:
-        if not isinstance(value, int | float) or isinstance(value, bool):
-            raise ValueError(f"{where}: expected a number, got {value!r}")
-        return float(value)
-    if tp is int:
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise ValueError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ValueError(f"{where}: expected a string, got {value!r}")
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"{where}: expected true/false, got {value!r}")
-        return value
+    if tp in _SCALARS:
+        what, accepts = _SCALARS[tp]
+        if not accepts(value):
+            raise ValueError(f"{where}: expected {what}, got {value!r}")
+        return float(value) if tp is float else value
+    return value
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+# a scalar field's type -> (what the error message asks for, the values it accepts)
+_SCALARS: dict[type, tuple[str, Any]] = {
+    float: ("a number", _is_number),
+    int: ("an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
+    str: ("a string", lambda v: isinstance(v, str)),
+    bool: ("true/false", lambda v: isinstance(v, bool)),
+}
+
+
+def _convert_union(args: tuple[Any, ...], value: Any, where: str) -> Any:
+    """An optional field, or a ``Range``: a list goes to the tuple member, a number stays one."""
+    if value is None and type(None) in args:
+        return None
+    if isinstance(value, list | tuple):
+        tup = [a for a in args if get_origin(a) is tuple or get_origin(a) is list]
+        if tup:
+            return _convert(tup[0], value, where)
+    for a in args:
+        if a in (float, int) and _is_number(value):
+            return float(value) if a is float else value
+    for a in args:
+        if a is not type(None):
+            return _convert(a, value, where)
     return value
 
 
@@ -264,7 +272,8 @@ def _build(cls: type, data: Any, where: str) -> Any:
 
 
 def scene_from_dict(data: dict[str, Any], source: str = "<dict>") -> SceneSpec:
-    """Parse and check a scene spec; unknown keys, kinds, targets and materials are refused by name."""
+    """Parse and check a scene spec; unknown keys, kinds, targets and materials are refused by
+    name."""
     spec = _build(SceneSpec, data, source)
     if spec.ground.material not in MATERIALS:
         raise ValueError(
@@ -305,7 +314,8 @@ def _scene_path(name_or_path: str | Path, folder: Path | None = None) -> Path:
     path = PRESET_DIR / f"{name_or_path}.yaml"
     if not path.exists():
         raise ValueError(
-            f"unknown environment {str(name_or_path)!r}; presets: {available_scenes()} (or give a .yaml path)"
+            f"unknown environment {str(name_or_path)!r}; presets: {available_scenes()} "
+            "(or give a .yaml path)"
         )
     return path
 
@@ -372,59 +382,97 @@ def instantiate(
     corridors: segments (a [2], b [2]) in the ground plane to keep free of objects.
     targets: name -> ground (x, y); default: only ``spec.target`` at the origin.
     variant: a variant name, ``None`` for the base spec, or ``"random"`` to draw one.
+
+    The flight's generator is drawn from in a fixed order: variant, target yaws, the groups
+    that are not fixed, lighting, wind, the ground's colour jitter.
     """
     rng = np.random.default_rng(seed)
     chosen = choose_variant(spec, rng) if variant == "random" else variant
     s = spec.variant(chosen)
     targets = targets if targets is not None else {s.target: (0.0, 0.0)}
-
-    prims: list[Primitive] = []
-    footprints: list[tuple[str, float, float, float]] = []
-    spans: list[tuple[int, int]] = []
+    parts = _Parts()
     target_pos: dict[str, np.ndarray] = {}
     target_radius: dict[str, float] = {}
     for name, (x, y) in targets.items():
         info = TARGETS[name]
         yaw = np.deg2rad(sample_range(s.target_yaw_deg, rng))
-        built = info.builder(x, y, yaw, rng, {})
-        spans.append((len(prims), len(prims) + len(built)))
-        prims += built
+        parts.add(info.builder(x, y, yaw, rng, {}), (name, x, y, info.radius))
         target_pos[name] = np.array([x, y, info.centre_height])
         target_radius[name] = info.radius
-        footprints.append((name, x, y, info.radius))
-
     keep_clear = [np.array(t) for t in targets.values()]
     for gi, g in enumerate(s.groups):
-        # each fixed group draws from its own stream (stable across processes, unlike hash()),
-        # so restyling one group in a variant does not move the others' objects
-        grng = (
-            np.random.default_rng([s.layout_seed, gi, zlib.crc32(g.kind.encode())])
-            if g.fixed_layout
-            else rng
-        )
-        pts = _place_group(g, grng)
-        radius = FOOTPRINT.get(g.kind, 1.0)
-        for x, y in pts:
-            yaw = np.deg2rad(sample_range(g.yaw_deg, grng))
-            obj_rng = np.random.default_rng(grng.integers(2**31)) if g.fixed_layout else rng
-            p = np.array([x, y])
-            if radius > 0:
-                near_target = any(np.linalg.norm(p - t) < radius + 2.0 for t in keep_clear)
-                in_corridor = any(
-                    _segment_distance(p, np.asarray(a), np.asarray(b)) < radius + 1.0
-                    for a, b in corridors
-                )
-                if near_target or in_corridor:
-                    continue
-            built = BUILDERS[g.kind](x, y, yaw, obj_rng, g.params)
-            spans.append((len(prims), len(prims) + len(built)))
-            prims += built
-            footprints.append((g.kind, x, y, max(radius, 0.5)))
+        _place_objects(parts, s, gi, g, rng, keep_clear, corridors)
+    lighting = _lighting(s, rng)
+    wind_sigma = sample_range(s.wind.sigma, rng)
+    return SceneInstance(
+        spec=s,
+        variant=chosen,
+        primitives=parts.primitives,
+        ground=_jittered_ground(s.ground, rng),
+        targets=target_pos,
+        target_radius=target_radius,
+        lighting=lighting,
+        footprints=parts.footprints,
+        wind_sigma=wind_sigma,
+        spans=parts.spans,
+    )
 
+
+@dataclass
+class _Parts:
+    """The primitives of a scene as they are built, with each object's footprint and span."""
+
+    primitives: list[Primitive] = field(default_factory=list)
+    footprints: list[tuple[str, float, float, float]] = field(default_factory=list)
+    spans: list[tuple[int, int]] = field(default_factory=list)
+
+    def add(self, built: list[Primitive], footprint: tuple[str, float, float, float]) -> None:
+        self.spans.append((len(self.primitives), len(self.primitives) + len(built)))
+        self.primitives += built
+        self.footprints.append(footprint)
+
+
+def _place_objects(
+    parts: _Parts,
+    s: SceneSpec,
+    gi: int,
+    g: GroupSpec,
+    rng: np.random.Generator,
+    keep_clear: list[np.ndarray],
+    corridors: list[tuple[np.ndarray, np.ndarray]],
+) -> None:
+    """Build group ``g`` (the ``gi``-th of ``s``) into ``parts``, leaving out the objects that
+    would stand near a target or in a corridor."""
+    # each fixed group draws from its own stream (stable across processes, unlike hash()),
+    # so restyling one group in a variant does not move the others' objects
+    grng = (
+        np.random.default_rng([s.layout_seed, gi, zlib.crc32(g.kind.encode())])
+        if g.fixed_layout
+        else rng
+    )
+    pts = _place_group(g, grng)
+    radius = FOOTPRINT.get(g.kind, 1.0)
+    for x, y in pts:
+        yaw = np.deg2rad(sample_range(g.yaw_deg, grng))
+        obj_rng = np.random.default_rng(grng.integers(2**31)) if g.fixed_layout else rng
+        p = np.array([x, y])
+        if radius > 0:
+            near_target = any(np.linalg.norm(p - t) < radius + 2.0 for t in keep_clear)
+            in_corridor = any(
+                _segment_distance(p, np.asarray(a), np.asarray(b)) < radius + 1.0
+                for a, b in corridors
+            )
+            if near_target or in_corridor:
+                continue
+        parts.add(BUILDERS[g.kind](x, y, yaw, obj_rng, g.params), (g.kind, x, y, max(radius, 0.5)))
+
+
+def _lighting(s: SceneSpec, rng: np.random.Generator) -> dict[str, Any]:
+    """One flight's sun, sky and fog (:attr:`SceneInstance.lighting`)."""
     sky = s.sky
     el = np.deg2rad(sample_range(sky.sun_elevation_deg, rng))
     az = np.deg2rad(sample_range(sky.sun_azimuth_deg, rng))
-    lighting = {
+    return {
         "sun_dir": np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]),
         "sun_intensity": sample_range(sky.sun_intensity, rng),
         "sun_colour": np.array(sky.sun_colour),
@@ -436,24 +484,16 @@ def instantiate(
         "glare": sample_range(sky.glare, rng),
         "shadow_strength": sample_range(sky.shadow_strength, rng),
     }
-    wind_sigma = sample_range(s.wind.sigma, rng)
-    ground = s.ground
-    if ground.colour_jitter > 0:  # drawn last, so a jittered scene keeps the same objects and light
-        colour = np.clip(
-            np.add(ground.colour, rng.uniform(-ground.colour_jitter, ground.colour_jitter, 3)),
-            0.0,
-            1.0,
-        )
-        ground = dataclasses.replace(ground, colour=tuple(float(c) for c in colour))
-    return SceneInstance(
-        spec=s,
-        variant=chosen,
-        primitives=prims,
-        ground=ground,
-        targets=target_pos,
-        target_radius=target_radius,
-        lighting=lighting,
-        footprints=footprints,
-        wind_sigma=wind_sigma,
-        spans=spans,
+
+
+def _jittered_ground(ground: GroundSpec, rng: np.random.Generator) -> GroundSpec:
+    """The ground with its colour moved by up to ``colour_jitter`` per channel. Drawn last, so a
+    jittered scene keeps the same objects and light as the scene without jitter."""
+    if ground.colour_jitter <= 0:
+        return ground
+    colour = np.clip(
+        np.add(ground.colour, rng.uniform(-ground.colour_jitter, ground.colour_jitter, 3)),
+        0.0,
+        1.0,
     )
+    return dataclasses.replace(ground, colour=tuple(float(c) for c in colour))
