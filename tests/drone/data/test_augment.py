@@ -39,7 +39,9 @@ def test_parameters_differ_across_sequences_and_are_seeded():
 def test_ranges_respected():
     rng = np.random.default_rng(0)
     ps = [SequenceParams.draw(rng) for _ in range(2000)]
-    b, c, s = (np.array([getattr(p, k) for p in ps]) for k in ("brightness", "contrast", "saturation"))
+    b, c, s = (
+        np.array([getattr(p, k) for p in ps]) for k in ("brightness", "contrast", "saturation")
+    )
     assert 0.0 <= b.min() and b.max() <= 0.4 and b.min() < 0.02 and b.max() > 0.38
     assert 0.6 <= c.min() and c.max() <= 1.4 and c.min() < 0.62 and c.max() > 1.38
     assert 0.6 <= s.min() and s.max() <= 1.4 and s.min() < 0.62 and s.max() > 1.38
@@ -67,7 +69,11 @@ def test_brightness_and_contrast_match_their_definitions():
 def test_saturation_scales_hsv_saturation(factor):
     rng = np.random.default_rng(3)
     pixels = rng.uniform(0, 1, (50, 3)).astype(np.float32)
-    out = photometric(torch.from_numpy(pixels).reshape(1, 50, 1, 3), 0.0, 1.0, factor).reshape(50, 3).numpy()
+    out = (
+        photometric(torch.from_numpy(pixels).reshape(1, 50, 1, 3), 0.0, 1.0, factor)
+        .reshape(50, 3)
+        .numpy()
+    )
     for p, q in zip(pixels, out, strict=True):
         h, s, v = colorsys.rgb_to_hsv(*p)
         want = colorsys.hsv_to_rgb(h, min(s * factor, 1.0), v)

@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from flymimic.drone.data.recording import RecordingError, list_runs, load_run, write_run, write_slice
+from flymimic.drone.data.recording import (
+    RecordingError,
+    list_runs,
+    load_run,
+    write_run,
+    write_slice,
+)
 
 
 def _run(tmp_path, n=5, times=True, name="run_0000"):
@@ -13,7 +19,14 @@ def _run(tmp_path, n=5, times=True, name="run_0000"):
     actions = rng.normal(size=(n, 4)).astype(np.float32)
     t = np.arange(n) * 0.1 if times else None
     stats = {"means": np.array([0.5, 0.0, 0.0, 0.01]), "stds": np.array([0.3, 0.1, 0.1, 0.2])}
-    path = write_run(tmp_path / name, frames, actions, t, meta={"environment": "urban_patio", "seed": 3}, stats=stats)
+    path = write_run(
+        tmp_path / name,
+        frames,
+        actions,
+        t,
+        meta={"environment": "urban_patio", "seed": 3},
+        stats=stats,
+    )
     return path, frames, actions, t
 
 
@@ -45,14 +58,18 @@ def test_thesis_layout_without_time_or_meta_loads(tmp_path):
 def test_frame_count_mismatch_names_run_and_file(tmp_path):
     path, *_ = _run(tmp_path)
     (path / "000004.png").unlink()
-    with pytest.raises(RecordingError, match=r"run .*run_0000: 4 frames .* data_out.csv has 5 rows"):
+    with pytest.raises(
+        RecordingError, match=r"run .*run_0000: 4 frames .* data_out.csv has 5 rows"
+    ):
         load_run(path)
 
 
 def test_frame_size_mismatch_names_the_frame(tmp_path):
     path, *_ = _run(tmp_path)
     Image.fromarray(np.zeros((100, 200, 3), np.uint8)).save(path / "000002.png")
-    with pytest.raises(RecordingError, match=r"run_0000: frame 000002.png is 200x100 but 000000.png is 256x144"):
+    with pytest.raises(
+        RecordingError, match=r"run_0000: frame 000002.png is 200x100 but 000000.png is 256x144"
+    ):
         load_run(path)
 
 

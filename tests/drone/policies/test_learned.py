@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import torch
 
-from flymimic.drone.data.frames import resize_frames
 from flymimic.drone.policies.learned import (
     LearnedPolicy,
     PolicyFactory,
@@ -66,8 +65,6 @@ def test_outputs_are_denormalised_and_frames_resized():
     big = np.random.default_rng(0).integers(0, 256, (2 * H, 2 * W, 3), dtype=np.uint8)
     a, b = plain.act(big, 0.1), scaled.act(big, 0.1)  # 128x192 frames into a 64x96 head
     np.testing.assert_allclose(b, a * 2 + [1, 2, 3, 4], rtol=1e-5)
-    r = resize_frames(torch.full((1, 2 * H, 2 * W, 3), 7.0), H, W)
-    assert r.shape == (1, H, W, 3) and torch.allclose(r, torch.tensor(7.0))
 
 
 def test_save_load_round_trip_from_checkpoint_and_run_folder(tmp_path):

@@ -69,7 +69,8 @@ def test_unknown_keys_kinds_and_targets_are_refused_by_name():
 def test_a_new_environment_is_a_yaml_file(tmp_path):
     f = tmp_path / "beach.yaml"
     f.write_text(
-        "name: beach\nground: {material: matte, colour: [0.9, 0.85, 0.6]}\ngroups:\n  - {kind: rock, count: 5, ring: [4, 10]}\n"
+        "name: beach\nground: {material: matte, colour: [0.9, 0.85, 0.6]}\n"
+        "groups:\n  - {kind: rock, count: 5, ring: [4, 10]}\n"
     )
     inst = instantiate(load_scene(f), 0)
     assert sum(k == "rock" for k, *_ in inst.footprints) == 5

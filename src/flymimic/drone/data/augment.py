@@ -8,10 +8,11 @@ noise with mean 0 and standard deviation 0.05 added."
 
 On pixels x in [0, 1] (the thesis trained in TensorFlow; these are its ``tf.image`` ops):
 
-    brightness   x <- clip(x + b)                            b ~ U(0, 0.4), per sequence
-    contrast     x <- clip(m_c + k (x - m_c))                m_c: frame mean of channel c; k ~ U(0.6, 1.4)
-    saturation   x <- V - s' (V - x),  V = max_c x           s ~ U(0.6, 1.4); s' = min(s, V / (V - min_c x))
-    noise        x <- x + n,  n ~ N(0, 0.05^2)               fresh for every pixel of every frame
+    brightness   x <- clip(x + b)                     b ~ U(0, 0.4), per sequence
+    contrast     x <- clip(m_c + k (x - m_c))         m_c: frame mean of channel c; k ~ U(0.6, 1.4)
+    saturation   x <- V - s' (V - x),  V = max_c x    s ~ U(0.6, 1.4);
+                                                      s' = min(s, V / (V - min_c x))
+    noise        x <- x + n,  n ~ N(0, 0.05^2)        fresh for every pixel of every frame
 
 The saturation line is HSV saturation scaled by s with hue and value kept, written without the
 colour-space round trip (each channel is V (1 - S g(hue)), linear in S), and s' clips S at 1
@@ -51,12 +52,20 @@ class SequenceParams:
     saturation: float
 
     @classmethod
-    def draw(cls, rng: np.random.Generator, config: PhotometricConfig | None = None) -> SequenceParams:
+    def draw(
+        cls, rng: np.random.Generator, config: PhotometricConfig | None = None
+    ) -> SequenceParams:
         c = config or PhotometricConfig()
-        return cls(float(rng.uniform(*c.brightness)), float(rng.uniform(*c.contrast)), float(rng.uniform(*c.saturation)))
+        return cls(
+            float(rng.uniform(*c.brightness)),
+            float(rng.uniform(*c.contrast)),
+            float(rng.uniform(*c.saturation)),
+        )
 
 
-def photometric(frames: torch.Tensor, brightness: Any, contrast: Any, saturation: Any) -> torch.Tensor:
+def photometric(
+    frames: torch.Tensor, brightness: Any, contrast: Any, saturation: Any
+) -> torch.Tensor:
     """The deterministic part: frames [..., T, H, W, 3] in [0, 1] -> same shape, clipped to [0, 1].
 
     brightness, contrast, saturation: numbers or tensors of the leading shape [...] (one value
@@ -70,7 +79,9 @@ def photometric(frames: torch.Tensor, brightness: Any, contrast: Any, saturation
 
     # in place after the first op: a training batch is ~30M values, and each pass costs
     x = (frames + per_sequence(brightness)).clamp_(0.0, 1.0)
-    mean = x.mean(dim=(-3, -2), keepdim=True)  # per frame and channel, like tf.image.adjust_contrast
+    mean = x.mean(
+        dim=(-3, -2), keepdim=True
+    )  # per frame and channel, like tf.image.adjust_contrast
     x.sub_(mean).mul_(per_sequence(contrast)).add_(mean).clamp_(0.0, 1.0)
     v = x.amax(dim=-1, keepdim=True)
     spread = v - x.amin(dim=-1, keepdim=True)
@@ -108,16 +119,27 @@ def augment_batch(
     """A training batch [B, T, H, W, 3] pixels 0-255 -> float32, sequence b augmented with its
     own parameters drawn from ``seeds[b]`` (the same result as :func:`augment_sequence` on it)."""
     if frames.dim() != 5 or len(seeds) != frames.shape[0]:
-        raise ValueError(f"augment_batch: expected frames [B, T, H, W, 3] and B seeds, got {tuple(frames.shape)} and {len(seeds)}")
+        raise ValueError(
+            "augment_batch: expected frames [B, T, H, W, 3] and B seeds, "
+            f"got {tuple(frames.shape)} and {len(seeds)}"
+        )
     return _augment(frames.to(torch.float32), seeds, config or PhotometricConfig())[0]
 
 
-def _augment(frames: torch.Tensor, seeds: list[Any], config: PhotometricConfig) -> tuple[torch.Tensor, list[SequenceParams]]:
+def _augment(
+    frames: torch.Tensor, seeds: list[Any], config: PhotometricConfig
+) -> tuple[torch.Tensor, list[SequenceParams]]:
     """frames float [B, T, H, W, 3] 0-255: one photometric pass over the whole batch, then each
     sequence's own noise."""
     rngs = [s if isinstance(s, np.random.Generator) else np.random.default_rng(s) for s in seeds]
     params = [SequenceParams.draw(rng, config) for rng in rngs]
-    x = photometric(frames / 255.0, *(torch.tensor([getattr(p, k) for p in params]) for k in ("brightness", "contrast", "saturation")))
+    x = photometric(
+        frames / 255.0,
+        *(
+            torch.tensor([getattr(p, k) for p in params])
+            for k in ("brightness", "contrast", "saturation")
+        ),
+    )
     if config.noise_std > 0:
         for b, rng in enumerate(rngs):
             noise = torch.randn(x.shape[1:], generator=_noise_generator(rng), dtype=x.dtype)

@@ -61,13 +61,17 @@ class RunWriter:
     def __init__(self, path: str | Path, with_time: bool = True) -> None:
         self.path = Path(path)
         if self.path.exists() and any(self.path.iterdir()):
-            raise FileExistsError(f"{self.path}: run folder exists and is not empty; refusing to overwrite")
+            raise FileExistsError(
+                f"{self.path}: run folder exists and is not empty; refusing to overwrite"
+            )
         self.path.mkdir(parents=True, exist_ok=True)
         self.with_time = with_time
         self.rows: list[list[str]] = []
 
     def add(self, frame: np.ndarray, action: np.ndarray, t: float | None = None) -> None:
-        Image.fromarray(np.asarray(frame, dtype=np.uint8)).save(self.path / frame_name(len(self.rows)), compress_level=1)
+        Image.fromarray(np.asarray(frame, dtype=np.uint8)).save(
+            self.path / frame_name(len(self.rows)), compress_level=1
+        )
         self.rows.append(([f"{t:.4f}"] if self.with_time else []) + [f"{v:.6f}" for v in action])
 
     def __len__(self) -> int:
@@ -83,7 +87,15 @@ class RunWriter:
         return self.path
 
 
-def write_run(path: str | Path, frames: np.ndarray | list[np.ndarray], actions: np.ndarray, times: np.ndarray | None = None, meta: dict[str, Any] | None = None, stats: dict[str, np.ndarray] | None = None, overwrite: bool = False) -> Path:
+def write_run(
+    path: str | Path,
+    frames: np.ndarray | list[np.ndarray],
+    actions: np.ndarray,
+    times: np.ndarray | None = None,
+    meta: dict[str, Any] | None = None,
+    stats: dict[str, np.ndarray] | None = None,
+    overwrite: bool = False,
+) -> Path:
     """Write one run folder. Refuses to overwrite an existing non-empty folder unless asked."""
     path = Path(path)
     if path.exists() and any(path.iterdir()) and not overwrite:
@@ -104,7 +116,12 @@ def write_run(path: str | Path, frames: np.ndarray | list[np.ndarray], actions: 
     if stats is not None:
         (path / "stats").mkdir(exist_ok=True)
         for key, name in zip(("means", "stds"), STATS_FILES, strict=True):
-            np.savetxt(path / "stats" / name, np.asarray(stats[key]).reshape(1, -1), delimiter=",", fmt="%.6f")
+            np.savetxt(
+                path / "stats" / name,
+                np.asarray(stats[key]).reshape(1, -1),
+                delimiter=",",
+                fmt="%.6f",
+            )
     if meta is not None:
         with open(path / "meta.json", "w") as fh:
             json.dump(meta, fh)
@@ -118,15 +135,25 @@ def _read_csv(run: Path) -> tuple[np.ndarray, np.ndarray | None]:
     with open(file, newline="") as fh:
         rows = list(csv.reader(fh))
     if not rows:
-        raise RecordingError(f"run {run}: data_out.csv is empty (expected header {','.join(LABELS)})")
+        raise RecordingError(
+            f"run {run}: data_out.csv is empty (expected header {','.join(LABELS)})"
+        )
     header = [h.strip() for h in rows[0]]
     has_time = len(header) == 5 and header[0] in TIME_COLUMNS
     if header[has_time:] != list(LABELS):
-        raise RecordingError(f"run {run}: data_out.csv header is {','.join(header)!r}; expected {','.join(LABELS)!r}, optionally after a time column ({'/'.join(TIME_COLUMNS)})")
+        raise RecordingError(
+            f"run {run}: data_out.csv header is {','.join(header)!r}; "
+            f"expected {','.join(LABELS)!r}, "
+            f"optionally after a time column ({'/'.join(TIME_COLUMNS)})"
+        )
     try:
-        data = np.array([[float(v) for v in r] for r in rows[1:] if r], dtype=np.float64).reshape(-1, len(header))
+        data = np.array([[float(v) for v in r] for r in rows[1:] if r], dtype=np.float64).reshape(
+            -1, len(header)
+        )
     except ValueError as err:
-        raise RecordingError(f"run {run}: data_out.csv has a non-numeric or short row ({err})") from None
+        raise RecordingError(
+            f"run {run}: data_out.csv has a non-numeric or short row ({err})"
+        ) from None
     if has_time:
         return data[:, 1:].astype(np.float32), data[:, 0]
     return data.astype(np.float32), None
@@ -136,7 +163,9 @@ def frame_files(run: Path) -> list[Path]:
     return sorted(p for p in run.glob("*.png") if p.stem.isdigit())
 
 
-def check_run(path: str | Path) -> tuple[list[Path], np.ndarray, np.ndarray | None, tuple[int, int]]:
+def check_run(
+    path: str | Path,
+) -> tuple[list[Path], np.ndarray, np.ndarray | None, tuple[int, int]]:
     """Validate a run without decoding frames: (frame files, actions [T, 4], times, (H, W))."""
     run = Path(path)
     if not run.is_dir():
@@ -144,7 +173,9 @@ def check_run(path: str | Path) -> tuple[list[Path], np.ndarray, np.ndarray | No
     actions, times = _read_csv(run)
     files = frame_files(run)
     if len(files) != len(actions):
-        raise RecordingError(f"run {run}: {len(files)} frames (*.png) but data_out.csv has {len(actions)} rows")
+        raise RecordingError(
+            f"run {run}: {len(files)} frames (*.png) but data_out.csv has {len(actions)} rows"
+        )
     expected = [frame_name(i) for i in range(len(files))]
     for f, e in zip(files, expected, strict=True):
         if f.name != e:
@@ -155,13 +186,18 @@ def check_run(path: str | Path) -> tuple[list[Path], np.ndarray, np.ndarray | No
             with Image.open(f) as im:  # reads the header only
                 s, mode = im.size, im.mode
         except Exception as err:  # noqa: BLE001 - any unreadable image is the same user error
-            raise RecordingError(f"run {run}: frame {f.name} is not a readable image ({err})") from None
+            raise RecordingError(
+                f"run {run}: frame {f.name} is not a readable image ({err})"
+            ) from None
         if mode not in ("RGB", "RGBA"):
             raise RecordingError(f"run {run}: frame {f.name} is {mode}; expected RGB")
         if size is None:
             size = s
         elif s != size:
-            raise RecordingError(f"run {run}: frame {f.name} is {s[0]}x{s[1]} but {files[0].name} is {size[0]}x{size[1]}")
+            raise RecordingError(
+                f"run {run}: frame {f.name} is {s[0]}x{s[1]} "
+                f"but {files[0].name} is {size[0]}x{size[1]}"
+            )
     w, h = size or (0, 0)
     return files, actions, times, (h, w)
 
@@ -171,7 +207,11 @@ def load_run(path: str | Path, frames: bool = True) -> Recording:
     run = Path(path)
     files, actions, times, (h, w) = check_run(run)
     if frames:
-        imgs = np.stack([np.asarray(Image.open(f).convert("RGB")) for f in files]) if files else np.zeros((0, h, w, 3), np.uint8)
+        imgs = (
+            np.stack([np.asarray(Image.open(f).convert("RGB")) for f in files])
+            if files
+            else np.zeros((0, h, w, 3), np.uint8)
+        )
     else:
         imgs = np.zeros((0, h, w, 3), np.uint8)
     meta: dict[str, Any] = {}
@@ -189,9 +229,17 @@ def load_run(path: str | Path, frames: bool = True) -> Recording:
                 raise RecordingError(f"run {run}: stats/ has no {name}")
             v = np.loadtxt(f, delimiter=",", ndmin=1).reshape(-1)
             if v.shape != (4,):
-                raise RecordingError(f"run {run}: stats/{name} has {v.size} values; expected 4 ({','.join(LABELS)})")
+                raise RecordingError(
+                    f"run {run}: stats/{name} has {v.size} values; expected 4 ({','.join(LABELS)})"
+                )
             stats[key] = v
     return Recording(frames=imgs, actions=actions, times=times, meta=meta, stats=stats)
+
+
+def run_meta(run: Path) -> dict[str, Any]:
+    """A run's ``meta.json``, or ``{}`` for a run without one (a real recording)."""
+    file = run / "meta.json"
+    return json.loads(file.read_text()) if file.is_file() else {}
 
 
 def list_runs(root: str | Path) -> list[Path]:
@@ -199,7 +247,9 @@ def list_runs(root: str | Path) -> list[Path]:
     return sorted(p.parent for p in Path(root).rglob("data_out.csv"))
 
 
-def write_slice(run: str | Path, out: str | Path, start: int, stop: int, meta: dict[str, Any] | None = None) -> Path:
+def write_slice(
+    run: str | Path, out: str | Path, start: int, stop: int, meta: dict[str, Any] | None = None
+) -> Path:
     """A new run made of rows [start, stop) of ``run`` (frames hard-linked when possible),
     like the thesis's per-target slices of the long runs (Data Preparation)."""
     run, out = Path(run), Path(out)

@@ -5,18 +5,19 @@ The thesis compared saliency maps by eye. Here the world knows where the target 
 map gets a number too: with S_t the saliency of frame t (``nn/saliency.py``, upsampled to the
 camera's resolution) and B_t the target's true screen box,
 
-    in_box   = mean_t  sum_{p in B_t} S_t(p) / sum_p S_t(p)        over frames with the target in view
-    box_area = mean_t  |B_t| / |image|                              the chance level
+    in_box   = mean_t  sum_{p in B_t} S_t(p) / sum_p S_t(p)     over frames with the target in view
+    box_area = mean_t  |B_t| / |image|                           the chance level
 
 A uniform map scores exactly ``box_area``; a map that is all on the target scores 1. Pixels the
 box cuts count with the fraction of their area inside it.
 
-The box. The target's primitives (the same solids the renderers draw, ``drone/world/objects.py``)
-are turned into mesh vertices and projected with :func:`flymimic.drone.world.camera.project`; the box
-is their extent, clipped to the image. Vertices behind the near plane are replaced by the
-points where the mesh's vertex-to-vertex segments cross it, so a target the camera is inside of
-still gets the part of its extent in front. Occlusion is ignored: a target behind a tree keeps
-its box (it is where the policy *should* look).
+The box. The target's primitives (the same solids the renderers draw,
+``drone/world/objects.py``) are turned into mesh vertices and projected with
+:func:`flymimic.drone.world.camera.project`; the box is their extent, clipped to the image.
+Vertices behind the near plane are replaced by the points where the mesh's vertex-to-vertex
+segments cross it, so a target the camera is inside of still gets the part of its extent in
+front. Occlusion is ignored: a target behind a tree keeps its box (it is where the policy
+*should* look).
 
     frames, boxes = record_sequence("urban_patio", seed=0, steps=40)   # the expert's flight
     maps = saliency(policy, frames)                                     # [T, 144, 256] in [0, 1]
@@ -34,11 +35,12 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from tqdm import tqdm
 
 from flymimic.common.figures import save_figure
 from flymimic.drone.data.frames import resize_frames
 from flymimic.drone.eval.protocol import FlightSpec, ProtocolConfig, start_pose
-from flymimic.drone.policies.base import Truth
+from flymimic.drone.policies.base import truth_of
 from flymimic.drone.policies.expert import ExpertPilot
 from flymimic.drone.policies.learned import LearnedPolicy
 from flymimic.drone.world.camera import project
@@ -82,7 +84,8 @@ def target_primitives(world: DroneWorld, name: str | None = None) -> list[Primit
     )
     if not same:
         raise ValueError(
-            f"target {name!r}: its solids are not where scene.instantiate puts targets (first, in scene.targets order)"
+            f"target {name!r}: its solids are not where scene.instantiate puts targets "
+            "(first, in scene.targets order)"
         )
     return placed
 
@@ -149,14 +152,7 @@ def record_sequence(
             boxes.append(box if box is not None else (np.nan,) * 4)
             if t == steps - 1:
                 break
-            pilot.observe_truth(
-                Truth(
-                    world.time,
-                    world.state.position.copy(),
-                    world.state.yaw,
-                    world.target_position(),
-                )
-            )
+            pilot.observe_truth(truth_of(world))
             frame, dt = world.step(np.asarray(pilot.act(frame, dt), dtype=np.float64).reshape(4))
     finally:
         world.close()
@@ -210,7 +206,8 @@ def mass_in_box(saliency_maps: np.ndarray, boxes: np.ndarray) -> dict[str, Any]:
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     if maps.ndim != 3 or len(maps) != len(boxes):
         raise ValueError(
-            f"mass_in_box: expected maps [T, H, W] and boxes [T, 4], got {maps.shape} and {boxes.shape}"
+            "mass_in_box: expected maps [T, H, W] and boxes [T, 4], "
+            f"got {maps.shape} and {boxes.shape}"
         )
     _, h, w = maps.shape
     in_box, area = [], []
@@ -292,15 +289,7 @@ def saliency_grid(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    archs = list(rows)
-    if not archs:
-        raise ValueError("saliency_grid: no architectures given")
-    envs = list(rows[archs[0]])
-    for a in archs:
-        if list(rows[a]) != envs:
-            raise ValueError(
-                f"saliency_grid: {a!r} has environments {list(rows[a])}, expected {envs}"
-            )
+    archs, envs = _grid_axes(rows)
     picks = {e: _picks(np.asarray(rows[archs[0]][e][2]), frames_per_cell) for e in envs}
     cols = [(e, t) for e in envs for t in picks[e]]
     h, w = np.asarray(rows[archs[0]][envs[0]][0]).shape[1:3]
@@ -312,37 +301,58 @@ def saliency_grid(
         squeeze=False,
     )
     for j, (e, t) in enumerate(cols):
+        first = t == picks[e][0]  # the group's first column carries its labels
         frames, _, boxes = rows[archs[0]][e]
         axes[0, j].imshow(overlay(frames[t], None, boxes[t]))
-        axes[0, j].set_title(
-            f"{e}\nframe {t}" if t == picks[e][0] else f"\nframe {t}", fontsize=7, loc="left"
-        )
+        axes[0, j].set_title(f"{e}\nframe {t}" if first else f"\nframe {t}", fontsize=7, loc="left")
         for i, a in enumerate(archs, start=1):
             frames, maps, boxes = rows[a][e]
             axes[i, j].imshow(overlay(frames[t], maps[t], boxes[t]))
-            if t == picks[e][0]:
-                score = mass_in_box(maps, boxes)
-                if score["frames"]:
-                    label = f"in box {score['in_box']:.2f} (chance {score['box_area']:.2f})"
-                    axes[i, j].text(
-                        2,
-                        2,
-                        label,
-                        fontsize=5,
-                        color="white",
-                        va="top",
-                        bbox={"facecolor": "black", "alpha": 0.6, "pad": 1, "lw": 0},
-                    )
+            if first:
+                _label_score(axes[i, j], maps, boxes)
     for i, label in enumerate(["input", *archs]):
         axes[i, 0].set_ylabel(label, fontsize=8)
     for ax in axes.flat:
         ax.set_xticks([])
         ax.set_yticks([])
     fig.suptitle(
-        "VisualBackProp saliency (dark: least contribution, yellow: most); magenta: the target's true box",
+        "VisualBackProp saliency (dark: least contribution, yellow: most); "
+        "magenta: the target's true box",
         fontsize=8,
     )
     return save_figure(fig, path, dpi=150)
+
+
+def _grid_axes(
+    rows: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]]],
+) -> tuple[list[str], list[str]]:
+    """The grid's architectures (rows) and environments (column groups), checked to agree."""
+    archs = list(rows)
+    if not archs:
+        raise ValueError("saliency_grid: no architectures given")
+    envs = list(rows[archs[0]])
+    for a in archs:
+        if list(rows[a]) != envs:
+            raise ValueError(
+                f"saliency_grid: {a!r} has environments {list(rows[a])}, expected {envs}"
+            )
+    return archs, envs
+
+
+def _label_score(ax: Any, maps: np.ndarray, boxes: np.ndarray) -> None:
+    """The in-box score of one arch on one environment, and its chance level, in the corner."""
+    score = mass_in_box(maps, boxes)
+    if score["frames"]:
+        label = f"in box {score['in_box']:.2f} (chance {score['box_area']:.2f})"
+        ax.text(
+            2,
+            2,
+            label,
+            fontsize=5,
+            color="white",
+            va="top",
+            bbox={"facecolor": "black", "alpha": 0.6, "pad": 1, "lw": 0},
+        )
 
 
 # ---------------------------------------------------------------- the report
@@ -372,19 +382,18 @@ def saliency_report(
         )
     if not policies or not envs:
         raise ValueError(
-            f"saliency_report: need at least one policy and one environment, got {list(policies)} and {list(envs)}"
+            "saliency_report: need at least one policy and one environment, "
+            f"got {list(policies)} and {list(envs)}"
         )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(envs) * len(policies), desc="saliency", unit="map set")
     rows: dict[str, dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {
         name: {} for name in policies
     }
     report: dict[str, Any] = {name: {} for name in policies}
+    bar = tqdm(
+        total=len(envs) * len(policies), desc="saliency", unit="map set", disable=not progress
+    )
     for env in envs:
         frames, boxes = record_sequence(
             env, seed, steps, distance=distance, world_config=world_config
@@ -393,10 +402,8 @@ def saliency_report(
             maps = saliency(policy, frames)
             rows[name][env] = (frames, maps, boxes)
             report[name][env] = mass_in_box(maps, boxes)
-            if bar:
-                bar.update()
-    if bar:
-        bar.close()
+            bar.update()
+    bar.close()
     report["figure"] = str(saliency_grid(rows, out / "saliency.png", frames_per_cell))
     (out / "saliency.json").write_text(json.dumps(report, indent=2))
     return report

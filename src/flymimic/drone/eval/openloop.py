@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flymimic.drone.eval.protocol import FlightSpec, ProtocolConfig, balanced_flights, start_pose
-from flymimic.drone.policies.base import Policy, Truth
+from flymimic.drone.policies.base import Policy, truth_of
 from flymimic.drone.policies.expert import ExpertPilot
 from flymimic.drone.policies.learned import OUTPUTS
 from flymimic.drone.world.drone_world import LABEL_SOURCES, DroneWorld, WorldConfig, frame_label
@@ -78,8 +78,7 @@ def _fly_expert(
     dt = world.nominal_dt
     frames, out, dts = [], [], []
     for _ in range(steps):
-        s = world.state
-        pilot.observe_truth(Truth(world.time, s.position.copy(), s.yaw, world.target_position()))
+        pilot.observe_truth(truth_of(world))
         command = pilot.act(frame, dt)
         frames.append(np.array(frame, dtype=np.uint8))
         out.append(frame_label(world, command, labels))  # as collect_run labels a recorded frame
@@ -113,7 +112,8 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float:
 def best_lag(
     outputs: list[np.ndarray], labels: list[np.ndarray], channel: int = 3, max_lag: int = 15
 ) -> tuple[int, float]:
-    """(k, corr) with k in 0..max_lag maximising corr(output[t], label[t - k]) over all sequences."""
+    """(k, corr) with k in 0..max_lag maximising corr(output[t], label[t - k]) over all
+    sequences."""
     best = (0, -np.inf)
     for k in range(max_lag + 1):
         if not any(len(y) > k + 1 for y in outputs):

@@ -25,7 +25,7 @@ import json
 import multiprocessing as mp
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from flymimic.common.processes import sigterm_raises
-from flymimic.drone.policies.base import Policy, Truth
+from flymimic.drone.policies.base import Policy, truth_of
 from flymimic.drone.world.drone_world import DroneWorld, Start, WorldConfig
 from flymimic.drone.world.lookalike import lookalike_centres
 from flymimic.drone.world.scene import SceneSpec, sample_range
@@ -97,7 +97,8 @@ def start_pose(spec: SceneSpec, flight: FlightSpec, cfg: ProtocolConfig, hfov_de
     z = cfg.slot_altitudes[k] + rng.uniform(-0.1, 0.1)
     offset = (k - 1) * cfg.slot_offset + rng.uniform(-0.08, 0.08)  # -1 left ... +1 right
     bearing = np.arctan2(-y, -x)  # from the drone to the target
-    # a target at image offset o (right positive) lies atan(o tan(hfov/2)) clockwise of the optical axis
+    # a target at image offset o (right positive) lies atan(o tan(hfov/2)) clockwise of the
+    # optical axis
     yaw = bearing + np.arctan(offset * np.tan(np.deg2rad(hfov_deg) / 2))
     return Start(position=np.array([x, y, z]), yaw=float(yaw))
 
@@ -205,32 +206,30 @@ def fly_one(
     outcome = None
     while outcome is None and world.time < max_t:
         if privileged:
-            policy.observe_truth(
-                Truth(
-                    world.time,
-                    world.state.position.copy(),
-                    world.state.yaw,
-                    world.target_position(),
-                )
-            )
+            policy.observe_truth(truth_of(world))
         cmd = np.asarray(policy.act(frame, dt), dtype=np.float64).reshape(4)
         frame, dt = world.step(cmd)
         view = world.target_view()
-        s = world.state
-        res.path.append(
-            [round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)]
-        )
-        res.commands.append([round(float(v), 4) for v in cmd])
-        res.in_view.append(view.in_view)
+        _log_step(res, world, cmd, view.in_view)
         if keep_frames:
             frames.append(frame)
         outcome = judge.update(
-            world.time, view.distance, view.in_view, view.offset, float(s.position[2])
+            world.time, view.distance, view.in_view, view.offset, float(world.state.position[2])
         )
     res.outcome = outcome or "timeout"
     res.time = round(world.time, 4)
     res.closest_distance = round(float(judge.closest), 4)
     return res, frames
+
+
+def _log_step(res: FlightResult, world: DroneWorld, cmd: np.ndarray, in_view: bool) -> None:
+    """The step's pose (t, x, y, z, yaw), command and target visibility, rounded to 4 places."""
+    s = world.state
+    res.path.append(
+        [round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)]
+    )
+    res.commands.append([round(float(v), 4) for v in cmd])
+    res.in_view.append(in_view)
 
 
 # ---------------------------------------------------------------- many flights, many processes
@@ -298,32 +297,41 @@ def run_flights(
 
         bar = tqdm(total=len(jobs), desc=f"flying {scene}", unit="flight")
     out: list[dict[str, Any]] = []
+    for r in _flown(scene, factory, jobs, world_cfg, workers):
+        out.append(r)
+        if bar:
+            bar.update()
+    if bar:
+        bar.close()
+    return [FlightResult(**r) for r in out]
+
+
+def _flown(
+    scene: str,
+    factory: Callable[[int], Policy],
+    jobs: list[tuple[FlightSpec, ProtocolConfig, str | None]],
+    world_cfg: WorldConfig,
+    workers: int,
+) -> Iterator[dict[str, Any]]:
+    """Each job's flight result (as a dict), in order: in this process, or in a pool."""
     if workers <= 1:
         _worker_init(scene, world_cfg, factory)
         try:
             for j in jobs:
-                out.append(_worker_fly(j))
-                if bar:
-                    bar.update()
+                yield _worker_fly(j)
         finally:
             _WORKER.pop("world").close()
-    else:
-        # spawn: each worker makes its own GL context; a forked copy of a live one is unsafe
-        ctx = mp.get_context("spawn")
-        # the pool's exit terminates its workers, on SIGTERM too
-        with (
-            sigterm_raises(),
-            ctx.Pool(
-                workers, initializer=_worker_init, initargs=(scene, world_cfg, factory, True)
-            ) as pool,
-        ):
-            for r in pool.imap(_worker_fly, jobs):
-                out.append(r)
-                if bar:
-                    bar.update()
-    if bar:
-        bar.close()
-    return [FlightResult(**r) for r in out]
+        return
+    # spawn: each worker makes its own GL context; a forked copy of a live one is unsafe
+    ctx = mp.get_context("spawn")
+    # the pool's exit terminates its workers, on SIGTERM too
+    with (
+        sigterm_raises(),
+        ctx.Pool(
+            workers, initializer=_worker_init, initargs=(scene, world_cfg, factory, True)
+        ) as pool,
+    ):
+        yield from pool.imap(_worker_fly, jobs)
 
 
 def summarise(results: list[FlightResult], scene: str, policy: str) -> dict[str, Any]:

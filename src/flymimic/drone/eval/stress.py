@@ -243,10 +243,15 @@ def stress_test(
         "default_dt": default_dt,
         "runs": [str(r) for r in runs],
         "frames_used": used,
-        "distance": "Euclidean |p_perturbed(n) - p_original(n)|, m",
-        "integration": "forward Euler, body-frame (forward, left, up, ccw yaw) rotated by yaw",
+        **_CONVENTIONS,
     }
     return result
+
+
+_CONVENTIONS = {
+    "distance": "Euclidean |p_perturbed(n) - p_original(n)|, m",
+    "integration": "forward Euler, body-frame (forward, left, up, ccw yaw) rotated by yaw",
+}
 
 
 Draw = tuple[str, float, tuple[int, int, int, int]]  # kind, severity, seed (seed, kind, sev, draw)

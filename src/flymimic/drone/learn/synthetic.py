@@ -56,7 +56,13 @@ import numpy as np
 from PIL import Image
 
 from flymimic.common.figures import save_figure
-from flymimic.drone.data.recording import RecordingError, frame_files, list_runs, write_run
+from flymimic.drone.data.recording import (
+    RecordingError,
+    frame_files,
+    list_runs,
+    run_meta,
+    write_run,
+)
 from flymimic.drone.policies.expert import ExpertConfig
 
 THESIS_W, THESIS_H = 256, 144  # the offsets and gains of the thesis are in pixels of these frames
@@ -310,7 +316,7 @@ def target_pixels(
     ``run``: the target in front, inside the frame by ``margin`` px and (simulated)
     ``min_distance`` to ``max_distance`` away (a boxes CSV gives no distance: its frames are all
     used)."""
-    meta = _run_meta(run)
+    meta = run_meta(run)
     files = frame_files(run)
     if not files:
         return {}
@@ -364,7 +370,7 @@ def synthesize(
     commands: list[np.ndarray] = []
     sums = np.zeros(2)  # running sums of yaw and throttle, for the balance
     for run in _with_progress(runs, progress):
-        meta = _run_meta(run)
+        meta = run_meta(run)
         if "slice_of" in meta and (run.parent / meta["slice_of"]) in names:
             continue
         pixels = target_pixels(run, config, target, boxes)
@@ -387,19 +393,31 @@ def synthesize(
             if len(written) == 1:
                 out.mkdir(parents=True, exist_ok=True)
                 crops_figure(image, seq, out / "crops.png")
-    summary = {
+    summary = _summary(written, commands, len(runs), seed, target, config)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def _summary(
+    written: list[dict[str, Any]],
+    commands: list[np.ndarray],
+    runs: int,
+    seed: int,
+    target: str | None,
+    config: SyntheticConfig,
+) -> dict[str, Any]:
+    """``summary.json``: what was written, from how many runs, and the balance it reached."""
+    return {
         "sequences": len(written),
         "frames": int(sum(s["length"] for s in written)),
-        "runs": len(runs),
+        "runs": runs,
         "seed": seed,
         "target": target,
         "balance": balance(commands),
         "config": asdict(config),
         "written": written,
     }
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    return summary
 
 
 def _balanced_sequences(
@@ -480,11 +498,6 @@ def _with_progress(runs: list[Path], progress: bool) -> Iterable[Path]:
     from tqdm import tqdm
 
     return tqdm(runs, desc="synthesizing", unit="run")
-
-
-def _run_meta(run: Path) -> dict[str, Any]:
-    file = run / "meta.json"
-    return json.loads(file.read_text()) if file.is_file() else {}
 
 
 def _is_synthetic(run: Path) -> bool:

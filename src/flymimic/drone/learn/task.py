@@ -29,7 +29,6 @@ reproducible and every epoch sees new draws.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any
@@ -40,7 +39,7 @@ from PIL import Image
 
 from flymimic.drone.data.augment import PhotometricConfig, augment_batch
 from flymimic.drone.data.frames import resize_frames
-from flymimic.drone.data.recording import check_run, list_runs
+from flymimic.drone.data.recording import check_run, list_runs, run_meta
 from flymimic.drone.policies.learned import OUTPUTS
 from flymimic.train.data import Episode, LazyFrames
 from flymimic.train.objectives import MSE, OBJECTIVES
@@ -56,9 +55,8 @@ class ResizedFrameReader:
     its first read. The cache belongs to the process and is keyed by the file's inode, so a
     slice's hard-linked frames are the long run's, and a benchmark that trains several
     architectures on one collection decodes each PNG once. The first read returns the rounded
-    frame too: when it returned the exact one, a training's numbers depended on whether its
-    process had read the frames before (the same config trained alone and as a benchmark's
-    second job in a worker differed from the first epoch on).
+    frame too, so a training's numbers do not depend on whether its process has read the
+    frames before.
     """
 
     def __init__(self, height: int, width: int, cache: bool = False) -> None:
@@ -78,11 +76,6 @@ class ResizedFrameReader:
             return out
         _FRAME_CACHE[key] = out.astype(np.float16)
         return _FRAME_CACHE[key].astype(np.float32)
-
-
-def _meta(run: Path) -> dict[str, Any]:
-    file = run / "meta.json"
-    return json.loads(file.read_text()) if file.is_file() else {}
 
 
 def run_episode(
@@ -128,7 +121,7 @@ def runs_of_kind(
     runs = []
     for root in [roots] if isinstance(roots, str | Path) else list(roots):
         for run in list_runs(root):
-            meta = _meta(run)
+            meta = run_meta(run)
             if run_kind(meta) == kind and (target is None or meta.get("target") == target):
                 runs.append((run, meta))
     return runs
@@ -168,7 +161,8 @@ def drone_task(
         eps = [run_episode(r, reader, m) for r, m in runs_of_kind(roots, kind, target)]
         if not eps:
             raise ValueError(
-                f"data.options.{kind}: no {kind} runs{f' of {target!r}' if target else ''} under {roots}"
+                f"data.options.{kind}: no {kind} runs"
+                f"{f' of {target!r}' if target else ''} under {roots}"
             )
         sources[kind] = eps
     return TaskData(sources, input_size=3, target_size=OUTPUTS)

@@ -18,9 +18,12 @@ state. Vision policies simply do not define it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from flymimic.drone.world.drone_world import DroneWorld
 
 
 @runtime_checkable
@@ -36,6 +39,13 @@ class Truth:
     position: np.ndarray  # [3] drone, world
     yaw: float  # rad
     target: np.ndarray  # [3] visual centre of the current target, world
+
+
+def truth_of(world: DroneWorld, target: str | None = None) -> Truth:
+    """What a privileged policy is told now: the world's time, the drone's position (a copy) and
+    yaw, and the visual centre of ``target`` (default: the world's current target)."""
+    s = world.state
+    return Truth(world.time, s.position.copy(), s.yaw, world.target_position(target))
 
 
 class HoverPolicy:

@@ -27,7 +27,8 @@ REDUCTIONS = ("mean", "median")
 
 
 class EnsemblePolicy:
-    """``reset`` / ``act`` over ``members`` (:class:`LearnedPolicy` or anything with that interface)."""
+    """``reset`` / ``act`` over ``members`` (:class:`LearnedPolicy` or anything with that
+    interface)."""
 
     def __init__(self, members: Sequence[Any], reduce: str = "mean") -> None:
         if not members:

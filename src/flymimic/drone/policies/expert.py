@@ -4,9 +4,10 @@ Per flight it draws a temperament (reaction delay, gains, cruise speed, stand-of
 overshoot habit, hand jitter). Each step it reacts to the target as it was ``delay``
 seconds ago, in the drone's body frame (bearing beta, horizontal range d, height error):
 
-    omega_z = clip(k_yaw beta)                               turn to centre the target
-    vx      = clip(k_d (d - d_standoff), -0.8, v_cruise) cos(beta)^2   approach, slower when off-centre
-    vz      = clip(k_z (z_t + d tan(-tilt) + dz - z))         keep it centred vertically
+    omega_z = clip(k_yaw beta)                                  turn to centre the target
+    vx      = clip(k_d (d - d_standoff), -0.8, v_cruise) cos(beta)^2
+                                                    approach, slower when off-centre
+    vz      = clip(k_z (z_t + d tan(-tilt) + dz - z))            keep it centred vertically
     vy      = a slow random drift (humans do not fly straight lines); when holding at the
               target, -0.8 x the sideways drift the wind gives the drone (and vx gets -0.5 x
               the forward drift)
@@ -14,11 +15,9 @@ seconds ago, in the drone's body frame (bearing beta, horizontal range d, height
 When the target is far off-centre (|beta| > hfov/2) it stops and turns towards it: the
 searching of the long collection runs. While it turns it also climbs or descends to a transit
 altitude drawn per target, so that approaches start above the glide slope as often as below
-it (without that, every approach after the first began at the last target's hold height, and a
-policy never saw the chair sink in the frame the way it does from the protocol's 1.5-2.1 m
-starts; docs/drone.md). With the overshoot habit it first closes to
-0.6 d_standoff, then backs off to d_standoff. It holds at the target for ``hold_s``
-(collection) or indefinitely (closed-loop protocol).
+it, and the target sinks in the frame as it does from the closed-loop protocol's starts. With
+the overshoot habit it first closes to 0.6 d_standoff, then backs off to d_standoff. It holds
+at the target for ``hold_s`` (collection) or indefinitely (closed-loop protocol).
 """
 
 from __future__ import annotations
@@ -113,45 +112,52 @@ class ExpertPilot:
             dt * (-self.drift / 3.0)
             + c.drift_speed * np.sqrt(2 * dt / 3.0) * self.rng.standard_normal()
         )
-
         if abs(beta) > 0.8 * half_fov:
             # target off to the side or behind: stop and turn towards it (searching)
             self.phase = "search"
             vz = np.clip(self.k_z * (self.transit_z - seen.position[2]), -0.8, 0.8)
             cmd = np.array([0.0, 0.0, vz, np.sign(beta) * c.search_yaw_rate])
         else:
-            goal = self.standoff * (0.6 if self.overshooting else 1.0)
-            if self.overshooting and d < goal + 0.15:
-                self.overshooting = False  # the correction: back off to the usual stand-off
-            vx = np.clip(self.k_d * (d - goal), -0.8, self.cruise) * np.cos(beta) ** 2
-            # the camera hangs CAMERA_DROP below the drone: fly that much higher to centre it
-            z_goal = (
-                seen.target[2] + d * np.tan(-np.deg2rad(c.camera_tilt_deg)) + self.dz + CAMERA_DROP
-            )
-            vz = np.clip(self.k_z * (z_goal - seen.position[2]), -0.8, 0.8)
-            wz = np.clip(self.k_yaw * beta, -c.max_yaw_rate, c.max_yaw_rate)
-            near = d < self.standoff + 0.6
-            if near:
-                # station keeping is stiffer than the approach (pilots fight gusts up close)
-                vx = np.clip(max(self.k_d, 1.0) * (d - goal), -0.8, self.cruise) * np.cos(beta) ** 2
-                wz = np.clip(max(self.k_yaw, 1.5) * beta, -c.max_yaw_rate, c.max_yaw_rate)
-                # holding station: cancel the drift the wind gives the drone
-                span = max(seen.time - before.time, 1e-3)
-                vw = (seen.position - before.position) / span
-                vy = -0.8 * (-sy * vw[0] + cy * vw[1])
-                vx -= 0.5 * (cy * vw[0] + sy * vw[1])
-            else:
-                vy = self.drift
-            cmd = np.array([vx, vy, vz, wz])
-            if d < self.standoff + 0.35 and abs(beta) < 0.15 and not self.overshooting:
-                self.phase = "hold"
-                self.held += dt
-                if not self.hold_forever and self.held >= self.hold_for:
-                    self.done = True
-            else:
-                self.phase = "approach"
+            cmd = self._approach(seen, before, d, beta)
+            self._update_phase(d, beta, dt)
         cmd = cmd + c.jitter * self.rng.standard_normal(4) * np.array([1.0, 1.0, 0.5, 0.5])
         return cmd
+
+    def _approach(self, seen: Truth, before: Truth, d: float, beta: float) -> np.ndarray:
+        """The command [4] towards the stand-off with the target in view (range ``d``, bearing
+        ``beta``), station keeping against the wind once near."""
+        c = self.config
+        goal = self.standoff * (0.6 if self.overshooting else 1.0)
+        if self.overshooting and d < goal + 0.15:
+            self.overshooting = False  # the correction: back off to the usual stand-off
+        vx = np.clip(self.k_d * (d - goal), -0.8, self.cruise) * np.cos(beta) ** 2
+        # the camera hangs CAMERA_DROP below the drone: fly that much higher to centre it
+        z_goal = seen.target[2] + d * np.tan(-np.deg2rad(c.camera_tilt_deg)) + self.dz + CAMERA_DROP
+        vz = np.clip(self.k_z * (z_goal - seen.position[2]), -0.8, 0.8)
+        wz = np.clip(self.k_yaw * beta, -c.max_yaw_rate, c.max_yaw_rate)
+        if d >= self.standoff + 0.6:
+            return np.array([vx, self.drift, vz, wz])
+        # station keeping is stiffer than the approach (pilots fight gusts up close)
+        vx = np.clip(max(self.k_d, 1.0) * (d - goal), -0.8, self.cruise) * np.cos(beta) ** 2
+        wz = np.clip(max(self.k_yaw, 1.5) * beta, -c.max_yaw_rate, c.max_yaw_rate)
+        # holding station: cancel the drift the wind gives the drone
+        cy, sy = np.cos(seen.yaw), np.sin(seen.yaw)
+        span = max(seen.time - before.time, 1e-3)
+        vw = (seen.position - before.position) / span
+        vy = -0.8 * (-sy * vw[0] + cy * vw[1])
+        vx -= 0.5 * (cy * vw[0] + sy * vw[1])
+        return np.array([vx, vy, vz, wz])
+
+    def _update_phase(self, d: float, beta: float, dt: float) -> None:
+        """Holding once at the stand-off and centred; a collection run moves on after
+        ``hold_for`` seconds of it."""
+        if d < self.standoff + 0.35 and abs(beta) < 0.15 and not self.overshooting:
+            self.phase = "hold"
+            self.held += dt
+            if not self.hold_forever and self.held >= self.hold_for:
+                self.done = True
+        else:
+            self.phase = "approach"
 
 
 class ExpertFactory:

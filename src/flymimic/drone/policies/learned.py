@@ -59,7 +59,8 @@ class LearnedPolicy:
     ) -> None:
         if model.output_size != OUTPUTS:
             raise ValueError(
-                f"a drone policy has {OUTPUTS} outputs (vx, vy, vz, omega_z); this model has {model.output_size}"
+                f"a drone policy has {OUTPUTS} outputs (vx, vy, vz, omega_z); "
+                f"this model has {model.output_size}"
             )
         if timespan != "dt" and not isinstance(timespan, int | float):
             raise ValueError(f"timespan must be 'dt' or a number of seconds, got {timespan!r}")
@@ -133,7 +134,8 @@ def load_policy(path: str | Path, timespan: str | float = "dt") -> LearnedPolicy
     if norm.input_mean is not None:
         raise ValueError(
             f"{path / Normaliser.FILE}: has input statistics, but a drone policy normalises pixels "
-            "in its CNN head (per-channel mean/variance buffers); expected only target_mean/target_std"
+            "in its CNN head (per-channel mean/variance buffers); "
+            "expected only target_mean/target_std"
         )
     return LearnedPolicy(model, norm.target_mean, norm.target_std, timespan)
 

@@ -70,7 +70,8 @@ def step(
     cfg: DynamicsConfig,
     wind: np.ndarray | None = None,
 ) -> DroneState:
-    """Advance ``state`` by ``dt`` seconds under a constant (clipped) command [4]; returns a new state."""
+    """Advance ``state`` by ``dt`` seconds under a constant (clipped) command [4]; returns a new
+    state."""
     u = clip_command(command, cfg)
     w = np.zeros(3) if wind is None else np.asarray(wind, dtype=np.float64)
     s = state.copy()
@@ -99,7 +100,8 @@ def step(
 
 
 class Gusts:
-    """Ornstein-Uhlenbeck wind disturbance [3] (vertical gusts at a tenth of the horizontal sigma)."""
+    """Ornstein-Uhlenbeck wind disturbance [3] (vertical gusts at a tenth of the horizontal
+    sigma)."""
 
     def __init__(
         self, sigma: float, tau: float, mean: tuple[float, float], rng: np.random.Generator

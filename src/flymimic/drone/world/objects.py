@@ -233,85 +233,79 @@ def chair(
     )
     style = p.get("style") or _pick(rng, p.get("styles", ["camping", "patio", "stool"]))
     k = float(p["scale"]) if "scale" in p else rng.uniform(*p.get("scale_range", (0.8, 1.15)))
-    frame = (0.1, 0.1, 0.1)
-    out: list[Primitive] = []
     if style == "camping":
-        out.append(
-            Primitive("box", (x, y, 0.45 * k), (0.55 * k, 0.5 * k, 0.08 * k), colour, "matte", yaw)
-        )
+        return _camping_chair(x, y, yaw, k, colour)
+    if style == "patio":
+        return _patio_chair(x, y, yaw, k, colour)
+    return [
+        Primitive("cylinder", (x, y, 0.0), (0.25 * k, 0.25 * k, 0.55 * k), colour, "matte", yaw),
+        _chair_back(x, y, yaw, colour, -0.2 * k, 0.8 * k, (0.4 * k, 0.05 * k, 0.5 * k)),
+    ]
+
+
+def _chair_back(
+    x: float,
+    y: float,
+    yaw: float,
+    colour: Colour,
+    back_y: float,
+    back_z: float,
+    size: tuple[float, float, float],
+) -> Primitive:
+    """A chair's backrest: a box centred ``back_y`` behind the chair's centre, ``back_z`` up."""
+    return Primitive("box", _local(x, y, yaw, 0.0, back_y, back_z), size, colour, "matte", yaw)
+
+
+def _chair_leg(
+    x: float,
+    y: float,
+    yaw: float,
+    dx: float,
+    dy: float,
+    size: tuple[float, float, float],
+    colour: Colour,
+    material: str,
+) -> Primitive:
+    """A leg standing on the ground at (dx, dy) in the chair's frame."""
+    return Primitive("cylinder", _local(x, y, yaw, dx, dy, 0.0), size, colour, material, yaw)
+
+
+def _camping_chair(x: float, y: float, yaw: float, k: float, colour: Colour) -> list[Primitive]:
+    frame = (0.1, 0.1, 0.1)
+    out = [
+        Primitive("box", (x, y, 0.45 * k), (0.55 * k, 0.5 * k, 0.08 * k), colour, "matte", yaw),
+        _chair_back(x, y, yaw, colour, -0.27 * k, 0.72 * k, (0.55 * k, 0.06 * k, 0.55 * k)),
+    ]
+    for sx in (-1, 1):
         out.append(
             Primitive(
                 "box",
-                _local(x, y, yaw, 0.0, -0.27 * k, 0.72 * k),
-                (0.55 * k, 0.06 * k, 0.55 * k),
-                colour,
+                _local(x, y, yaw, sx * 0.3 * k, 0.0, 0.62 * k),
+                (0.06 * k, 0.5 * k, 0.05 * k),
+                frame,
                 "matte",
                 yaw,
             )
         )
-        for sx in (-1, 1):
-            out.append(
-                Primitive(
-                    "box",
-                    _local(x, y, yaw, sx * 0.3 * k, 0.0, 0.62 * k),
-                    (0.06 * k, 0.5 * k, 0.05 * k),
-                    frame,
-                    "matte",
-                    yaw,
-                )
-            )
-            for sy in (-1, 1):
-                out.append(
-                    Primitive(
-                        "cylinder",
-                        _local(x, y, yaw, sx * 0.26 * k, sy * 0.22 * k, 0.0),
-                        (0.02 * k, 0.02 * k, 0.45 * k),
-                        frame,
-                        "metal",
-                        yaw,
-                    )
-                )
-    elif style == "patio":
-        out.append(
-            Primitive("box", (x, y, 0.42 * k), (0.45 * k, 0.45 * k, 0.05 * k), colour, "matte", yaw)
-        )
-        out.append(
-            Primitive(
-                "box",
-                _local(x, y, yaw, 0.0, -0.22 * k, 0.68 * k),
-                (0.45 * k, 0.04 * k, 0.5 * k),
-                colour,
-                "matte",
-                yaw,
-            )
-        )
-        for sx in (-1, 1):
-            for sy in (-1, 1):
-                out.append(
-                    Primitive(
-                        "cylinder",
-                        _local(x, y, yaw, sx * 0.19 * k, sy * 0.19 * k, 0.0),
-                        (0.025 * k, 0.025 * k, 0.42 * k),
-                        colour,
-                        "matte",
-                        yaw,
-                    )
-                )
-    else:
-        out.append(
-            Primitive("cylinder", (x, y, 0.0), (0.25 * k, 0.25 * k, 0.55 * k), colour, "matte", yaw)
-        )
-        out.append(
-            Primitive(
-                "box",
-                _local(x, y, yaw, 0.0, -0.2 * k, 0.8 * k),
-                (0.4 * k, 0.05 * k, 0.5 * k),
-                colour,
-                "matte",
-                yaw,
-            )
-        )
+        leg = (0.02 * k, 0.02 * k, 0.45 * k)
+        out += [
+            _chair_leg(x, y, yaw, sx * 0.26 * k, sy * 0.22 * k, leg, frame, "metal")
+            for sy in (-1, 1)
+        ]
     return out
+
+
+def _patio_chair(x: float, y: float, yaw: float, k: float, colour: Colour) -> list[Primitive]:
+    out = [
+        Primitive("box", (x, y, 0.42 * k), (0.45 * k, 0.45 * k, 0.05 * k), colour, "matte", yaw),
+        _chair_back(x, y, yaw, colour, -0.22 * k, 0.68 * k, (0.45 * k, 0.04 * k, 0.5 * k)),
+    ]
+    leg = (0.025 * k, 0.025 * k, 0.42 * k)
+    return out + [
+        _chair_leg(x, y, yaw, sx * 0.19 * k, sy * 0.19 * k, leg, colour, "matte")
+        for sx in (-1, 1)
+        for sy in (-1, 1)
+    ]
 
 
 # ---------------------------------------------------------------- the five thesis targets
@@ -379,7 +373,8 @@ def burgundy_rc_car(
 
 @dataclass(frozen=True)
 class TargetInfo:
-    """What the protocol needs to know of a target: where its visual centre sits and how big it is."""
+    """What the protocol needs to know of a target: where its visual centre sits and how big it
+    is."""
 
     builder: Callable[..., list[Primitive]]
     centre_height: float  # m above ground: the point a pilot centres in the frame

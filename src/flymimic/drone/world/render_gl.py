@@ -543,27 +543,7 @@ class GLRenderer:
         if self._shadows:
             self._shadow_atlas.use(0)
         if self._draws:
-            near = np.linalg.norm(self._centre - eye, axis=1) - self._radius < _LOD_DISTANCE
-            vis = self._visible(self._centre, self._radius, eye, axes)
-            sel = np.concatenate([vis & near, vis & ~near])[self._slot_key]
-            slots = np.flatnonzero(sel)
-            if len(slots):
-                rank = self._slot_rank[slots]  # slots are in buffer order: grouped by material
-                cnt = self._slot_count[slots]
-                ends = np.cumsum(cnt)
-                idx = np.arange(ends[-1], dtype=np.int64) + np.repeat(
-                    self._slot_start[slots] - (ends - cnt), cnt
-                )
-                self._ibo.write(idx.astype(np.uint32))
-                bounds = np.concatenate([[0], ends])[
-                    np.searchsorted(rank, np.arange(len(self._draws) + 1))
-                ]
-                # closed, outward-wound solids: culling back faces halves the fragment work
-                c.enable(mgl.CULL_FACE)
-                for vao, lo, hi in zip(self._draws, bounds[:-1], bounds[1:], strict=True):
-                    if hi > lo:
-                        vao.render(mgl.TRIANGLES, vertices=int(hi - lo), first=int(lo))
-                c.disable(mgl.CULL_FACE)
+            self._draw_objects(eye, axes)
         self.ground_vao.render(mgl.TRIANGLES)
         c.depth_func = "<="
         sp = self.sky_prog
@@ -573,6 +553,30 @@ class GLRenderer:
         data = self.fbo.read(components=3, alignment=1)
         img = np.frombuffer(data, dtype=np.uint8).reshape(cam.height, cam.width, 3)
         return np.ascontiguousarray(img[::-1])
+
+    def _draw_objects(self, eye: np.ndarray, axes) -> None:  # noqa: ANN001
+        """Draw the primitives in view, each at its level of detail, one call per material."""
+        mgl, c = self._moderngl, self.ctx
+        near = np.linalg.norm(self._centre - eye, axis=1) - self._radius < _LOD_DISTANCE
+        vis = self._visible(self._centre, self._radius, eye, axes)
+        sel = np.concatenate([vis & near, vis & ~near])[self._slot_key]
+        slots = np.flatnonzero(sel)
+        if not len(slots):
+            return
+        rank = self._slot_rank[slots]  # slots are in buffer order: grouped by material
+        cnt = self._slot_count[slots]
+        ends = np.cumsum(cnt)
+        idx = np.arange(ends[-1], dtype=np.int64) + np.repeat(
+            self._slot_start[slots] - (ends - cnt), cnt
+        )
+        self._ibo.write(idx.astype(np.uint32))
+        bounds = np.concatenate([[0], ends])[np.searchsorted(rank, np.arange(len(self._draws) + 1))]
+        # closed, outward-wound solids: culling back faces halves the fragment work
+        c.enable(mgl.CULL_FACE)
+        for vao, lo, hi in zip(self._draws, bounds[:-1], bounds[1:], strict=True):
+            if hi > lo:
+                vao.render(mgl.TRIANGLES, vertices=int(hi - lo), first=int(lo))
+        c.disable(mgl.CULL_FACE)
 
     def close(self) -> None:
         """Release the GL objects and the context; closing twice is harmless."""

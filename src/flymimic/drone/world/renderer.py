@@ -54,9 +54,10 @@ def make_renderer(cam: CameraConfig, backend: str = "auto") -> Renderer:
                 raise RuntimeError(f"moderngl/EGL renderer unavailable: {err}") from err
             if not _warned:
                 warnings.warn(
-                    f"flymimic.drone: no EGL context ({type(err).__name__}: {err}); falling back to "
-                    "pybullet's TinyRenderer (slower, simpler shading). Install libegl1 libegl-mesa0 "
-                    "libgl1-mesa-dri (scripts/system-deps.sh) for the fast renderer.",
+                    f"flymimic.drone: no EGL context ({type(err).__name__}: {err}); "
+                    "falling back to pybullet's TinyRenderer (slower, simpler shading). "
+                    "Install libegl1 libegl-mesa0 libgl1-mesa-dri (scripts/system-deps.sh) "
+                    "for the fast renderer.",
                     RuntimeWarning,
                     stacklevel=2,
                 )
