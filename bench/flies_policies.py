@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from timing import interleaved_medians  # bench/timing.py
 
-from flymimic.flies.benchmark.pipeline import PROFILES, model_spec
+from flymimic.flies.benchmark.profiles import PROFILES, model_spec
 from flymimic.nn import build_any
 from flymimic.train.objectives import make_objective
 from flymimic.train.trainer import optimiser_groups

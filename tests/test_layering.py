@@ -25,9 +25,10 @@ TASK_LAYERS = {
     "flies": {
         "world": {"world"},
         "reference": {"world", "reference"},
-        "data": {"world", "reference", "data"},
-        "eval": {"world", "reference", "data", "eval"},
-        "benchmark": {"world", "reference", "data", "eval", "benchmark"},
+        "data": {"world", "data"},
+        "policies": {"world", "reference", "data", "policies"},
+        "eval": {"world", "reference", "data", "policies", "eval"},
+        "benchmark": {"world", "reference", "data", "policies", "eval", "benchmark"},
     },
 }
 # the layers below the tasks, each with the top-level packages it may import

@@ -26,7 +26,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     sub = p.add_subparsers(dest="flies_command", metavar="SUBCOMMAND")
     p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
+    _add_simulate(sub)
+    _add_import(sub)
+    _add_show(sub)
+    _add_continue(sub)
+    _add_evaluate(sub)
+    _add_benchmark(sub)
 
+
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("simulate", help="demonstrations from the reference fly -> HDF5")
     s.add_argument("--arenas", type=int, required=True, help="number of dishes N")
     s.add_argument("--steps", type=int, required=True, help="frames per dish T")
@@ -38,6 +46,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--out", type=Path, required=True, help="output .h5 (must not exist)")
     s.set_defaults(run=run_simulate)
 
+
+def _add_import(sub: argparse._SubParsersAction) -> None:
     i = sub.add_parser("import", help="FlyTracker *-track.mat / JAABA trx files -> HDF5")
     i.add_argument("paths", nargs="+", type=Path, help="track files, one dish each")
     i.add_argument("--max-interp", type=int, default=5, help="longest gap (frames) to interpolate")
@@ -47,6 +57,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     i.add_argument("--out", type=Path, required=True)
     i.set_defaults(run=run_import)
 
+
+def _add_show(sub: argparse._SubParsersAction) -> None:
     w = sub.add_parser("show", help="tracks in the dish and both flies' vision -> PNG")
     w.add_argument("path", type=Path)
     w.add_argument("--seq", type=int, default=0)
@@ -55,6 +67,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     w.add_argument("--png", type=Path, default=None, help="default: PATH with .png")
     w.set_defaults(run=run_show)
 
+
+def _add_continue(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser(
         "continue", help="closed-loop continuations of held-out seeds -> tracks, PNG"
     )
@@ -64,6 +78,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--samples", type=int, default=100, help="continuations per seed sequence")
     c.set_defaults(run=run_continue)
 
+
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("evaluate", help="Table 1 histogram L1 + held-out NLL vs the floor")
     _model_args(e)
     e.add_argument("--seed-steps", type=int, default=50)
@@ -71,8 +87,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--samples", type=int, default=8, help="continuations per seed sequence")
     e.add_argument("--particles", type=int, default=256, help="VRNN: particles of the bound")
     e.add_argument("--max-windows", type=int, default=None, help="score at most this many")
+    e.add_argument("--best-of-k", type=int, default=20, help="K of the best-of-K displacement")
     e.set_defaults(run=run_evaluate)
 
+
+def _add_benchmark(sub: argparse._SubParsersAction) -> None:
     b = sub.add_parser(
         "benchmark",
         help="train the paper's models on one dataset, evaluate "
@@ -216,46 +235,32 @@ def run_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _actor(model: str, meta: dict, particles: int = 256):
-    from flymimic.flies.eval.continuation import ReferenceActor, actor_from_run
-    from flymimic.flies.reference.behaviour import BehaviourConfig
-
-    if model == "reference":
-        if "behaviour" not in meta:
-            raise ValueError("--model reference needs a simulated dataset (meta has no behaviour)")
-        return ReferenceActor(BehaviourConfig.from_dict(meta["behaviour"]))
-    return actor_from_run(model, particles=particles)
-
-
 def run_continue(args: argparse.Namespace) -> int:
-    from flymimic.flies.eval.continuation import continue_sequences, draw_continuation
-    from flymimic.flies.eval.evaluate import held_out
-    from flymimic.flies.world.arena import Arena
+    from flymimic.flies.eval.continuation import continue_sequences
+    from flymimic.flies.eval.evaluate import load_held_out
+    from flymimic.flies.eval.figures import draw_continuation
+    from flymimic.flies.policies.loading import load_actor
 
     _one_thread()
     try:
-        seqs, _, _, meta = held_out(args.data, args.split)
-        actor = _actor(args.model, meta)
-        arena = Arena(
-            radius=float(meta.get("arena_radius", 65.0)),
-            margin=float(meta.get("arena_margin", 1.0)),
-        )
+        held = load_held_out(args.data, args.split)
+        actor = load_actor(args.model, held.meta)
         c = continue_sequences(
             actor,
-            seqs[: args.arenas],
+            held.sequences[: args.arenas],
             args.seed_steps,
             args.steps,
             args.samples,
             args.seed,
-            arena,
-            str(meta.get("vision", "inverse")),
+            held.arena,
+            held.vision,
         )
     except (ValueError, OSError) as e:
         print(f"error: {e}")
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     c.meta.update(
-        {"model": str(args.model), "data": str(args.data), "split": meta["evaluated_split"]}
+        {"model": str(args.model), "data": str(args.data), "split": held.meta["evaluated_split"]}
     )
     tracks = c.save(args.out / "tracks.npz")
     png = draw_continuation(c, args.out / "continuation.png")
@@ -264,24 +269,23 @@ def run_continue(args: argparse.Namespace) -> int:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    from flymimic.flies.eval.evaluate import evaluate, held_out
+    from flymimic.flies.data.dataset import read_meta
+    from flymimic.flies.eval.evaluate import EvalSettings, evaluate
+    from flymimic.flies.policies.loading import load_actor
 
     _one_thread()
+    settings = EvalSettings(
+        seed_steps=args.seed_steps,
+        steps=args.steps,
+        samples=args.samples,
+        arenas=args.arenas,
+        best_of_k=args.best_of_k,
+        split=args.split,
+        max_windows=args.max_windows,
+    )
     try:
-        meta = held_out(args.data, args.split)[3]
-        actor = _actor(args.model, meta, args.particles)
-        result = evaluate(
-            actor,
-            args.data,
-            args.out,
-            args.seed_steps,
-            args.steps,
-            args.samples,
-            args.arenas,
-            args.seed,
-            args.split,
-            args.max_windows,
-        )
+        actor = load_actor(args.model, read_meta(args.data), args.particles)
+        result = evaluate(actor, args.data, args.out, settings, args.seed)
     except (ValueError, OSError) as e:
         print(f"error: {e}")
         return 2

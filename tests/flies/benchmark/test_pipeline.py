@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from flymimic.flies.benchmark.pipeline import MODELS, PROFILES, model_spec
-from flymimic.flies.eval.evaluate import FEATURES
+from flymimic.flies.benchmark.profiles import MODELS, PROFILES, model_spec
+from flymimic.flies.eval.histograms import FEATURES
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +93,7 @@ def test_paper_profile_uses_the_papers_latent_sizes():
 
 
 def test_demo_profile_reaches_every_horizon_within_its_dishes():
-    from flymimic.flies.eval.evaluate import HORIZONS
+    from flymimic.flies.eval.calibration import HORIZONS
 
     p = PROFILES["demo"]
     assert p.steps > max(HORIZONS) and p.seed_steps + p.steps < p.sim_steps
@@ -101,7 +101,7 @@ def test_demo_profile_reaches_every_horizon_within_its_dishes():
 
 
 def test_headline_has_a_row_per_model_and_the_floor(bench):
-    from flymimic.flies.benchmark.pipeline import headline
+    from flymimic.flies.benchmark.report import headline
 
     text = headline(json.loads((bench / "metrics.json").read_text()))
     assert all(name in text for name in (*MODELS, "reference", "floor"))

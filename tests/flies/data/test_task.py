@@ -64,7 +64,8 @@ def test_bad_options_are_refused_with_the_key(data, tmp_path):
 
 
 def test_flymimic_train_trains_a_fly_policy_from_a_dataset_file(data, tmp_path):
-    from flymimic.flies.eval.continuation import GaussianActor, actor_from_run
+    from flymimic.flies.policies.learned import GaussianActor
+    from flymimic.flies.policies.loading import actor_from_run
     from flymimic.train.config import RunConfig, from_dict
     from flymimic.train.trainer import train
 

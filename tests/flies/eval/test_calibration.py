@@ -11,6 +11,7 @@ from flymimic.flies.eval.calibration import (
     crps,
     crps_per_coordinate,
     energy_score,
+    hdr_coverage,
     kde_log_scores,
 )
 from flymimic.flies.eval.continuation import Continuation
@@ -96,3 +97,16 @@ def test_crps_of_a_cloud_along_one_axis_is_its_energy_score():
 def test_crps_skips_horizons_the_truth_does_not_reach():
     c = _continuation(np.zeros((1, 4, 2)), np.zeros((1, 2)))
     assert set(crps(c, (1, 10))) == {"1"}
+
+
+def test_hdr_coverage_is_nominal_when_the_truth_is_one_more_sample():
+    rng = np.random.default_rng(0)
+    n = 2000  # 50 samples a case, as the quick benchmark draws
+    samples = rng.normal(size=(n, 50, 2)) * [3.0, 1.0]
+    truth = rng.normal(size=(n, 2)) * [3.0, 1.0]
+    cov = hdr_coverage(samples, truth)
+    for level, value in cov.items():  # within 3 standard errors (an in-sample threshold: 0.42)
+        a = float(level)
+        assert abs(value - a) < 3 * np.sqrt(a * (1 - a) / n), cov
+    # a far-off truth is never covered
+    assert hdr_coverage(samples[:20], truth[:20] + 100)["0.95"] == 0.0

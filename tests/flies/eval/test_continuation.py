@@ -4,20 +4,14 @@ import numpy as np
 import pytest
 import torch
 
-from flymimic.flies.eval.continuation import (
-    Continuation,
-    GaussianActor,
-    ReferenceActor,
-    SRNNActor,
-    VRNNActor,
-    actor_for,
-    continue_tracks,
-    draw_continuation,
-)
+from flymimic.flies.eval.continuation import Continuation, continue_tracks
+from flymimic.flies.eval.figures import draw_continuation
+from flymimic.flies.policies.loading import actor_for
+from flymimic.flies.policies.reference import ReferenceActor
 from flymimic.flies.reference.simulate import simulate
 from flymimic.flies.world.dish_world import DishWorld
 from flymimic.flies.world.state import FlyState
-from flymimic.nn import build, build_policy
+from tests.flies.policies.models import tiny
 
 S, T = 12, 25
 
@@ -25,17 +19,6 @@ S, T = 12, 25
 @pytest.fixture(scope="module")
 def rec():
     return simulate(3, 60, seed=3)
-
-
-def tiny(kind):
-    torch.manual_seed(0)
-    if kind == "vrnn":
-        return build_policy(
-            "vrnn", 151, 9, hidden_size=8, head_units=8, gaussian_size=2, discrete_size=3
-        )
-    if kind == "srnn":
-        return build_policy("srnn", 151, 9, units=8, bins=7)
-    return build("gru", 151, 18, units=8)
 
 
 def actors():
@@ -54,14 +37,6 @@ def run(actor, rec, seed=0, samples=3, steps=T):
         samples=samples,
         seed=seed,
     )
-
-
-def test_actor_for_picks_the_right_actor():
-    assert isinstance(actor_for(tiny("vrnn")), VRNNActor)
-    assert isinstance(actor_for(tiny("srnn")), SRNNActor)
-    assert isinstance(actor_for(tiny("gru")), GaussianActor)
-    with pytest.raises(ValueError, match="Gaussian head"):
-        actor_for(build("gru", 151, 9, units=4))
 
 
 @pytest.mark.parametrize("actor", actors(), ids=lambda a: a.name)
@@ -132,18 +107,6 @@ def test_policy_rows_are_independent_batched_equals_looped(rec):
     for r in range(x.shape[0]):
         looped = actor.seed(x[r : r + 1], y[r : r + 1], obs[r : r + 1], 1, g)
         torch.testing.assert_close(looped, batched[r : r + 1], rtol=1e-5, atol=1e-6)
-
-
-def test_vrnn_seed_filters_one_particle_per_sample(rec):
-    actor = actor_for(tiny("vrnn"))
-    x = torch.as_tensor(rec.perception[:, :, :S]).flatten(0, 1)
-    y = torch.as_tensor(rec.action[:, :, :S]).flatten(0, 1)
-    state = actor.seed(
-        x, y, torch.ones(x.shape[:2], dtype=torch.bool), 4, torch.Generator().manual_seed(0)
-    )
-    assert state.z.shape[0] == x.shape[0] * 4
-    # the filtered state carries the last true action into the first sampled step
-    torch.testing.assert_close(state.y[::4], y[:, -1].float())
 
 
 def test_save_load_and_figure(rec, tmp_path):

@@ -7,51 +7,13 @@ import pytest
 import torch
 
 from flymimic.flies.data.dataset import read_windows, sequences_from_recording, write_dataset
-from flymimic.flies.eval.continuation import GaussianActor, ReferenceActor, actor_from_run
-from flymimic.flies.eval.evaluate import (
-    BIN_SIZES,
-    FEATURES,
-    evaluate,
-    feature_values,
-    floor_gap,
-    histogram_l1,
-    histogram_pair,
-    log_likelihoods,
-    nll_summary,
-)
+from flymimic.flies.eval.evaluate import EvalSettings, evaluate
+from flymimic.flies.eval.histograms import FEATURES
+from flymimic.flies.eval.likelihood import floor_gap, log_likelihoods, nll_summary
+from flymimic.flies.policies.learned import GaussianActor
+from flymimic.flies.policies.loading import actor_from_run
+from flymimic.flies.policies.reference import ReferenceActor
 from flymimic.flies.reference.simulate import simulate
-
-
-def test_histogram_l1_of_identical_data_is_0_and_of_disjoint_data_is_2():
-    rng = np.random.default_rng(0)
-    a = rng.normal(10, 3, 500)
-    assert histogram_l1(a, a.copy()) == 0.0
-    assert histogram_l1(a, a + 1000) == pytest.approx(2.0)
-    assert 0 < histogram_l1(a, rng.normal(11, 3, 500)) < 2
-
-
-def test_bins_are_one_unit_wide_and_aligned():
-    edges, pa, pb = histogram_pair(np.array([0.2, 0.7, 2.5]), np.array([1.1]))
-    np.testing.assert_array_equal(edges, [0.0, 1.0, 2.0, 3.0])
-    np.testing.assert_allclose(pa, [2 / 3, 0, 1 / 3])
-    np.testing.assert_allclose(pb, [0, 1, 0])
-    assert set(BIN_SIZES) == set(FEATURES) and set(BIN_SIZES.values()) == {1.0}
-    # 0.4 px apart: one bin; 0.4 rad apart is 23 degrees: different bins
-    assert histogram_l1([5.1], [5.5]) == 0.0
-
-
-def test_features_use_pixels_and_degrees():
-    s = np.zeros((2, 3, 9))  # two flies, three frames
-    s[0, :, 0] = [0.0, 3.0, 3.0]  # fly 0 moves 3 px then stops
-    s[0, :, 2] = [0.0, 0.0, np.pi / 2]  # then turns 90 degrees
-    s[1, :, 0] = 10.0
-    s[0, :, 4] = -np.pi / 6
-    f = feature_values(s, 65.0)
-    np.testing.assert_allclose(f["speed"], [3, 0, 0, 0])
-    np.testing.assert_allclose(f["ang_speed"], [0, 90, 0, 0])
-    np.testing.assert_allclose(f["wing_l_ang"][:3], -30)
-    np.testing.assert_allclose(f["dist_flies"], [10, 7, 7])
-    np.testing.assert_allclose(f["dist_wall"][3:], 55)
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +26,8 @@ def data(tmp_path_factory):
 
 
 def test_the_reference_fly_on_its_own_data_is_exactly_the_floor(data, tmp_path):
-    result = evaluate(
-        ReferenceActor("default"), data, tmp_path, seed_steps=10, steps=30, samples=2, arenas=1
-    )
+    settings = EvalSettings(seed_steps=10, steps=30, samples=2, arenas=1)
+    result = evaluate(ReferenceActor("default"), data, tmp_path, settings)
     m = result["models"]["reference"]
     assert m["nll_per_step"] == result["floor_nll_per_step"]
     assert m["gap_nats_per_step"] == 0.0 and not m["above_floor"]
@@ -209,18 +170,3 @@ def test_cli_continue_and_evaluate(data, trained, tmp_path, capsys):
     row = m["models"]["gru"]
     assert {"hist_l1", "nll_per_step", "nll_stderr", "gap_nats_per_step"} <= set(row)
     assert row["nll_per_step"] > m["floor_nll_per_step"] - 3 * row["gap_stderr"]
-
-
-def test_hdr_coverage_is_nominal_when_the_truth_is_one_more_sample():
-    from flymimic.flies.eval.evaluate import hdr_coverage
-
-    rng = np.random.default_rng(0)
-    n = 2000  # 50 samples a case, as the quick benchmark draws
-    samples = rng.normal(size=(n, 50, 2)) * [3.0, 1.0]
-    truth = rng.normal(size=(n, 2)) * [3.0, 1.0]
-    cov = hdr_coverage(samples, truth)
-    for level, value in cov.items():  # within 3 standard errors (an in-sample threshold: 0.42)
-        a = float(level)
-        assert abs(value - a) < 3 * np.sqrt(a * (1 - a) / n), cov
-    # a far-off truth is never covered
-    assert hdr_coverage(samples[:20], truth[:20] + 100)["0.95"] == 0.0

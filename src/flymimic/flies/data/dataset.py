@@ -28,7 +28,7 @@ import h5py
 import numpy as np
 
 from flymimic.flies.data.formats import GapPolicy, Tracks, split_gaps
-from flymimic.flies.reference.simulate import Recording
+from flymimic.flies.world.recording import Recording
 
 FORMAT = "flymimic.flies"
 VERSION = 1

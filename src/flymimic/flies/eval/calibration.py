@@ -1,5 +1,8 @@
-r"""More calibration of future positions (Figure 5 made quantitative), beside the HDR coverage
-of :func:`flymimic.flies.eval.evaluate.hdr_coverage`.
+r"""Calibration of future positions (Figure 5 made quantitative).
+
+At horizons 1, 10, 25, 50 steps after the seed, the fraction of (seed sequence, fly) cases
+whose true position lies inside the 50/80/95 % highest-density region of a KDE over the
+sampled positions (:func:`hdr_coverage`), and the scores below.
 
 For a :class:`~flymimic.flies.eval.continuation.Continuation` with M sampled positions
 p^{(m)}_{a,f,t} of every fly f of seed sequence a, and its true position p_{a,f,t}, at horizon
@@ -22,24 +25,68 @@ O(M log M) instead of O(M²) (scoringrules' NumPy backend without numba builds t
 distances).
 
 A case whose sampled cloud is singular (a fly that stood still in every sample) has no 2-d
-KDE and is left out of the log score, as it is of the coverage. ``draw_reliability`` plots the
-HDR coverage against the nominal level, one panel per horizon, one line per model;
-``draw_kde_heatmaps`` is the paper's Figure 5 (the KDE of one fly's future positions per
-horizon, with its true position).
+KDE and is left out of the log score, as it is of the coverage. The pictures of these numbers
+are in :mod:`flymimic.flies.eval.figures`.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
-from flymimic.common.figures import save_figure
-from flymimic.flies.eval.evaluate import HORIZONS, LEVELS
+HORIZONS = (1, 10, 25, 50)
+LEVELS = (0.5, 0.8, 0.95)
 
 
-def _positions(c, h: int) -> tuple[np.ndarray, np.ndarray] | None:
+def hdr_coverage(
+    samples: np.ndarray, truth: np.ndarray, levels: tuple[float, ...] = LEVELS
+) -> dict[str, float]:
+    """Coverage of the highest-density regions of a Gaussian KDE (scipy, Scott's bandwidth).
+
+    samples [N, M, 2] (M sampled positions for each of N cases), truth [N, 2]. The α-HDR is
+    {p : KDE(p) ≥ the (1 − α) quantile of the density of the samples}, each sample's density
+    taken under the KDE of the *other* M − 1 (with its own kernel, a sample sits on a bump no
+    new point sees: the threshold rose and a calibrated forecast covered 0.42 / 0.70 / 0.86 of
+    the truths at M = 50 instead of 0.50 / 0.80 / 0.95). With k of the M samples below the
+    truth's density, k is uniform on 0..M for a calibrated forecast, so a case counts
+    clip(k + 1 − (1 − α)(M + 1), 0, 1): the finite-M quantile made exact in expectation
+    (whole cases except the one straddling the cut). Returns level -> mean count (NaN when no
+    case had a usable cloud); cases whose samples are singular are left out.
+    """
+    from scipy.stats import gaussian_kde
+
+    inside: dict[float, list[float]] = {a: [] for a in levels}
+    for s, y in zip(samples, truth, strict=True):
+        try:
+            kde = gaussian_kde(s.T)
+        except (np.linalg.LinAlgError, ValueError):
+            continue  # a cloud too small or flat (a fly that stood still) has no 2-d density
+        cov = kde.covariance
+        if not np.isfinite(cov).all() or np.linalg.cond(cov) > 1e10:
+            continue  # scipy accepted it, but the samples lie on a line: no 2-d density either
+        m = len(s)
+        d = np.concatenate([s, y[None]])[:, None, :] - s[None, :, :]  # [M + 1, M, 2]
+        kernel = np.exp(-0.5 * np.einsum("ijk,kl,ijl->ij", d, np.linalg.inv(cov), d))
+        norm = 2 * np.pi * np.sqrt(np.linalg.det(cov))
+        others = (kernel[:m].sum(1) - 1.0) / ((m - 1) * norm)  # each sample's own kernel is 1
+        below = int((others < kernel[m].sum() / (m * norm)).sum())  # the truth: KDE(y)
+        for a in levels:
+            inside[a].append(float(np.clip(below + 1 - (1 - a) * (m + 1), 0.0, 1.0)))
+    return {str(a): float(np.mean(v)) if v else math.nan for a, v in inside.items()}
+
+
+def calibration(c, horizons: tuple[int, ...] = HORIZONS) -> dict[str, dict[str, float]]:
+    """HDR coverage of a :class:`~flymimic.flies.eval.continuation.Continuation`'s future positions
+    against its truth, per horizon h (steps after the seed) that the truth reaches."""
+    out = {}
+    for h in horizons:
+        if (cases := positions_at(c, h)) is not None:
+            out[str(h)] = hdr_coverage(*cases)
+    return out
+
+
+def positions_at(c, h: int) -> tuple[np.ndarray, np.ndarray] | None:
     """(samples [N, M, 2], truth [N, 2]) at horizon h, or None when the truth ends earlier."""
     t = c.seed_steps + h
     if t >= c.truth.shape[2] or t >= c.state.shape[3]:
@@ -66,7 +113,7 @@ def kde_log_score(c, horizons: tuple[int, ...] = HORIZONS) -> dict[str, float]:
     """Mean KDE log score per horizon (str) that the truth reaches."""
     out = {}
     for h in horizons:
-        if (pair := _positions(c, h)) is None:
+        if (pair := positions_at(c, h)) is None:
             continue
         scores = kde_log_scores(*pair)
         out[str(h)] = float(np.nanmean(scores)) if np.isfinite(scores).any() else math.nan
@@ -77,7 +124,7 @@ def best_of_k_displacement(c, k: int, horizons: tuple[int, ...] = HORIZONS) -> d
     """Mean over cases of the smallest distance (px) of the first ``k`` samples to the truth."""
     out = {}
     for h in horizons:
-        if (pair := _positions(c, h)) is None:
+        if (pair := positions_at(c, h)) is None:
             continue
         samples, truth = pair
         d = np.linalg.norm(samples[:, :k] - truth[:, None], axis=-1)
@@ -91,7 +138,7 @@ def energy_score(c, horizons: tuple[int, ...] = HORIZONS) -> dict[str, float]:
 
     out = {}
     for h in horizons:
-        if (pair := _positions(c, h)) is None:
+        if (pair := positions_at(c, h)) is None:
             continue
         samples, truth = pair
         es = scoringrules.es_ensemble(truth, samples, m_axis=-2, v_axis=-1, estimator="nrg")
@@ -110,95 +157,8 @@ def crps(c, horizons: tuple[int, ...] = HORIZONS) -> dict[str, dict[str, float]]
     """Mean CRPS (px) of the sampled x and of the sampled y per horizon: h -> {"x", "y"}."""
     out = {}
     for h in horizons:
-        if (pair := _positions(c, h)) is None:
+        if (pair := positions_at(c, h)) is None:
             continue
         mean = crps_per_coordinate(*pair).mean(axis=0)
         out[str(h)] = {"x": float(mean[0]), "y": float(mean[1])}
     return out
-
-
-def draw_reliability(coverage: dict[str, dict[str, dict[str, float]]], out: str | Path) -> Path:
-    """Reliability diagram: per horizon, observed HDR coverage vs nominal level per model.
-
-    coverage: model -> horizon -> level -> fraction (the ``coverage`` of metrics.json)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    horizons = sorted({h for cov in coverage.values() for h in cov}, key=int)
-    fig, axes = plt.subplots(
-        1, max(len(horizons), 1), figsize=(3.2 * max(len(horizons), 1), 3.3), squeeze=False, dpi=90
-    )
-    for ax, h in zip(axes[0], horizons, strict=False):
-        ax.plot([0, 1], [0, 1], color="k", lw=0.8, ls="--")
-        for name, cov in coverage.items():
-            if h not in cov:
-                continue
-            levels = [float(a) for a in cov[h]]
-            ax.plot(levels, [cov[h][a] for a in cov[h]], "o-", ms=4, label=name)
-        ax.set_xlim(0, 1)
-        ax.set_ylim(0, 1)
-        ax.set_xticks(LEVELS)
-        ax.set_title(f"horizon {h} steps", fontsize=9)
-        ax.set_xlabel("nominal HDR level")
-    axes[0, 0].set_ylabel("observed coverage")
-    axes[0, 0].legend(fontsize=6)
-    return save_figure(fig, out)
-
-
-def draw_kde_heatmaps(
-    c, out: str | Path, arena: int = 0, horizons: tuple[int, ...] = HORIZONS, grid: int = 120
-) -> Path:
-    """Figure 5: per fly of seed sequence ``arena`` (rows) and horizon (columns), the KDE of
-    the sampled positions around the true position (cross), the samples (dots) and the dish
-    wall (dashed), each panel zoomed to the cloud."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle
-    from scipy.stats import gaussian_kde
-
-    R = float(c.meta.get("arena_radius", 65.0))
-    hs = [h for h in horizons if _positions(c, h) is not None]
-    F = c.state.shape[2]
-    fig, axes = plt.subplots(
-        F, max(len(hs), 1), figsize=(3.0 * max(len(hs), 1), 3.0 * F), squeeze=False, dpi=90
-    )
-    for col, h in enumerate(hs):
-        t = c.seed_steps + h
-        for f in range(F):
-            ax = axes[f, col]
-            s, y = c.state[arena, :, f, t, :2], c.truth[arena, f, t, :2]
-            # zoomed on the truth: the cloud of a few steps is a few px across in a 130 px dish
-            half = max(5.0, 1.3 * float(np.linalg.norm(s - y, axis=-1).max()))
-            half = min(half, R)
-            u, v = (
-                np.linspace(y[0] - half, y[0] + half, grid),
-                np.linspace(y[1] - half, y[1] + half, grid),
-            )
-            gx, gy = np.meshgrid(u, v)
-            try:
-                dens = gaussian_kde(s.T)(np.stack([gx.ravel(), gy.ravel()])).reshape(grid, grid)
-                ax.imshow(dens, origin="lower", cmap="magma", extent=(u[0], u[-1], v[0], v[-1]))
-            except (np.linalg.LinAlgError, ValueError):
-                pass  # a singular cloud: samples only
-            ax.plot(s[:, 0], s[:, 1], ".", color="w", ms=1.5, alpha=0.6)
-            ax.plot(*y, "x", color="cyan", ms=9, mew=2)
-            ax.add_patch(Circle((0, 0), R, fill=False, color="w", lw=1, ls="--"))
-            ax.set_xlim(u[0], u[-1])
-            ax.set_ylim(v[0], v[-1])
-            ax.set_aspect("equal")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            ax.set_xlabel(f"{2 * half:.0f} px across", fontsize=7)
-            if f == 0:
-                ax.set_title(f"horizon {h} steps", fontsize=9)
-            if col == 0:
-                ax.set_ylabel(f"fly {f}")
-    fig.suptitle(
-        f"{c.meta.get('policy', 'model')}: KDE of future positions, seed sequence {arena}",
-        fontsize=10,
-    )
-    return save_figure(fig, out)

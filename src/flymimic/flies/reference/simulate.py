@@ -11,8 +11,6 @@ and ``clipped`` marks the steps where y_t != y_t^req because the wall stopped th
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import torch
@@ -20,30 +18,8 @@ import torch
 from flymimic.flies.reference.behaviour import BehaviourConfig, ReferenceFly
 from flymimic.flies.world.arena import Arena
 from flymimic.flies.world.dish_world import BodyPrior, DishWorld
+from flymimic.flies.world.recording import Recording
 from flymimic.flies.world.state import FlyState
-
-
-@dataclass
-class Recording:
-    """Aligned tracks of S sequences of F flies (numpy, float64 unless noted).
-
-    state: [S, F, T+1, 9] (``STATE_FIELDS`` order); perception: [S, F, T, 151];
-    action: [S, F, T, 9]; clipped: bool [S, F, T]; mode: int8 [S, F, T] or None (real data);
-    arena_id: int [S] (sequences from one dish share it: splits are made by it);
-    meta: arena, units, fps, source, preset, seed, ...
-    """
-
-    state: np.ndarray
-    perception: np.ndarray
-    action: np.ndarray
-    clipped: np.ndarray
-    arena_id: np.ndarray
-    mode: np.ndarray | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def clipped_fraction(self) -> float:
-        return float(self.clipped.mean()) if self.clipped.size else 0.0
 
 
 def simulate(

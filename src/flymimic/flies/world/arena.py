@@ -45,6 +45,14 @@ class Arena:
         if not 0 <= self.margin < self.radius:
             raise ValueError(f"Arena.margin must be in [0, radius), got {self.margin}")
 
+    @classmethod
+    def from_meta(cls, meta: dict) -> Arena:
+        """The dish a dataset's ``meta`` records (its radius and margin; defaults if absent)."""
+        return cls(
+            radius=float(meta.get("arena_radius", DEFAULT_RADIUS)),
+            margin=float(meta.get("arena_margin", 1.0)),
+        )
+
     @property
     def free_radius(self) -> float:
         """Radius of the disc a fly's centre may occupy: ``radius - margin``."""

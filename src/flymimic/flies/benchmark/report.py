@@ -1,0 +1,145 @@
+"""The benchmark's report: ``report.md`` (Table 1, likelihood against the floor, calibration,
+figures) and :func:`headline`, the short plain-text table the demo prints."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+from flymimic.flies.eval.calibration import LEVELS
+from flymimic.flies.eval.histograms import FEATURES
+
+
+def _f(value: Any, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "–"
+    return f"{value:.{digits}f}"
+
+
+def render_report(result: dict[str, Any]) -> str:
+    """report.md: Table 1, likelihood against the floor, calibration, figures."""
+    models = dict(result["models"])
+    rows = {
+        **models,
+        **(
+            {"reference (truth's own policy)": result["reference"]} if "reference" in result else {}
+        ),
+    }
+    p = result["config"]["profile"]
+    lines = [
+        f"# Fly-policy benchmark, profile `{p['name']}`",
+        "",
+        f"Data: `{result['config']['data']}` (windows {result['config']['data_windows']}); "
+        f"evaluated on the `{result['config']['evaluated_split']}` split, "
+        f"{p['eval_arenas']} seed sequences × {p['samples']} continuations of "
+        f"{p['steps']} steps after {p['seed_steps']} seed steps. Wall time "
+        f"{result['config']['wall_seconds']:.0f} s.",
+        "",
+        "## Table 1: histogram L1 (0 = same, 2 = disjoint)",
+        "",
+    ]
+    feats = [f for f in FEATURES if any(f in m["hist_l1"] for m in rows.values())]
+    lines += ["| model | " + " | ".join(feats) + " |", "|---" * (len(feats) + 1) + "|"]
+    lines += [
+        f"| {k} | " + " | ".join(_f(m["hist_l1"].get(f)) for f in feats) + " |"
+        for k, m in rows.items()
+    ]
+    floor = result.get("floor_nll_per_step")
+    lines += [
+        "",
+        "## Held-out NLL per step (nats)",
+        "",
+        f"Reference-fly floor: {_f(floor, 3)} ± {_f(result.get('floor_stderr'), 3)}.",
+        "",
+        "| model | objective | NLL/step | ± s.e. | gap to floor | ± s.e. | above floor? | "
+        "likelihood | train s | seq/s | train ESS/K |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for k, m in models.items():
+        lines.append(
+            f"| {k} | {m['objective']['name']} | {_f(m['nll_per_step'], 3)} | "
+            f"{_f(m['nll_stderr'], 3)} | {_f(m.get('gap_nats_per_step'), 3)} | "
+            f"{_f(m.get('gap_stderr'), 3)} | {'**yes (bug)**' if m.get('above_floor') else 'no'}"
+            f" | {m['likelihood']} | {_f(m['train_seconds'], 0)} | "
+            f"{_f(m['train_sequences_per_second'], 1)} | {_f(m.get('train_ess'))} |"
+        )
+    horizons = sorted({h for m in rows.values() for h in m["coverage"]}, key=int)
+    levels = [str(a) for a in LEVELS]
+    lines += [
+        "",
+        "## Calibration of future positions",
+        "",
+        "Coverage of the 50/80/95 % highest-density regions of a KDE over the sampled "
+        "positions (nominal: 0.50/0.80/0.95); KDE log score (nats, higher is better) and "
+        f"best-of-{min(p['best_of_k'], p['samples'])} displacement, energy score and "
+        "CRPS of x / of y (px, lower is better) per horizon.",
+        "",
+        "| model | "
+        + " | ".join(f"h={h} cov" for h in horizons)
+        + " | "
+        + " | ".join(f"h={h} log score" for h in horizons)
+        + " | "
+        + " | ".join(f"h={h} minADE" for h in horizons)
+        + " | "
+        + " | ".join(f"h={h} energy" for h in horizons)
+        + " | "
+        + " | ".join(f"h={h} CRPS x / y" for h in horizons)
+        + " |",
+        "|---" * (5 * len(horizons) + 1) + "|",
+    ]
+    for k, m in rows.items():
+        cov = [" / ".join(_f(m["coverage"].get(h, {}).get(a)) for a in levels) for h in horizons]
+        ls = [_f(m["kde_log_score"].get(h)) for h in horizons]
+        de = [_f(m["best_of_k_displacement"].get(h)) for h in horizons]
+        es = [_f(m["energy_score"].get(h)) for h in horizons]
+        cr = [" / ".join(_f(m.get("crps", {}).get(h, {}).get(xy)) for xy in "xy") for h in horizons]
+        lines.append(f"| {k} | " + " | ".join(cov + ls + de + es + cr) + " |")
+    lines += ["", "![reliability](figures/reliability.png)", "", "## Figures", ""]
+    for k in rows:
+        label = "reference" if k.startswith("reference") else k
+        lines += [
+            f"### {k}",
+            "",
+            f"![{label} continuations](figures/{label}_continuation.png)",
+            "",
+            f"![{label} histograms](figures/{label}_histograms.png)",
+            "",
+            f"![{label} future-position KDE](figures/{label}_kde.png)",
+            "",
+        ]
+    lines += ["## Configuration", "", "```json", json.dumps(p, indent=1), "```", ""]
+    return "\n".join(lines)
+
+
+def headline(result: dict[str, Any], horizon: str = "10") -> str:
+    """The benchmark in a few columns (plain text): per model its objective, NLL per step and
+    gap to the reference-fly floor, mean Table-1 L1, HDR coverage and CRPS of x / y at
+    ``horizon`` steps (the longest reached if that one is not), training seconds."""
+    rows = {
+        **result["models"],
+        **({"reference": result["reference"]} if "reference" in result else {}),
+    }
+    reached = sorted({h for m in rows.values() for h in m["coverage"]}, key=int)
+    if reached and horizon not in reached:
+        horizon = reached[-1]
+    lines = [
+        f"{'model':<14} {'objective':<13} {'NLL/step':>9} {'gap':>7} {'L1 mean':>8} "
+        f"{f'cov@{horizon} 50/80/95':>20} {f'CRPS@{horizon} x/y':>14} {'train s':>8}"
+    ]
+    for k, m in rows.items():
+        l1 = sum(m["hist_l1"].values()) / max(len(m["hist_l1"]), 1)
+        cov = "/".join(_f(m["coverage"].get(horizon, {}).get(str(a))) for a in LEVELS)
+        crps = "/".join(_f(m.get("crps", {}).get(horizon, {}).get(xy)) for xy in "xy")
+        objective = m["objective"]["name"] if "objective" in m else "–"
+        lines.append(
+            f"{k:<14} {objective:<13} {_f(m['nll_per_step']):>9} "
+            f"{_f(m.get('gap_nats_per_step')):>7} {_f(l1):>8} {cov:>20} {crps:>14} "
+            f"{_f(m.get('train_seconds'), 0):>8}"
+        )
+    floor = result.get("floor_nll_per_step")
+    lines.append(
+        f"reference-fly floor {_f(floor)} nats/step; gap = NLL - floor (0 is the best "
+        "possible); L1: 0 = same histograms, 2 = disjoint"
+    )
+    return "\n".join(lines)

@@ -1,0 +1,106 @@
+r"""Feature histograms of tracks and their distances (the paper's Table 1, section 4).
+
+**Histogram distance.** For a feature with values a (rollouts) and b (held-out data), both
+binned on one grid of width ``bin_size`` aligned to multiples of it,
+
+    L1 = Σ_k | n_a(k)/N_a − n_b(k)/N_b |   ∈ [0, 2]   (0: same histogram, 2: disjoint)
+
+Bin size 1 as in Table 1: pixels for lengths (body axes, wing lengths, distances), degrees
+for angles (wing angles); speed in px/frame and angular speed in deg/frame get 1 too. The
+features are the paper's six (major, minor, both wing angles, both wing lengths) plus the
+FlyBehaviorForecasting locomotion set: speed |Δp|, angular speed |wrap(Δori)|, distance of
+the centre to the wall R − |p| and centre-to-centre distance between flies (every pair).
+Rollout features come from the sampled part of the continuations only (steps after S).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+ANGLE_FEATURES = ("wing_l_ang", "wing_r_ang", "ang_speed")
+FEATURES: tuple[str, ...] = (
+    "major",
+    "minor",
+    "wing_l_ang",
+    "wing_r_ang",
+    "wing_l_len",
+    "wing_r_len",
+    "speed",
+    "ang_speed",
+    "dist_wall",
+    "dist_flies",
+)
+# Table 1: "equal bin sizes of 1": pixels for lengths, degrees for angles
+BIN_SIZES: dict[str, float] = {name: 1.0 for name in FEATURES}
+_COLUMN = {
+    "x": 0,
+    "y": 1,
+    "ori": 2,
+    "wing_l_len": 3,
+    "wing_l_ang": 4,
+    "wing_r_len": 5,
+    "wing_r_ang": 6,
+    "major": 7,
+    "minor": 8,
+}
+
+
+def feature_values(state: np.ndarray, arena_radius: float) -> dict[str, np.ndarray]:
+    """Flat values of every feature of tracks ``state`` [..., F, T+1, 9] (F flies on axis -3).
+
+    Lengths in pixels, angles in degrees; speeds per frame.
+    """
+    s = np.asarray(state, dtype=np.float64)
+    out = {n: s[..., _COLUMN[n]].ravel() for n in ("major", "minor", "wing_l_len", "wing_r_len")}
+    for n in ("wing_l_ang", "wing_r_ang"):
+        out[n] = np.degrees(s[..., _COLUMN[n]]).ravel()
+    d = np.diff(s[..., :3], axis=-2)
+    out["speed"] = np.hypot(d[..., 0], d[..., 1]).ravel()
+    out["ang_speed"] = np.degrees(np.abs((d[..., 2] + math.pi) % (2 * math.pi) - math.pi)).ravel()
+    out["dist_wall"] = (arena_radius - np.hypot(s[..., 0], s[..., 1])).ravel()
+    F = s.shape[-3]
+    pairs = [
+        np.hypot(s[..., i, :, 0] - s[..., j, :, 0], s[..., i, :, 1] - s[..., j, :, 1]).ravel()
+        for i in range(F)
+        for j in range(i + 1, F)
+    ]
+    out["dist_flies"] = np.concatenate(pairs) if pairs else np.zeros(0)
+    return out
+
+
+def histogram_pair(
+    a: np.ndarray, b: np.ndarray, bin_size: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(edges, p_a, p_b): normalised histograms of a and b on one grid of width ``bin_size``
+    aligned to multiples of it."""
+    a, b = np.asarray(a, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64).ravel()
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if a.size == 0 or b.size == 0:
+        raise ValueError("histogram_pair: both samples need at least one finite value")
+    lo = math.floor(min(a.min(), b.min()) / bin_size)
+    hi = math.floor(max(a.max(), b.max()) / bin_size) + 1
+    edges = np.arange(lo, hi + 1) * bin_size
+    pa = np.histogram(a, edges)[0] / a.size
+    pb = np.histogram(b, edges)[0] / b.size
+    return edges, pa, pb
+
+
+def histogram_l1(a: np.ndarray, b: np.ndarray, bin_size: float = 1.0) -> float:
+    """L1 distance of the normalised histograms of a and b (bin width ``bin_size``), in [0, 2]."""
+    _, pa, pb = histogram_pair(a, b, bin_size)
+    return float(np.abs(pa - pb).sum())
+
+
+def histogram_distances(
+    model_state: np.ndarray,
+    truth_state: np.ndarray,
+    arena_radius: float,
+    bin_sizes: dict[str, float] | None = None,
+) -> dict[str, float]:
+    """Table 1 (and the locomotion features) for tracks [..., F, T+1, 9] of each side."""
+    bins = {**BIN_SIZES, **(bin_sizes or {})}
+    fa = feature_values(model_state, arena_radius)
+    fb = feature_values(truth_state, arena_radius)
+    return {n: histogram_l1(fa[n], fb[n], bins[n]) for n in FEATURES if fa[n].size and fb[n].size}
