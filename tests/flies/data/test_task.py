@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from flymimic.flies.data.dataset import read_windows, sequences_from_recording, write_dataset
-from flymimic.flies.reference.simulate import simulate
 from flymimic.flies.data.task import flies_task
+from flymimic.flies.reference.simulate import simulate
 from flymimic.train.tasks import load_task, resolve_task
 
 
@@ -30,7 +30,10 @@ def test_episodes_are_the_windows_perception_then_actions(data):
     assert len(episodes) == len(windows) == len(index)
     np.testing.assert_array_equal(episodes[0].inputs, windows[0, :, :151])
     np.testing.assert_array_equal(episodes[-1].targets, windows[-1, :, 151:])
-    assert len(load_task("flies", {"path": str(data), "max_episodes": 2}).sources["demonstrations"]) == 2
+    assert (
+        len(load_task("flies", {"path": str(data), "max_episodes": 2}).sources["demonstrations"])
+        == 2
+    )
 
 
 def test_the_val_split_validates_a_run_and_never_trains_it(data, tmp_path):
@@ -41,12 +44,21 @@ def test_the_val_split_validates_a_run_and_never_trains_it(data, tmp_path):
     val, _, _ = read_windows(data, "val")
     assert len(task.sources["validation"]) == len(val) > 0
     np.testing.assert_array_equal(task.sources["validation"][0].inputs, val[0, :, :151])
-    config = from_dict(RunConfig, {
-        "model": {"name": "gru"},
-        "data": {"task": "flies", "options": {"path": str(data), "validation_split": "val"},
-                 "window": 60, "shift": 60, "validation_split": 0.0,
-                 "validation_sources": ["validation"]},
-        "train": {"select_by": "val"}})
+    config = from_dict(
+        RunConfig,
+        {
+            "model": {"name": "gru"},
+            "data": {
+                "task": "flies",
+                "options": {"path": str(data), "validation_split": "val"},
+                "window": 60,
+                "shift": 60,
+                "validation_split": 0.0,
+                "validation_sources": ["validation"],
+            },
+            "train": {"select_by": "val"},
+        },
+    )
     prepared = prepare_data(config)
     assert len(prepared.val_set) == len(val)
     assert len(prepared.train_set) == len(read_windows(data, "train")[0])
@@ -69,13 +81,24 @@ def test_flymimic_train_trains_a_fly_policy_from_a_dataset_file(data, tmp_path):
     from flymimic.train.config import RunConfig, from_dict
     from flymimic.train.trainer import train
 
-    config = from_dict(RunConfig, {
-        "name": "gru", "model": {"name": "gru", "hparams": {"units": 8}},
-        "data": {"task": "flies", "options": {"path": str(data), "split": "train"},
-                 "window": 60, "shift": 60, "validation_split": 0.0,
-                 "normalise_targets": True, "batch_size": 8},
-        "objective": {"name": "gaussian_nll"},
-        "train": {"epochs": 2, "lr": 1e-2, "progress": False, "threads": 1}})
+    config = from_dict(
+        RunConfig,
+        {
+            "name": "gru",
+            "model": {"name": "gru", "hparams": {"units": 8}},
+            "data": {
+                "task": "flies",
+                "options": {"path": str(data), "split": "train"},
+                "window": 60,
+                "shift": 60,
+                "validation_split": 0.0,
+                "normalise_targets": True,
+                "batch_size": 8,
+            },
+            "objective": {"name": "gaussian_nll"},
+            "train": {"epochs": 2, "lr": 1e-2, "progress": False, "threads": 1},
+        },
+    )
     torch.manual_seed(0)
     result = train(config, tmp_path / "gru")
     assert result.status == "finished"

@@ -17,46 +17,50 @@ def _f(value: Any, digits: int = 2) -> str:
     return f"{value:.{digits}f}"
 
 
-def render_report(result: dict[str, Any]) -> str:
-    """report.md: Table 1, likelihood against the floor, calibration, figures."""
-    models = dict(result["models"])
-    rows = {
-        **models,
-        **(
-            {"reference (truth's own policy)": result["reference"]} if "reference" in result else {}
-        ),
-    }
-    p = result["config"]["profile"]
-    lines = [
+def _rows(result: dict[str, Any], reference_label: str) -> dict[str, dict[str, Any]]:
+    """Every judged actor's metrics: the models, then the reference fly as ``reference_label``."""
+    reference = {reference_label: result["reference"]} if "reference" in result else {}
+    return {**result["models"], **reference}
+
+
+def _intro(result: dict[str, Any]) -> list[str]:
+    p, config = result["config"]["profile"], result["config"]
+    return [
         f"# Fly-policy benchmark, profile `{p['name']}`",
         "",
-        f"Data: `{result['config']['data']}` (windows {result['config']['data_windows']}); "
-        f"evaluated on the `{result['config']['evaluated_split']}` split, "
+        f"Data: `{config['data']}` (windows {config['data_windows']}); "
+        f"evaluated on the `{config['evaluated_split']}` split, "
         f"{p['eval_arenas']} seed sequences × {p['samples']} continuations of "
         f"{p['steps']} steps after {p['seed_steps']} seed steps. Wall time "
-        f"{result['config']['wall_seconds']:.0f} s.",
-        "",
-        "## Table 1: histogram L1 (0 = same, 2 = disjoint)",
+        f"{config['wall_seconds']:.0f} s.",
         "",
     ]
+
+
+def _table1(rows: dict[str, dict[str, Any]]) -> list[str]:
     feats = [f for f in FEATURES if any(f in m["hist_l1"] for m in rows.values())]
+    lines = ["## Table 1: histogram L1 (0 = same, 2 = disjoint)", ""]
     lines += ["| model | " + " | ".join(feats) + " |", "|---" * (len(feats) + 1) + "|"]
     lines += [
         f"| {k} | " + " | ".join(_f(m["hist_l1"].get(f)) for f in feats) + " |"
         for k, m in rows.items()
     ]
-    floor = result.get("floor_nll_per_step")
-    lines += [
+    return lines
+
+
+def _likelihood(result: dict[str, Any]) -> list[str]:
+    lines = [
         "",
         "## Held-out NLL per step (nats)",
         "",
-        f"Reference-fly floor: {_f(floor, 3)} ± {_f(result.get('floor_stderr'), 3)}.",
+        f"Reference-fly floor: {_f(result.get('floor_nll_per_step'), 3)} ± "
+        f"{_f(result.get('floor_stderr'), 3)}.",
         "",
         "| model | objective | NLL/step | ± s.e. | gap to floor | ± s.e. | above floor? | "
         "likelihood | train s | seq/s | train ESS/K |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for k, m in models.items():
+    for k, m in result["models"].items():
         lines.append(
             f"| {k} | {m['objective']['name']} | {_f(m['nll_per_step'], 3)} | "
             f"{_f(m['nll_stderr'], 3)} | {_f(m.get('gap_nats_per_step'), 3)} | "
@@ -64,9 +68,14 @@ def render_report(result: dict[str, Any]) -> str:
             f" | {m['likelihood']} | {_f(m['train_seconds'], 0)} | "
             f"{_f(m['train_sequences_per_second'], 1)} | {_f(m.get('train_ess'))} |"
         )
+    return lines
+
+
+def _calibration(rows: dict[str, dict[str, Any]], p: dict[str, Any]) -> list[str]:
     horizons = sorted({h for m in rows.values() for h in m["coverage"]}, key=int)
     levels = [str(a) for a in LEVELS]
-    lines += [
+    columns = ("cov", "log score", "minADE", "energy", "CRPS x / y")
+    lines = [
         "",
         "## Calibration of future positions",
         "",
@@ -75,17 +84,7 @@ def render_report(result: dict[str, Any]) -> str:
         f"best-of-{min(p['best_of_k'], p['samples'])} displacement, energy score and "
         "CRPS of x / of y (px, lower is better) per horizon.",
         "",
-        "| model | "
-        + " | ".join(f"h={h} cov" for h in horizons)
-        + " | "
-        + " | ".join(f"h={h} log score" for h in horizons)
-        + " | "
-        + " | ".join(f"h={h} minADE" for h in horizons)
-        + " | "
-        + " | ".join(f"h={h} energy" for h in horizons)
-        + " | "
-        + " | ".join(f"h={h} CRPS x / y" for h in horizons)
-        + " |",
+        "| model | " + " | ".join(f"h={h} {name}" for name in columns for h in horizons) + " |",
         "|---" * (5 * len(horizons) + 1) + "|",
     ]
     for k, m in rows.items():
@@ -95,7 +94,11 @@ def render_report(result: dict[str, Any]) -> str:
         es = [_f(m["energy_score"].get(h)) for h in horizons]
         cr = [" / ".join(_f(m.get("crps", {}).get(h, {}).get(xy)) for xy in "xy") for h in horizons]
         lines.append(f"| {k} | " + " | ".join(cov + ls + de + es + cr) + " |")
-    lines += ["", "![reliability](figures/reliability.png)", "", "## Figures", ""]
+    return lines
+
+
+def _figures(rows: dict[str, dict[str, Any]]) -> list[str]:
+    lines = ["", "![reliability](figures/reliability.png)", "", "## Figures", ""]
     for k in rows:
         label = "reference" if k.startswith("reference") else k
         lines += [
@@ -108,6 +111,15 @@ def render_report(result: dict[str, Any]) -> str:
             f"![{label} future-position KDE](figures/{label}_kde.png)",
             "",
         ]
+    return lines
+
+
+def render_report(result: dict[str, Any]) -> str:
+    """report.md: Table 1, likelihood against the floor, calibration, figures."""
+    rows = _rows(result, "reference (truth's own policy)")
+    p = result["config"]["profile"]
+    lines = _intro(result) + _table1(rows) + _likelihood(result) + _calibration(rows, p)
+    lines += _figures(rows)
     lines += ["## Configuration", "", "```json", json.dumps(p, indent=1), "```", ""]
     return "\n".join(lines)
 
@@ -116,10 +128,7 @@ def headline(result: dict[str, Any], horizon: str = "10") -> str:
     """The benchmark in a few columns (plain text): per model its objective, NLL per step and
     gap to the reference-fly floor, mean Table-1 L1, HDR coverage and CRPS of x / y at
     ``horizon`` steps (the longest reached if that one is not), training seconds."""
-    rows = {
-        **result["models"],
-        **({"reference": result["reference"]} if "reference" in result else {}),
-    }
+    rows = _rows(result, "reference")
     reached = sorted({h for m in rows.values() for h in m["coverage"]}, key=int)
     if reached and horizon not in reached:
         horizon = reached[-1]

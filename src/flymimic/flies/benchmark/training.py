@@ -46,10 +46,8 @@ def _srnn_edges(data: Path, p: Profile) -> list[list[float]]:
     return percentile_edges(y, p.srnn_bins)
 
 
-def train_model(
-    name: str, data: Path, p: Profile, run_dir: Path, seed: int
-) -> tuple[Path, dict[str, Any]]:
-    """Train benchmark model ``name`` on ``data``'s training windows; (run dir, its record)."""
+def run_config(name: str, data: Path, p: Profile, seed: int) -> tuple[Any, dict[str, Any]]:
+    """(the trainer's RunConfig of benchmark model ``name``, the record's first fields)."""
     from flymimic.train.config import (
         DataSection,
         ModelSection,
@@ -57,7 +55,6 @@ def train_model(
         RunConfig,
         TrainSection,
     )
-    from flymimic.train.trainer import train
 
     model, hparams, objective = model_spec(name, p)
     if model == "srnn":
@@ -66,9 +63,8 @@ def train_model(
     options: dict[str, Any] = {"path": str(data), "split": "train"}
     if p.max_episodes is not None:
         options["max_episodes"] = p.max_episodes
-    # checkpoints/best is the lowest loss on the file's val arenas (never trained on): with
-    # 80-odd training windows a long run overfits (cfc, 4,000 steps: train loss 7.5, test
-    # NLL 27 nats/step above the floor), and the evaluation is on the test arenas
+    # checkpoints/best is the lowest loss on the file's val arenas (never trained on): a long
+    # run on a few dozen training windows overfits, and the evaluation is on the test arenas
     validate = window_counts(data)["val"] > 0
     if validate:
         options["validation_split"] = "val"
@@ -98,20 +94,33 @@ def train_model(
             threads=1,
         ),
     )
+    record = {
+        "model": model,
+        "hparams": {k: v for k, v in hparams.items() if k != "bin_edges"},
+        "objective": objective,
+    }
+    return config, record
+
+
+def train_model(
+    name: str, data: Path, p: Profile, run_dir: Path, seed: int
+) -> tuple[Path, dict[str, Any]]:
+    """Train benchmark model ``name`` on ``data``'s training windows; (run dir, its record)."""
+    from flymimic.train.trainer import train
+
+    config, record = run_config(name, data, p, seed)
+    selected_by = config.train.select_by
     torch.manual_seed(seed)
     start = time.perf_counter()
     result = train(config, run_dir)
     seconds = time.perf_counter() - start
     sequences = result.step * p.batch_size
-    record = {
-        "model": model,
-        "hparams": {k: v for k, v in hparams.items() if k != "bin_edges"},
-        "objective": objective,
+    record |= {
         "train_steps": result.step,
         "train_seconds": seconds,
         "train_sequences_per_second": sequences / seconds if seconds > 0 else math.nan,
         "final_train_loss": result.best.get("train_loss"),
-        "selected_by": "val" if validate else "train",
+        "selected_by": selected_by,
         "best_epoch": result.best_epoch,
         "best_val_loss": result.best.get("val_loss"),
     }

@@ -13,7 +13,8 @@ File layout (``write_dataset`` / ``read_dataset``)::
     /seq/NNNNNN/            one group per sequence: state [F, T+1, 9], perception [F, T, 151],
                             action [F, T, 9], clipped [F, T], mode [F, T] (simulated only);
                             attrs: arena_id
-    /windows/<split>        [W, 200, 160] float32 (x then y);  <split>_index [W, 3] = (seq, fly, start)
+    /windows/<split>        [W, 200, 160] float32 (x then y)
+    /windows/<split>_index  [W, 3] = (seq, fly, start)
     /windows/<split>_clipped  bool [W, 200]  steps to leave out of likelihoods
 """
 
@@ -51,7 +52,11 @@ class Sequence:
 def sequences_from_recording(rec: Recording) -> list[Sequence]:
     return [
         Sequence(
-            rec.state[i], rec.perception[i], rec.action[i], rec.clipped[i], int(rec.arena_id[i]),
+            rec.state[i],
+            rec.perception[i],
+            rec.action[i],
+            rec.clipped[i],
+            int(rec.arena_id[i]),
             None if rec.mode is None else rec.mode[i],
         )
         for i in range(rec.state.shape[0])
@@ -124,9 +129,15 @@ def write_dataset(
     splits = split_arenas(arena_ids, fractions, seed)
     clipped_total = sum(int(s.clipped.sum()) for s in seqs)
     steps_total = sum(int(s.clipped.size) for s in seqs)
-    meta = {**meta, "window": window, "stride": stride, "split_fractions": list(fractions),
-            "split_seed": seed, "clipped_fraction": clipped_total / max(steps_total, 1),
-            "splits": {k: v.tolist() for k, v in splits.items()}}
+    meta = {
+        **meta,
+        "window": window,
+        "stride": stride,
+        "split_fractions": list(fractions),
+        "split_seed": seed,
+        "clipped_fraction": clipped_total / max(steps_total, 1),
+        "splits": {k: v.tolist() for k, v in splits.items()},
+    }
     counts = {}
     path.parent.mkdir(parents=True, exist_ok=True)
     with h5py.File(path, "w") as h:
@@ -138,7 +149,9 @@ def write_dataset(
             sg = g.create_group(f"{i:06d}")
             sg.attrs["arena_id"] = s.arena_id
             sg.create_dataset("state", data=s.state, compression="gzip")
-            sg.create_dataset("perception", data=s.perception.astype(np.float32), compression="gzip")
+            sg.create_dataset(
+                "perception", data=s.perception.astype(np.float32), compression="gzip"
+            )
             sg.create_dataset("action", data=s.action, compression="gzip")
             sg.create_dataset("clipped", data=s.clipped)
             if s.mode is not None:
@@ -183,8 +196,11 @@ def read_dataset(path: str | Path) -> tuple[list[Sequence], dict[str, Any]]:
             g = h["seq"][name]
             seqs.append(
                 Sequence(
-                    g["state"][()], g["perception"][()].astype(np.float64), g["action"][()],
-                    g["clipped"][()], int(g.attrs["arena_id"]),
+                    g["state"][()],
+                    g["perception"][()].astype(np.float64),
+                    g["action"][()],
+                    g["clipped"][()],
+                    int(g.attrs["arena_id"]),
                     g["mode"][()] if "mode" in g else None,
                 )
             )

@@ -86,8 +86,14 @@ def split_gaps(
     F, T, _ = state.shape
     good = np.isfinite(state).all(axis=(0, 2))
     out = []
-    report = {"frames": int(T), "bad_frames": int((~good).sum()), "interpolated_frames": 0,
-              "interpolated_gaps": 0, "splits": 0, "dropped_frames": 0}
+    report = {
+        "frames": int(T),
+        "bad_frames": int((~good).sum()),
+        "interpolated_frames": 0,
+        "interpolated_gaps": 0,
+        "splits": 0,
+        "dropped_frames": 0,
+    }
     # runs of bad frames
     runs = []
     t = 0
@@ -111,7 +117,9 @@ def split_gaps(
             for k, tt in enumerate(range(t0, t1), start=1):
                 w = k / (t1 - t0 + 1)
                 filled[:, tt] = a + w * delta
-            filled[:, t0:t1, _ANGLES] = (filled[:, t0:t1, _ANGLES] + math.pi) % (2 * math.pi) - math.pi
+            filled[:, t0:t1, _ANGLES] = (filled[:, t0:t1, _ANGLES] + math.pi) % (
+                2 * math.pi
+            ) - math.pi
             interp[t0:t1] = True
             report["interpolated_gaps"] += 1
             report["interpolated_frames"] += t1 - t0
@@ -187,12 +195,16 @@ def read_calibration(path: str | Path, chamber: int = 0) -> dict[str, float]:
     if calib.dtype.names and "centroids" in calib.dtype.names:
         c = np.asarray(calib["centroids"], dtype=float).reshape(-1, 2)
         if chamber >= len(c):
-            raise TrackFormatError(f"{path}: field 'calib.centroids' has {len(c)} chambers, asked for {chamber}")
+            raise TrackFormatError(
+                f"{path}: field 'calib.centroids' has {len(c)} chambers, asked for {chamber}"
+            )
         out["cy"], out["cx"] = float(c[chamber, 0]), float(c[chamber, 1])
     return out
 
 
-def _dish(xy_img: np.ndarray, calib: dict[str, float], report: dict[str, Any]) -> tuple[float, float, float]:
+def _dish(
+    xy_img: np.ndarray, calib: dict[str, float], report: dict[str, Any]
+) -> tuple[float, float, float]:
     """(cx, cy, radius) in image pixels, from calibration or estimated from the tracks."""
     if {"cx", "cy", "radius"} <= set(calib):
         report["arena"] = "calibration"
@@ -230,12 +242,17 @@ def load_flytracker(
     cols = []
     for ours, theirs in FLYTRACKER_FEATURES.items():
         if theirs not in names:
-            raise TrackFormatError(f"{path}: field 'trk.names' lacks feature '{theirs}' (for {ours})")
+            raise TrackFormatError(
+                f"{path}: field 'trk.names' lacks feature '{theirs}' (for {ours})"
+            )
         cols.append(names.index(theirs))
     raw = data[:, :, cols]  # [F, T, 9] in FlyTracker's frame
     if calibration is None:
-        for cand in (path.with_name(path.name.replace("-track.mat", "-calibration.mat")),
-                     path.parent / "calibration.mat", path.parent.parent / "calibration.mat"):
+        for cand in (
+            path.with_name(path.name.replace("-track.mat", "-calibration.mat")),
+            path.parent / "calibration.mat",
+            path.parent.parent / "calibration.mat",
+        ):
             if cand != path and cand.exists():
                 calibration = cand
                 break
@@ -267,8 +284,13 @@ def write_flytracker(
     scipy.io.savemat(str(path), {"trk": trk})
     if calibration is not None:
         a = tracks.arena
-        calib = {"PPM": a.ppm if a.ppm is not None else 1.0, "FPS": a.fps,
-                 "centroids": np.array([[cy, cx]]), "r": a.radius, "n_chambers": 1}
+        calib = {
+            "PPM": a.ppm if a.ppm is not None else 1.0,
+            "FPS": a.fps,
+            "centroids": np.array([[cy, cx]]),
+            "r": a.radius,
+            "n_chambers": 1,
+        }
         scipy.io.savemat(str(calibration), {"calib": calib})
 
 
@@ -331,7 +353,9 @@ def load_trx(path: str | Path, arena: tuple[float, float, float] | None = None) 
         n = len(cols["x"])
         for k, v in cols.items():
             if len(v) != n:
-                raise TrackFormatError(f"{path}: field 'trx({i + 1}).{k}' has {len(v)} frames, 'x' has {n}")
+                raise TrackFormatError(
+                    f"{path}: field 'trx({i + 1}).{k}' has {len(v)} frames, 'x' has {n}"
+                )
         if "xwingl" in fly:
             for k in ("xwingl", "ywingl", "xwingr", "ywingr"):
                 cols[k] = _vec(fly, k, path, i)
@@ -339,7 +363,9 @@ def load_trx(path: str | Path, arena: tuple[float, float, float] | None = None) 
             for k in ("wing_anglel", "wing_angler"):
                 cols[k] = _vec(fly, k, path, i)
         else:
-            raise TrackFormatError(f"{path}: field 'trx({i + 1}).xwingl' (or 'wing_anglel') missing")
+            raise TrackFormatError(
+                f"{path}: field 'trx({i + 1}).xwingl' (or 'wing_anglel') missing"
+            )
         ff = int(_vec(fly, "firstframe", path, i)[0]) if "firstframe" in fly else 1
         first.append(ff)
         per_fly.append(cols)
@@ -395,8 +421,13 @@ def write_trx(path: str | Path, tracks: Tracks, cx: float, cy: float, v73: bool 
             d = ori + math.pi + s[i, :, ai]
             rec[f"xwing{side}"] = x + s[i, :, li] * np.cos(d) + cx
             rec[f"ywing{side}"] = cy - (y + s[i, :, li] * np.sin(d))
-        rec.update(firstframe=1.0, endframe=float(s.shape[1]), nframes=float(s.shape[1]),
-                   fps=tracks.arena.fps, pxpermm=tracks.arena.ppm or 1.0)
+        rec.update(
+            firstframe=1.0,
+            endframe=float(s.shape[1]),
+            nframes=float(s.shape[1]),
+            fps=tracks.arena.fps,
+            pxpermm=tracks.arena.ppm or 1.0,
+        )
         flies.append(rec)
     names = list(flies[0])
     if not v73:
@@ -414,7 +445,9 @@ def write_trx(path: str | Path, tracks: Tracks, cx: float, cy: float, v73: bool 
             rs = []
             for i, rec in enumerate(flies):
                 # MATLAB stores column-major: a 1xT row vector is an HDF5 dataset of shape (T, 1)
-                d = refs.create_dataset(f"{n}_{i}", data=np.atleast_1d(np.asarray(rec[n], float))[:, None])
+                d = refs.create_dataset(
+                    f"{n}_{i}", data=np.atleast_1d(np.asarray(rec[n], float))[:, None]
+                )
                 d.attrs["MATLAB_class"] = np.bytes_("double")
                 rs.append(d.ref)
             g.create_dataset(n, data=np.array(rs, dtype=h5py.ref_dtype)[:, None])
@@ -438,4 +471,6 @@ def load_tracks(path: str | Path, **kwargs: Any) -> Tracks:
         return load_flytracker(path, **kwargs)
     if "trx" in keys:
         return load_trx(path, **kwargs)
-    raise TrackFormatError(f"{path}: neither 'trk' (FlyTracker) nor 'trx' (JAABA) inside; found {sorted(keys)}")
+    raise TrackFormatError(
+        f"{path}: neither 'trk' (FlyTracker) nor 'trx' (JAABA) inside; found {sorted(keys)}"
+    )

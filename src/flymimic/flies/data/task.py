@@ -34,15 +34,21 @@ ACTIONS = 9
 
 
 @register_task("flies", aliases=("flymimic.flies.task:flies_task",))
-def flies_task(path: str, split: str = "train", max_episodes: int | None = None,
-               validation_split: str | None = None) -> TaskData:
+def flies_task(
+    path: str,
+    split: str = "train",
+    max_episodes: int | None = None,
+    validation_split: str | None = None,
+) -> TaskData:
     """Episodes of split ``split`` of the flies dataset at ``path``: one per window,
     inputs [T, 151] (perception), targets [T, 9] (actions); with ``validation_split`` also
     that split's windows as source ``validation``."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"data.options.path: {path} is not a file (make one with "
-                         "`flymimic flies simulate` or `flymimic flies import`)")
+        raise ValueError(
+            f"data.options.path: {path} is not a file (make one with "
+            "`flymimic flies simulate` or `flymimic flies import`)"
+        )
     sources = {"demonstrations": _episodes(path, split, max_episodes)}
     if validation_split is not None:
         if validation_split == split:
@@ -55,15 +61,22 @@ def _episodes(path: Path, split: str, max_episodes: int | None) -> list[Episode]
     meta = read_meta(path)
     windows, index, _ = read_windows(path, split)
     if len(windows) == 0:
-        raise ValueError(f"data.options.split: {path} has no {split!r} windows "
-                         f"(arenas per split: {meta.get('splits')})")
+        raise ValueError(
+            f"data.options.split: {path} has no {split!r} windows "
+            f"(arenas per split: {meta.get('splits')})"
+        )
     if windows.shape[-1] != PERCEPTION + ACTIONS:
-        raise ValueError(f"{path}: windows have {windows.shape[-1]} values per step, expected "
-                         f"{PERCEPTION + ACTIONS} (151 perception + 9 actions)")
+        raise ValueError(
+            f"{path}: windows have {windows.shape[-1]} values per step, expected "
+            f"{PERCEPTION + ACTIONS} (151 perception + 9 actions)"
+        )
     if max_episodes is not None:
         windows, index = windows[:max_episodes], index[:max_episodes]
     return [
-        Episode(np.ascontiguousarray(w[:, :PERCEPTION]), np.ascontiguousarray(w[:, PERCEPTION:]),
-                meta={"id": f"{split}-seq{int(i)}-fly{int(f)}-t{int(t0)}"})
+        Episode(
+            np.ascontiguousarray(w[:, :PERCEPTION]),
+            np.ascontiguousarray(w[:, PERCEPTION:]),
+            meta={"id": f"{split}-seq{int(i)}-fly{int(f)}-t{int(t0)}"},
+        )
         for w, (i, f, t0) in zip(windows, index, strict=True)
     ]

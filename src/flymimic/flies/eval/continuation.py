@@ -112,26 +112,16 @@ def continue_tracks(
     policy_state = actor.seed(
         rows(perception).to(torch.float64), rows(action).to(torch.float64), ~rows(clipped), M, g
     )
-
-    start = np.repeat(state[:, None, :, S], M, axis=1).reshape(A * M, F, 9)
-    world = DishWorld(arena, vision)
-    x = world.reset(seed, state=FlyState.from_stacked(torch.as_tensor(start, dtype=torch.float64)))
     states = np.empty((A, M, F, S + steps + 1, 9))
     actions = np.empty((A, M, F, S + steps, 9))
     clips = np.zeros((A, M, F, S + steps), dtype=bool)
     states[:, :, :, : S + 1] = state[:, None, :, : S + 1]
     actions[:, :, :, :S] = action[:, None, :, :S]
     clips[:, :, :, :S] = clipped[:, None, :, :S]
-    for t in range(steps):
-        # world order (a, m, f) <-> policy order (a, f, m)
-        x_rows = x.view(A, M, F, -1).transpose(1, 2).reshape(A * F * M, -1)
-        y, policy_state = actor.act(x_rows, policy_state, g)
-        y_world = y.to(torch.float64).view(A, F, M, 9).transpose(1, 2).reshape(A * M, F, 9)
-        x = world.step(y_world)
-        assert world.state is not None and world.actual_actions is not None
-        states[:, :, :, S + t + 1] = world.state.stack().numpy().reshape(A, M, F, 9)
-        actions[:, :, :, S + t] = world.actual_actions.numpy().reshape(A, M, F, 9)
-        clips[:, :, :, S + t] = world.clipped.numpy().reshape(A, M, F)
+    world = DishWorld(arena, vision)
+    start = np.repeat(state[:, None, :, S], M, axis=1).reshape(A * M, F, 9)
+    x = world.reset(seed, state=FlyState.from_stacked(torch.as_tensor(start, dtype=torch.float64)))
+    _roll(actor, world, x, policy_state, g, (states, actions, clips), S)
     L = min(T0, S + steps)
     meta = {
         "policy": actor.name,
@@ -144,6 +134,31 @@ def continue_tracks(
         "vision": vision,
     }
     return Continuation(states, actions, clips, np.array(state[:, :, : L + 1]), S, meta)
+
+
+def _roll(
+    actor: Actor,
+    world: DishWorld,
+    x: torch.Tensor,
+    policy_state: Any,
+    g: torch.Generator,
+    tracks: tuple[np.ndarray, np.ndarray, np.ndarray],
+    S: int,
+) -> None:
+    """Fill ``tracks`` = (states, actions, clipped) [A, M, F, ...] after step S: every fly acts
+    on what the world shows it, the world applies all actions at once."""
+    states, actions, clips = tracks
+    A, M, F = states.shape[:3]
+    for t in range(actions.shape[3] - S):
+        # world order (a, m, f) <-> policy order (a, f, m)
+        x_rows = x.view(A, M, F, -1).transpose(1, 2).reshape(A * F * M, -1)
+        y, policy_state = actor.act(x_rows, policy_state, g)
+        y_world = y.to(torch.float64).view(A, F, M, 9).transpose(1, 2).reshape(A * M, F, 9)
+        x = world.step(y_world)
+        assert world.state is not None and world.actual_actions is not None
+        states[:, :, :, S + t + 1] = world.state.stack().numpy().reshape(A, M, F, 9)
+        actions[:, :, :, S + t] = world.actual_actions.numpy().reshape(A, M, F, 9)
+        clips[:, :, :, S + t] = world.clipped.numpy().reshape(A, M, F)
 
 
 def continue_sequences(
