@@ -144,33 +144,43 @@ def write_dataset(
         h.attrs["format"] = FORMAT
         h.attrs["version"] = VERSION
         h.attrs["meta"] = json.dumps(meta)
-        g = h.create_group("seq")
-        for i, s in enumerate(seqs):
-            sg = g.create_group(f"{i:06d}")
-            sg.attrs["arena_id"] = s.arena_id
-            sg.create_dataset("state", data=s.state, compression="gzip")
-            sg.create_dataset(
-                "perception", data=s.perception.astype(np.float32), compression="gzip"
-            )
-            sg.create_dataset("action", data=s.action, compression="gzip")
-            sg.create_dataset("clipped", data=s.clipped)
-            if s.mode is not None:
-                sg.create_dataset("mode", data=s.mode)
+        _write_sequences(h.create_group("seq"), seqs)
         wg = h.create_group("windows")
         for name in SPLITS:
             idx = window_index(seqs, splits[name], window, stride, rng)
-            data = np.empty((len(idx), window, 160), dtype=np.float32)
-            clip = np.empty((len(idx), window), dtype=bool)
-            for w, (i, f, t0) in enumerate(idx):
-                s = seqs[i]
-                data[w, :, :151] = s.perception[f, t0 : t0 + window]
-                data[w, :, 151:] = s.action[f, t0 : t0 + window]
-                clip[w] = s.clipped[f, t0 : t0 + window]
+            data, clip = _cut_windows(seqs, idx, window)
             wg.create_dataset(name, data=data, compression="gzip")
             wg.create_dataset(f"{name}_index", data=idx)
             wg.create_dataset(f"{name}_clipped", data=clip)
             counts[name] = len(idx)
     return counts
+
+
+def _write_sequences(g: h5py.Group, seqs: list[Sequence]) -> None:
+    for i, s in enumerate(seqs):
+        sg = g.create_group(f"{i:06d}")
+        sg.attrs["arena_id"] = s.arena_id
+        sg.create_dataset("state", data=s.state, compression="gzip")
+        sg.create_dataset("perception", data=s.perception.astype(np.float32), compression="gzip")
+        sg.create_dataset("action", data=s.action, compression="gzip")
+        sg.create_dataset("clipped", data=s.clipped)
+        if s.mode is not None:
+            sg.create_dataset("mode", data=s.mode)
+
+
+def _cut_windows(
+    seqs: list[Sequence], idx: np.ndarray, window: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(windows [W, window, 160] float32 of x then y, clipped [W, window]) at ``idx`` rows
+    (seq, fly, start)."""
+    data = np.empty((len(idx), window, 160), dtype=np.float32)
+    clip = np.empty((len(idx), window), dtype=bool)
+    for w, (i, f, t0) in enumerate(idx):
+        s = seqs[i]
+        data[w, :, :151] = s.perception[f, t0 : t0 + window]
+        data[w, :, 151:] = s.action[f, t0 : t0 + window]
+        clip[w] = s.clipped[f, t0 : t0 + window]
+    return data, clip
 
 
 def read_meta(path: str | Path) -> dict[str, Any]:

@@ -76,16 +76,41 @@ class GapPolicy:
     min_length: int = 2
 
 
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[t0, t1) of every run of True in ``mask`` [T]."""
+    edges = np.diff(np.concatenate([[False], mask, [False]]).astype(np.int8))
+    starts, ends = np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()
+    return list(zip(starts, ends, strict=True))
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def _interpolate(state: np.ndarray, filled: np.ndarray, t0: int, t1: int) -> None:
+    """Fill frames t0..t1-1 of ``filled`` on the line between frames t0-1 and t1 of
+    ``state``, angles the short way round."""
+    a, b = state[:, t0 - 1], state[:, t1]
+    delta = b - a
+    delta[:, _ANGLES] = _wrap(delta[:, _ANGLES])
+    for k, tt in enumerate(range(t0, t1), start=1):
+        w = k / (t1 - t0 + 1)
+        filled[:, tt] = a + w * delta
+    filled[:, t0:t1, _ANGLES] = _wrap(filled[:, t0:t1, _ANGLES])
+
+
 def split_gaps(
     state: np.ndarray, policy: GapPolicy = GapPolicy()
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[str, int]]:
     """Cut ``state`` [F, T, 9] into gap-free stretches.
 
+    A run of bad frames (any value not finite) inside the track and at most
+    ``policy.max_interp`` long is interpolated; longer runs and runs at either end are cut,
+    and stretches shorter than ``policy.min_length`` dropped.
     Returns ([(stretch [F, T_i, 9], interpolated bool [T_i]), ...], report).
     """
     F, T, _ = state.shape
     good = np.isfinite(state).all(axis=(0, 2))
-    out = []
     report = {
         "frames": int(T),
         "bad_frames": int((~good).sum()),
@@ -94,47 +119,21 @@ def split_gaps(
         "splits": 0,
         "dropped_frames": 0,
     }
-    # runs of bad frames
-    runs = []
-    t = 0
-    while t < T:
-        if not good[t]:
-            t0 = t
-            while t < T and not good[t]:
-                t += 1
-            runs.append((t0, t))
-        else:
-            t += 1
     filled = state.copy()
     interp = np.zeros(T, dtype=bool)
     cut = np.zeros(T, dtype=bool)  # frames removed
-    for t0, t1 in runs:
+    for t0, t1 in _runs(~good):
         inner = t0 > 0 and t1 < T
         if inner and t1 - t0 <= policy.max_interp:
-            a, b = state[:, t0 - 1], state[:, t1]
-            delta = b - a
-            delta[:, _ANGLES] = (delta[:, _ANGLES] + math.pi) % (2 * math.pi) - math.pi
-            for k, tt in enumerate(range(t0, t1), start=1):
-                w = k / (t1 - t0 + 1)
-                filled[:, tt] = a + w * delta
-            filled[:, t0:t1, _ANGLES] = (filled[:, t0:t1, _ANGLES] + math.pi) % (
-                2 * math.pi
-            ) - math.pi
+            _interpolate(state, filled, t0, t1)
             interp[t0:t1] = True
             report["interpolated_gaps"] += 1
             report["interpolated_frames"] += t1 - t0
         else:
             cut[t0:t1] = True
-            if inner:
-                report["splits"] += 1
-    t = 0
-    while t < T:
-        if cut[t]:
-            t += 1
-            continue
-        t0 = t
-        while t < T and not cut[t]:
-            t += 1
+            report["splits"] += int(inner)
+    out = []
+    for t0, t in _runs(~cut):
         if t - t0 >= policy.min_length:
             out.append((filled[:, t0:t], interp[t0:t]))
         else:
@@ -262,7 +261,7 @@ def load_flytracker(
     state = raw.copy()
     state[..., 0] = raw[..., 0] - cx
     state[..., 1] = -(raw[..., 1] - cy)
-    state[..., _ANGLES] = (raw[..., _ANGLES] + math.pi) % (2 * math.pi) - math.pi
+    state[..., _ANGLES] = _wrap(raw[..., _ANGLES])
     arena = Arena(radius=r, ppm=calib.get("ppm"), fps=calib.get("fps", 30.0))
     return Tracks(state, arena, str(path), report)
 
@@ -338,6 +337,53 @@ def _vec(fly: dict[str, Any], name: str, path: Path, i: int) -> np.ndarray:
     return np.asarray(v, dtype=float).ravel()
 
 
+def _trx_columns(fly: dict[str, Any], path: Path, i: int) -> dict[str, np.ndarray]:
+    """The per-frame fields of fly ``i`` of a trx file, checked for presence and length."""
+    cols = {n: _vec(fly, n, path, i) for n in _TRX_REQUIRED}
+    n = len(cols["x"])
+    for k, v in cols.items():
+        if len(v) != n:
+            raise TrackFormatError(
+                f"{path}: field 'trx({i + 1}).{k}' has {len(v)} frames, 'x' has {n}"
+            )
+    if "xwingl" in fly:
+        for k in ("xwingl", "ywingl", "xwingr", "ywingr"):
+            cols[k] = _vec(fly, k, path, i)
+    elif "wing_anglel" in fly:
+        for k in ("wing_anglel", "wing_angler"):
+            cols[k] = _vec(fly, k, path, i)
+    else:
+        raise TrackFormatError(f"{path}: field 'trx({i + 1}).xwingl' (or 'wing_anglel') missing")
+    return cols
+
+
+def _trx_state(
+    c: dict[str, np.ndarray], src: dict[str, Any], dish: tuple[float, float], path: Path, i: int
+) -> tuple[np.ndarray, bool]:
+    """(fly ``i``'s state [T_i, 9] in flymimic's frame, whether its wing lengths were absent).
+
+    Wing tips give lengths and angles; JAABA's wing angles alone get zero lengths."""
+    cx, cy = dish
+    x, y = c["x"] - cx, -(c["y"] - cy)
+    ori = -c["theta"]
+    absent = False
+    if "xwingl" in c:
+        wings = []
+        for side in ("l", "r"):
+            wx, wy = c[f"xwing{side}"] - cx, -(c[f"ywing{side}"] - cy)
+            length = np.hypot(wx - x, wy - y)
+            ang = np.arctan2(wy - y, wx - x) - (ori + math.pi)
+            wings += [length, ang]
+    else:
+        if "wing_lengthl" in src and "wing_lengthr" in src:
+            ll, rl = _vec(src, "wing_lengthl", path, i), _vec(src, "wing_lengthr", path, i)
+        else:
+            ll, rl = np.zeros_like(x), np.zeros_like(x)
+            absent = True
+        wings = [ll, -c["wing_anglel"], rl, -c["wing_angler"]]
+    return np.stack([x, y, ori, *wings, 4 * c["a"], 4 * c["b"]], -1), absent
+
+
 def load_trx(path: str | Path, arena: tuple[float, float, float] | None = None) -> Tracks:
     """Read a Ctrax/JAABA ``trx`` file (v5 or v7.3); ``arena`` = (cx, cy, radius) in image
     pixels, else estimated from the tracks."""
@@ -345,36 +391,18 @@ def load_trx(path: str | Path, arena: tuple[float, float, float] | None = None) 
     flies = _trx_v73(path) if h5py.is_hdf5(str(path)) else _trx_v5(path)
     if not flies:
         raise TrackFormatError(f"{path}: field 'trx' is empty")
-    per_fly = []
-    first = []
+    per_fly = [_trx_columns(fly, path, i) for i, fly in enumerate(flies)]
+    first = [
+        int(_vec(fly, "firstframe", path, i)[0]) if "firstframe" in fly else 1
+        for i, fly in enumerate(flies)
+    ]
     meta: dict[str, float] = {}
     for i, fly in enumerate(flies):
-        cols = {n: _vec(fly, n, path, i) for n in _TRX_REQUIRED}
-        n = len(cols["x"])
-        for k, v in cols.items():
-            if len(v) != n:
-                raise TrackFormatError(
-                    f"{path}: field 'trx({i + 1}).{k}' has {len(v)} frames, 'x' has {n}"
-                )
-        if "xwingl" in fly:
-            for k in ("xwingl", "ywingl", "xwingr", "ywingr"):
-                cols[k] = _vec(fly, k, path, i)
-        elif "wing_anglel" in fly:
-            for k in ("wing_anglel", "wing_angler"):
-                cols[k] = _vec(fly, k, path, i)
-        else:
-            raise TrackFormatError(
-                f"{path}: field 'trx({i + 1}).xwingl' (or 'wing_anglel') missing"
-            )
-        ff = int(_vec(fly, "firstframe", path, i)[0]) if "firstframe" in fly else 1
-        first.append(ff)
-        per_fly.append(cols)
         for k in ("fps", "pxpermm"):
             if k in fly and k not in meta:
                 meta[k] = float(_vec(fly, k, path, i)[0])
     t0 = min(first)
     T = max(f + len(c["x"]) for f, c in zip(first, per_fly, strict=True)) - t0
-    raw = np.full((len(flies), T, 9), np.nan)
     xy = np.full((len(flies), T, 2), np.nan)
     for i, (ff, c) in enumerate(zip(first, per_fly, strict=True)):
         xy[i, ff - t0 : ff - t0 + len(c["x"])] = np.stack([c["x"], c["y"]], -1)
@@ -384,27 +412,12 @@ def load_trx(path: str | Path, arena: tuple[float, float, float] | None = None) 
         report["arena"] = "given"
     else:
         cx, cy, r = _dish(xy, {}, report)
+    raw = np.full((len(flies), T, 9), np.nan)
     for i, (ff, c) in enumerate(zip(first, per_fly, strict=True)):
-        sl = slice(ff - t0, ff - t0 + len(c["x"]))
-        x, y = c["x"] - cx, -(c["y"] - cy)
-        ori = -c["theta"]
-        if "xwingl" in c:
-            wings = []
-            for side in ("l", "r"):
-                wx, wy = c[f"xwing{side}"] - cx, -(c[f"ywing{side}"] - cy)
-                length = np.hypot(wx - x, wy - y)
-                ang = np.arctan2(wy - y, wx - x) - (ori + math.pi)
-                wings += [length, ang]
-        else:
-            src = flies[i]
-            if "wing_lengthl" in src and "wing_lengthr" in src:
-                ll, rl = _vec(src, "wing_lengthl", path, i), _vec(src, "wing_lengthr", path, i)
-            else:
-                ll, rl = np.zeros_like(x), np.zeros_like(x)  # not recorded: zeros, reported
-                report["wing_length"] = "absent (zeros)"
-            wings = [ll, -c["wing_anglel"], rl, -c["wing_angler"]]
-        raw[i, sl] = np.stack([x, y, ori, *wings, 4 * c["a"], 4 * c["b"]], -1)
-    raw[..., _ANGLES] = (raw[..., _ANGLES] + math.pi) % (2 * math.pi) - math.pi
+        raw[i, ff - t0 : ff - t0 + len(c["x"])], absent = _trx_state(c, flies[i], (cx, cy), path, i)
+        if absent:  # not recorded: zeros, reported
+            report["wing_length"] = "absent (zeros)"
+    raw[..., _ANGLES] = _wrap(raw[..., _ANGLES])
     a = Arena(radius=r, ppm=meta.get("pxpermm"), fps=meta.get("fps", 30.0))
     return Tracks(raw, a, str(path), report)
 

@@ -8,13 +8,13 @@ For a :class:`~flymimic.flies.eval.continuation.Continuation` with M sampled pos
 p^{(m)}_{a,f,t} of every fly f of seed sequence a, and its true position p_{a,f,t}, at horizon
 h (t = S + h) over the N = A·F cases:
 
-    KDE log score     (1/N) Σ log \hat p_KDE(p_{a,f,t} | p^{(1..M)}_{a,f,t})   nats, higher is better
+    KDE log score     (1/N) Σ log \hat p_KDE(p_{a,f,t} | p^{(1..M)}_{a,f,t})  nats, higher is better
                       (Gaussian KDE, Scott's bandwidth, the same KDE as the HDR coverage)
-    best-of-K         (1/N) Σ min_{m ≤ K} ‖p^{(m)}_{a,f,t} − p_{a,f,t}‖         px, lower is better
+    best-of-K         (1/N) Σ min_{m ≤ K} ‖p^{(m)}_{a,f,t} − p_{a,f,t}‖        px, lower is better
     displacement      (minADE-style at one horizon: FlyBehaviorForecasting's "best of K")
-    energy score      (1/N) Σ ES(p^{(1..M)}, p) = E‖P − p‖ − ½ E‖P − P'‖        px, lower is better
+    energy score      (1/N) Σ ES(p^{(1..M)}, p) = E‖P − p‖ − ½ E‖P − P'‖       px, lower is better
                       (the multivariate CRPS)
-    CRPS of x, of y   (1/N) Σ CRPS(x^{(1..M)}, x) = E|X − x| − ½ E|X − X'|        px, lower is better
+    CRPS of x, of y   (1/N) Σ CRPS(x^{(1..M)}, x) = E|X − x| − ½ E|X − X'|       px, lower is better
                       (each coordinate's marginal alone; the energy score of one dimension)
 
 The energy score and the CRPS are ``scoringrules``'s ensemble estimators (``es_ensemble`` and

@@ -129,7 +129,8 @@ def score(
 
 
 def draw(held: HeldOut, c: Continuation, seed_steps: int, folder: Path, prefix: str, label: str):
-    """Figures 3, 4 and 5 of actor ``label``: ``folder/{prefix}{continuation,histograms,kde}.png``."""
+    """Figures 3, 4 and 5 of actor ``label``: ``folder/{prefix}{continuation,histograms,
+    kde}.png``."""
     truth = np.concatenate([s.state for s in held.sequences], axis=1)[None]
     rollouts = c.state[:, :, :, seed_steps:]
     name = lambda figure: folder / f"{prefix}{figure}"  # noqa: E731

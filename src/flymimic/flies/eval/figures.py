@@ -20,6 +20,39 @@ from flymimic.flies.eval.histograms import (
     histogram_pair,
 )
 
+# (start arrow, seed track, continuation, end marker) per fly, as in Figure 3
+_STYLES = (("red", "black", "purple", "red"), ("blue", "gray", "orange", "blue"))
+
+
+def _square(ax, x: tuple[float, float], y: tuple[float, float]) -> None:
+    """Equal aspect on the box x × y, no ticks."""
+    ax.set_xlim(*x)
+    ax.set_ylim(*y)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def _draw_dish_tracks(ax, tracks: np.ndarray, S: int, R: float) -> None:
+    """Every fly's track [F, T+1, 9] in the dish of radius R: the seed part, then the rest."""
+    from matplotlib.patches import Circle
+
+    ax.add_patch(Circle((0, 0), R, fill=False, color="k", lw=1))
+    for f in range(tracks.shape[0]):
+        arrow, seed_c, cont_c, end_c = _STYLES[f % 2]
+        xy = tracks[f, :, :2]
+        ax.plot(xy[: S + 1, 0], xy[: S + 1, 1], ".-", color=seed_c, ms=2, lw=0.8)
+        ax.plot(xy[S:, 0], xy[S:, 1], ".-", color=cont_c, ms=2, lw=0.8)
+        o = tracks[f, 0, 2]
+        ax.annotate(
+            "",
+            xy=(xy[0, 0] + 6 * math.cos(o), xy[0, 1] + 6 * math.sin(o)),
+            xytext=(xy[0, 0], xy[0, 1]),
+            arrowprops={"arrowstyle": "->", "color": arrow, "lw": 1.5},
+        )
+        ax.plot(xy[-1, 0], xy[-1, 1], "x", color=end_c, ms=8, mew=2)
+    _square(ax, (-R * 1.05, R * 1.05), (-R * 1.05, R * 1.05))
+
 
 def draw_continuation(c: Continuation, out: str | Path, sample: int = 0, columns: int = 4) -> Path:
     """Figure 3 of the paper: per seed sequence (column), one sampled continuation (top)
@@ -28,15 +61,10 @@ def draw_continuation(c: Continuation, out: str | Path, sample: int = 0, columns
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle
 
     A = min(c.state.shape[0], columns)
     S = c.seed_steps
     R = float(c.meta.get("arena_radius", 65.0))
-    styles = [  # (start arrow, seed track, continuation, end marker) per fly, as in Figure 3
-        ("red", "black", "purple", "red"),
-        ("blue", "gray", "orange", "blue"),
-    ]
     fig, axes = plt.subplots(2, A, figsize=(3.0 * A, 6.2), squeeze=False, dpi=90)
     for a in range(A):
         for row, (tracks, label) in enumerate(
@@ -46,25 +74,7 @@ def draw_continuation(c: Continuation, out: str | Path, sample: int = 0, columns
             ]
         ):
             ax = axes[row, a]
-            ax.add_patch(Circle((0, 0), R, fill=False, color="k", lw=1))
-            for f in range(tracks.shape[0]):
-                arrow, seed_c, cont_c, end_c = styles[f % 2]
-                xy = tracks[f, :, :2]
-                ax.plot(xy[: S + 1, 0], xy[: S + 1, 1], ".-", color=seed_c, ms=2, lw=0.8)
-                ax.plot(xy[S:, 0], xy[S:, 1], ".-", color=cont_c, ms=2, lw=0.8)
-                o = tracks[f, 0, 2]
-                ax.annotate(
-                    "",
-                    xy=(xy[0, 0] + 6 * math.cos(o), xy[0, 1] + 6 * math.sin(o)),
-                    xytext=(xy[0, 0], xy[0, 1]),
-                    arrowprops={"arrowstyle": "->", "color": arrow, "lw": 1.5},
-                )
-                ax.plot(xy[-1, 0], xy[-1, 1], "x", color=end_c, ms=8, mew=2)
-            ax.set_xlim(-R * 1.05, R * 1.05)
-            ax.set_ylim(-R * 1.05, R * 1.05)
-            ax.set_aspect("equal")
-            ax.set_xticks([])
-            ax.set_yticks([])
+            _draw_dish_tracks(ax, tracks, S, R)
             if a == 0:
                 ax.set_ylabel(label)
             if row == 0:
@@ -135,6 +145,29 @@ def draw_reliability(coverage: dict[str, dict[str, dict[str, float]]], out: str 
     return save_figure(fig, out)
 
 
+def _draw_kde_panel(ax, s: np.ndarray, y: np.ndarray, R: float, grid: int) -> None:
+    """The KDE of samples ``s`` [M, 2] on a ``grid`` x ``grid`` box around the truth ``y``."""
+    from matplotlib.patches import Circle
+    from scipy.stats import gaussian_kde
+
+    # zoomed on the truth: the cloud of a few steps is a few px across in a 130 px dish
+    half = max(5.0, 1.3 * float(np.linalg.norm(s - y, axis=-1).max()))
+    half = min(half, R)
+    u = np.linspace(y[0] - half, y[0] + half, grid)
+    v = np.linspace(y[1] - half, y[1] + half, grid)
+    gx, gy = np.meshgrid(u, v)
+    try:
+        dens = gaussian_kde(s.T)(np.stack([gx.ravel(), gy.ravel()])).reshape(grid, grid)
+        ax.imshow(dens, origin="lower", cmap="magma", extent=(u[0], u[-1], v[0], v[-1]))
+    except (np.linalg.LinAlgError, ValueError):
+        pass  # a singular cloud: samples only
+    ax.plot(s[:, 0], s[:, 1], ".", color="w", ms=1.5, alpha=0.6)
+    ax.plot(*y, "x", color="cyan", ms=9, mew=2)
+    ax.add_patch(Circle((0, 0), R, fill=False, color="w", lw=1, ls="--"))
+    _square(ax, (u[0], u[-1]), (v[0], v[-1]))
+    ax.set_xlabel(f"{2 * half:.0f} px across", fontsize=7)
+
+
 def draw_kde_heatmaps(
     c, out: str | Path, arena: int = 0, horizons: tuple[int, ...] = HORIZONS, grid: int = 120
 ) -> Path:
@@ -145,8 +178,6 @@ def draw_kde_heatmaps(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle
-    from scipy.stats import gaussian_kde
 
     R = float(c.meta.get("arena_radius", 65.0))
     hs = [h for h in horizons if positions_at(c, h) is not None]
@@ -158,29 +189,7 @@ def draw_kde_heatmaps(
         t = c.seed_steps + h
         for f in range(F):
             ax = axes[f, col]
-            s, y = c.state[arena, :, f, t, :2], c.truth[arena, f, t, :2]
-            # zoomed on the truth: the cloud of a few steps is a few px across in a 130 px dish
-            half = max(5.0, 1.3 * float(np.linalg.norm(s - y, axis=-1).max()))
-            half = min(half, R)
-            u, v = (
-                np.linspace(y[0] - half, y[0] + half, grid),
-                np.linspace(y[1] - half, y[1] + half, grid),
-            )
-            gx, gy = np.meshgrid(u, v)
-            try:
-                dens = gaussian_kde(s.T)(np.stack([gx.ravel(), gy.ravel()])).reshape(grid, grid)
-                ax.imshow(dens, origin="lower", cmap="magma", extent=(u[0], u[-1], v[0], v[-1]))
-            except (np.linalg.LinAlgError, ValueError):
-                pass  # a singular cloud: samples only
-            ax.plot(s[:, 0], s[:, 1], ".", color="w", ms=1.5, alpha=0.6)
-            ax.plot(*y, "x", color="cyan", ms=9, mew=2)
-            ax.add_patch(Circle((0, 0), R, fill=False, color="w", lw=1, ls="--"))
-            ax.set_xlim(u[0], u[-1])
-            ax.set_ylim(v[0], v[-1])
-            ax.set_aspect("equal")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            ax.set_xlabel(f"{2 * half:.0f} px across", fontsize=7)
+            _draw_kde_panel(ax, c.state[arena, :, f, t, :2], c.truth[arena, f, t, :2], R, grid)
             if f == 0:
                 ax.set_title(f"horizon {h} steps", fontsize=9)
             if col == 0:

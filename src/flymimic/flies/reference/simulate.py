@@ -13,13 +13,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-import torch
 
 from flymimic.flies.reference.behaviour import BehaviourConfig, ReferenceFly
 from flymimic.flies.world.arena import Arena
 from flymimic.flies.world.dish_world import BodyPrior, DishWorld
 from flymimic.flies.world.recording import Recording
-from flymimic.flies.world.state import FlyState
 
 
 def simulate(
@@ -60,7 +58,13 @@ def simulate(
         states[:, :, t + 1] = world.state.stack().numpy()
         if progress is not None:
             progress(t + 1)
-    meta = {
+    meta = _meta(behaviour, cfg, seed, arena)
+    return Recording(states, xs, ys, clipped, np.arange(B), modes, meta)
+
+
+def _meta(behaviour: BehaviourConfig | str, cfg: BehaviourConfig, seed: int, arena: Arena):
+    """What a simulated recording says about itself (the dataset file keeps it)."""
+    return {
         "source": "simulate",
         "preset": behaviour if isinstance(behaviour, str) else "custom",
         "behaviour": cfg.to_dict(),
@@ -73,9 +77,3 @@ def simulate(
         "vision": "inverse",
         "mode_names": cfg.mode_names,
     }
-    return Recording(states, xs, ys, clipped, np.arange(B), modes, meta)
-
-
-def state_from_array(s: np.ndarray) -> FlyState:
-    """FlyState from a numpy [B, F, 9] array."""
-    return FlyState.from_stacked(torch.as_tensor(s))

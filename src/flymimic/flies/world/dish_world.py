@@ -25,7 +25,7 @@ from flymimic.flies.world.state import FlyState
 
 @dataclass(frozen=True)
 class BodyPrior:
-    """Initial wing and body values (pixels, radians); axes are jittered uniformly by ±``jitter``."""
+    """Initial wing and body values (pixels, radians); axes jittered uniformly by ±``jitter``."""
 
     major: float = 10.0
     minor: float = 4.0
@@ -34,18 +34,16 @@ class BodyPrior:
     jitter: float = 0.05
 
 
-def sample_initial_state(
-    n_arenas: int,
-    n_flies: int,
+def _place_centres(
+    B: int,
+    F: int,
     arena: Arena,
+    body: BodyPrior,
     generator: torch.Generator,
-    body: BodyPrior | None = None,
-    dtype: torch.dtype = torch.float64,
-    max_tries: int = 100,
-) -> FlyState:
-    """Uniform initial state [B, F]; rejection-samples positions until bodies do not overlap."""
-    body = BodyPrior() if body is None else body
-    B, F = n_arenas, n_flies
+    dtype: torch.dtype,
+    max_tries: int,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Centres (x, y) [B, F] uniform on the free disc, no two closer than a body length."""
     r_max = arena.free_radius - body.major / 2
 
     def draw(shape: tuple[int, ...]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -60,14 +58,28 @@ def sample_initial_state(
         # Arenas with any two centres closer than a body length are drawn again, whole.
         bad = ((d < body.major) & not_self).any(dim=2).any(dim=1, keepdim=True)
         if not bad.any():
-            break
+            return x, y
         nx, ny = draw((B, F))
         x, y = torch.where(bad, nx, x), torch.where(bad, ny, y)
-    else:
-        raise ValueError(
-            f"could not place {F} flies of length {body.major} without overlap in a dish "
-            f"of radius {arena.radius} after {max_tries} tries"
-        )
+    raise ValueError(
+        f"could not place {F} flies of length {body.major} without overlap in a dish "
+        f"of radius {arena.radius} after {max_tries} tries"
+    )
+
+
+def sample_initial_state(
+    n_arenas: int,
+    n_flies: int,
+    arena: Arena,
+    generator: torch.Generator,
+    body: BodyPrior | None = None,
+    dtype: torch.dtype = torch.float64,
+    max_tries: int = 100,
+) -> FlyState:
+    """Uniform initial state [B, F]; rejection-samples positions until bodies do not overlap."""
+    body = BodyPrior() if body is None else body
+    B, F = n_arenas, n_flies
+    x, y = _place_centres(B, F, arena, body, generator, dtype, max_tries)
     ori = 2 * math.pi * torch.rand((B, F), generator=generator, dtype=dtype) - math.pi
 
     def jittered(v: float) -> torch.Tensor:
@@ -120,7 +132,7 @@ class DishWorld:
         n_flies: int = 2,
         state: FlyState | None = None,
     ) -> torch.Tensor:
-        """Start B = ``n_arenas`` dishes of ``n_flies`` (or from ``state``); returns x [B, F, 151]."""
+        """Start ``n_arenas`` dishes of ``n_flies`` (or from ``state``); returns x [B, F, 151]."""
         self.generator = torch.Generator().manual_seed(int(seed))
         if state is None:
             state = sample_initial_state(

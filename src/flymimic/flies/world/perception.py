@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import torch
 
@@ -115,12 +116,26 @@ def wall_distances(state: FlyState, arena: Arena) -> torch.Tensor:
     return (-pu + torch.sqrt((pu * pu - c).clamp_min(0.0))).clamp_min(0.0)
 
 
-def fly_distances(state: FlyState) -> torch.Tensor:
-    """Distance per slice to the nearest other fly's body ellipse, [B, F, 72]; +inf = none."""
-    B, F = state.shape
-    dtype = state.dtype
-    if F < 2:
-        return torch.full((B, F, N_SLICES), math.inf, dtype=dtype, device=state.x.device)
+class _Others(NamedTuple):
+    """Viewer i and each other fly j != i, as pairs [B, F, F-1]: the other fly's centre,
+    orientation (cos, sin) and semi-axes, and the viewer in that fly's ellipse frame, scaled
+    so the ellipse is the unit circle (pu, pv; rho2 = pu² + pv²)."""
+
+    vx: torch.Tensor
+    vy: torch.Tensor
+    cx: torch.Tensor
+    cy: torch.Tensor
+    co: torch.Tensor
+    so: torch.Tensor
+    a: torch.Tensor
+    b: torch.Tensor
+    pu: torch.Tensor
+    pv: torch.Tensor
+    rho2: torch.Tensor
+
+
+def _others(state: FlyState) -> _Others:
+    F = state.shape[1]
     # Pairs [B, F, F-1]: viewer i looks at each other fly j != i (no self pairs to mask).
     others = torch.tensor(
         [[j for j in range(F) if j != i] for i in range(F)], device=state.x.device
@@ -132,48 +147,70 @@ def fly_distances(state: FlyState) -> torch.Tensor:
     a = (state.major / 2).clamp_min(1e-6)[:, others]
     b = (state.minor / 2).clamp_min(1e-6)[:, others]
     dx, dy = vx - cx, vy - cy
-    # Viewer in the other fly's ellipse frame, scaled so the ellipse is the unit circle.
     pu = (dx * co + dy * so) / a
     pv = (-dx * so + dy * co) / b
-    rho2 = pu * pu + pv * pv
-    outside = rho2 > 1.0
-    theta_c = torch.atan2(cy - vy, cx - vx)
+    return _Others(vx, vy, cx, cy, co, so, a, b, pu, pv, pu * pu + pv * pv)
+
+
+def _cone(o: _Others, theta_c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(lo, hi) [B, F, F-1]: the slices each other fly's ellipse covers, in slice units
+    relative to the direction of its centre; the whole ring for a viewer inside it."""
     # Tangent points at polar angles phi ± alpha of the unit circle, mapped back to world.
-    phi = torch.atan2(pv, pu)
-    alpha = torch.acos(torch.rsqrt(rho2.clamp_min(1.0 + 1e-12)))
+    phi = torch.atan2(o.pv, o.pu)
+    alpha = torch.acos(torch.rsqrt(o.rho2.clamp_min(1.0 + 1e-12)))
     halves = []
     for sign in (1.0, -1.0):
         ang = phi + sign * alpha
-        tu, tv = a * torch.cos(ang), b * torch.sin(ang)
-        tx = cx + tu * co - tv * so
-        ty = cy + tu * so + tv * co
-        rel = torch.atan2(ty - vy, tx - vx) - theta_c
+        tu, tv = o.a * torch.cos(ang), o.b * torch.sin(ang)
+        tx = o.cx + tu * o.co - tv * o.so
+        ty = o.cy + tu * o.so + tv * o.co
+        rel = torch.atan2(ty - o.vy, tx - o.vx) - theta_c
         halves.append(torch.remainder(rel + math.pi, 2 * math.pi) - math.pi)
-    # Cone in slice units relative to the centre direction; slice index grows clockwise,
-    # i.e. with decreasing world angle, hence the sign flip.
+    # Slice index grows clockwise, i.e. with decreasing world angle, hence the sign flip.
     lo = -torch.maximum(halves[0], halves[1]) / SLICE_WIDTH
     hi = -torch.minimum(halves[0], halves[1]) / SLICE_WIDTH
+    outside = o.rho2 > 1.0
     lo = torch.where(outside, lo, torch.full_like(lo, -N_SLICES))
     hi = torch.where(outside, hi, torch.full_like(hi, N_SLICES))
+    return lo, hi
+
+
+def _ray_distance(o: _Others, theta: torch.Tensor, covered: torch.Tensor) -> torch.Tensor:
+    """Distance along the rays ``theta`` [B, F, F-1, 72] to each other fly's ellipse; +inf
+    where the slice does not cover it."""
+    ux, uy = torch.cos(theta), torch.sin(theta)
+    co, so, a, b = o.co[..., None], o.so[..., None], o.a[..., None], o.b[..., None]
+    # Ray p + t u against the unit circle in the scaled ellipse frame.
+    Uu = (ux * co + uy * so) / a
+    Uv = (-ux * so + uy * co) / b
+    A = Uu * Uu + Uv * Uv
+    Bh = o.pu[..., None] * Uu + o.pv[..., None] * Uv
+    C = (o.rho2 - 1.0)[..., None]
+    root = torch.sqrt((Bh * Bh - A * C).clamp_min(0.0))
+    t = torch.where((o.rho2 > 1.0)[..., None], -Bh - root, -Bh + root) / A
+    return torch.where(covered, t.clamp_min(0.0), torch.full_like(t, math.inf))
+
+
+def fly_distances(state: FlyState) -> torch.Tensor:
+    """Distance per slice to the nearest other fly's body ellipse, [B, F, 72]; +inf = none.
+
+    A slice that overlaps another fly's cone looks along the ray of the cone nearest to the
+    slice's centre, so a fly narrower than a slice is still seen by the slice it falls in."""
+    B, F = state.shape
+    if F < 2:
+        return torch.full((B, F, N_SLICES), math.inf, dtype=state.dtype, device=state.x.device)
+    o = _others(state)
+    theta_c = torch.atan2(o.cy - o.vy, o.cx - o.vx)
+    lo, hi = _cone(o, theta_c)
     ori_v = state.ori[:, :, None]
     s_c = torch.remainder(ori_v + math.pi - theta_c, 2 * math.pi) / SLICE_WIDTH  # [B, F, F-1]
-    k = torch.arange(N_SLICES, dtype=dtype, device=state.x.device) + 0.5
+    k = torch.arange(N_SLICES, dtype=state.dtype, device=state.x.device) + 0.5
     offset = torch.remainder(k - s_c[..., None] + N_SLICES / 2, N_SLICES) - N_SLICES / 2
     lo4, hi4 = lo[..., None], hi[..., None]
     covered = (offset + 0.5 > lo4) & (offset - 0.5 < hi4)
     rel_star = torch.minimum(torch.maximum(offset, lo4), hi4)
     theta = theta_c[..., None] - rel_star * SLICE_WIDTH  # [B, F, F-1, 72]
-    ux, uy = torch.cos(theta), torch.sin(theta)
-    # Ray p + t u against the unit circle in the scaled ellipse frame.
-    Uu = (ux * co[..., None] + uy * so[..., None]) / a[..., None]
-    Uv = (-ux * so[..., None] + uy * co[..., None]) / b[..., None]
-    A = Uu * Uu + Uv * Uv
-    Bh = pu[..., None] * Uu + pv[..., None] * Uv
-    C = (rho2 - 1.0)[..., None]
-    root = torch.sqrt((Bh * Bh - A * C).clamp_min(0.0))
-    t = torch.where(outside[..., None], -Bh - root, -Bh + root) / A
-    t = torch.where(covered, t.clamp_min(0.0), torch.full_like(t, math.inf))
-    return t.amin(dim=2)
+    return _ray_distance(o, theta, covered).amin(dim=2)
 
 
 def body_features(state: FlyState) -> torch.Tensor:
