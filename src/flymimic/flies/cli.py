@@ -11,7 +11,7 @@ _EPILOG = """examples:
   flymimic flies simulate --arenas 100 --steps 2000 --seed 0 --out data/flies.h5
   flymimic flies import movie-track.mat other/trx.mat --out data/real.h5
   flymimic flies show data/flies.h5 --png runs/flies.png
-  flymimic flies continue --model runs/vrnn --data data/flies.h5 --seed-steps 50 --out runs/vrnn/cont
+  flymimic flies continue --model runs/vrnn --data data/flies.h5 --seed-steps 50 --out runs/cont
   flymimic flies evaluate --model runs/vrnn --data data/flies.h5 --out runs/vrnn/eval
   flymimic flies benchmark --profile quick --out runs/bench-quick
 """

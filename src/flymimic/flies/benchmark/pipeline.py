@@ -14,7 +14,9 @@
               (:mod:`flymimic.flies.eval.evaluate`), plus the KDE log score, best-of-K
               displacement, energy score and CRPS of x and of y
               (:mod:`flymimic.flies.eval.calibration`)
-    report    ``DIR/metrics.json`` (the issue's shape), ``DIR/report.md`` with the tables and
+    report    ``DIR/metrics.json`` (per model its metrics from
+              :func:`flymimic.flies.eval.evaluate.score` and its training record; the floor;
+              the reference fly's row; the config), ``DIR/report.md`` with the tables and
               figures, ``DIR/figures/<model>_{continuation,histograms,kde}.png``,
               ``DIR/figures/reliability.png``; runs under ``DIR/runs/<model>``
 
@@ -22,9 +24,11 @@ Profiles: ``tiny`` (the test suite's end-to-end run, seconds), ``demo`` (``flymi
 about a minute on two cores, every horizon reached, enough training for the models to move
 towards the floor and no further), ``quick`` (minutes on two cores; far too little training
 to approach the paper's numbers) and ``paper`` (the paper's latent sizes, 200-step windows,
-100 continuations per seed; hours). :func:`headline` is the short table the demo prints. The reference fly also
-gets a row of its own under ``reference``: its histogram L1 is the Monte-Carlo floor of the
-L1 at this amount of data, and its coverage is what a perfect model's would be.
+100 continuations per seed; hours), in :mod:`~flymimic.flies.benchmark.profiles`.
+:func:`~flymimic.flies.benchmark.report.headline` is the short table the demo prints. The
+reference fly also gets a row of its own under ``reference``: its histogram L1 is the
+Monte-Carlo floor of the L1 at this amount of data, and its coverage is what a perfect
+model's would be.
 """
 
 from __future__ import annotations

@@ -20,14 +20,16 @@ and the action is Gaussian with a mode- and perception-dependent mean, diagonal 
 
     y_t | a_t=k, x_t ~ N(μ_k(x_t), diag σ_k(x_t)^2)
     μ_dori = turn_k + steer_fly_k θ_fly + steer_wall_k near_wall (θ_wall - sign(θ_wall) π/2)
-    μ_fwd  = speed_k · brake,  brake = clip((d_front - stop)/slow, 0, 1) · clip((d_fly_front - fly_stop)/fly_slow, 0, 1)
+    μ_fwd  = speed_k · brake,   brake = clip((d_front - stop)/slow, 0, 1)
+                                     · clip((d_fly_front - fly_stop)/fly_slow, 0, 1)
     μ_lat  = -wall_repel_k near_wall sin θ_wall           (away from a wall at the side)
     μ_wing = κ_w (target_k - current),  μ_axis = κ_b (rest · scale_k - current)
     σ_fwd, σ_lat scaled by max(brake, brake_floor)       (slows down and steadies near a wall)
 
 so wall following, approach/chase, wing threat when close, bouts and abrupt turns come from
 the modes. Because the mode chain is the only hidden variable and the perception is given,
-:meth:`ReferenceFly.log_likelihood` sums the modes out exactly (:mod:`flymimic.flies.reference.forward`).
+:meth:`ReferenceFly.log_likelihood` sums the modes out exactly
+(:mod:`flymimic.flies.reference.forward`).
 Steps where the wall clipped the motion are marked and left out (their y is marginalised).
 
 Parameters live in :class:`BehaviourConfig`; ``PRESETS`` holds named ones, and
@@ -66,7 +68,8 @@ class Mode:
     wing_len: float = 6.0  # target wing length (px)
     major_scale: float = 1.0  # target major / rest major
     minor_scale: float = 1.0
-    # σ of (d_ori, fwd, lat, d_wing_l_len, d_wing_l_ang, d_wing_r_len, d_wing_r_ang, d_major, d_minor)
+    # σ of (d_ori, fwd, lat, d_wing_l_len, d_wing_l_ang, d_wing_r_len, d_wing_r_ang, d_major,
+    # d_minor)
     sigma: list[float] = field(
         default_factory=lambda: [0.02, 0.05, 0.03, 0.1, 0.02, 0.1, 0.02, 0.05, 0.03]
     )
@@ -137,7 +140,7 @@ class BehaviourConfig:
         return cls(modes=modes, **d)
 
 
-def _default() -> BehaviourConfig:
+def _default_modes() -> list[Mode]:
     # Hand-set so tracks show the qualitative statistics the paper describes for Fly-vs-Fly
     # males (mostly idle, slow/fast bouts, abrupt turns, wall following, chasing, threat,
     # climbing); not fitted to data.
@@ -194,19 +197,26 @@ def _default() -> BehaviourConfig:
             drive=[2.0, 0.0, 0.0],
         ),
     ]
-    # Rows: from-mode; sticky diagonals give bouts of ~1/(1-p) frames.
-    transitions = [
-        # idle walk  run  tl   tr   chase threat climb
-        [98.0, 1.0, 0.2, 0.3, 0.3, 0.1, 0.05, 0.05],  # idle
-        [1.5, 95.0, 1.0, 1.0, 1.0, 0.3, 0.1, 0.1],  # walk
-        [0.8, 2.5, 94.0, 1.0, 1.0, 0.5, 0.1, 0.1],  # run
-        [10.0, 25.0, 5.0, 60.0, 0.0, 0.0, 0.0, 0.0],  # turn_left
-        [10.0, 25.0, 5.0, 0.0, 60.0, 0.0, 0.0, 0.0],  # turn_right
-        [3.0, 2.0, 1.0, 0.5, 0.5, 90.0, 1.0, 0.0],  # chase
-        [4.0, 2.0, 1.0, 0.5, 0.5, 1.0, 90.0, 0.0],  # threat
-        [1.5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 97.5],  # climb
-    ]
-    return BehaviourConfig(modes=modes, transitions=transitions)
+    return modes
+
+
+# Rows: from-mode; sticky diagonals give bouts of ~1/(1-p) frames.
+_DEFAULT_TRANSITIONS = (
+    # idle walk  run  tl   tr   chase threat climb
+    [98.0, 1.0, 0.2, 0.3, 0.3, 0.1, 0.05, 0.05],  # idle
+    [1.5, 95.0, 1.0, 1.0, 1.0, 0.3, 0.1, 0.1],  # walk
+    [0.8, 2.5, 94.0, 1.0, 1.0, 0.5, 0.1, 0.1],  # run
+    [10.0, 25.0, 5.0, 60.0, 0.0, 0.0, 0.0, 0.0],  # turn_left
+    [10.0, 25.0, 5.0, 0.0, 60.0, 0.0, 0.0, 0.0],  # turn_right
+    [3.0, 2.0, 1.0, 0.5, 0.5, 90.0, 1.0, 0.0],  # chase
+    [4.0, 2.0, 1.0, 0.5, 0.5, 1.0, 90.0, 0.0],  # threat
+    [1.5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 97.5],  # climb
+)
+
+
+def _default() -> BehaviourConfig:
+    transitions = [list(row) for row in _DEFAULT_TRANSITIONS]
+    return BehaviourConfig(modes=_default_modes(), transitions=transitions)
 
 
 def _aggressive() -> BehaviourConfig:
