@@ -236,25 +236,15 @@ def run_show(args: argparse.Namespace) -> int:
 
 
 def run_continue(args: argparse.Namespace) -> int:
-    from flymimic.flies.eval.continuation import continue_sequences
-    from flymimic.flies.eval.evaluate import load_held_out
+    from flymimic.flies.eval.evaluate import EvalSettings, continuations, load_held_out
     from flymimic.flies.eval.figures import draw_continuation
     from flymimic.flies.policies.loading import load_actor
 
     _one_thread()
+    settings = EvalSettings(args.seed_steps, args.steps, args.samples, args.arenas)
     try:
         held = load_held_out(args.data, args.split)
-        actor = load_actor(args.model, held.meta)
-        c = continue_sequences(
-            actor,
-            held.sequences[: args.arenas],
-            args.seed_steps,
-            args.steps,
-            args.samples,
-            args.seed,
-            held.arena,
-            held.vision,
-        )
+        c = continuations(load_actor(args.model, held.meta), held, settings, args.seed)
     except (ValueError, OSError) as e:
         print(f"error: {e}")
         return 2

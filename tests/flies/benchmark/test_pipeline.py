@@ -1,4 +1,4 @@
-"""``flymimic flies benchmark``: the tiny profile end to end, metrics.json in the issue's shape."""
+"""``flymimic flies benchmark``: the tiny profile end to end, its metrics, report and figures."""
 
 import argparse
 import json
@@ -24,8 +24,11 @@ def bench(tmp_path_factory):
     return out
 
 
-def test_tiny_benchmark_writes_metrics_in_the_issues_shape(bench):
+def test_tiny_benchmark_scores_every_model_on_every_feature_and_reached_horizon(bench):
     m = json.loads((bench / "metrics.json").read_text())
+    # the reference fly scores its own data at exactly the floor
+    assert m["reference"]["nll_per_step"] == m["floor_nll_per_step"]
+    assert m["reference"]["gap_nats_per_step"] == 0.0
     assert set(m["models"]) == set(MODELS)
     assert np.isfinite(m["floor_nll_per_step"]) and "profile" in m["config"]
     horizons = {str(h) for h in (1, 10)}  # tiny: 12 sampled steps reach horizons 1 and 10
@@ -35,6 +38,7 @@ def test_tiny_benchmark_writes_metrics_in_the_issues_shape(bench):
         assert np.isfinite(row["nll_per_step"]) and row["nll_stderr"] > 0
         assert set(row["coverage"]) == horizons
         assert all(set(c) == {"0.5", "0.8", "0.95"} for c in row["coverage"].values())
+        assert all(0 <= v <= 1 for c in row["coverage"].values() for v in c.values() if v == v)
         assert row["train_seconds"] > 0
         assert not row["above_floor"], (name, row["gap_nats_per_step"], row["gap_stderr"])
         assert row["selected_by"] == "val" and row["best_epoch"] >= 1, name

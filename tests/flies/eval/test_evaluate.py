@@ -118,55 +118,40 @@ def test_a_model_scored_without_its_jacobian_shows_up_above_the_floor(data, trai
     assert floor_gap(buggy, floor_lp, n)["above_floor"]
 
 
-def test_cli_continue_and_evaluate(data, trained, tmp_path, capsys):
+def _flies(*argv) -> int:
+    """Run ``flymimic flies ARGV`` in-process; its return code."""
     import argparse
 
     from flymimic.flies.cli import register
 
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())
-    args = parser.parse_args(
-        [
-            "flies",
-            "continue",
-            "--model",
-            str(trained["vrnn"]),
-            "--data",
-            str(data),
-            "--seed-steps",
-            "10",
-            "--steps",
-            "20",
-            "--samples",
-            "3",
-            "--out",
-            str(tmp_path / "c"),
-        ]
+    args = parser.parse_args(["flies", *map(str, argv)])
+    return args.run(args)
+
+
+def test_cli_continue_and_evaluate(data, trained, tmp_path, capsys):
+    common = ("--data", data, "--seed-steps", 10, "--steps", 20)
+    assert (
+        _flies(
+            "continue", "--model", trained["vrnn"], *common, "--samples", 3, "--out", tmp_path / "c"
+        )
+        == 0
     )
-    assert args.run(args) == 0
     z = np.load(tmp_path / "c" / "tracks.npz")
     assert z["state"].shape[1:] == (3, 2, 31, 9)
     assert (tmp_path / "c" / "continuation.png").exists()
-    args = parser.parse_args(
-        [
-            "flies",
-            "evaluate",
-            "--model",
-            str(trained["gru"]),
-            "--data",
-            str(data),
-            "--seed-steps",
-            "10",
-            "--steps",
-            "20",
-            "--samples",
-            "2",
-            "--out",
-            str(tmp_path / "e"),
-        ]
+    assert (
+        _flies(
+            "evaluate", "--model", trained["gru"], *common, "--samples", 2, "--out", tmp_path / "e"
+        )
+        == 0
     )
-    assert args.run(args) == 0
     m = json.loads((tmp_path / "e" / "metrics.json").read_text())
     row = m["models"]["gru"]
     assert {"hist_l1", "nll_per_step", "nll_stderr", "gap_nats_per_step"} <= set(row)
     assert row["nll_per_step"] > m["floor_nll_per_step"] - 3 * row["gap_stderr"]
+    # the command is the pipeline: the same actor and settings give the same numbers
+    settings = EvalSettings(seed_steps=10, steps=20, samples=2, arenas=4)
+    direct = evaluate(actor_from_run(trained["gru"]), data, tmp_path / "direct", settings)
+    assert json.loads(json.dumps(direct["models"]["gru"])) == row

@@ -27,7 +27,7 @@ class Profile:
     head_units: int = 32
     gaussian_size: dict[str, int] = field(default_factory=lambda: {"mixed": 8, "gaussian": 16})
     discrete_size: dict[str, int] = field(default_factory=lambda: {"mixed": 4, "discrete": 8})
-    srnn_bins: int = 51  # issue 5: 51 percentile bins
+    srnn_bins: int = 51  # percentile bins per action of the stochastic RNN
     vrnn_hparams: dict[str, Any] = field(default_factory=dict)
     """more VRNNConfig fields for every VRNN variant (e.g. {decoder: mixture})"""
     # training
@@ -63,10 +63,8 @@ class Profile:
         )
 
 
-# 300 dishes (19 s to simulate): on the first quick profile's 30, a cfc run's validation loss
-# rose from 15 (step 600) to 77 nats/step (step 3,600) as its training loss fell, and no model
-# learned to pull the wings back to rest (wing-angle L1 1.0-1.3); on 300, vrnn_discrete came
-# within 1.4 nats/step of the floor in 800 steps, 1.2 with the mixture decoder (docs/flies.md)
+# 300 dishes: on a few dozen the models overfit and none learns to pull the wings back to
+# rest; the mixture decoder brings VRNN-PI closest to the floor (docs/experiments/flies.md)
 QUICK = Profile(
     "quick",
     arenas=300,
@@ -128,8 +126,7 @@ PROFILES: dict[str, Profile] = {
         best_of_k=10,
     ),
     "quick": QUICK,
-    # quick's data and evaluation, trained three times longer: 40.5 min on 2 cores (measured
-    # with another job on them for the first half); the VRNN-PI gaps fall to 0.73-0.82
+    # quick's data and evaluation, trained three times longer (about 40 min on 2 cores)
     "long": replace(QUICK, name="long", train_steps={"vrnn": 1500, "srnn": 4000, "cfc": 3000}),
     # section 4: 120-d Gaussian, 60 binary, 60 + 30 mixed; GRU with 128 units (not given in
     # the paper: flymimic's default); 100 continuations per seed sequence

@@ -47,8 +47,8 @@ def hdr_coverage(
     samples [N, M, 2] (M sampled positions for each of N cases), truth [N, 2]. The α-HDR is
     {p : KDE(p) ≥ the (1 − α) quantile of the density of the samples}, each sample's density
     taken under the KDE of the *other* M − 1 (with its own kernel, a sample sits on a bump no
-    new point sees: the threshold rose and a calibrated forecast covered 0.42 / 0.70 / 0.86 of
-    the truths at M = 50 instead of 0.50 / 0.80 / 0.95). With k of the M samples below the
+    new point sees, which raises the threshold and makes a calibrated forecast under-cover).
+    With k of the M samples below the
     truth's density, k is uniform on 0..M for a calibrated forecast, so a case counts
     clip(k + 1 − (1 − α)(M + 1), 0, 1): the finite-M quantile made exact in expectation
     (whole cases except the one straddling the cut). Returns level -> mean count (NaN when no

@@ -98,6 +98,21 @@ def floor(held: HeldOut) -> tuple[np.ndarray | None, dict[str, Any]]:
     return floor_lp, {"floor_nll_per_step": nll, "floor_stderr": se}
 
 
+def continuations(actor: Actor, held: HeldOut, settings: EvalSettings, seed: int) -> Continuation:
+    """``settings.samples`` continuations of each of the first ``settings.arenas`` held-out
+    sequences, seeded with their first ``settings.seed_steps``."""
+    return continue_sequences(
+        actor,
+        held.sequences[: settings.arenas],
+        settings.seed_steps,
+        settings.steps,
+        settings.samples,
+        seed,
+        held.arena,
+        held.vision,
+    )
+
+
 def score(
     actor: Actor,
     held: HeldOut,
@@ -152,16 +167,7 @@ def evaluate_actor(
 ) -> tuple[dict[str, Any], Continuation]:
     """Continue ``settings.arenas`` seed sequences, score and draw them into ``folder`` (file
     names start with ``prefix``); (metrics, continuation)."""
-    c = continue_sequences(
-        actor,
-        held.sequences[: settings.arenas],
-        settings.seed_steps,
-        settings.steps,
-        settings.samples,
-        seed,
-        held.arena,
-        held.vision,
-    )
+    c = continuations(actor, held, settings, seed)
     m = score(actor, held, c, settings, seed, floor_lp)
     draw(held, c, settings.seed_steps, folder, prefix, label)
     return m, c
