@@ -118,7 +118,7 @@ def train_step(row: str, profile, batch: dict[str, torch.Tensor]) -> Callable[[]
     return step
 
 
-def main() -> None:
+def _arguments() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument(
@@ -135,7 +135,27 @@ def main() -> None:
     )
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", default=str(Path(__file__).with_suffix(".json")))
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def _print_table(profile, results: list[dict], repeats: int) -> None:
+    print(
+        f"profile {profile.name}: B={profile.batch_size} T={profile.window} "
+        f"K={profile.particles} hidden={profile.hidden}, {torch.get_num_threads()} thread(s), "
+        f"torch {torch.__version__}; median of {repeats}"
+    )
+    print(
+        f"{'model':<14} {'objective':<13} {'params':>7} {'step ms':>8} {'seq/s':>7} {'vs srnn':>8}"
+    )
+    for r in results:
+        print(
+            f"{r['model']:<14} {r['objective']:<13} {r['parameters']:>7,} "
+            f"{r['step_ms']:>8.0f} {r['sequences_per_s']:>7.1f} {r['vs_srnn']:>7.2f}x"
+        )
+
+
+def main() -> None:
+    args = _arguments()
     torch.set_num_threads(args.threads)
     profile = PROFILES[args.profile]
     rows = list(dict.fromkeys([*args.models, PEER]))  # srnn is the peer of every row
@@ -157,19 +177,7 @@ def main() -> None:
                 "vs_srnn": rate / (b / seconds[PEER]),
             }
         )
-    print(
-        f"profile {profile.name}: B={b} T={profile.window} K={profile.particles} "
-        f"hidden={profile.hidden}, {torch.get_num_threads()} thread(s), torch "
-        f"{torch.__version__}; median of {args.repeats}"
-    )
-    print(
-        f"{'model':<14} {'objective':<13} {'params':>7} {'step ms':>8} {'seq/s':>7} {'vs srnn':>8}"
-    )
-    for r in results:
-        print(
-            f"{r['model']:<14} {r['objective']:<13} {r['parameters']:>7,} "
-            f"{r['step_ms']:>8.0f} {r['sequences_per_s']:>7.1f} {r['vs_srnn']:>7.2f}x"
-        )
+    _print_table(profile, results, args.repeats)
     meta = {
         "profile": profile.name,
         "batch": b,

@@ -46,15 +46,26 @@ def _srnn_edges(data: Path, p: Profile) -> list[list[float]]:
     return percentile_edges(y, p.srnn_bins)
 
 
+def _data_section(options: dict[str, Any], p: Profile, validate: bool) -> Any:
+    """Whole windows of the file's train split, targets normalised; the val split as the
+    ``validation`` source when the file has one."""
+    from flymimic.train.config import DataSection
+
+    return DataSection(
+        task="flies",
+        options=options,
+        window=p.window,
+        shift=p.window,
+        validation_split=0.0,
+        validation_sources=["validation"] if validate else [],
+        normalise_targets=True,
+        batch_size=p.batch_size,
+    )
+
+
 def run_config(name: str, data: Path, p: Profile, seed: int) -> tuple[Any, dict[str, Any]]:
     """(the trainer's RunConfig of benchmark model ``name``, the record's first fields)."""
-    from flymimic.train.config import (
-        DataSection,
-        ModelSection,
-        ObjectiveSection,
-        RunConfig,
-        TrainSection,
-    )
+    from flymimic.train.config import ModelSection, ObjectiveSection, RunConfig, TrainSection
 
     model, hparams, objective = model_spec(name, p)
     if model == "srnn":
@@ -72,16 +83,7 @@ def run_config(name: str, data: Path, p: Profile, seed: int) -> tuple[Any, dict[
         name=name,
         seed=seed,
         model=ModelSection(model, hparams),
-        data=DataSection(
-            task="flies",
-            options=options,
-            window=p.window,
-            shift=p.window,
-            validation_split=0.0,
-            validation_sources=["validation"] if validate else [],
-            normalise_targets=True,
-            batch_size=p.batch_size,
-        ),
+        data=_data_section(options, p, validate),
         objective=ObjectiveSection(objective["name"], objective.get("options", {})),
         train=TrainSection(
             epochs=10**6,

@@ -112,12 +112,7 @@ def continue_tracks(
     policy_state = actor.seed(
         rows(perception).to(torch.float64), rows(action).to(torch.float64), ~rows(clipped), M, g
     )
-    states = np.empty((A, M, F, S + steps + 1, 9))
-    actions = np.empty((A, M, F, S + steps, 9))
-    clips = np.zeros((A, M, F, S + steps), dtype=bool)
-    states[:, :, :, : S + 1] = state[:, None, :, : S + 1]
-    actions[:, :, :, :S] = action[:, None, :, :S]
-    clips[:, :, :, :S] = clipped[:, None, :, :S]
+    states, actions, clips = _seeded_tracks(state, action, clipped, M, S, steps)
     world = DishWorld(arena, vision)
     start = np.repeat(state[:, None, :, S], M, axis=1).reshape(A * M, F, 9)
     x = world.reset(seed, state=FlyState.from_stacked(torch.as_tensor(start, dtype=torch.float64)))
@@ -134,6 +129,21 @@ def continue_tracks(
         "vision": vision,
     }
     return Continuation(states, actions, clips, np.array(state[:, :, : L + 1]), S, meta)
+
+
+def _seeded_tracks(
+    state: np.ndarray, action: np.ndarray, clipped: np.ndarray, M: int, S: int, steps: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(states, actions, clipped) [A, M, F, S+steps(+1), ...] holding the data's first S steps
+    in every sample; the rest is filled by :func:`_roll`."""
+    A, F = action.shape[:2]
+    states = np.empty((A, M, F, S + steps + 1, 9))
+    actions = np.empty((A, M, F, S + steps, 9))
+    clips = np.zeros((A, M, F, S + steps), dtype=bool)
+    states[:, :, :, : S + 1] = state[:, None, :, : S + 1]
+    actions[:, :, :, :S] = action[:, None, :, :S]
+    clips[:, :, :, :S] = clipped[:, None, :, :S]
+    return states, actions, clips
 
 
 def _roll(

@@ -63,6 +63,11 @@ class HeldOut:
     def vision(self) -> str:
         return str(self.meta.get("vision", "inverse"))
 
+    @property
+    def truth(self) -> np.ndarray:
+        """Every held-out frame of every fly, [1, F, ΣT, 9]: what rollouts are compared to."""
+        return np.concatenate([s.state for s in self.sequences], axis=1)[None]
+
 
 def held_out(path: str | Path, split: str = "test") -> tuple[list, np.ndarray, np.ndarray, dict]:
     """(sequences of the split's arenas, windows, clipped, meta) of a dataset file; an empty
@@ -122,9 +127,8 @@ def score(
     floor_lp: np.ndarray | None,
 ) -> dict[str, Any]:
     """The metrics of one actor from its continuations ``c`` and the held-out windows."""
-    truth = np.concatenate([s.state for s in held.sequences], axis=1)[None]  # [1, F, ΣT, 9]
     rollouts = c.state[:, :, :, settings.seed_steps :]  # sampled part, from the last seed state
-    m: dict[str, Any] = {"hist_l1": histogram_distances(rollouts, truth, held.arena.radius)}
+    m: dict[str, Any] = {"hist_l1": histogram_distances(rollouts, held.truth, held.arena.radius)}
     log_p, n = log_likelihoods(actor, held.windows, held.clipped, seed=seed)
     m["nll_per_step"], m["nll_stderr"] = nll_summary(log_p, n)
     m["likelihood"] = "exact" if actor.exact else "particle estimate (SMC)"
@@ -146,10 +150,10 @@ def score(
 def draw(held: HeldOut, c: Continuation, seed_steps: int, folder: Path, prefix: str, label: str):
     """Figures 3, 4 and 5 of actor ``label``: ``folder/{prefix}{continuation,histograms,
     kde}.png``."""
-    truth = np.concatenate([s.state for s in held.sequences], axis=1)[None]
     rollouts = c.state[:, :, :, seed_steps:]
     name = lambda figure: folder / f"{prefix}{figure}"  # noqa: E731
-    figures.draw_histograms(rollouts, truth, held.arena.radius, name("histograms.png"), label)
+    radius = held.arena.radius
+    figures.draw_histograms(rollouts, held.truth, radius, name("histograms.png"), label)
     c.meta["policy"] = label
     figures.draw_continuation(c, name("continuation.png"))
     figures.draw_kde_heatmaps(c, name("kde.png"))
