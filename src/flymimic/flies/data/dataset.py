@@ -13,7 +13,8 @@ File layout (``write_dataset`` / ``read_dataset``)::
     /seq/NNNNNN/            one group per sequence: state [F, T+1, 9], perception [F, T, 151],
                             action [F, T, 9], clipped [F, T], mode [F, T] (simulated only);
                             attrs: arena_id
-    /windows/<split>        [W, 200, 160] float32 (x then y);  <split>_index [W, 3] = (seq, fly, start)
+    /windows/<split>        [W, 200, 160] float32 (x then y)
+    /windows/<split>_index  [W, 3] = (seq, fly, start)
     /windows/<split>_clipped  bool [W, 200]  steps to leave out of likelihoods
 """
 
@@ -28,7 +29,7 @@ import h5py
 import numpy as np
 
 from flymimic.flies.data.formats import GapPolicy, Tracks, split_gaps
-from flymimic.flies.reference.simulate import Recording
+from flymimic.flies.world.recording import Recording
 
 FORMAT = "flymimic.flies"
 VERSION = 1
@@ -51,7 +52,11 @@ class Sequence:
 def sequences_from_recording(rec: Recording) -> list[Sequence]:
     return [
         Sequence(
-            rec.state[i], rec.perception[i], rec.action[i], rec.clipped[i], int(rec.arena_id[i]),
+            rec.state[i],
+            rec.perception[i],
+            rec.action[i],
+            rec.clipped[i],
+            int(rec.arena_id[i]),
             None if rec.mode is None else rec.mode[i],
         )
         for i in range(rec.state.shape[0])
@@ -124,40 +129,58 @@ def write_dataset(
     splits = split_arenas(arena_ids, fractions, seed)
     clipped_total = sum(int(s.clipped.sum()) for s in seqs)
     steps_total = sum(int(s.clipped.size) for s in seqs)
-    meta = {**meta, "window": window, "stride": stride, "split_fractions": list(fractions),
-            "split_seed": seed, "clipped_fraction": clipped_total / max(steps_total, 1),
-            "splits": {k: v.tolist() for k, v in splits.items()}}
+    meta = {
+        **meta,
+        "window": window,
+        "stride": stride,
+        "split_fractions": list(fractions),
+        "split_seed": seed,
+        "clipped_fraction": clipped_total / max(steps_total, 1),
+        "splits": {k: v.tolist() for k, v in splits.items()},
+    }
     counts = {}
     path.parent.mkdir(parents=True, exist_ok=True)
     with h5py.File(path, "w") as h:
         h.attrs["format"] = FORMAT
         h.attrs["version"] = VERSION
         h.attrs["meta"] = json.dumps(meta)
-        g = h.create_group("seq")
-        for i, s in enumerate(seqs):
-            sg = g.create_group(f"{i:06d}")
-            sg.attrs["arena_id"] = s.arena_id
-            sg.create_dataset("state", data=s.state, compression="gzip")
-            sg.create_dataset("perception", data=s.perception.astype(np.float32), compression="gzip")
-            sg.create_dataset("action", data=s.action, compression="gzip")
-            sg.create_dataset("clipped", data=s.clipped)
-            if s.mode is not None:
-                sg.create_dataset("mode", data=s.mode)
+        _write_sequences(h.create_group("seq"), seqs)
         wg = h.create_group("windows")
         for name in SPLITS:
             idx = window_index(seqs, splits[name], window, stride, rng)
-            data = np.empty((len(idx), window, 160), dtype=np.float32)
-            clip = np.empty((len(idx), window), dtype=bool)
-            for w, (i, f, t0) in enumerate(idx):
-                s = seqs[i]
-                data[w, :, :151] = s.perception[f, t0 : t0 + window]
-                data[w, :, 151:] = s.action[f, t0 : t0 + window]
-                clip[w] = s.clipped[f, t0 : t0 + window]
+            data, clip = _cut_windows(seqs, idx, window)
             wg.create_dataset(name, data=data, compression="gzip")
             wg.create_dataset(f"{name}_index", data=idx)
             wg.create_dataset(f"{name}_clipped", data=clip)
             counts[name] = len(idx)
     return counts
+
+
+def _write_sequences(g: h5py.Group, seqs: list[Sequence]) -> None:
+    for i, s in enumerate(seqs):
+        sg = g.create_group(f"{i:06d}")
+        sg.attrs["arena_id"] = s.arena_id
+        sg.create_dataset("state", data=s.state, compression="gzip")
+        sg.create_dataset("perception", data=s.perception.astype(np.float32), compression="gzip")
+        sg.create_dataset("action", data=s.action, compression="gzip")
+        sg.create_dataset("clipped", data=s.clipped)
+        if s.mode is not None:
+            sg.create_dataset("mode", data=s.mode)
+
+
+def _cut_windows(
+    seqs: list[Sequence], idx: np.ndarray, window: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(windows [W, window, 160] float32 of x then y, clipped [W, window]) at ``idx`` rows
+    (seq, fly, start)."""
+    data = np.empty((len(idx), window, 160), dtype=np.float32)
+    clip = np.empty((len(idx), window), dtype=bool)
+    for w, (i, f, t0) in enumerate(idx):
+        s = seqs[i]
+        data[w, :, :151] = s.perception[f, t0 : t0 + window]
+        data[w, :, 151:] = s.action[f, t0 : t0 + window]
+        clip[w] = s.clipped[f, t0 : t0 + window]
+    return data, clip
 
 
 def read_meta(path: str | Path) -> dict[str, Any]:
@@ -183,8 +206,11 @@ def read_dataset(path: str | Path) -> tuple[list[Sequence], dict[str, Any]]:
             g = h["seq"][name]
             seqs.append(
                 Sequence(
-                    g["state"][()], g["perception"][()].astype(np.float64), g["action"][()],
-                    g["clipped"][()], int(g.attrs["arena_id"]),
+                    g["state"][()],
+                    g["perception"][()].astype(np.float64),
+                    g["action"][()],
+                    g["clipped"][()],
+                    int(g.attrs["arena_id"]),
                     g["mode"][()] if "mode" in g else None,
                 )
             )
