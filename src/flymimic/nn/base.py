@@ -102,6 +102,15 @@ class SequenceModel(nn.Module):
         """The hyperparameters as plain JSON-able values (what a checkpoint stores)."""
         return dataclasses.asdict(self.config)
 
+    # ----------------------------------------------------------------- training hooks
+    def apply_weight_constraints(self) -> None:
+        """Project the weights back into their allowed set after an optimiser step (LTC/NCP
+        conductances >= 0 without the softplus); nothing for models without constraints."""
+
+    def adapt(self, windows: Any) -> None:
+        """Fit statistics the model keeps of its training data before the first step (a CNN
+        head's pixel normalisation); nothing for models that keep none."""
+
     # ----------------------------------------------------------------- interface
     @property
     def state_is_pair(self) -> bool:

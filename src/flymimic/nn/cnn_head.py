@@ -25,9 +25,11 @@ images for inputs. Its checkpoint kind is ``conv_sequence_model`` (see ``nn/chec
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -185,7 +187,8 @@ class ConvSequenceModel(nn.Module):
         head: CNNHeadConfig | dict[str, Any] | None = None,
         **hparams: Any,
     ) -> ConvSequenceModel:
-        """``ConvSequenceModel.build("ncp", 4, head={"height": 72, "width": 128}, **ncp_hparams)``."""
+        """``ConvSequenceModel.build("ncp", 4, head={"height": 72, "width": 128}, **hparams)``
+        (``hparams``: the core's)."""
         head_cfg = head if isinstance(head, CNNHeadConfig) else _head_config(head or {})
         h = CNNHead(head_cfg)
         return cls(h, build(core, h.output_size, output_size, **hparams))
@@ -222,9 +225,18 @@ class ConvSequenceModel(nn.Module):
 
     def apply_weight_constraints(self) -> None:
         """The core's constraints (LTC/NCP conductances >= 0 without the softplus), if any."""
-        constrain = getattr(self.core, "apply_weight_constraints", None)
-        if constrain is not None:
-            constrain()
+        self.core.apply_weight_constraints()
+
+    def adapt(self, windows: Any) -> None:
+        """Normalise pixels with the statistics of ``windows`` (see :func:`pixel_statistics`)."""
+        self.head.set_normalisation(*pixel_statistics(windows))
+
+    def load_head_from(self, donor: torch.nn.Module, where: str) -> None:
+        """Copy ``donor``'s CNN head weights into this one's; ``where`` names the donor in the
+        error raised when it has no head of this config."""
+        if not isinstance(donor, ConvSequenceModel) or donor.head.config != self.head.config:
+            raise ValueError(f"{where} has no CNN head of this config ({self.head.config})")
+        self.head.load_state_dict(donor.head.state_dict())
 
     def forward(
         self,
@@ -255,3 +267,28 @@ def _head_config(values: dict[str, Any]) -> CNNHeadConfig:
             f"CNN head: unknown field(s) {', '.join(unknown)}; allowed: {', '.join(sorted(fields))}"
         )
     return CNNHeadConfig(**values)
+
+
+def pixel_statistics(
+    windows: Sequence[dict[str, torch.Tensor]], count: int = 32
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-channel mean and variance of pixels scaled to [0, 1] over ``count`` windows spread
+    evenly through ``windows`` (each ``{"inputs": [T, H, W, C], "mask": [T]}``; padding left
+    out): what a fresh CNN head normalises with (Table 4.3; the thesis's Keras Normalization
+    layer was adapted to its recordings the same way)."""
+    picks = np.unique(
+        np.linspace(0, len(windows) - 1, min(count, len(windows))).round().astype(int)
+    )
+    total = square = 0.0
+    frames = 0
+    for i in picks:
+        w = windows[int(i)]
+        x = w["inputs"][w["mask"] > 0].to(torch.float64) / 255.0  # [frames, H, W, C]
+        x = x.reshape(-1, x.shape[-1])
+        total = total + x.sum(0)
+        square = square + x.square().sum(0)
+        frames += x.shape[0]
+    if frames == 0:
+        raise ValueError("pixel_statistics: the training windows hold no frames")
+    mean = total / frames
+    return mean.float(), (square / frames - mean.square()).clamp_min(0).float()

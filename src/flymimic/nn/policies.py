@@ -25,6 +25,7 @@ from typing import Any
 import torch
 
 from flymimic.nn.base import SequenceModel, build, model_class
+from flymimic.nn.cnn_head import ConvSequenceModel
 
 _POLICIES: dict[str, type[SequenceModel]] = {}
 CHECKPOINT_KIND = "stochastic_policy"
@@ -64,8 +65,13 @@ def build_policy(name: str, input_size: int, output_size: int, **hparams: Any) -
     return cls(int(input_size), int(output_size), cls.make_config(**hparams))
 
 
-def build_any(name: str, input_size: int, output_size: int, **hparams: Any) -> SequenceModel:
-    """A stochastic policy if ``name`` is one, else ``flymimic.nn.build``'s sequence model."""
+def build_any(name: str, input_size: int, output_size: int, **hparams: Any) -> torch.nn.Module:
+    """A stochastic policy if ``name`` is one, else ``flymimic.nn.build``'s sequence model; with
+    ``hparams["head"]`` (a :class:`~flymimic.nn.cnn_head.CNNHeadConfig` mapping) that model on
+    the features of a CNN head, for pixel inputs ([B, T, H, W, C]; ``input_size`` is unused)."""
+    if "head" in hparams:
+        head = hparams.pop("head")
+        return ConvSequenceModel.build(name, output_size, head=head, **hparams)
     if name in _POLICIES:
         return build_policy(name, input_size, output_size, **hparams)
     model_class(name)  # the sequence-model registry's error message for an unknown name

@@ -156,10 +156,8 @@ class StochasticRNN(SequenceModel):
 
     def apply_weight_constraints(self) -> None:
         """Pass the trainer's after-step hook on to both layers (LTC-type models clip there)."""
-        for layer in (self.layer1, self.layer2):
-            hook = getattr(layer, "apply_weight_constraints", None)
-            if hook is not None:
-                hook()
+        self.layer1.apply_weight_constraints()
+        self.layer2.apply_weight_constraints()
 
     # ----------------------------------------------------------------- state
     def initial_state(self, batch_size, device=None, dtype=None) -> tuple:

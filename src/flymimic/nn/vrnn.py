@@ -381,9 +381,7 @@ class VRNN(SequenceModel):
 
     def apply_weight_constraints(self) -> None:
         """Pass the trainer's after-step hook on to γ (LTC-type recurrences clip there)."""
-        hook = getattr(self.recurrence, "apply_weight_constraints", None)
-        if hook is not None:
-            hook()
+        self.recurrence.apply_weight_constraints()
 
     # ----------------------------------------------------------------- state
     def initial_state(self, batch_size, device=None, dtype=None) -> VRNNState:

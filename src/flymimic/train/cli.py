@@ -20,6 +20,7 @@ from flymimic.train.config import (
     parse_overrides,
     read_file,
     to_dict,
+    with_training_settings,
 )
 from flymimic.train.multiseed import train_seeds
 from flymimic.train.trainer import train
@@ -60,7 +61,7 @@ def resolve_config(args: argparse.Namespace) -> tuple[RunConfig, Path]:
         if not (run_dir / "config.yaml").is_file():
             raise ConfigError(f"--resume: {run_dir / 'config.yaml'} not found")
         data = apply_overrides(read_file(run_dir / "config.yaml"), overrides)
-        return from_dict(RunConfig, data), run_dir
+        return with_training_settings(from_dict(RunConfig, data)), run_dir
     config = load_config(args.config, overrides)
     return config, Path(args.runs) / config.name
 

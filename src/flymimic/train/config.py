@@ -17,6 +17,7 @@ import dataclasses
 import json
 import types
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -91,7 +92,8 @@ class TrainSection:
     decay_steps: int | None = None
     """None: decay every epoch; N: staircase decay every N steps (the thesis code)"""
     warmup_steps: int = 0
-    """ramp the learning rate linearly from lr / warmup_steps to lr over the first steps (0: none)"""
+    """ramp the learning rate linearly from lr / warmup_steps to lr over the first steps
+    (0: none)"""
     weight_decay: float = 0.0
     grad_clip: float | None = None
     """clip the global gradient norm to this (None: no clipping)"""
@@ -100,7 +102,16 @@ class TrainSection:
     select_by: Literal["train", "val", "sum"] = "train"
     """figure that picks checkpoints/best: the thesis found lowest train loss flew best"""
     threads: int = 2
+    """torch's intra-op threads while training (restored afterwards)"""
     progress: bool = True
+    init_from: str | None = None
+    """start from the weights of this run or checkpoint folder, and keep its normalisation (the
+    fine-tuning step of Algorithm 2)"""
+    head_from: str | None = None
+    """start the CNN head (only) from this trained pixel policy's"""
+    freeze_head: bool = False
+    """train the core alone on a fixed CNN head (the drone's quick profile shares one trained
+    head between architectures)"""
 
 
 @dataclass
@@ -129,6 +140,47 @@ class RunConfig:
     tune: TuneSection = field(default_factory=TuneSection)
 
 
+TRAINING_SETTINGS = ("init_from", "head_from", "freeze_head")
+"""``train`` fields that run folders written before they existed kept in ``model.hparams``."""
+
+
+def with_training_settings(config: RunConfig) -> RunConfig:
+    """``config`` with :data:`TRAINING_SETTINGS` found in ``model.hparams`` moved to ``train``.
+
+    Older run folders (and callers not yet switched) put them among the model's hyperparameters;
+    this runs after dotted overrides are applied, so ``model.hparams.init_from=...`` still works.
+    A setting given in both places with different values is refused.
+    """
+    hparams = dict(config.model.hparams)
+    moved: dict[str, Any] = {}
+    hints = typing.get_type_hints(TrainSection)
+    for name in TRAINING_SETTINGS:
+        if name not in hparams:
+            continue
+        value = hparams.pop(name)
+        value = (
+            bool(value)
+            if name == "freeze_head"
+            else _convert(
+                hints[name], None if value is None else str(value), f"model.hparams.{name}"
+            )
+        )
+        current = getattr(config.train, name)
+        if current != getattr(TrainSection(), name) and current != value:
+            raise ConfigError(
+                f"model.hparams.{name}: {value!r} contradicts train.{name}: {current!r}; "
+                f"set train.{name} only"
+            )
+        moved[name] = value
+    if not moved:
+        return config
+    return dataclasses.replace(
+        config,
+        model=dataclasses.replace(config.model, hparams=hparams),
+        train=dataclasses.replace(config.train, **moved),
+    )
+
+
 # ----------------------------------------------------------------------------- reading
 def _describe(tp: Any) -> str:
     origin = typing.get_origin(tp)
@@ -154,8 +206,9 @@ def _describe(tp: Any) -> str:
 
 
 def _convert(tp: Any, value: Any, key: str) -> Any:
-    origin = typing.get_origin(tp)
+    """``value`` checked (and where lossless converted) to the field type ``tp``."""
     wrong = ConfigError(f"{key}: expected {_describe(tp)}, got {value!r}")
+    origin = typing.get_origin(tp)
     if tp is Any:
         return value
     if dataclasses.is_dataclass(tp):
@@ -165,19 +218,7 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
             raise wrong
         return value
     if origin in (typing.Union, types.UnionType):
-        args = typing.get_args(tp)
-        if value is None:
-            if type(None) in args:
-                return None
-            raise wrong
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _convert(arg, value, key)
-            except ConfigError:
-                pass
-        raise wrong
+        return _convert_union(typing.get_args(tp), value, key, wrong)
     if origin is list:
         if not isinstance(value, list | tuple):
             raise wrong
@@ -187,28 +228,55 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
         if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
             raise wrong
         return dict(value)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise wrong
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise wrong
-        return value
-    if tp is float:
-        if isinstance(value, str):  # YAML 1.1 reads 3e-4 (no dot) as a string
-            try:
-                return float(value)
-            except ValueError:
-                raise wrong from None
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise wrong
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise wrong
-        return value
+    if tp in _SCALARS:
+        return _SCALARS[tp](value, wrong)
     raise ConfigError(f"{key}: unsupported field type {tp}")  # a bug in a section, not in input
+
+
+def _convert_union(args: tuple, value: Any, key: str, wrong: ConfigError) -> Any:
+    """The first member of ``args`` that accepts ``value`` (None only where NoneType is one)."""
+    if value is None:
+        if type(None) in args:
+            return None
+        raise wrong
+    for arg in args:
+        if arg is type(None):
+            continue
+        try:
+            return _convert(arg, value, key)
+        except ConfigError:
+            pass
+    raise wrong
+
+
+def _exactly(kind: type) -> Callable[[Any, ConfigError], Any]:
+    """A checker accepting instances of ``kind`` only (bool is not an int here)."""
+
+    def check(value: Any, wrong: ConfigError) -> Any:
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise wrong
+        return value
+
+    return check
+
+
+def _number(value: Any, wrong: ConfigError) -> float:
+    if isinstance(value, str):  # YAML 1.1 reads 3e-4 (no dot) as a string
+        try:
+            return float(value)
+        except ValueError:
+            raise wrong from None
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise wrong
+    return float(value)
+
+
+_SCALARS: dict[type, Callable[[Any, ConfigError], Any]] = {
+    bool: _exactly(bool),
+    int: _exactly(int),
+    float: _number,
+    str: _exactly(str),
+}
 
 
 def from_dict(cls: type, data: Any, prefix: str = "") -> Any:
@@ -309,7 +377,7 @@ def load_config(
         pairs = parse_overrides(list(pairs))  # type: ignore[arg-type]
     data = apply_overrides(data, pairs)  # type: ignore[arg-type]
     try:
-        return from_dict(RunConfig, data)
+        return with_training_settings(from_dict(RunConfig, data))
     except ConfigError as e:
         raise ConfigError(f"{path}: {e}" if path is not None else str(e)) from None
 

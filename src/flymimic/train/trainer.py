@@ -33,19 +33,24 @@ import math
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
 from flymimic.common.files import atomic_write_text
 from flymimic.nn import build_any
-from flymimic.nn.cnn_head import ConvSequenceModel
 from flymimic.train import checkpoints
-from flymimic.train.config import ConfigError, RunConfig, dump_yaml, from_dict, read_file
+from flymimic.train.config import (
+    ConfigError,
+    RunConfig,
+    dump_yaml,
+    from_dict,
+    read_file,
+    with_training_settings,
+)
 from flymimic.train.data import Normaliser, WindowDataset, make_loader, split_episodes
 from flymimic.train.objectives import Objective, make_objective
 from flymimic.train.tasks import TaskData, load_task
@@ -134,67 +139,34 @@ def prepare_data(
 
 
 def build_model(config: RunConfig, prepared: Prepared) -> torch.nn.Module:
-    """The zoo model ``model.name``; with ``hparams.head`` the CNN head of Table 4.3 before it
-    (pixel inputs, the drone); ``hparams.init_from``: start from a checkpoint's weights (the
-    fine-tuning step of Algorithm 2); ``hparams.head_from``: only the CNN head's, from a trained
-    pixel model; ``hparams.freeze_head``: train the core alone (the drone's quick profile, which
-    shares one trained head between architectures)."""
-    hparams = dict(config.model.hparams)
-    init_from = hparams.pop("init_from", None)
-    head_from = hparams.pop("head_from", None)
-    freeze_head = bool(hparams.pop("freeze_head", False))
-    if (head_from is not None or freeze_head) and "head" not in hparams:
-        raise ConfigError("model.hparams: head_from / freeze_head need a CNN head (hparams.head)")
+    """The model ``model.name`` with ``model.hparams`` (``flymimic.nn.build_any``), started as
+    the ``train`` section says: from ``init_from``'s weights, with ``head_from``'s CNN head, or
+    fitted to the training windows (:meth:`adapt`); ``freeze_head`` then fixes the head."""
+    t = config.train
+    if (t.head_from is not None or t.freeze_head) and "head" not in config.model.hparams:
+        raise ConfigError(
+            "train.head_from / train.freeze_head need a CNN head (model.hparams.head)"
+        )
     output_size = prepared.objective.output_size(prepared.task.target_size)
     try:
-        if "head" in hparams:
-            model = ConvSequenceModel.build(
-                config.model.name, output_size, head=hparams.pop("head"), **hparams
-            )
-        else:
-            model = build_any(config.model.name, prepared.task.input_size, output_size, **hparams)
+        model = build_any(
+            config.model.name, prepared.task.input_size, output_size, **config.model.hparams
+        )
     except (TypeError, ValueError) as e:
         raise ConfigError(f"model.hparams: {e}") from None
-    if init_from is not None:
-        model.load_state_dict(checkpoints.load_trained(init_from).model.state_dict())
-    if head_from is not None:
-        donor = checkpoints.load_trained(head_from).model
-        if not isinstance(donor, ConvSequenceModel) or donor.head.config != model.head.config:
-            raise ConfigError(
-                f"model.hparams.head_from: {head_from} has no CNN head of this config "
-                f"({model.head.config})"
-            )
-        model.head.load_state_dict(donor.head.state_dict())
-    if isinstance(model, ConvSequenceModel) and init_from is None and head_from is None:
-        model.head.set_normalisation(*pixel_statistics(prepared.train_set))
-    if freeze_head:
+    if t.init_from is not None:
+        model.load_state_dict(checkpoints.load_trained(t.init_from).model.state_dict())
+    if t.head_from is not None:
+        donor = checkpoints.load_trained(t.head_from).model
+        try:
+            model.load_head_from(donor, where=f"train.head_from: {t.head_from}")
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+    if t.init_from is None and t.head_from is None:
+        model.adapt(prepared.train_set)  # statistics a fresh model keeps of its data
+    if t.freeze_head:
         model.freeze_head()
     return model
-
-
-def pixel_statistics(
-    dataset: WindowDataset, windows: int = 32
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-channel mean and variance of pixels scaled to [0, 1] over ``windows`` training
-    windows spread evenly through ``dataset`` (padding left out): what a fresh CNN head
-    normalises with (Table 4.3; the thesis's Keras Normalization layer was adapted to its
-    recordings the same way)."""
-    picks = np.unique(
-        np.linspace(0, len(dataset) - 1, min(windows, len(dataset))).round().astype(int)
-    )
-    total = square = 0.0
-    count = 0
-    for i in picks:
-        w = dataset[int(i)]
-        x = w["inputs"][w["mask"] > 0].to(torch.float64) / 255.0  # [frames, H, W, C]
-        x = x.reshape(-1, x.shape[-1])
-        total = total + x.sum(0)
-        square = square + x.square().sum(0)
-        count += x.shape[0]
-    if count == 0:
-        raise ValueError("pixel_statistics: the training windows hold no frames")
-    mean = total / count
-    return mean.float(), (square / count - mean.square()).clamp_min(0).float()
 
 
 @torch.no_grad()
@@ -322,6 +294,48 @@ def _tensorboard(run_dir: Path):
     return SummaryWriter(str(run_dir / "tensorboard"))
 
 
+@dataclass
+class LoopState:
+    """Where training stands: what every checkpoint stores (``state.json``'s ``trainer``) and a
+    resumed run starts from."""
+
+    step: int = 0
+    epoch: int = 0  # epochs completed
+    batch: int = 0  # batches of the current epoch done (a resumed loader skips them)
+    sums: dict[str, float] = field(default_factory=dict)  # each term summed over those batches
+    batches: int = 0  # how many batches ``sums`` holds
+    best: float = math.inf  # the selection figure of checkpoints/best
+    best_epoch: int = -1
+    best_row: dict[str, float] = field(default_factory=dict)  # its train/val/sum_loss
+    stale_epochs: int = 0  # evaluations since the last improvement (early stopping)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class Training:
+    """One run's fixed parts, built before the first step."""
+
+    config: RunConfig
+    run_dir: Path
+    prepared: Prepared
+    model: torch.nn.Module
+    groups: dict[str, tuple[list[torch.nn.Parameter], str]]  # optimiser -> (params, term)
+    optimisers: dict[str, torch.optim.Optimizer]
+    steps_per_epoch: int
+    total_steps: int
+
+    @property
+    def objective(self) -> Objective:
+        return self.prepared.objective
+
+    def save(self, folder: Path, state: LoopState) -> None:
+        checkpoints.save(
+            folder, self.model, self.prepared.normaliser, self.optimisers, state.to_dict()
+        )
+
+
 def train(
     config: RunConfig,
     run_dir: str | Path,
@@ -331,13 +345,61 @@ def train(
 ) -> TrainResult:
     """Train one model as ``config`` says, in ``run_dir``; ``resume`` continues its last
     checkpoint. ``on_epoch(epoch_number, row)`` is called after each evaluation (it may raise
-    to stop the run, as an Optuna pruner does)."""
-    run_dir = Path(run_dir)
-    t = config.train
-    torch.set_num_threads(t.threads)
-    last_dir, best_dir = run_dir / "checkpoints" / "last", run_dir / "checkpoints" / "best"
+    to stop the run, as an Optuna pruner does). Runs on ``train.threads`` torch threads and
+    restores the caller's count afterwards."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.train.threads)
+    try:
+        return _train(config, Path(run_dir), resume, task, on_epoch)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(
+    config: RunConfig,
+    run_dir: Path,
+    resume: bool,
+    task: TaskData | None,
+    on_epoch: Callable[[int, dict[str, float]], None] | None,
+) -> TrainResult:
+    _open_run_dir(config, run_dir, resume)
+    config = with_training_settings(config)
+    run = _set_up(config, run_dir, resume, task)
+    state, rows = LoopState(), []
     if resume:
-        checkpoints.resolve(last_dir)  # fail early, with the path, if there is nothing to resume
+        state = LoopState(**checkpoints.restore(_last(run_dir), run.model, run.optimisers))
+        rows = [r for r in read_metrics(run_dir / "metrics.csv") if r["step"] <= state.step]
+    writer = _tensorboard(run_dir)
+    bar = tqdm(
+        total=run.total_steps,
+        initial=state.step,
+        disable=not config.train.progress,
+        unit="step",
+        desc=config.name,
+        dynamic_ncols=True,
+        leave=True,
+    )
+    run.model.train()
+    try:
+        status = _epochs(run, state, rows, bar, writer, on_epoch)
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
+    _write_summary(run_dir, config, state, status, len(rows))
+    return TrainResult(
+        run_dir, state.best_epoch, state.best_row, state.best, state.step, state.epoch, status, rows
+    )
+
+
+def _last(run_dir: Path) -> Path:
+    return run_dir / "checkpoints" / "last"
+
+
+def _open_run_dir(config: RunConfig, run_dir: Path, resume: bool) -> None:
+    """Check that ``run_dir`` can be resumed (or is new) and write ``config.yaml`` into it."""
+    if resume:
+        checkpoints.resolve(_last(run_dir))  # fail early, with the path, if nothing to resume
     elif (run_dir / "config.yaml").exists():
         raise FileExistsError(
             f"{run_dir} holds a run already; resume it (--resume) or choose another name (--name)"
@@ -345,171 +407,168 @@ def train(
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", dump_yaml(config))
 
-    # a resumed run normalises with the statistics its checkpoint stored, not refitted ones;
-    # so does a fine-tuning run (hparams.init_from): its weights' outputs are in the units of
-    # the statistics they were trained with, and refitting on a narrower set (one target's
-    # slices) would rescale every output and reweight the loss's channels
+
+def _set_up(config: RunConfig, run_dir: Path, resume: bool, task: TaskData | None) -> Training:
+    """Data, model and optimisers. A resumed run normalises with the statistics its checkpoint
+    stored, not refitted ones; so does a fine-tuning run (``train.init_from``): its weights'
+    outputs are in the units of the statistics they were trained with, and refitting on a
+    narrower set (one target's slices) would rescale every output and reweight the loss's
+    channels."""
+    t = config.train
     if resume:
-        stored = stored_normaliser(config, checkpoints.resolve(last_dir))
-    elif config.model.hparams.get("init_from") is not None:
-        stored = inherited_normaliser(config, config.model.hparams["init_from"])
+        stored = stored_normaliser(config, checkpoints.resolve(_last(run_dir)))
+    elif t.init_from is not None:
+        stored = inherited_normaliser(config, t.init_from)
     else:
         stored = None
     prepared = prepare_data(config, task, stored)
     torch.manual_seed(config.seed)
     model = build_model(config, prepared)
-    objective = prepared.objective
-    groups = optimiser_groups(objective, model)
-    selected = objective.selection_term
+    groups = optimiser_groups(prepared.objective, model)
     optimisers = {
         name: torch.optim.Adam(params, lr=t.lr, weight_decay=t.weight_decay)
         for name, (params, _) in groups.items()
     }
-    state = {
-        "step": 0,
-        "epoch": 0,
-        "batch": 0,
-        "sums": {},
-        "batches": 0,
-        "best": math.inf,
-        "best_epoch": -1,
-        "best_row": {},
-        "stale_epochs": 0,
-    }
-    rows = read_metrics(run_dir / "metrics.csv") if resume else []
-    if resume:
-        state = checkpoints.restore(last_dir, model, optimisers)
-        rows = [r for r in rows if r["step"] <= state["step"]]  # drop rows a crash left ahead
-
     steps_per_epoch = len(make_loader(prepared.train_set, config.data.batch_size, True))
     total = t.steps if t.steps is not None else t.epochs * steps_per_epoch
-    writer = _tensorboard(run_dir)
-    bar = tqdm(
-        total=total,
-        initial=state["step"],
-        disable=not t.progress,
-        unit="step",
-        desc=config.name,
-        dynamic_ncols=True,
-        leave=True,
-    )
-    status = "finished"
-    model.train()
-    try:
-        while state["step"] < total and state["epoch"] < (t.epochs if t.steps is None else 10**12):
-            epoch, started = state["epoch"], time.perf_counter()
-            loader = make_loader(
-                prepared.train_set,
-                config.data.batch_size,
-                shuffle=True,
-                seed=config.seed,
-                epoch=epoch,
-                skip=state["batch"],
-                num_workers=config.data.num_workers,
-            )
-            for batch in loader:
-                lr = learning_rate(config, epoch, state["step"])
-                for opt in optimisers.values():
-                    opt.zero_grad(set_to_none=True)
-                    for g in opt.param_groups:
-                        g["lr"] = lr
-                terms = objective(model, batch)
-                named = list(groups.values())
-                for i, (params, term) in enumerate(named):
-                    if term not in terms:
-                        raise _missing_term(objective, terms, term, "optimised term")
-                    terms[term].backward(inputs=params, retain_graph=i < len(named) - 1)
-                if t.grad_clip is not None:  # each optimiser's gradient (of its own term) apart
-                    for params, _ in named:
-                        torch.nn.utils.clip_grad_norm_(params, t.grad_clip)
-                for opt in optimisers.values():
-                    opt.step()
-                if hasattr(model, "apply_weight_constraints"):
-                    model.apply_weight_constraints()
-                for k, v in terms.items():
-                    state["sums"][k] = state["sums"].get(k, 0.0) + float(v.detach())
-                state["batches"] += 1
-                state["batch"] += 1
-                state["step"] += 1
-                bar.update(1)
-                if selected not in terms:
-                    raise _missing_term(objective, terms, selected, "selection_term")
-                bar.set_postfix(epoch=epoch + 1, loss=f"{float(terms[selected].detach()):.4g}")
-                if state["step"] >= total:
-                    break
-            finished_epoch = state["batch"] >= steps_per_epoch
-            row: dict[str, Any] = {
-                "epoch": epoch + 1,
-                "step": state["step"],
-                "lr": lr,
-                "complete": int(finished_epoch),
-            }
-            row.update(
-                {f"train_{k}": v / max(state["batches"], 1) for k, v in state["sums"].items()}
-            )
-            row["train_loss"] = row[f"train_{selected}"]  # train/val/sum_loss: the selection term
-            if prepared.val_set is not None:
-                val = evaluate(
-                    model,
-                    objective,
-                    prepared.val_set,
-                    config.data.batch_size,
-                    config.data.num_workers,
-                )
-                row.update({f"val_{k}": v for k, v in val.items()})
-                row["val_loss"] = row[f"val_{selected}"]
-            else:
-                row["val_loss"] = math.nan
-            row["sum_loss"] = row["train_loss"] + row["val_loss"]
-            row["seconds"] = time.perf_counter() - started
-            figure = selection_figure(row, t.select_by)
-            improved = figure < state["best"]
-            if improved:
-                state.update(
-                    best=figure,
-                    best_epoch=epoch + 1,
-                    stale_epochs=0,
-                    best_row={k: row[k] for k in ("train_loss", "val_loss", "sum_loss")},
-                )
-            else:
-                state["stale_epochs"] += 1
-            row["best"] = int(improved)
-            rows.append(row)
-            if finished_epoch:
-                state.update(epoch=epoch + 1, batch=0, sums={}, batches=0)
-            _write_metrics(run_dir / "metrics.csv", rows)
-            if improved:
-                checkpoints.save(best_dir, model, prepared.normaliser, optimisers, state)
-            checkpoints.save(last_dir, model, prepared.normaliser, optimisers, state)
-            if writer is not None:
-                for k, v in row.items():
-                    writer.add_scalar(k, v, state["step"])
-            _write_summary(run_dir, config, state, "running", len(rows))
-            if on_epoch is not None:
-                on_epoch(epoch + 1, row)
-            if t.early_stop_patience is not None and state["stale_epochs"] >= t.early_stop_patience:
-                status = "early_stopped"
-                break
-        else:
-            status = "step_budget" if t.steps is not None else "finished"
-    finally:
-        bar.close()
-        if writer is not None:
-            writer.close()
-    _write_summary(run_dir, config, state, status, len(rows))
-    return TrainResult(
-        run_dir,
-        state["best_epoch"],
-        state["best_row"],
-        state["best"],
-        state["step"],
-        state["epoch"],
-        status,
-        rows,
-    )
+    return Training(config, run_dir, prepared, model, groups, optimisers, steps_per_epoch, total)
 
 
-def _write_summary(run_dir: Path, config: RunConfig, state: dict, status: str, epochs: int) -> None:
+def _epochs(
+    run: Training,
+    state: LoopState,
+    rows: list[dict[str, Any]],
+    bar: tqdm,
+    writer: Any,
+    on_epoch: Callable[[int, dict[str, float]], None] | None,
+) -> str:
+    """Train and evaluate epoch by epoch until the budget is spent; return the run's status:
+    finished | early_stopped | step_budget."""
+    t = run.config.train
+    epochs = t.epochs if t.steps is None else 10**12  # a step budget ends the run instead
+    while state.step < run.total_steps and state.epoch < epochs:
+        epoch, started = state.epoch, time.perf_counter()
+        lr = _train_epoch(run, state, bar)
+        row = _epoch_row(run, state, lr)
+        row["seconds"] = time.perf_counter() - started
+        _record(run, state, rows, row, writer)
+        if on_epoch is not None:
+            on_epoch(epoch + 1, row)
+        if t.early_stop_patience is not None and state.stale_epochs >= t.early_stop_patience:
+            return "early_stopped"
+    return "step_budget" if t.steps is not None else "finished"
+
+
+def _train_epoch(run: Training, state: LoopState, bar: tqdm) -> float:
+    """The rest of epoch ``state.epoch`` (or as much of it as the step budget allows); returns
+    the learning rate of its last step."""
+    config, epoch = run.config, state.epoch
+    selected = run.objective.selection_term
+    lr = learning_rate(config, epoch, state.step)
+    loader = make_loader(
+        run.prepared.train_set,
+        config.data.batch_size,
+        shuffle=True,
+        seed=config.seed,
+        epoch=epoch,
+        skip=state.batch,
+        num_workers=config.data.num_workers,
+    )
+    for batch in loader:
+        lr = learning_rate(config, epoch, state.step)
+        terms = _step(run, batch, lr)
+        for k, v in terms.items():
+            state.sums[k] = state.sums.get(k, 0.0) + float(v.detach())
+        state.batches += 1
+        state.batch += 1
+        state.step += 1
+        bar.update(1)
+        if selected not in terms:
+            raise _missing_term(run.objective, terms, selected, "selection_term")
+        bar.set_postfix(epoch=epoch + 1, loss=f"{float(terms[selected].detach()):.4g}")
+        if state.step >= run.total_steps:
+            break
+    return lr
+
+
+def _step(run: Training, batch: dict[str, torch.Tensor], lr: float) -> dict[str, torch.Tensor]:
+    """One optimiser step of every optimiser, each on the gradient of its own term."""
+    for opt in run.optimisers.values():
+        opt.zero_grad(set_to_none=True)
+        for g in opt.param_groups:
+            g["lr"] = lr
+    terms = run.objective(run.model, batch)
+    named = list(run.groups.values())
+    for i, (params, term) in enumerate(named):
+        if term not in terms:
+            raise _missing_term(run.objective, terms, term, "optimised term")
+        terms[term].backward(inputs=params, retain_graph=i < len(named) - 1)
+    if run.config.train.grad_clip is not None:  # each optimiser's gradient (of its own term)
+        for params, _ in named:
+            torch.nn.utils.clip_grad_norm_(params, run.config.train.grad_clip)
+    for opt in run.optimisers.values():
+        opt.step()
+    run.model.apply_weight_constraints()
+    return terms
+
+
+def _epoch_row(run: Training, state: LoopState, lr: float) -> dict[str, Any]:
+    """The metrics row of the evaluation that ends an epoch (or a step budget): mean training
+    terms, validation terms, and ``train/val/sum_loss``, the selection term's."""
+    config, selected = run.config, run.objective.selection_term
+    row: dict[str, Any] = {
+        "epoch": state.epoch + 1,
+        "step": state.step,
+        "lr": lr,
+        "complete": int(state.batch >= run.steps_per_epoch),
+    }
+    row.update({f"train_{k}": v / max(state.batches, 1) for k, v in state.sums.items()})
+    row["train_loss"] = row[f"train_{selected}"]
+    if run.prepared.val_set is not None:
+        val = evaluate(
+            run.model,
+            run.objective,
+            run.prepared.val_set,
+            config.data.batch_size,
+            config.data.num_workers,
+        )
+        row.update({f"val_{k}": v for k, v in val.items()})
+        row["val_loss"] = row[f"val_{selected}"]
+    else:
+        row["val_loss"] = math.nan
+    row["sum_loss"] = row["train_loss"] + row["val_loss"]
+    return row
+
+
+def _record(
+    run: Training, state: LoopState, rows: list[dict[str, Any]], row: dict[str, Any], writer: Any
+) -> None:
+    """Select on ``row``, close the epoch if it is complete, and write metrics, checkpoints,
+    TensorBoard scalars and the summary."""
+    figure = selection_figure(row, run.config.train.select_by)
+    improved = figure < state.best
+    if improved:
+        state.best, state.best_epoch, state.stale_epochs = figure, row["epoch"], 0
+        state.best_row = {k: row[k] for k in ("train_loss", "val_loss", "sum_loss")}
+    else:
+        state.stale_epochs += 1
+    row["best"] = int(improved)
+    rows.append(row)
+    if row["complete"]:
+        state.epoch, state.batch, state.sums, state.batches = state.epoch + 1, 0, {}, 0
+    _write_metrics(run.run_dir / "metrics.csv", rows)
+    if improved:
+        run.save(run.run_dir / "checkpoints" / "best", state)
+    run.save(_last(run.run_dir), state)
+    if writer is not None:
+        for k, v in row.items():
+            writer.add_scalar(k, v, state.step)
+    _write_summary(run.run_dir, run.config, state, "running", len(rows))
+
+
+def _write_summary(
+    run_dir: Path, config: RunConfig, state: LoopState, status: str, epochs: int
+) -> None:
     summary = {
         "name": config.name,
         "model": config.model.name,
@@ -517,10 +576,10 @@ def _write_summary(run_dir: Path, config: RunConfig, state: dict, status: str, e
         "seed": config.seed,
         "status": status,
         "epochs": epochs,
-        "step": state["step"],
+        "step": state.step,
         "select_by": config.train.select_by,
-        "best_epoch": state["best_epoch"],
-        "best": state["best_row"],
+        "best_epoch": state.best_epoch,
+        "best": state.best_row,
     }
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
 
@@ -528,7 +587,7 @@ def _write_summary(run_dir: Path, config: RunConfig, state: dict, status: str, e
 def read_run_config(run_dir: str | Path) -> RunConfig:
     path = Path(run_dir) / "config.yaml"
     try:
-        return from_dict(RunConfig, read_file(path))
+        return with_training_settings(from_dict(RunConfig, read_file(path)))
     except ConfigError as e:
         raise ConfigError(f"{path}: {e}") from None
 
