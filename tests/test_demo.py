@@ -1,11 +1,12 @@
 """``flymimic demo``'s flies part: a small benchmark into a folder the demo owns."""
 
 import json
+import math
 
 import pytest
 
 from flymimic.cli import main
-from flymimic.demo import DEMO_MARK, run_flies_demo
+from flymimic.demo import DEMO_MARK, run_demo, run_flies_demo
 
 
 def test_flies_demo_replaces_its_own_folder_and_prints_the_headline(tmp_path, capsys):
@@ -41,3 +42,12 @@ def test_demo_refuses_a_foreign_flies_folder_before_training_anything(tmp_path):
     with pytest.raises(SystemExit, match="not written by"):
         main(["demo", "--out", str(tmp_path / "demo"), "--flies-out", str(tmp_path / "mine")])
     assert not (tmp_path / "demo").exists()  # the oscillator part did not start
+
+
+def test_the_oscillator_demo_trains_through_the_trainer(tmp_path, capsys):
+    rows = run_demo(["gru", "cfc"], steps=3, batch=4, length=12, seed=0, out=tmp_path)
+    assert [r["model"] for r in rows] == ["gru", "cfc"]
+    assert all(math.isfinite(r["test_mse"]) and math.isfinite(r["last_train_mse"]) for r in rows)
+    assert (tmp_path / "models" / "gru" / "checkpoints" / "last" / "model.safetensors").is_file()
+    assert json.loads((tmp_path / "results.json").read_text())["rows"] == rows
+    assert "gru" in capsys.readouterr().out

@@ -7,13 +7,14 @@ it as ``timespans``, discrete-time ones (LSTM, GRU, TCN) as a third input featur
 model sees the same information. The target is the oscillator's position; a model has to
 learn the dynamics, not a lookup.
 
-Each model trains for ``--steps`` Adam steps on fresh batches and is scored by its MSE on
-held-out sequences against two references: predicting zero, and the best linear map of the
-current input. The table is printed and written to ``runs/demo/results.json``.
+Each model trains through the trainer (:func:`flymimic.train.trainer.train`, the built-in
+``oscillator`` task) for ``--steps`` Adam steps and is scored by its MSE on held-out sequences
+against two references: predicting zero, and the best linear map of the current input. The
+table is printed and written to ``runs/demo/results.json``, the runs to ``runs/demo/models/``.
 
 Then the flies: ``flymimic flies benchmark``'s ``demo`` profile (about a minute on two cores;
-:mod:`flymimic.flies.benchmark.pipeline`) trains the VRNN-PI variants, the stochastic RNN and CfC on a
-few simulated dishes, evaluates them against the reference fly and writes its report to
+:mod:`flymimic.flies.benchmark.pipeline`) trains the VRNN-PI variants, the stochastic RNN and
+CfC on a few simulated dishes, evaluates them against the reference fly and writes its report to
 ``runs/demo/flies`` (``report.md``, ``metrics.json``, figures); the demo prints its headline
 table. A rerun replaces the benchmark folder a previous demo wrote (it carries ``DEMO_MARK``),
 and only that: any other non-empty folder there is left alone and the flies part refused.
@@ -23,15 +24,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import shutil
+import tempfile
 import time
 from pathlib import Path
 
 import torch
 
-from flymimic.nn import available, build, model_class
+from flymimic.nn import available, model_class
+from flymimic.train.checkpoints import load_trained
+from flymimic.train.config import RunConfig, from_dict
 from flymimic.train.synthetic import oscillator_batch
+from flymimic.train.trainer import train
 
 # small sizes so that the whole zoo trains in about a minute on a laptop CPU
 DEMO_SIZES = {
@@ -73,59 +77,89 @@ def linear_baseline_mse(
     return float(((a_test @ coef - y_test.reshape(-1, 1)) ** 2).mean())
 
 
-def train_one(name: str, steps: int, batch: int, length: int, seed: int, test) -> dict:
-    torch.manual_seed(seed)
-    generator = torch.Generator().manual_seed(seed)
+def demo_config(name: str, steps: int, batch: int, length: int, seed: int, threads: int):
+    """The run config of one model: ``steps`` Adam steps (lr 1e-2, no decay, gradients clipped
+    at 1) on windows of ``length`` frames from the built-in oscillator task, unnormalised, the
+    elapsed time as ``timespans`` for continuous-time models and as an input feature for the
+    others."""
     continuous = model_class(name).continuous_time
-    model = build(name, 2 if continuous else 3, 1, **DEMO_SIZES.get(name, {}))
+    episodes = max(4 * batch, 64)  # enough windows that an epoch is several steps
+    return from_dict(
+        RunConfig,
+        {
+            "name": name,
+            "seed": seed,
+            "model": {"name": name, "hparams": DEMO_SIZES.get(name, {})},
+            "data": {
+                "task": "oscillator",
+                "options": {
+                    "episodes": episodes,
+                    "min_length": length,
+                    "max_length": length,
+                    "dt_as_input": not continuous,
+                    "seed": seed,
+                },
+                "window": length,
+                "shift": length,
+                "validation_split": 0.0,
+                "normalise_inputs": False,
+                "batch_size": batch,
+            },
+            "train": {
+                "steps": steps,
+                "lr": 1e-2,
+                "lr_decay": 1.0,
+                "grad_clip": 1.0,
+                "threads": threads,
+                "progress": False,
+            },
+        },
+    )
 
-    def run(u: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
-        if continuous:
-            return model(u, timespans=dt)[0]
-        return model(torch.cat([u, dt.unsqueeze(-1)], -1))[0]
 
-    optimiser = torch.optim.Adam(model.parameters(), lr=1e-2)
+def train_one(
+    name: str, steps: int, batch: int, length: int, seed: int, test, runs: Path, threads: int = 1
+) -> dict:
+    """Train ``name`` through :func:`flymimic.train.trainer.train` into ``runs/<name>`` (a
+    previous demo's run there is replaced) and score its last checkpoint on ``test``."""
+    config = demo_config(name, steps, batch, length, seed, threads)
+    if (runs / name).exists():
+        shutil.rmtree(runs / name)
+    result = train(config, runs / name)
+    model = load_trained(runs / name / "checkpoints" / "last").model
     u_test, dt_test, y_test = test
-    first_loss = last_loss = math.nan
-    start = time.perf_counter()
-    model.train()
-    for step in range(steps):
-        u, dt, y = oscillator_batch(batch, length, generator)
-        pred = run(u, dt)
-        loss = torch.nn.functional.mse_loss(pred, y)
-        optimiser.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        optimiser.step()
-        if hasattr(model, "apply_weight_constraints"):
-            model.apply_weight_constraints()
-        if step == 0:
-            first_loss = loss.item()
-        last_loss = loss.item()
-    seconds = time.perf_counter() - start
-    model.eval()
     with torch.no_grad():
-        pred = run(u_test, dt_test)
+        if model.continuous_time:
+            pred = model(u_test, timespans=dt_test)[0]
+        else:
+            pred = model(torch.cat([u_test, dt_test.unsqueeze(-1)], -1))[0]
         test_mse = float(torch.nn.functional.mse_loss(pred, y_test))
     return {
         "model": name,
         "parameters": sum(p.numel() for p in model.parameters() if p.requires_grad),
-        "elapsed_time_as": "timespans" if continuous else "input",
-        "first_train_mse": first_loss,
-        "last_train_mse": last_loss,
+        "elapsed_time_as": "timespans" if model.continuous_time else "input",
+        "first_train_mse": result.history[0]["train_loss"],
+        "last_train_mse": result.history[-1]["train_loss"],
         "test_mse": test_mse,
-        "ms_per_step": 1000 * seconds / max(steps, 1),
+        "ms_per_step": 1000 * sum(r["seconds"] for r in result.history) / max(result.step, 1),
     }
 
 
 def run_demo(
-    models: list[str], steps: int, batch: int, length: int, seed: int, out: Path | None
+    models: list[str],
+    steps: int,
+    batch: int,
+    length: int,
+    seed: int,
+    out: Path | None,
+    threads: int = 1,
 ) -> list[dict]:
+    """Train and score every model of ``models``; print the table and, with ``out``, write it
+    to ``out/results.json`` (the runs go to ``out/models/``, else to a temporary folder)."""
     test = oscillator_batch(64, length, torch.Generator().manual_seed(10_000 + seed))
     train_ref = oscillator_batch(256, length, torch.Generator().manual_seed(20_000 + seed))
     zero_mse = float((test[2] ** 2).mean())
     linear_mse = linear_baseline_mse(train_ref[0], train_ref[2], test[0], test[2])
-    rows = []
     print(
         f"Driven damped oscillator, irregular sampling: {steps} Adam steps of {batch} x {length}, "
         f"seed {seed}"
@@ -135,18 +169,21 @@ def run_demo(
         f"best affine map of the current input {linear_mse:.4f}"
     )
     print(
-        f"{'model':<11} {'params':>7} {'dt as':>9} {'train mse':>19} {'test mse':>9} {'ms/step':>8}"
+        f"{'model':<11} {'params':>7} {'dt as':>9} {'train mse (first -> last epoch)':>31} "
+        f"{'test mse':>9} {'ms/step':>8}"
     )
-    for name in models:
-        r = train_one(name, steps, batch, length, seed, test)
-        rows.append(r)
-        print(
-            f"{r['model']:<11} {r['parameters']:>7,} {r['elapsed_time_as']:>9} "
-            f"{r['first_train_mse']:>8.4f} -> {r['last_train_mse']:<7.4f} {r['test_mse']:>9.4f} "
-            f"{r['ms_per_step']:>8.1f}"
-        )
+    rows = []
+    with tempfile.TemporaryDirectory() as scratch:
+        runs = out / "models" if out is not None else Path(scratch)
+        for name in models:
+            r = train_one(name, steps, batch, length, seed, test, runs, threads)
+            rows.append(r)
+            print(
+                f"{r['model']:<11} {r['parameters']:>7,} {r['elapsed_time_as']:>9} "
+                f"{r['first_train_mse']:>20.4f} -> {r['last_train_mse']:<7.4f} "
+                f"{r['test_mse']:>9.4f} {r['ms_per_step']:>8.1f}"
+            )
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
         summary = {
             "task": "driven damped oscillator",
             "steps": steps,
@@ -208,7 +245,15 @@ def _run(args: argparse.Namespace) -> int:
     if args.flies_profile != "none":
         _check_flies_out(flies_out)  # before the oscillator's minute, not after
     if args.models:
-        run_demo(args.models, args.steps, args.batch, args.length, args.seed, Path(args.out))
+        run_demo(
+            args.models,
+            args.steps,
+            args.batch,
+            args.length,
+            args.seed,
+            Path(args.out),
+            args.threads,
+        )
     if args.flies_profile != "none":
         run_flies_demo(flies_out, args.flies_profile, args.seed)
     return 0
