@@ -42,3 +42,25 @@ def test_oscillator_task_is_reproducible_and_irregular():
 def test_unknown_command_gets_help(capsys):
     with pytest.raises(SystemExit):
         main(["fly-to-the-moon"])
+
+
+def test_help_answers_without_importing_torch():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from flymimic.cli import main\n"
+        "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "print('torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "demo" in out.stdout and out.stdout.strip().endswith("False")
+
+
+@pytest.mark.parametrize("name", ["demo", "models", "train", "tune", "runs"])
+def test_the_help_line_is_the_subcommand_s_own(name):
+    from flymimic.cli import SUBCOMMANDS, build_parser
+
+    sub = next(a for a in build_parser(name)._actions if a.dest == "command")
+    helps = {a.dest: a.help for a in sub._choices_actions}
+    assert helps[name] == SUBCOMMANDS[name][1]

@@ -1,8 +1,9 @@
 """The ``flymimic`` command.
 
-Each task contributes its own subcommands: a module listed in ``SUBCOMMAND_MODULES`` exposes
-``register(subparsers)`` and is imported only when the command line asks for it, so a broken
-optional dependency of one task never breaks the others.
+Each task contributes its own subcommands: a module listed in ``SUBCOMMANDS`` exposes
+``register(subparsers)`` and is imported only when the command line names it, so a broken
+optional dependency of one task never breaks the others, and ``flymimic --help`` answers
+without importing torch.
 """
 
 from __future__ import annotations
@@ -11,29 +12,48 @@ import argparse
 import importlib
 import sys
 
-# name on the command line -> module with `register(subparsers)` adding that name's parser
-SUBCOMMAND_MODULES: dict[str, str] = {
-    "demo": "flymimic.demo",
-    "models": "flymimic.nn.summary",
-    "flies": "flymimic.flies.cli",
-    "drone": "flymimic.drone.cli",
-    "train": "flymimic.train.cli",
-    "tune": "flymimic.train.tune",
-    "runs": "flymimic.train.runs",
+# name on the command line -> (module with `register(subparsers)` adding that name's parser,
+# the one-line help `flymimic --help` shows without importing the module: so it needs no torch)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "demo": (
+        "flymimic.demo",
+        "train every sequence model briefly on a small continuous-time task, then run a small "
+        "fly-policy benchmark",
+    ),
+    "models": (
+        "flymimic.nn.summary",
+        "list the sequence models and their parameter counts at thesis settings",
+    ),
+    "flies": ("flymimic.flies.cli", "the fly world: simulate, import, show"),
+    "drone": (
+        "flymimic.drone.cli",
+        "the simulated drone world: collect demonstrations, fly the closed-loop protocol",
+    ),
+    "train": (
+        "flymimic.train.cli",
+        "train a sequence model from a YAML/JSON config with dotted overrides",
+    ),
+    "tune": (
+        "flymimic.train.tune",
+        "tune hyperparameters with Optuna TPE (many workers may share a study)",
+    ),
+    "runs": ("flymimic.train.runs", "list training runs with their best figures"),
 }
+SUBCOMMAND_MODULES: dict[str, str] = {name: module for name, (module, _) in SUBCOMMANDS.items()}
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser with the full subcommand ``only`` (imported) and a stub for every other."""
     parser = argparse.ArgumentParser(
         prog="flymimic",
         description="Imitation learning of recurrent policies that act on what they perceive.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, module in SUBCOMMAND_MODULES.items():
-        if only is None or name == only:
+    for name, (module, summary) in SUBCOMMANDS.items():
+        if name == only:
             importlib.import_module(module).register(sub)
         else:
-            sub.add_parser(name, help=f"(see `flymimic {name} --help`)")
+            sub.add_parser(name, help=summary)
     return parser
 
 
