@@ -1,4 +1,4 @@
-"""Things selected by a registered name: tasks, objectives, models.
+"""Things selected by a registered name: tasks, objectives, sequence models, stochastic policies.
 
 A registry maps names to objects. A package outside the layer that owns a registry (a task
 package for ``train``'s tasks) plugs in without that layer importing it: it registers under an
@@ -17,7 +17,7 @@ T = TypeVar("T")
 
 
 class Registry(Generic[T]):
-    """Names -> objects of one ``kind`` ("task", "objective"), extended by the entry points of
+    """Names -> objects of one ``kind`` ("task", "sequence model"), extended by the entry points of
     ``group``. ``get`` raises ``ValueError`` naming what was asked for and what is available."""
 
     def __init__(self, kind: str, group: str | None = None) -> None:

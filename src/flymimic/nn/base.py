@@ -20,19 +20,20 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
+from flymimic.common.registry import Registry
+
 State = torch.Tensor | tuple[torch.Tensor, ...]
 
-_REGISTRY: dict[str, type[SequenceModel]] = {}
+MODELS: Registry[type[SequenceModel]] = Registry("sequence model")
+"""The deterministic x -> y models of the zoo (``flymimic models`` lists them)."""
 
 
 def register(name: str) -> Callable[[type[SequenceModel]], type[SequenceModel]]:
     """Class decorator: make a model buildable as ``build(name, ...)``."""
 
     def add(cls: type[SequenceModel]) -> type[SequenceModel]:
-        if name in _REGISTRY:
-            raise ValueError(f"sequence model {name!r} is registered twice")
+        MODELS.add(name, cls)
         cls.name = name
-        _REGISTRY[name] = cls
         return cls
 
     return add
@@ -40,16 +41,11 @@ def register(name: str) -> Callable[[type[SequenceModel]], type[SequenceModel]]:
 
 def available() -> list[str]:
     """Names accepted by :func:`build`, in registration order."""
-    return list(_REGISTRY)
+    return MODELS.names()
 
 
 def model_class(name: str) -> type[SequenceModel]:
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown sequence model {name!r}; available: {', '.join(available())}"
-        ) from None
+    return MODELS.get(name)
 
 
 def build(name: str, input_size: int, output_size: int, **hparams: Any) -> SequenceModel:

@@ -7,10 +7,10 @@
 
 Stochastic policies (``vrnn``, ``srnn``) keep the step interface of every sequence model
 (``initial_state``, ``step``, ``forward``), but ``forward`` *samples* actions and they add
-``sample`` and ``bound`` / ``log_prob``. They are registered here, not in
-``flymimic.nn.build``'s registry, because that one's contract is a deterministic
-x -> y map that the zoo's tests, ``flymimic models`` and the demo iterate over;
-``available()`` stays the thesis's models. Checkpoints of policies have
+``sample`` and ``bound`` / ``log_prob``. They are registered in a
+:class:`~flymimic.common.registry.Registry` of their own, not in ``flymimic.nn.build``'s,
+because that one's contract is a deterministic x -> y map that the zoo's tests,
+``flymimic models`` and the demo iterate over; ``available()`` stays the thesis's models. Checkpoints of policies have
 ``kind: "stochastic_policy"`` (``flymimic.nn.checkpoint``). ``build_any`` builds either.
 
 The random-draw helpers take an optional ``torch.Generator`` so that a fixed seed fixes
@@ -24,10 +24,11 @@ from typing import Any
 
 import torch
 
+from flymimic.common.registry import Registry
 from flymimic.nn.base import SequenceModel, build, model_class
 from flymimic.nn.cnn_head import ConvSequenceModel
 
-_POLICIES: dict[str, type[SequenceModel]] = {}
+POLICIES: Registry[type[SequenceModel]] = Registry("stochastic policy")
 CHECKPOINT_KIND = "stochastic_policy"
 
 
@@ -35,11 +36,9 @@ def register_policy(name: str) -> Callable[[type[SequenceModel]], type[SequenceM
     """Class decorator: make a stochastic policy buildable as ``build_policy(name, ...)``."""
 
     def add(cls: type[SequenceModel]) -> type[SequenceModel]:
-        if name in _POLICIES:
-            raise ValueError(f"stochastic policy {name!r} is registered twice")
+        POLICIES.add(name, cls)
         cls.name = name
         cls.checkpoint_kind = CHECKPOINT_KIND
-        _POLICIES[name] = cls
         return cls
 
     return add
@@ -47,16 +46,11 @@ def register_policy(name: str) -> Callable[[type[SequenceModel]], type[SequenceM
 
 def available_policies() -> list[str]:
     """Names accepted by :func:`build_policy`, in registration order."""
-    return list(_POLICIES)
+    return POLICIES.names()
 
 
 def policy_class(name: str) -> type[SequenceModel]:
-    try:
-        return _POLICIES[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown stochastic policy {name!r}; available: {', '.join(available_policies())}"
-        ) from None
+    return POLICIES.get(name)
 
 
 def build_policy(name: str, input_size: int, output_size: int, **hparams: Any) -> SequenceModel:
@@ -72,7 +66,7 @@ def build_any(name: str, input_size: int, output_size: int, **hparams: Any) -> t
     if "head" in hparams:
         head = hparams.pop("head")
         return ConvSequenceModel.build(name, output_size, head=head, **hparams)
-    if name in _POLICIES:
+    if name in POLICIES:
         return build_policy(name, input_size, output_size, **hparams)
     model_class(name)  # the sequence-model registry's error message for an unknown name
     return build(name, input_size, output_size, **hparams)
