@@ -15,7 +15,8 @@ from flymimic.common.stats import wilson_interval
     ],
 )
 def test_wilson_interval_matches_published_values(k, n, lo, hi):
-    # values of the Wilson score interval at z = 1.96 (e.g. statsmodels proportion_confint(method="wilson"))
+    # values of the Wilson score interval at z = 1.96
+    # (e.g. statsmodels proportion_confint(method="wilson"))
     got = wilson_interval(k, n)
     assert got == pytest.approx((lo, hi), abs=1e-4)
 

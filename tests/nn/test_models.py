@@ -1,4 +1,5 @@
-"""Invariants every sequence model keeps: the DESIGN.md contract, per-sample timespans, checkpoints."""
+"""Invariants every sequence model keeps: the DESIGN.md contract, per-sample timespans,
+checkpoints."""
 
 import json
 
@@ -177,7 +178,8 @@ def test_load_refuses_what_is_not_a_checkpoint(tmp_path):
 
 @pytest.mark.parametrize("name", ["ltc", "ncp", "sparse_cfc"])
 def test_inference_cache_follows_parameter_updates(name):
-    """Derived parameter tensors are cached without autograd; an optimiser step must refresh them."""
+    """Derived parameter tensors are cached without autograd; an optimiser step must refresh
+    them."""
     model = _model(name)
     x = torch.randn(2, 4, IN)
     with torch.no_grad():

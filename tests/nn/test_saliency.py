@@ -23,7 +23,8 @@ def test_one_layer_network_against_hand_computed_map():
         conv.weight[0].fill_(1.0)  # channel 0: window sums
         conv.weight[1].fill_(-1.0)  # channel 1: negative sums, zero after the ReLU
     x = torch.zeros(1, 1, 5, 5)
-    # corners each lie in exactly one window: window sums [[2, 4], [6, 8]] -> channel mean [[1, 2], [3, 4]]
+    # corners each lie in exactly one window:
+    # window sums [[2, 4], [6, 8]] -> channel mean [[1, 2], [3, 4]]
     x[0, 0, 0, 0], x[0, 0, 0, 4], x[0, 0, 4, 0], x[0, 0, 4, 4] = 2, 4, 6, 8
     maps = [torch.relu(conv(x))]
     assert torch.equal(maps[0].mean(1)[0], torch.tensor([[1.0, 2.0], [3.0, 4.0]]))

@@ -1,4 +1,5 @@
-"""VRNN-PI: bounds against exact enumeration, sampling reproducibility, latent types, checkpoints."""
+"""VRNN-PI: bounds against exact enumeration, sampling reproducibility, latent types,
+checkpoints."""
 
 import itertools
 import math

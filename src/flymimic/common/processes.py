@@ -51,7 +51,8 @@ def map_in_processes(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int
                     raise f.exception()
             return [f.result() for f in futures]
         except BaseException:
-            # shutdown() alone waits for the running jobs; the executor has no public kill before 3.14
+            # shutdown() alone waits for the running jobs; the executor has no public kill
+            # before Python 3.14
             for process in list((pool._processes or {}).values()):
                 process.terminate()
             raise

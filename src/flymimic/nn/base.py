@@ -3,8 +3,8 @@
 Contract (``../shared/DESIGN.md``)::
 
     model = flymimic.nn.build(name, input_size=..., output_size=..., **hparams)
-    y, state = model(x, state=None, timespans=None)   # x: [B, T, input_size] -> y: [B, T, output_size]
-    y_t, state = model.step(x_t, state)               # x_t: [B, input_size] -> y_t: [B, output_size]
+    y, state = model(x, state=None, timespans=None)   # x: [B, T, in] -> y: [B, T, out]
+    y_t, state = model.step(x_t, state)               # x_t: [B, in] -> y_t: [B, out]
     state = model.initial_state(batch_size)           # explicit zero state
 
 ``timespans`` ([B, T], time between frames) is honoured per sample by the continuous-time

@@ -203,7 +203,8 @@ class CfCConfig:
     backbone_dropout: float = 0.1  # Table 4.1 (b), fixed
     mixed_memory: bool = False  # an LSTM memory cell in front of each step
     forget_bias: float = 3.01  # Table 4.1 (b); used by the mixed-memory LSTM only
-    readout: bool = True  # a linear map units -> output_size (ncps's proj_size); False needs units == output_size
+    # a linear map units -> output_size (ncps's proj_size); False needs units == output_size
+    readout: bool = True
     fused: bool = True  # hand-derived backward (nn/cfc_fused.py); False = plain autograd
 
 
@@ -295,7 +296,8 @@ class SparseCfC(SequenceModel):
         c = config
         if c.output_mapping not in _OUTPUT_MAPPINGS:
             raise ValueError(
-                f"sparse_cfc: output_mapping must be one of {_OUTPUT_MAPPINGS}, got {c.output_mapping!r}"
+                f"sparse_cfc: output_mapping must be one of {_OUTPUT_MAPPINGS}, "
+                f"got {c.output_mapping!r}"
             )
         if c.wiring:
             wiring = Wiring.from_dict(c.wiring)

@@ -1,4 +1,6 @@
-"""Checkpoints are folders: ``config.json`` (everything to rebuild the model) + ``model.safetensors``.
+"""Model folders: ``config.json`` (everything to rebuild the model) + ``model.safetensors``, the
+model alone; a training checkpoint (:mod:`flymimic.train.checkpoints`) is one of these plus the
+normalisation, optimiser and RNG state a resumed run needs.
 
 No pickle is read anywhere: the config is JSON and the weights are safetensors. Files are
 written under temporary names and renamed into place, so an interrupted save never leaves a

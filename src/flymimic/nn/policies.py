@@ -10,8 +10,9 @@ Stochastic policies (``vrnn``, ``srnn``) keep the step interface of every sequen
 ``sample`` and ``bound`` / ``log_prob``. They are registered in a
 :class:`~flymimic.common.registry.Registry` of their own, not in ``flymimic.nn.build``'s,
 because that one's contract is a deterministic x -> y map that the zoo's tests,
-``flymimic models`` and the demo iterate over; ``available()`` stays the thesis's models. Checkpoints of policies have
-``kind: "stochastic_policy"`` (``flymimic.nn.checkpoint``). ``build_any`` builds either.
+``flymimic models`` and the demo iterate over; ``available()`` stays the thesis's models.
+Checkpoints of policies have ``kind: "stochastic_policy"`` (``flymimic.nn.checkpoint``).
+``build_any`` builds either.
 
 The random-draw helpers take an optional ``torch.Generator`` so that a fixed seed fixes
 every sample (step-by-step sampling equals batched sampling).

@@ -26,7 +26,8 @@ def upsample_ones(s: torch.Tensor, kernel: int, stride: int, size: tuple[int, in
     pad = [size[d] - ((s.shape[1 + d] - 1) * stride + kernel) for d in range(2)]
     if min(pad) < 0 or max(pad) >= stride:
         raise ValueError(
-            f"a {tuple(s.shape[1:])} map with kernel {kernel}, stride {stride} cannot grow to {size}"
+            f"a {tuple(s.shape[1:])} map with kernel {kernel}, stride {stride} "
+            f"cannot grow to {size}"
         )
     ones = torch.ones(1, 1, kernel, kernel, dtype=s.dtype, device=s.device)
     return F.conv_transpose2d(s.unsqueeze(1), ones, stride=stride, output_padding=tuple(pad))[:, 0]

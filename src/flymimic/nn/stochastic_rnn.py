@@ -146,7 +146,8 @@ class StochasticRNN(SequenceModel):
     def sample_bins(
         self, logits: torch.Tensor, generator: torch.Generator | None = None
     ) -> torch.Tensor:
-        """A bin by Gumbel-max, then a uniform value inside it: logits [..., D, bins] -> [..., D]."""
+        """A bin by Gumbel-max, then a uniform value inside it: logits [..., D, bins] ->
+        [..., D]."""
         index = (logits + gumbel(logits.shape, logits, generator)).argmax(-1)
         lower = self.edges[:, :-1].to(logits.dtype).expand(*index.shape[:-1], -1, -1)
         lo = lower.gather(-1, index.unsqueeze(-1))[..., 0]

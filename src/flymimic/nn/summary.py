@@ -80,7 +80,8 @@ def format_table(rows: list[dict[str, object]]) -> str:
     for r in rows:
         thesis = f"{r['thesis'] / 1000:.1f}k" if r["thesis"] else "-"
         lines.append(
-            f"{r['model']:<11} {r['total']:>9,} {r['without_readout']:>12,} {thesis:>10}  {r['note']}"
+            f"{r['model']:<11} {r['total']:>9,} {r['without_readout']:>12,} {thesis:>10}  "
+            f"{r['note']}"
         )
     return "\n".join(lines)
 

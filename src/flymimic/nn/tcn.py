@@ -48,7 +48,8 @@ class _CausalConv(nn.Module):
         return y, buffer
 
     def forward(self, x: torch.Tensor, buffer: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """x: [B, C, T]; buffer: [B, C, history] (the inputs before x) -> y [B, C_out, T], buffer."""
+        """x: [B, C, T]; buffer: [B, C, history] (the inputs before x) -> y [B, C_out, T] and
+        the new buffer."""
         full = torch.cat([buffer, x], dim=2)
         new_buffer = full[:, :, full.shape[2] - self.history :] if self.history else buffer
         return self.conv(full), new_buffer

@@ -1,4 +1,5 @@
-"""VRNN-PI: a variational RNN with perceptual inputs, the flies paper's stochastic policy (section 3.2).
+"""VRNN-PI: a variational RNN with perceptual inputs, the flies paper's stochastic policy
+(section 3.2).
 
 Per agent and step t (paper's symbols -> this module's names)::
 
@@ -7,7 +8,8 @@ Per agent and step t (paper's symbols -> this module's names)::
     y_t  ~ p_θ2(y_t | h_t, z_t)                        self.decoder     -> ActionDecoder params
     q_φ(z_t | h_t, x_t, y_t)                           self.proposal    -> LatentSpace params
 
-    log p(y_{1:T} | x_{1:T}) = log E_q[ Π_t p(z_t|h_t) p(y_t|h_t,z_t) / q(z_t|h_t,x_t,y_t) ]   (eq. 8, 9)
+    log p(y_{1:T} | x_{1:T}) = log E_q[ Π_t p(z_t|h_t) p(y_t|h_t,z_t) / q(z_t|h_t,x_t,y_t) ]
+                                                                                (eq. 8, 9)
 
 **The proposal sees y_t.** The paper's eq. 9 writes q(z_t | h_t, x_t); a proposal that cannot
 see the action it has to explain can do no better than the prior, so ours reads y_t too.

@@ -80,7 +80,8 @@ class Wiring:
             raise ValueError("sensory synapses can only be added after build(input_dim)")
         if not (0 <= src < self.input_dim and 0 <= dest < self.units):
             raise ValueError(
-                f"sensory synapse {src}->{dest} outside {self.input_dim} inputs x {self.units} neurons"
+                f"sensory synapse {src}->{dest} outside {self.input_dim} inputs x "
+                f"{self.units} neurons"
             )
         if polarity not in (-1, 1):
             raise ValueError(f"synapse polarity must be -1 or +1, got {polarity}")
@@ -287,11 +288,13 @@ class NCP(Wiring):
             )
         if sensory_fanout > inter_neurons:
             raise ValueError(
-                f"sensory_fanout is {sensory_fanout} but there are only {inter_neurons} inter neurons"
+                f"sensory_fanout is {sensory_fanout} but there are only {inter_neurons} "
+                "inter neurons"
             )
         if inter_fanout > command_neurons:
             raise ValueError(
-                f"inter_fanout is {inter_fanout} but there are only {command_neurons} command neurons"
+                f"inter_fanout is {inter_fanout} but there are only {command_neurons} "
+                "command neurons"
             )
         self.sensory_fanout = sensory_fanout
         self.inter_fanout = inter_fanout
@@ -378,7 +381,8 @@ class AutoNCP(NCP):
     ):
         if output_size >= units - 2:
             raise ValueError(
-                f"output_size must be less than units - 2 (got {units} units, {output_size} outputs)"
+                f"output_size must be less than units - 2 (got {units} units, "
+                f"{output_size} outputs)"
             )
         if not 0.1 <= sparsity_level <= 1.0:
             raise ValueError(f"sparsity_level must be in [0.1, 1.0], got {sparsity_level}")

@@ -1,10 +1,12 @@
-"""Training checkpoints: a model folder (DESIGN.md) plus what resuming needs, swapped in atomically.
+"""Training checkpoints: a model folder (:mod:`flymimic.nn.checkpoint`, the model alone) plus
+what resuming training needs (normalisation, optimiser and RNG state), swapped in atomically.
 
     checkpoints/last/
         config.json, model.safetensors     flymimic.nn.checkpoint: rebuilds the model
         normalisation.json                  statistics of the training data (data.Normaliser)
         training_state/
-            state.json                      step, epoch, counters, Python/NumPy RNG, optimiser groups
+            state.json                      step, epoch, counters (trainer.LoopState),
+                                            Python/NumPy RNG, optimiser groups
             tensors.safetensors             optimiser moments, torch RNG state
 
 Nothing is unpickled: JSON and safetensors only. A checkpoint is first written complete into
