@@ -487,6 +487,28 @@ class VRNN(SequenceModel):
         terms = {"log_prior": log_prior, "log_lik": log_lik, "log_q": log_q, "z": z}
         return VRNNState(recurrent, z, y_t), terms
 
+    def _check_bound(
+        self,
+        x: torch.Tensor,
+        y: torch.Tensor,
+        particles: int,
+        resample: str,
+        relaxed_temperature: float | None,
+    ) -> None:
+        if particles < 1:
+            raise ValueError(f"vrnn.bound: particles must be >= 1, got {particles}")
+        if resample not in ("never", "ess", "always"):
+            raise ValueError(f"vrnn.bound: resample must be never, ess or always, got {resample!r}")
+        if relaxed_temperature is not None and resample != "never":
+            raise ValueError("vrnn.bound: the relaxed bound is an IWAE bound; use resample='never'")
+        self._check_input(x)
+        b, steps = x.shape[0], x.shape[1]
+        if y.shape != (b, steps, self.output_size):
+            raise ValueError(
+                f"vrnn.bound: expected y of shape [{b}, {steps}, "
+                f"{self.output_size}], got {tuple(y.shape)}"
+            )
+
     def bound(
         self,
         x: torch.Tensor,
@@ -526,19 +548,8 @@ class VRNN(SequenceModel):
         ``relaxed_temperature`` (only with resample "never"): the relaxed ELBO/IWAE, see
         :meth:`propose`. All weights in ``wake_phi`` are detached; no score-function term.
         """
-        if particles < 1:
-            raise ValueError(f"vrnn.bound: particles must be >= 1, got {particles}")
-        if resample not in ("never", "ess", "always"):
-            raise ValueError(f"vrnn.bound: resample must be never, ess or always, got {resample!r}")
-        if relaxed_temperature is not None and resample != "never":
-            raise ValueError("vrnn.bound: the relaxed bound is an IWAE bound; use resample='never'")
-        self._check_input(x)
+        self._check_bound(x, y, particles, resample, relaxed_temperature)
         b, steps, k = x.shape[0], x.shape[1], particles
-        if y.shape != (b, steps, self.output_size):
-            raise ValueError(
-                f"vrnn.bound: expected y of shape [{b}, {steps}, "
-                f"{self.output_size}], got {tuple(y.shape)}"
-            )
         mask = x.new_ones(b, steps) if mask is None else mask.to(x.dtype)
         timespans = self._check_timespans(timespans, b, steps, x)
         rep = lambda t: t.repeat_interleave(k, 0)  # noqa: E731  row b -> rows b*K..b*K+K-1
@@ -583,15 +594,7 @@ class VRNN(SequenceModel):
             now = now & (m[:, 0] > 0)
             resampled.append(now.to(x.dtype))
             if t < steps - 1 and bool(now.any()):
-                log_z = log_z + torch.where(
-                    now, log_w.logsumexp(-1) - math.log(k), torch.zeros_like(log_z)
-                )
-                ancestors = systematic_resample(log_w.detach(), generator)
-                keep = torch.arange(k, device=x.device).expand(b, k)
-                ancestors = torch.where(now.unsqueeze(1), ancestors, keep)
-                flat = (ancestors + offsets).reshape(-1)
-                state = map_state(lambda s, i=flat: s.index_select(0, i), state)
-                log_w = torch.where(now.unsqueeze(1), torch.zeros_like(log_w), log_w)
+                log_w, log_z, state = _resample_rows(now, log_w, log_z, state, offsets, generator)
             elif t == steps - 1:
                 # the final segment is closed below; undo the flag for what did not happen
                 resampled[-1] = torch.zeros_like(resampled[-1])
@@ -607,3 +610,25 @@ class VRNN(SequenceModel):
             state=state,
             latents=torch.stack(latents, 2) if return_latents else None,
         )
+
+
+def _resample_rows(
+    now: torch.Tensor,
+    log_w: torch.Tensor,
+    log_z: torch.Tensor,
+    state: VRNNState,
+    offsets: torch.Tensor,
+    generator: torch.Generator | None,
+) -> tuple[torch.Tensor, torch.Tensor, VRNNState]:
+    """For the rows where ``now`` [B] is set: close the weight segment into log Ẑ [B], resample
+    the particles (systematic; ``offsets`` [B, 1] = b * K maps a row's ancestors to state rows)
+    and reset their log weights [B, K] to 0. The other rows keep theirs."""
+    k = log_w.shape[1]
+    log_z = log_z + torch.where(now, log_w.logsumexp(-1) - math.log(k), torch.zeros_like(log_z))
+    ancestors = systematic_resample(log_w.detach(), generator)
+    keep = torch.arange(k, device=log_w.device).expand(*log_w.shape)
+    ancestors = torch.where(now.unsqueeze(1), ancestors, keep)
+    flat = (ancestors + offsets).reshape(-1)
+    state = map_state(lambda s: s.index_select(0, flat), state)
+    log_w = torch.where(now.unsqueeze(1), torch.zeros_like(log_w), log_w)
+    return log_w, log_z, state
