@@ -41,6 +41,15 @@ On top of the step interface of every ``flymimic.nn`` model this adds:
   training objectives of ``flymimic.train.rws`` are thin wrappers around it, and the same pass
   filters the latent state through q to seed a closed-loop continuation.
 
+**SMC** (``bound(resample="ess")``): the weights accumulate, and after any step whose ESS / K
+falls below ``ess_threshold`` that row's particles are resampled (systematic) and its weights
+reset; log Ẑ = Σ over the segments between resamplings of log (1/K) Σ_k W^k (unbiased for
+p(y) in Ẑ). Over 200 steps the trajectory weights degenerate, so wake_phi uses the filtering
+weights of each step: Σ_t Σ_k w̄_t^k log q(z_t^k | ...), w̄_t ∝ W_{t-1}^k w_t^k — each
+q(z_t|...) is fitted to p(z_t | z_{<t}, y_{≤t}), the best a proposal that sees y_t but not the
+future can do. ``"always"`` resamples after every step. Gradients of log Ẑ hold the
+resampling indices fixed (the usual biased-but-low-variance choice).
+
 Built by ``flymimic.nn.build_policy("vrnn", input_size=|x|, output_size=|y|, **Config fields)``
 (the stochastic-policy registry, ``flymimic.nn.policies``); checkpoints have kind
 ``stochastic_policy`` and ``flymimic.load`` rebuilds them. ``theta_parameters()`` (ψ and θ:
@@ -533,19 +542,8 @@ class VRNN(SequenceModel):
 
         ``resample="never"``: importance sampling, log Ẑ = log (1/K) Σ_k Π_t w_t^k (IWAE,
         eq. 5; K = 1 is the ELBO). wake_phi = Σ_k w̄^k Σ_t log q(z_t^k) with the normalised
-        trajectory weights w̄ (eq. 6-7).
-
-        ``resample="ess"`` (SMC): the weights accumulate, and after any step whose ESS / K
-        falls below ``ess_threshold`` that row's particles are resampled (systematic) and its
-        weights reset; log Ẑ = Σ over the segments between resamplings of
-        log (1/K) Σ_k W^k (unbiased for p(y) in Ẑ). Over 200 steps the trajectory weights
-        degenerate, so here wake_phi uses the filtering weights of each step:
-        Σ_t Σ_k w̄_t^k log q(z_t^k | ...), w̄_t ∝ W_{t-1}^k w_t^k — each q(z_t|...) is fitted to
-        p(z_t | z_{<t}, y_{≤t}), the best a proposal that sees y_t but not the future can do.
-        ``"always"`` resamples after every step. Gradients of log Ẑ hold the resampling
-        indices fixed (the usual biased-but-low-variance choice).
-
-        ``relaxed_temperature`` (only with resample "never"): the relaxed ELBO/IWAE, see
+        trajectory weights w̄ (eq. 6-7). ``resample="ess"`` / ``"always"``: SMC, see the module
+        docstring. ``relaxed_temperature`` (only with resample "never"): the relaxed ELBO/IWAE, see
         :meth:`propose`. All weights in ``wake_phi`` are detached; no score-function term.
         """
         self._check_bound(x, y, particles, resample, relaxed_temperature)
@@ -556,48 +554,36 @@ class VRNN(SequenceModel):
         state = map_state(rep, self._state(state, x))
         xs, ys = rep(x), rep(y)
         offsets = torch.arange(b, device=x.device).unsqueeze(1) * k
-
-        log_w = x.new_zeros(b, k)  # accumulated since the last resampling
-        log_z = x.new_zeros(b)
-        log_q_path = x.new_zeros(b, k)
-        wake_phi = x.new_zeros(b)
+        proposal = {
+            "generator": generator,
+            "detach_proposal_input": detach_proposal_input,
+            "relaxed_temperature": relaxed_temperature,
+        }
+        # log_w: accumulated since the last resampling
+        log_w, log_q_path = x.new_zeros(b, k), x.new_zeros(b, k)
+        log_z, wake_phi = x.new_zeros(b), x.new_zeros(b)
         ess, resampled, latents = [], [], []
         for t in range(steps):
             dt = None if timespans is None else rep(timespans[:, t])
-            state, terms = self.propose(
-                xs[:, t],
-                ys[:, t],
-                state,
-                dt,
-                generator=generator,
-                detach_proposal_input=detach_proposal_input,
-                relaxed_temperature=relaxed_temperature,
-            )
+            state, terms = self.propose(xs[:, t], ys[:, t], state, dt, **proposal)
             m = mask[:, t : t + 1]
             incr = (terms["log_prior"] + terms["log_lik"] - terms["log_q"]).view(b, k) * m
             log_q = terms["log_q"].view(b, k) * m
             if return_latents:
                 latents.append(terms["z"].view(b, k, -1))
             log_w = log_w + incr
+            step_ess = normalised_ess(log_w.detach())
+            ess.append(step_ess)
             if resample == "never":
                 log_q_path = log_q_path + log_q
-                ess.append(normalised_ess(log_w.detach()))
                 resampled.append(torch.zeros_like(log_z))
                 continue
             wake_phi = wake_phi + (log_w.detach().softmax(-1) * log_q).sum(-1)
-            step_ess = normalised_ess(log_w.detach())
-            ess.append(step_ess)
-            if resample == "always":
-                now = torch.ones_like(step_ess, dtype=torch.bool)
-            else:
-                now = step_ess < ess_threshold
-            now = now & (m[:, 0] > 0)
+            # the final segment is closed after the loop, so the last step never resamples
+            now = _due_rows(resample, step_ess, ess_threshold, m[:, 0]) & (t < steps - 1)
             resampled.append(now.to(x.dtype))
-            if t < steps - 1 and bool(now.any()):
+            if bool(now.any()):
                 log_w, log_z, state = _resample_rows(now, log_w, log_z, state, offsets, generator)
-            elif t == steps - 1:
-                # the final segment is closed below; undo the flag for what did not happen
-                resampled[-1] = torch.zeros_like(resampled[-1])
         log_z = log_z + log_w.logsumexp(-1) - math.log(k)
         if resample == "never":
             wake_phi = (log_w.detach().softmax(-1) * log_q_path).sum(-1)
@@ -610,6 +596,18 @@ class VRNN(SequenceModel):
             state=state,
             latents=torch.stack(latents, 2) if return_latents else None,
         )
+
+
+def _due_rows(
+    resample: str, ess: torch.Tensor, ess_threshold: float, mask_t: torch.Tensor
+) -> torch.Tensor:
+    """[B] rows whose particles resample after this step: every row ("always") or those whose
+    ESS / K fell below ``ess_threshold`` ("ess"); never a row whose step is padding."""
+    if resample == "always":
+        now = torch.ones_like(ess, dtype=torch.bool)
+    else:
+        now = ess < ess_threshold
+    return now & (mask_t > 0)
 
 
 def _resample_rows(
