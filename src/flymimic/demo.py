@@ -276,7 +276,7 @@ def register(subparsers) -> None:
     parser.add_argument("--length", type=int, default=48, help="sequence length")
     parser.add_argument("--seed", type=int, default=0)
     # one thread: these models are small, and on a 2-core machine with anything else running
-    # a second OpenMP thread waits on the busy core (cfc: 22 ms/step on 1, 1.8 s on 2)
+    # a second OpenMP thread spends its time waiting on the busy core
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--out", default="runs/demo", help="folder for results.json")
     parser.add_argument(

@@ -20,7 +20,7 @@ affinely to the outputs (``output_w``, ``output_b``). Absent synapses are masked
 wiring's adjacency.
 
 Differences from ncps, on purpose: ``timespans`` of shape [B, T] are applied per sample (ncps
-broadcasts them across neurons for batch > 1, ncps issues #81-#83); the recurrence is one
+broadcasts them across neurons for batch > 1); the recurrence is one
 autograd node with a hand-derived backward (``nn/ltc_fused.py``) unless ``fused=False``.
 """
 

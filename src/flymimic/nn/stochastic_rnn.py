@@ -48,7 +48,7 @@ class StochasticRNNConfig:
     recurrence_hparams: dict[str, Any] = field(default_factory=dict)
     units: int = 128
     """width of each layer's output (h1, h2)"""
-    bins: int = 51  # issue 5: 51 percentile bins per action dimension
+    bins: int = 51  # percentile bins per action dimension
     bin_edges: list[list[float]] | None = None
     """[D][bins + 1] increasing edges per action dimension (from percentile_edges); None:
     uniform on [-bin_range, bin_range] until fit_bins is called"""

@@ -72,10 +72,9 @@ def learning_rate(config: RunConfig, epoch: int, step: int) -> float:
     """lr * decay^epoch, or the staircase lr * decay^floor(step / decay_steps); times
     (step + 1) / warmup_steps during the warmup.
 
-    Why warm up: Adam's first updates move every weight by about lr whatever its gradient; at
-    lr 2e-3 they turned off every unit of the CNN head's last ReLU layer within ten steps of a
-    drone run, which then predicted the mean for good; with 50 warmup steps the same run did
-    not (docs/drone.md)."""
+    Why warm up: Adam's first updates move every weight by about lr whatever its gradient, which
+    can push every unit of a ReLU layer (a CNN head's last) below zero for good; a ramp keeps
+    the first steps small while the moment estimates settle."""
     t = config.train
     exponent = epoch if t.decay_steps is None else step // t.decay_steps
     ramp = min(1.0, (step + 1) / t.warmup_steps) if t.warmup_steps > 0 else 1.0
