@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 
 from flymimic.train.config import ConfigError, load_config, parse_overrides
@@ -68,3 +70,39 @@ def test_task_objectives_resolve_lazily_by_name():
 
     objective = make_objective("drone_mse")
     assert type(objective).__name__ == "DroneMSE"
+
+
+PREMOVE = Path(__file__).parents[1] / "fixtures" / "runs" / "drone_premove"
+
+
+def test_an_old_run_config_with_training_settings_in_hparams_is_migrated(tmp_path):
+    import yaml
+
+    from flymimic.train.trainer import read_run_config
+
+    data = yaml.safe_load((PREMOVE / "config.yaml").read_text())
+    data["model"]["hparams"].update(init_from="runs/pre", head_from="runs/donor", freeze_head=True)
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(data))
+    config = read_run_config(tmp_path)
+    assert (config.train.init_from, config.train.head_from) == ("runs/pre", "runs/donor")
+    assert config.train.freeze_head is True
+    assert set(config.model.hparams) == set(data["model"]["hparams"]) - {
+        "init_from",
+        "head_from",
+        "freeze_head",
+    }
+    assert config.model.hparams["head"] == data["model"]["hparams"]["head"]
+
+
+def test_a_dotted_hparams_override_is_migrated_after_it_is_applied():
+    old = load_config(PREMOVE / "config.yaml", [f"model.hparams.init_from={PREMOVE}"])
+    new = load_config(PREMOVE / "config.yaml", [f"train.init_from={PREMOVE}"])
+    assert old == new and old.train.init_from == str(PREMOVE)
+    assert "init_from" not in old.model.hparams
+
+
+def test_a_training_setting_given_twice_must_agree():
+    with pytest.raises(ConfigError, match="model.hparams.init_from: 'a' contradicts train"):
+        load_config(None, ["model.hparams.init_from=a", "train.init_from=b"])
+    same = load_config(None, ["model.hparams.init_from=a", "train.init_from=a"])
+    assert same.train.init_from == "a"

@@ -7,7 +7,7 @@ from safetensors.torch import load_file
 
 from flymimic.nn import checkpoint as model_checkpoint
 from flymimic.train import checkpoints, load_trained
-from flymimic.train.trainer import learning_rate, prepare_data, read_metrics, train
+from flymimic.train.trainer import build_model, learning_rate, prepare_data, read_metrics, train
 
 
 def weights(folder):
@@ -155,3 +155,21 @@ def test_objectives_train_and_reduce_the_loss(tiny_config, tmp_path, objective):
     )
     first, last = result.history[0]["train_loss"], result.history[-1]["train_loss"]
     assert math.isfinite(last) and last < first
+
+
+def test_training_restores_the_callers_thread_count(tiny_config, tmp_path):
+    before = torch.get_num_threads()
+    torch.set_num_threads(3)
+    try:
+        train(tiny_config("train.steps=1", "train.threads=1"), tmp_path / "r")
+        assert torch.get_num_threads() == 3
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_a_model_without_weight_constraints_has_a_no_op_hook(tiny_config):
+    config = tiny_config()
+    model = build_model(config, prepare_data(config))
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    model.apply_weight_constraints()
+    assert all(torch.equal(before[k], v) for k, v in model.state_dict().items())
