@@ -47,6 +47,29 @@ def _step_timespan(timespan: torch.Tensor | float, x_t: torch.Tensor) -> torch.T
     return torch.full((1, 1), float(timespan), dtype=x_t.dtype, device=x_t.device)
 
 
+def _check_layer(mode: str, activation: str, backbone_layers: int, backbone_units: int) -> None:
+    if mode not in MODES:
+        raise ValueError(f"cfc: unknown mode {mode!r}; expected one of {MODES}")
+    if activation not in ACTIVATIONS:
+        raise ValueError(
+            f"cfc: unknown backbone_activation {activation!r}; expected one of {tuple(ACTIVATIONS)}"
+        )
+    if backbone_layers < 0 or (backbone_layers > 0 and backbone_units < 1):
+        raise ValueError(
+            f"cfc: need backbone_layers >= 0 and backbone_units >= 1, got "
+            f"{backbone_layers} layers of {backbone_units}"
+        )
+
+
+def _first_map_mask(mask: np.ndarray, heads: int, hidden: int, in_features: int) -> torch.Tensor:
+    """The wiring's 0/1 ``mask`` [hidden, in + hidden] on the rows of the first map's heads:
+    ff1 and ff2 are masked, time_a and time_b not (as ncps)."""
+    rows = np.ones((heads * hidden, in_features + hidden), dtype=np.float32)
+    masked = min(heads, 2)
+    rows[: masked * hidden] = np.tile(np.abs(mask), (masked, 1))
+    return torch.as_tensor(rows)
+
+
 class CfCLayer(nn.Module):
     """One CfC cell: ``input_part`` for all steps, then ``cell_step`` per step.
 
@@ -66,18 +89,7 @@ class CfCLayer(nn.Module):
         mask: np.ndarray | None = None,
     ):
         super().__init__()
-        if mode not in MODES:
-            raise ValueError(f"cfc: unknown mode {mode!r}; expected one of {MODES}")
-        if activation not in ACTIVATIONS:
-            raise ValueError(
-                f"cfc: unknown backbone_activation {activation!r}; expected one of "
-                f"{tuple(ACTIVATIONS)}"
-            )
-        if backbone_layers < 0 or (backbone_layers > 0 and backbone_units < 1):
-            raise ValueError(
-                f"cfc: need backbone_layers >= 0 and backbone_units >= 1, got "
-                f"{backbone_layers} layers of {backbone_units}"
-            )
+        _check_layer(mode, activation, backbone_layers, backbone_units)
         self.hidden = hidden
         self.mode = mode
         heads = 1 if mode == "pure" else 4  # ff1 | ff2 | time_a | time_b
@@ -105,10 +117,7 @@ class CfCLayer(nn.Module):
         if mask is not None:
             if backbone_layers > 0:
                 raise ValueError("cfc: a sparsity mask needs backbone_layers=0")
-            rows = np.ones((heads * hidden, in_features + hidden), dtype=np.float32)
-            masked = min(heads, 2)  # ff1 and ff2 are masked, time_a and time_b not (as ncps)
-            rows[: masked * hidden] = np.tile(np.abs(mask), (masked, 1))
-            self.register_buffer("mask", torch.as_tensor(rows))
+            self.register_buffer("mask", _first_map_mask(mask, heads, hidden, in_features))
         else:
             self.mask = None
         self.in_features = in_features
@@ -284,6 +293,30 @@ class SparseCfCConfig:
 _OUTPUT_MAPPINGS = ("affine", "linear", "none")
 
 
+def _sparse_wiring(c: SparseCfCConfig, input_size: int, output_size: int) -> Wiring:
+    """``c.wiring`` if given, else the NCP of ``c``'s sizes, built for ``input_size`` inputs."""
+    if c.wiring:
+        wiring = Wiring.from_dict(c.wiring)
+    else:
+        wiring = NCP(
+            c.inter_neurons,
+            c.command_neurons,
+            output_size,
+            c.sensory_fanout,
+            c.inter_fanout,
+            c.recurrent_command_synapses,
+            c.motor_fanin,
+            seed=c.seed,
+        )
+    wiring.build(input_size)
+    if wiring.output_dim != output_size:
+        raise ValueError(
+            f"sparse_cfc: the wiring has {wiring.output_dim} motor neurons but "
+            f"output_size is {output_size}"
+        )
+    return wiring
+
+
 @register("sparse_cfc")
 class SparseCfC(SequenceModel):
     """CfC on an NCP wiring: masked backbone-free CfC layers, inter -> command -> motor."""
@@ -299,26 +332,7 @@ class SparseCfC(SequenceModel):
                 f"sparse_cfc: output_mapping must be one of {_OUTPUT_MAPPINGS}, "
                 f"got {c.output_mapping!r}"
             )
-        if c.wiring:
-            wiring = Wiring.from_dict(c.wiring)
-        else:
-            wiring = NCP(
-                c.inter_neurons,
-                c.command_neurons,
-                output_size,
-                c.sensory_fanout,
-                c.inter_fanout,
-                c.recurrent_command_synapses,
-                c.motor_fanin,
-                seed=c.seed,
-            )
-        wiring.build(input_size)
-        if wiring.output_dim != output_size:
-            raise ValueError(
-                f"sparse_cfc: the wiring has {wiring.output_dim} motor neurons but "
-                f"output_size is {output_size}"
-            )
-        self.wiring = wiring
+        self.wiring = wiring = _sparse_wiring(c, input_size, output_size)
         self.units = wiring.units
         layers = [wiring.neurons_of_layer(i) for i in range(wiring.num_layers)]
         if len(layers[-1]) != output_size:
