@@ -15,9 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from flymimic.common.files import atomic_write_text, copy_folder
-from flymimic.train.config import RunConfig, dump_yaml
+from flymimic.train.config import RunConfig
 from flymimic.train.tasks import TaskData
-from flymimic.train.trainer import train
+from flymimic.train.trainer import claim_run_dir, train
 
 
 def pick_best(figures: list[dict[str, Any]], select_by: str) -> int:
@@ -33,41 +33,16 @@ def pick_best(figures: list[dict[str, Any]], select_by: str) -> int:
 def train_seeds(
     config: RunConfig, run_dir: str | Path, resume: bool = False, task: TaskData | None = None
 ) -> dict[str, Any]:
+    """Train seeds ``config.seed .. config.seed + config.seeds - 1`` in ``run_dir/seed-<k>``,
+    copy the selected one's best checkpoint to ``run_dir/checkpoints/best`` and return the
+    summary (also written to ``run_dir/summary.json``)."""
     run_dir = Path(run_dir)
     if config.seeds < 1:
         raise ValueError(f"seeds: expected at least 1, got {config.seeds}")
-    if not resume and (run_dir / "config.yaml").exists():
-        raise FileExistsError(
-            f"{run_dir} holds a run already; resume it (--resume) or choose another name (--name)"
-        )
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.yaml", dump_yaml(config))
-    seeds = []
-    for k in range(config.seeds):
-        seed = config.seed + k
-        seed_dir = run_dir / f"seed-{seed}"
-        seed_config = replace(config, seed=seed, seeds=1, name=f"{config.name}/seed-{seed}")
-        summary_file = seed_dir / "summary.json"
-        done = (
-            summary_file.is_file() and json.loads(summary_file.read_text())["status"] != "running"
-        )
-        if not done:
-            train(
-                seed_config,
-                seed_dir,
-                resume=resume and (seed_dir / "checkpoints").is_dir(),
-                task=task,
-            )
-        s = json.loads(summary_file.read_text())
-        seeds.append(
-            {
-                "seed": seed,
-                "folder": seed_dir.name,
-                "best_epoch": s["best_epoch"],
-                "status": s["status"],
-                **s["best"],
-            }
-        )
+    claim_run_dir(config, run_dir, resume)
+    seeds = [
+        _train_seed(config, run_dir, config.seed + k, resume, task) for k in range(config.seeds)
+    ]
     chosen = pick_best(seeds, config.train.select_by)
     best_src = run_dir / seeds[chosen]["folder"] / "checkpoints" / "best"
     copy_folder(best_src, run_dir / "checkpoints" / "best")
@@ -84,3 +59,24 @@ def train_seeds(
     }
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
     return summary
+
+
+def _train_seed(
+    config: RunConfig, run_dir: Path, seed: int, resume: bool, task: TaskData | None
+) -> dict[str, Any]:
+    """Train (or, if it finished before, skip) one seed's run; return its figures."""
+    seed_dir = run_dir / f"seed-{seed}"
+    seed_config = replace(config, seed=seed, seeds=1, name=f"{config.name}/seed-{seed}")
+    summary_file = seed_dir / "summary.json"
+    done = summary_file.is_file() and json.loads(summary_file.read_text())["status"] != "running"
+    if not done:
+        resumable = resume and (seed_dir / "checkpoints").is_dir()
+        train(seed_config, seed_dir, resume=resumable, task=task)
+    s = json.loads(summary_file.read_text())
+    return {
+        "seed": seed,
+        "folder": seed_dir.name,
+        "best_epoch": s["best_epoch"],
+        "status": s["status"],
+        **s["best"],
+    }

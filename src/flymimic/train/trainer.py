@@ -399,7 +399,12 @@ def _open_run_dir(config: RunConfig, run_dir: Path, resume: bool) -> None:
     """Check that ``run_dir`` can be resumed (or is new) and write ``config.yaml`` into it."""
     if resume:
         checkpoints.resolve(_last(run_dir))  # fail early, with the path, if nothing to resume
-    elif (run_dir / "config.yaml").exists():
+    claim_run_dir(config, run_dir, resume)
+
+
+def claim_run_dir(config: RunConfig, run_dir: Path, resume: bool) -> None:
+    """Refuse to start a new run in a folder that holds one; write ``config.yaml`` there."""
+    if not resume and (run_dir / "config.yaml").exists():
         raise FileExistsError(
             f"{run_dir} holds a run already; resume it (--resume) or choose another name (--name)"
         )
