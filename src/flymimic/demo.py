@@ -160,18 +160,7 @@ def run_demo(
     train_ref = oscillator_batch(256, length, torch.Generator().manual_seed(20_000 + seed))
     zero_mse = float((test[2] ** 2).mean())
     linear_mse = linear_baseline_mse(train_ref[0], train_ref[2], test[0], test[2])
-    print(
-        f"Driven damped oscillator, irregular sampling: {steps} Adam steps of {batch} x {length}, "
-        f"seed {seed}"
-    )
-    print(
-        f"references on the test set: predict zero {zero_mse:.4f}, "
-        f"best affine map of the current input {linear_mse:.4f}"
-    )
-    print(
-        f"{'model':<11} {'params':>7} {'dt as':>9} {'train mse (first -> last epoch)':>31} "
-        f"{'test mse':>9} {'ms/step':>8}"
-    )
+    _print_header(steps, batch, length, seed, zero_mse, linear_mse)
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
         runs = out / "models" if out is not None else Path(scratch)
@@ -197,6 +186,23 @@ def run_demo(
         (out / "results.json").write_text(json.dumps(summary, indent=2))
         print(f"wrote {out / 'results.json'}")
     return rows
+
+
+def _print_header(
+    steps: int, batch: int, length: int, seed: int, zero_mse: float, linear_mse: float
+) -> None:
+    print(
+        f"Driven damped oscillator, irregular sampling: {steps} Adam steps of {batch} x {length}, "
+        f"seed {seed}"
+    )
+    print(
+        f"references on the test set: predict zero {zero_mse:.4f}, "
+        f"best affine map of the current input {linear_mse:.4f}"
+    )
+    print(
+        f"{'model':<11} {'params':>7} {'dt as':>9} {'train mse (first -> last epoch)':>31} "
+        f"{'test mse':>9} {'ms/step':>8}"
+    )
 
 
 def _check_flies_out(out: Path) -> None:
