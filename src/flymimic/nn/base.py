@@ -3,8 +3,8 @@
 Contract (``../shared/DESIGN.md``)::
 
     model = flymimic.nn.build(name, input_size=..., output_size=..., **hparams)
-    y, state = model(x, state=None, timespans=None)   # x: [B, T, input_size] -> y: [B, T, output_size]
-    y_t, state = model.step(x_t, state)               # x_t: [B, input_size] -> y_t: [B, output_size]
+    y, state = model(x, state=None, timespans=None)   # x: [B, T, in] -> y: [B, T, out]
+    y_t, state = model.step(x_t, state)               # x_t: [B, in] -> y_t: [B, out]
     state = model.initial_state(batch_size)           # explicit zero state
 
 ``timespans`` ([B, T], time between frames) is honoured per sample by the continuous-time
@@ -20,19 +20,20 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
+from flymimic.common.registry import Registry
+
 State = torch.Tensor | tuple[torch.Tensor, ...]
 
-_REGISTRY: dict[str, type[SequenceModel]] = {}
+MODELS: Registry[type[SequenceModel]] = Registry("sequence model")
+"""The deterministic x -> y models of the zoo (``flymimic models`` lists them)."""
 
 
 def register(name: str) -> Callable[[type[SequenceModel]], type[SequenceModel]]:
     """Class decorator: make a model buildable as ``build(name, ...)``."""
 
     def add(cls: type[SequenceModel]) -> type[SequenceModel]:
-        if name in _REGISTRY:
-            raise ValueError(f"sequence model {name!r} is registered twice")
+        MODELS.add(name, cls)
         cls.name = name
-        _REGISTRY[name] = cls
         return cls
 
     return add
@@ -40,16 +41,11 @@ def register(name: str) -> Callable[[type[SequenceModel]], type[SequenceModel]]:
 
 def available() -> list[str]:
     """Names accepted by :func:`build`, in registration order."""
-    return list(_REGISTRY)
+    return MODELS.names()
 
 
 def model_class(name: str) -> type[SequenceModel]:
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown sequence model {name!r}; available: {', '.join(available())}"
-        ) from None
+    return MODELS.get(name)
 
 
 def build(name: str, input_size: int, output_size: int, **hparams: Any) -> SequenceModel:
@@ -101,6 +97,15 @@ class SequenceModel(nn.Module):
     def hparams(self) -> dict[str, Any]:
         """The hyperparameters as plain JSON-able values (what a checkpoint stores)."""
         return dataclasses.asdict(self.config)
+
+    # ----------------------------------------------------------------- training hooks
+    def apply_weight_constraints(self) -> None:
+        """Project the weights back into their allowed set after an optimiser step (LTC/NCP
+        conductances >= 0 without the softplus); nothing for models without constraints."""
+
+    def adapt(self, windows: Any) -> None:
+        """Fit statistics the model keeps of its training data before the first step (a CNN
+        head's pixel normalisation); nothing for models that keep none."""
 
     # ----------------------------------------------------------------- interface
     @property

@@ -48,7 +48,7 @@ class StochasticRNNConfig:
     recurrence_hparams: dict[str, Any] = field(default_factory=dict)
     units: int = 128
     """width of each layer's output (h1, h2)"""
-    bins: int = 51  # issue 5: 51 percentile bins per action dimension
+    bins: int = 51  # percentile bins per action dimension
     bin_edges: list[list[float]] | None = None
     """[D][bins + 1] increasing edges per action dimension (from percentile_edges); None:
     uniform on [-bin_range, bin_range] until fit_bins is called"""
@@ -146,7 +146,8 @@ class StochasticRNN(SequenceModel):
     def sample_bins(
         self, logits: torch.Tensor, generator: torch.Generator | None = None
     ) -> torch.Tensor:
-        """A bin by Gumbel-max, then a uniform value inside it: logits [..., D, bins] -> [..., D]."""
+        """A bin by Gumbel-max, then a uniform value inside it: logits [..., D, bins] ->
+        [..., D]."""
         index = (logits + gumbel(logits.shape, logits, generator)).argmax(-1)
         lower = self.edges[:, :-1].to(logits.dtype).expand(*index.shape[:-1], -1, -1)
         lo = lower.gather(-1, index.unsqueeze(-1))[..., 0]
@@ -156,10 +157,8 @@ class StochasticRNN(SequenceModel):
 
     def apply_weight_constraints(self) -> None:
         """Pass the trainer's after-step hook on to both layers (LTC-type models clip there)."""
-        for layer in (self.layer1, self.layer2):
-            hook = getattr(layer, "apply_weight_constraints", None)
-            if hook is not None:
-                hook()
+        self.layer1.apply_weight_constraints()
+        self.layer2.apply_weight_constraints()
 
     # ----------------------------------------------------------------- state
     def initial_state(self, batch_size, device=None, dtype=None) -> tuple:

@@ -1,4 +1,5 @@
-"""VRNN-PI: a variational RNN with perceptual inputs, the flies paper's stochastic policy (section 3.2).
+"""VRNN-PI: a variational RNN with perceptual inputs, the flies paper's stochastic policy
+(section 3.2).
 
 Per agent and step t (paper's symbols -> this module's names)::
 
@@ -7,7 +8,8 @@ Per agent and step t (paper's symbols -> this module's names)::
     y_t  ~ p_θ2(y_t | h_t, z_t)                        self.decoder     -> ActionDecoder params
     q_φ(z_t | h_t, x_t, y_t)                           self.proposal    -> LatentSpace params
 
-    log p(y_{1:T} | x_{1:T}) = log E_q[ Π_t p(z_t|h_t) p(y_t|h_t,z_t) / q(z_t|h_t,x_t,y_t) ]   (eq. 8, 9)
+    log p(y_{1:T} | x_{1:T}) = log E_q[ Π_t p(z_t|h_t) p(y_t|h_t,z_t) / q(z_t|h_t,x_t,y_t) ]
+                                                                                (eq. 8, 9)
 
 **The proposal sees y_t.** The paper's eq. 9 writes q(z_t | h_t, x_t); a proposal that cannot
 see the action it has to explain can do no better than the prior, so ours reads y_t too.
@@ -38,6 +40,15 @@ On top of the step interface of every ``flymimic.nn`` model this adds:
   with K particles, the wake-φ surrogate (eq. 6-7) and the effective sample sizes. The
   training objectives of ``flymimic.train.rws`` are thin wrappers around it, and the same pass
   filters the latent state through q to seed a closed-loop continuation.
+
+**SMC** (``bound(resample="ess")``): the weights accumulate, and after any step whose ESS / K
+falls below ``ess_threshold`` that row's particles are resampled (systematic) and its weights
+reset; log Ẑ = Σ over the segments between resamplings of log (1/K) Σ_k W^k (unbiased for
+p(y) in Ẑ). Over 200 steps the trajectory weights degenerate, so wake_phi uses the filtering
+weights of each step: Σ_t Σ_k w̄_t^k log q(z_t^k | ...), w̄_t ∝ W_{t-1}^k w_t^k — each
+q(z_t|...) is fitted to p(z_t | z_{<t}, y_{≤t}), the best a proposal that sees y_t but not the
+future can do. ``"always"`` resamples after every step. Gradients of log Ẑ hold the
+resampling indices fixed (the usual biased-but-low-variance choice).
 
 Built by ``flymimic.nn.build_policy("vrnn", input_size=|x|, output_size=|y|, **Config fields)``
 (the stochastic-policy registry, ``flymimic.nn.policies``); checkpoints have kind
@@ -381,9 +392,7 @@ class VRNN(SequenceModel):
 
     def apply_weight_constraints(self) -> None:
         """Pass the trainer's after-step hook on to γ (LTC-type recurrences clip there)."""
-        hook = getattr(self.recurrence, "apply_weight_constraints", None)
-        if hook is not None:
-            hook()
+        self.recurrence.apply_weight_constraints()
 
     # ----------------------------------------------------------------- state
     def initial_state(self, batch_size, device=None, dtype=None) -> VRNNState:
@@ -487,6 +496,28 @@ class VRNN(SequenceModel):
         terms = {"log_prior": log_prior, "log_lik": log_lik, "log_q": log_q, "z": z}
         return VRNNState(recurrent, z, y_t), terms
 
+    def _check_bound(
+        self,
+        x: torch.Tensor,
+        y: torch.Tensor,
+        particles: int,
+        resample: str,
+        relaxed_temperature: float | None,
+    ) -> None:
+        if particles < 1:
+            raise ValueError(f"vrnn.bound: particles must be >= 1, got {particles}")
+        if resample not in ("never", "ess", "always"):
+            raise ValueError(f"vrnn.bound: resample must be never, ess or always, got {resample!r}")
+        if relaxed_temperature is not None and resample != "never":
+            raise ValueError("vrnn.bound: the relaxed bound is an IWAE bound; use resample='never'")
+        self._check_input(x)
+        b, steps = x.shape[0], x.shape[1]
+        if y.shape != (b, steps, self.output_size):
+            raise ValueError(
+                f"vrnn.bound: expected y of shape [{b}, {steps}, "
+                f"{self.output_size}], got {tuple(y.shape)}"
+            )
+
     def bound(
         self,
         x: torch.Tensor,
@@ -511,90 +542,48 @@ class VRNN(SequenceModel):
 
         ``resample="never"``: importance sampling, log Ẑ = log (1/K) Σ_k Π_t w_t^k (IWAE,
         eq. 5; K = 1 is the ELBO). wake_phi = Σ_k w̄^k Σ_t log q(z_t^k) with the normalised
-        trajectory weights w̄ (eq. 6-7).
-
-        ``resample="ess"`` (SMC): the weights accumulate, and after any step whose ESS / K
-        falls below ``ess_threshold`` that row's particles are resampled (systematic) and its
-        weights reset; log Ẑ = Σ over the segments between resamplings of
-        log (1/K) Σ_k W^k (unbiased for p(y) in Ẑ). Over 200 steps the trajectory weights
-        degenerate, so here wake_phi uses the filtering weights of each step:
-        Σ_t Σ_k w̄_t^k log q(z_t^k | ...), w̄_t ∝ W_{t-1}^k w_t^k — each q(z_t|...) is fitted to
-        p(z_t | z_{<t}, y_{≤t}), the best a proposal that sees y_t but not the future can do.
-        ``"always"`` resamples after every step. Gradients of log Ẑ hold the resampling
-        indices fixed (the usual biased-but-low-variance choice).
-
-        ``relaxed_temperature`` (only with resample "never"): the relaxed ELBO/IWAE, see
+        trajectory weights w̄ (eq. 6-7). ``resample="ess"`` / ``"always"``: SMC, see the module
+        docstring. ``relaxed_temperature`` (only with resample "never"): the relaxed ELBO/IWAE, see
         :meth:`propose`. All weights in ``wake_phi`` are detached; no score-function term.
         """
-        if particles < 1:
-            raise ValueError(f"vrnn.bound: particles must be >= 1, got {particles}")
-        if resample not in ("never", "ess", "always"):
-            raise ValueError(f"vrnn.bound: resample must be never, ess or always, got {resample!r}")
-        if relaxed_temperature is not None and resample != "never":
-            raise ValueError("vrnn.bound: the relaxed bound is an IWAE bound; use resample='never'")
-        self._check_input(x)
+        self._check_bound(x, y, particles, resample, relaxed_temperature)
         b, steps, k = x.shape[0], x.shape[1], particles
-        if y.shape != (b, steps, self.output_size):
-            raise ValueError(
-                f"vrnn.bound: expected y of shape [{b}, {steps}, "
-                f"{self.output_size}], got {tuple(y.shape)}"
-            )
         mask = x.new_ones(b, steps) if mask is None else mask.to(x.dtype)
         timespans = self._check_timespans(timespans, b, steps, x)
         rep = lambda t: t.repeat_interleave(k, 0)  # noqa: E731  row b -> rows b*K..b*K+K-1
         state = map_state(rep, self._state(state, x))
         xs, ys = rep(x), rep(y)
         offsets = torch.arange(b, device=x.device).unsqueeze(1) * k
-
-        log_w = x.new_zeros(b, k)  # accumulated since the last resampling
-        log_z = x.new_zeros(b)
-        log_q_path = x.new_zeros(b, k)
-        wake_phi = x.new_zeros(b)
+        proposal = {
+            "generator": generator,
+            "detach_proposal_input": detach_proposal_input,
+            "relaxed_temperature": relaxed_temperature,
+        }
+        # log_w: accumulated since the last resampling
+        log_w, log_q_path = x.new_zeros(b, k), x.new_zeros(b, k)
+        log_z, wake_phi = x.new_zeros(b), x.new_zeros(b)
         ess, resampled, latents = [], [], []
         for t in range(steps):
             dt = None if timespans is None else rep(timespans[:, t])
-            state, terms = self.propose(
-                xs[:, t],
-                ys[:, t],
-                state,
-                dt,
-                generator=generator,
-                detach_proposal_input=detach_proposal_input,
-                relaxed_temperature=relaxed_temperature,
-            )
+            state, terms = self.propose(xs[:, t], ys[:, t], state, dt, **proposal)
             m = mask[:, t : t + 1]
             incr = (terms["log_prior"] + terms["log_lik"] - terms["log_q"]).view(b, k) * m
             log_q = terms["log_q"].view(b, k) * m
             if return_latents:
                 latents.append(terms["z"].view(b, k, -1))
             log_w = log_w + incr
+            step_ess = normalised_ess(log_w.detach())
+            ess.append(step_ess)
             if resample == "never":
                 log_q_path = log_q_path + log_q
-                ess.append(normalised_ess(log_w.detach()))
                 resampled.append(torch.zeros_like(log_z))
                 continue
             wake_phi = wake_phi + (log_w.detach().softmax(-1) * log_q).sum(-1)
-            step_ess = normalised_ess(log_w.detach())
-            ess.append(step_ess)
-            if resample == "always":
-                now = torch.ones_like(step_ess, dtype=torch.bool)
-            else:
-                now = step_ess < ess_threshold
-            now = now & (m[:, 0] > 0)
+            # the final segment is closed after the loop, so the last step never resamples
+            now = _due_rows(resample, step_ess, ess_threshold, m[:, 0]) & (t < steps - 1)
             resampled.append(now.to(x.dtype))
-            if t < steps - 1 and bool(now.any()):
-                log_z = log_z + torch.where(
-                    now, log_w.logsumexp(-1) - math.log(k), torch.zeros_like(log_z)
-                )
-                ancestors = systematic_resample(log_w.detach(), generator)
-                keep = torch.arange(k, device=x.device).expand(b, k)
-                ancestors = torch.where(now.unsqueeze(1), ancestors, keep)
-                flat = (ancestors + offsets).reshape(-1)
-                state = map_state(lambda s, i=flat: s.index_select(0, i), state)
-                log_w = torch.where(now.unsqueeze(1), torch.zeros_like(log_w), log_w)
-            elif t == steps - 1:
-                # the final segment is closed below; undo the flag for what did not happen
-                resampled[-1] = torch.zeros_like(resampled[-1])
+            if bool(now.any()):
+                log_w, log_z, state = _resample_rows(now, log_w, log_z, state, offsets, generator)
         log_z = log_z + log_w.logsumexp(-1) - math.log(k)
         if resample == "never":
             wake_phi = (log_w.detach().softmax(-1) * log_q_path).sum(-1)
@@ -607,3 +596,37 @@ class VRNN(SequenceModel):
             state=state,
             latents=torch.stack(latents, 2) if return_latents else None,
         )
+
+
+def _due_rows(
+    resample: str, ess: torch.Tensor, ess_threshold: float, mask_t: torch.Tensor
+) -> torch.Tensor:
+    """[B] rows whose particles resample after this step: every row ("always") or those whose
+    ESS / K fell below ``ess_threshold`` ("ess"); never a row whose step is padding."""
+    if resample == "always":
+        now = torch.ones_like(ess, dtype=torch.bool)
+    else:
+        now = ess < ess_threshold
+    return now & (mask_t > 0)
+
+
+def _resample_rows(
+    now: torch.Tensor,
+    log_w: torch.Tensor,
+    log_z: torch.Tensor,
+    state: VRNNState,
+    offsets: torch.Tensor,
+    generator: torch.Generator | None,
+) -> tuple[torch.Tensor, torch.Tensor, VRNNState]:
+    """For the rows where ``now`` [B] is set: close the weight segment into log Ẑ [B], resample
+    the particles (systematic; ``offsets`` [B, 1] = b * K maps a row's ancestors to state rows)
+    and reset their log weights [B, K] to 0. The other rows keep theirs."""
+    k = log_w.shape[1]
+    log_z = log_z + torch.where(now, log_w.logsumexp(-1) - math.log(k), torch.zeros_like(log_z))
+    ancestors = systematic_resample(log_w.detach(), generator)
+    keep = torch.arange(k, device=log_w.device).expand(*log_w.shape)
+    ancestors = torch.where(now.unsqueeze(1), ancestors, keep)
+    flat = (ancestors + offsets).reshape(-1)
+    state = map_state(lambda s: s.index_select(0, flat), state)
+    log_w = torch.where(now.unsqueeze(1), torch.zeros_like(log_w), log_w)
+    return log_w, log_z, state
