@@ -74,7 +74,8 @@ def _sequence(tp: Any, value: Any, key: str) -> Any:
         return items if origin is list else tuple(items)
     if len(value) != len(args):
         raise _wrong(tp, value, key)
-    return tuple(convert(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    pairs = enumerate(zip(args, value, strict=True))
+    return tuple(convert(a, v, f"{key}[{i}]") for i, (a, v) in pairs)
 
 
 def _scalar(tp: Any, value: Any, key: str) -> Any:
