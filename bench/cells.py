@@ -172,7 +172,8 @@ def main() -> None:
         diff = f" ({r['max_abs_output_diff']:.1e})" if "max_abs_output_diff" in r else ""
         print(
             f"{r['model']:<11} {f('train_ms', '9.1f')} {f('peer_train_ms', '9.1f'):>9} "
-            f"{f('train_speedup', '7.2f'):>7}x {f('step_ms', '8.3f')} {f('peer_step_ms', '9.3f'):>9} "
+            f"{f('train_speedup', '7.2f'):>7}x {f('step_ms', '8.3f')} "
+            f"{f('peer_step_ms', '9.3f'):>9} "
             f"{f('step_speedup', '7.2f'):>7}x  {r['peer'] or '-'}{diff}"
         )
     meta = {

@@ -4,7 +4,7 @@ A policy is :func:`flymimic.drone.policies.learned.pixel_policy_model`: the CNN 
 and a zoo core with 4 outputs (the zoo's default sizes, Table 4.1). Two measurements:
 
     training    one trainer step (:func:`flymimic.train.trainer.train`) on a batch shaped like
-                the ``quick`` benchmark's (:mod:`flymimic.drone.benchmark.pipeline`): 16 windows x 32
+                the ``quick`` benchmark's (:mod:`flymimic.drone.benchmark`): 16 windows x 32
                 frames at 72x128, float pixels 0-255, timespans 0.1 s; forward, MSE over the
                 4 commands, backward, Adam, the core's weight constraints. End to end, and on a
                 frozen head (``freeze_head``: the quick benchmark trains every core on a shared
@@ -161,7 +161,7 @@ def training_batch(height: int, width: int, seed: int = 0) -> dict[str, torch.Te
 
 
 def train_step(name: str, batch: dict[str, torch.Tensor], frozen: bool) -> Callable[[], None]:
-    """A closure taking one trainer step of ``name`` on ``batch`` (drone_mse without augmentation)."""
+    """A closure taking one trainer step of ``name`` on ``batch`` (drone_mse, no augmentation)."""
     height, width = batch["inputs"].shape[2:4]
     model = build_model(name, height, width)
     if frozen:
@@ -273,8 +273,9 @@ def main() -> None:
 
     q, p = res_tag(QUICK_RES), res_tag(PAPER_RES)
     print(
-        f"training: B={BATCH} x T={WINDOW} frames, {args.threads} thread(s); latency: one {p} uint8 frame "
-        f"per act, {args.frames} per flight, 1 thread; torch {torch.__version__}; median of {args.repeats}\n"
+        f"training: B={BATCH} x T={WINDOW} frames, {args.threads} thread(s); "
+        f"latency: one {p} uint8 frame per act, {args.frames} per flight, 1 thread; "
+        f"torch {torch.__version__}; median of {args.repeats}\n"
     )
     header = [
         "model",

@@ -128,17 +128,20 @@ def main() -> None:
     path.write_text(json.dumps(out, indent=2))
     print()
     print(
-        "| environment | renderer | frames/s (1 worker) | frames/s (2 workers) | incl. start-up | expert flights/min (2 workers) | expert success |"
+        "| environment | renderer | frames/s (1 worker) | frames/s (2 workers) | incl. start-up "
+        "| expert flights/min (2 workers) | expert success |"
     )
     print("|---|---|---:|---:|---:|---:|---:|")
     for env, r in out["envs"].items():
         print(
-            f"| {env} | {r['renderer']} | {r['frames_per_s_1_worker']} | {r['frames_per_s_2_workers']} | "
+            f"| {env} | {r['renderer']} | {r['frames_per_s_1_worker']} "
+            f"| {r['frames_per_s_2_workers']} | "
             f"{r['frames_per_s_2_workers_incl_startup']} | {r['flights_per_min_2_workers']} | "
             f"{100 * r['expert_success_rate']:.1f}% ({r['expert_flights']}) |"
         )
     print(
-        f"\nload average {out['load_average_at_start']} -> {out['load_average_at_end']}; wrote {path}"
+        f"\nload average {out['load_average_at_start']} -> {out['load_average_at_end']}; "
+        f"wrote {path}"
     )
 
 
