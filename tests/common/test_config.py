@@ -66,21 +66,21 @@ def test_the_file_is_named_before_the_key():
         from_dict(Outer, {"inner": {"lr": "x"}}, where="run.yaml")
 
 
-def test_a_check_in_a_config_class_is_reported_under_its_key():
+def test_a_check_of_a_config_class_reaches_the_caller_as_it_named_itself():
     @dataclass
     class Checked:
         n: int = 1
 
         def __post_init__(self):
             if self.n < 1:
-                raise ConfigError(f"n: must be at least 1, got {self.n}")
+                raise ConfigError(f"part.n: must be at least 1, got {self.n}")
 
     @dataclass
     class Holder:
         part: Checked = field(default_factory=Checked)
 
-    with pytest.raises(ConfigError, match=r"^part: n: must be at least 1, got 0$"):
-        from_dict(Holder, {"part": {"n": 0}})
+    with pytest.raises(ConfigError, match=r"^run.yaml: part\.n: must be at least 1, got 0$"):
+        from_dict(Holder, {"part": {"n": 0}}, where="run.yaml")
 
 
 @pytest.mark.parametrize(

@@ -141,14 +141,55 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
     if unknown:
         raise ConfigError(f"{dotted(unknown[0])}: unknown key; allowed: {', '.join(fields)}")
     kwargs = {n: convert(hints[n], data[n], dotted(n)) for n in fields if n in data}
-    try:
-        return cls(**kwargs)
-    except ConfigError as e:
-        raise ConfigError(f"{prefix}: {e}" if prefix else str(e)) from None
+    return cls(**kwargs)  # a class's own checks raise ConfigError naming their key
 
 
 def to_dict(config: Any) -> dict[str, Any]:
     return dataclasses.asdict(config)
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value: numbers as numbers (also '3e-4', which YAML 1.1 reads as a string),
+    otherwise YAML (true, null, [1, 2], {a: 1})."""
+    for parse in (int, float):
+        try:
+            return parse(text)
+        except ValueError:
+            pass
+    return yaml.safe_load(text)
+
+
+def parse_overrides(args: list[str]) -> list[tuple[str, Any]]:
+    """``['--train.lr', '3e-4', 'model.name=cfc', '--a.b=1']`` -> [(key, value), ...]."""
+    pairs, i = [], 0
+    while i < len(args):
+        arg = args[i]
+        body = arg[2:] if arg.startswith("--") else arg
+        if "=" in body:
+            key, text = body.split("=", 1)
+            i += 1
+        elif arg.startswith("--") and i + 1 < len(args):
+            key, text = body, args[i + 1]
+            i += 2
+        else:
+            raise ConfigError(f"override {arg!r}: write --key value or key=value")
+        pairs.append((key, parse_value(text)))
+    return pairs
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]]) -> dict[str, Any]:
+    """Set dotted keys in a nested dict (a copy); the result is validated by :func:`from_dict`."""
+    data = json.loads(json.dumps(data))
+    for key, value in overrides:
+        node = data
+        parts = key.split(".")
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"{key}: {part} is not a section")
+            node = child
+        node[parts[-1]] = value
+    return data
 
 
 def read_file(path: str | Path) -> dict[str, Any]:

@@ -7,26 +7,30 @@ key or a value of the wrong type is refused with a :class:`ConfigError` that nam
 key and says what is allowed. ``model.hparams`` and ``data.options`` are free mappings, checked
 by the model registry and the task that receive them.
 
-We keep this ~150-line loader instead of a config library: the rules (dotted keys, Literal
-choices, Optional, nested dataclasses) are all we need and its error messages are ours.
+The reader is :mod:`flymimic.common.config`, the one every configuration of flymimic goes
+through (scenes and behaviours too).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-import types
 import typing
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import yaml
 
-
-class ConfigError(ValueError):
-    """A configuration value that cannot be used; the message names the key."""
+# the reader's names stay importable from here, where the run configuration's callers look
+from flymimic.common.config import (  # noqa: F401
+    ConfigError,
+    apply_overrides,
+    convert,
+    from_dict,
+    parse_overrides,
+    read_file,
+    to_dict,
+)
 
 
 @dataclass
@@ -161,7 +165,7 @@ def with_training_settings(config: RunConfig) -> RunConfig:
         value = (
             bool(value)
             if name == "freeze_head"
-            else _convert(
+            else convert(
                 hints[name], None if value is None else str(value), f"model.hparams.{name}"
             )
         )
@@ -179,192 +183,6 @@ def with_training_settings(config: RunConfig) -> RunConfig:
         model=dataclasses.replace(config.model, hparams=hparams),
         train=dataclasses.replace(config.train, **moved),
     )
-
-
-# ----------------------------------------------------------------------------- reading
-def _describe(tp: Any) -> str:
-    origin = typing.get_origin(tp)
-    if origin is Literal:
-        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
-    if origin in (typing.Union, types.UnionType):
-        return " or ".join(_describe(a) for a in typing.get_args(tp))
-    if tp is type(None):
-        return "null"
-    if dataclasses.is_dataclass(tp):
-        return "a mapping with keys " + ", ".join(f.name for f in dataclasses.fields(tp))
-    if origin is list:
-        return f"a list of {_describe(typing.get_args(tp)[0])}"
-    if origin is dict:
-        return "a mapping"
-    return {
-        int: "an integer",
-        float: "a number",
-        str: "a string",
-        bool: "true or false",
-        Any: "any value",
-    }.get(tp, str(tp))
-
-
-def _convert(tp: Any, value: Any, key: str) -> Any:
-    """``value`` checked (and where lossless converted) to the field type ``tp``."""
-    wrong = ConfigError(f"{key}: expected {_describe(tp)}, got {value!r}")
-    origin = typing.get_origin(tp)
-    if tp is Any:
-        return value
-    if dataclasses.is_dataclass(tp):
-        return from_dict(tp, value, key)
-    if origin is Literal:
-        if value not in typing.get_args(tp):
-            raise wrong
-        return value
-    if origin in (typing.Union, types.UnionType):
-        return _convert_union(typing.get_args(tp), value, key, wrong)
-    if origin is list:
-        if not isinstance(value, list | tuple):
-            raise wrong
-        (item,) = typing.get_args(tp)
-        return [_convert(item, v, f"{key}[{i}]") for i, v in enumerate(value)]
-    if origin is dict:
-        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
-            raise wrong
-        return dict(value)
-    if tp in _SCALARS:
-        return _SCALARS[tp](value, wrong)
-    raise ConfigError(f"{key}: unsupported field type {tp}")  # a bug in a section, not in input
-
-
-def _convert_union(args: tuple, value: Any, key: str, wrong: ConfigError) -> Any:
-    """The first member of ``args`` that accepts ``value`` (None only where NoneType is one)."""
-    if value is None:
-        if type(None) in args:
-            return None
-        raise wrong
-    for arg in args:
-        if arg is type(None):
-            continue
-        try:
-            return _convert(arg, value, key)
-        except ConfigError:
-            pass
-    raise wrong
-
-
-def _exactly(kind: type) -> Callable[[Any, ConfigError], Any]:
-    """A checker accepting instances of ``kind`` only (bool is not an int here)."""
-
-    def check(value: Any, wrong: ConfigError) -> Any:
-        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
-            raise wrong
-        return value
-
-    return check
-
-
-def _number(value: Any, wrong: ConfigError) -> float:
-    if isinstance(value, str):  # YAML 1.1 reads 3e-4 (no dot) as a string
-        try:
-            return float(value)
-        except ValueError:
-            raise wrong from None
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise wrong
-    return float(value)
-
-
-_SCALARS: dict[type, Callable[[Any, ConfigError], Any]] = {
-    bool: _exactly(bool),
-    int: _exactly(int),
-    float: _number,
-    str: _exactly(str),
-}
-
-
-def from_dict(cls: type, data: Any, prefix: str = "") -> Any:
-    """Build the dataclass ``cls`` from ``data``, refusing unknown keys and wrong types."""
-    where = prefix or "config"
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected {_describe(cls)}, got {data!r}")
-    hints = typing.get_type_hints(cls)
-    fields = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        key = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
-        raise ConfigError(f"{key}: unknown key; allowed: {', '.join(fields)}")
-    kwargs = {}
-    for name in fields:
-        if name in data:
-            key = f"{prefix}.{name}" if prefix else name
-            kwargs[name] = _convert(hints[name], data[name], key)
-    return cls(**kwargs)
-
-
-def to_dict(config: Any) -> dict[str, Any]:
-    return dataclasses.asdict(config)
-
-
-def _parse_value(text: str) -> Any:
-    """A command-line value: numbers as numbers (also '3e-4', which YAML 1.1 reads as a string),
-    otherwise YAML (true, null, [1, 2], {a: 1})."""
-    for parse in (int, float):
-        try:
-            return parse(text)
-        except ValueError:
-            pass
-    return yaml.safe_load(text)
-
-
-def parse_overrides(args: list[str]) -> list[tuple[str, Any]]:
-    """``['--train.lr', '3e-4', 'model.name=cfc', '--a.b=1']`` -> [(key, value), ...]."""
-    pairs, i = [], 0
-    while i < len(args):
-        arg = args[i]
-        body = arg[2:] if arg.startswith("--") else arg
-        if "=" in body:
-            key, text = body.split("=", 1)
-            i += 1
-        elif arg.startswith("--") and i + 1 < len(args):
-            key, text = body, args[i + 1]
-            i += 2
-        else:
-            raise ConfigError(f"override {arg!r}: write --key value or key=value")
-        pairs.append((key, _parse_value(text)))
-    return pairs
-
-
-def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]]) -> dict[str, Any]:
-    """Set dotted keys in a nested dict (a copy); the result is validated by :func:`from_dict`."""
-    data = json.loads(json.dumps(data))
-    for key, value in overrides:
-        node = data
-        parts = key.split(".")
-        for part in parts[:-1]:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ConfigError(f"{key}: {part} is not a section")
-            node = child
-        node[parts[-1]] = value
-    return data
-
-
-def read_file(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as e:
-        raise ConfigError(
-            f"{path}: not valid {'JSON' if path.suffix == '.json' else 'YAML'}: {e}"
-        ) from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping at the top level")
-    return data
 
 
 def load_config(
