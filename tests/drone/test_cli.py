@@ -34,7 +34,7 @@ def test_fly_expert_writes_summary_with_success_rate(tmp_path):
 
 def test_fly_accepts_a_scene_file_nobody_shipped(tmp_path):
     """A held-out environment written by someone else: a YAML spec by path, here a beach with
-    rocks and the red chair (issue 7, item 9)."""
+    rocks and the red chair."""
     scene = tmp_path / "beach.yaml"
     scene.write_text(
         "name: beach\nground: {material: matte, colour: [0.9, 0.85, 0.6]}\n"

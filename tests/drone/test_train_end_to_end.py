@@ -1,6 +1,8 @@
-"""The tiny end-to-end profile of issue 7: collect -> synthesize -> train (Algorithm 2) -> fly."""
+"""The tiny end-to-end profile: collect -> synthesize -> train (Algorithm 2) -> fly."""
 
+import argparse
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -8,9 +10,11 @@ import torch
 import yaml
 
 from flymimic.cli import main
+from flymimic.drone.cli import register, run_train
 from flymimic.drone.data.recording import write_run
-from flymimic.drone.learn import collect, training
+from flymimic.drone.learn import training
 from flymimic.drone.learn.task import DroneMSE, drone_task
+from flymimic.drone.learn.training import TrainingSpec
 from flymimic.drone.policies.learned import load_policy, pixel_policy_model
 from flymimic.train.config import ConfigError
 from flymimic.train.data import WindowDataset
@@ -90,13 +94,12 @@ def test_augmentation_only_while_training(tmp_path):
     assert not torch.allclose(seen[0], frames) and torch.equal(seen[1], frames)
 
 
-def test_collect_synthesize_train_fly(tmp_path, monkeypatch):
-    monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 3.0)  # short flights: ~30 frames per target
-    monkeypatch.setitem(training.PROFILES, "quick", TINY)
+def test_collect_synthesize_train_fly(tmp_path):
     data, out = tmp_path / "data", tmp_path / "policy"
-    assert (
-        main(["drone", "collect", "--flights", "2", "--out", str(data), "--renderer", "tiny"]) == 0
-    )
+    collect = ["drone", "collect", "--flights", "2", "--out", str(data), "--renderer", "tiny"]
+    assert main([*collect, "--time-per-target", "3"]) == 0  # short flights: ~30 frames per target
+    # TINY: the tiny training profile with two seeds and batches of 8
+    assert replace(training.PROFILES["tiny"], seeds=2, batch_size=8) == TINY
     assert (
         main(
             [
@@ -119,6 +122,10 @@ def test_collect_synthesize_train_fly(tmp_path, monkeypatch):
                 "train",
                 "--model",
                 "ncp",
+                "--profile",
+                "tiny",
+                "--seeds",
+                "2",
                 "--data",
                 str(data),
                 "--synthetic",
@@ -126,6 +133,7 @@ def test_collect_synthesize_train_fly(tmp_path, monkeypatch):
                 "--out",
                 str(out),
                 "train.progress=false",
+                "data.batch_size=8",
             ]
         )
         == 0
@@ -179,18 +187,14 @@ def test_unknown_target_is_refused(tmp_path):
 def test_head_from_trains_the_core_on_a_frozen_shared_head(tmp_path):
     _runs(tmp_path)
     data, syn = tmp_path / "data", tmp_path / "syn"
+    one_seed = replace(TINY, seeds=1)
     donor = training.train_drone_policy(
-        "gru",
-        data,
+        TrainingSpec("gru", data, one_seed, synthetic=syn, synthetic_target=syn, progress=False),
         tmp_path / "donor",
-        TINY,
-        synthetic=syn,
-        synthetic_target=syn,
-        seeds=1,
-        progress=False,
     )
     assert donor["head_from"] is None
-    # a fresh head normalises with the training frames' statistics (at its resolution), not the thesis's
+    # a fresh head normalises with the training frames' statistics (at its resolution), not the
+    # thesis's
     head = load_policy(tmp_path / "donor").model.head
     task = drone_task(str(data), str(syn), height=TINY.height, width=TINY.width)
     pixels = (
@@ -206,61 +210,64 @@ def test_head_from_trains_the_core_on_a_frozen_shared_head(tmp_path):
         head.var, torch.tensor(pixels.var((0, 1, 2)), dtype=torch.float32), atol=0.002, rtol=0
     )
     s = training.train_drone_policy(
-        "cfc",
-        data,
+        TrainingSpec(
+            "cfc",
+            data,
+            one_seed,
+            synthetic=syn,
+            synthetic_target=syn,
+            progress=False,
+            head_from=tmp_path / "donor",
+        ),
         tmp_path / "cfc",
-        TINY,
-        synthetic=syn,
-        synthetic_target=syn,
-        seeds=1,
-        progress=False,
-        head_from=tmp_path / "donor",
     )
     assert s["head_from"] == str(tmp_path / "donor")
     mine, shared = load_policy(tmp_path / "cfc").model.head.state_dict(), head.state_dict()
     assert all(torch.equal(mine[k], shared[k]) for k in shared)
     with pytest.raises(ConfigError, match="head_from"):
         training.train_drone_policy(
-            "cfc",
-            data,
-            tmp_path / "bad",
-            training.Profile(
-                height=72,
-                width=128,
-                epochs=1,
-                finetune_epochs=1,
-                seeds=1,
-                batch_size=8,
-                synthetic_per_run=1,
+            TrainingSpec(
+                "cfc",
+                data,
+                training.Profile(
+                    height=72,
+                    width=128,
+                    epochs=1,
+                    finetune_epochs=1,
+                    seeds=1,
+                    batch_size=8,
+                    synthetic_per_run=1,
+                ),
+                synthetic=syn,
+                synthetic_target=syn,
+                progress=False,
+                head_from=tmp_path / "donor",
             ),
-            synthetic=syn,
-            synthetic_target=syn,
-            progress=False,
-            head_from=tmp_path / "donor",
+            tmp_path / "bad",
         )
 
 
 def test_no_closed_loop_augmentation_trains_on_recordings_only(tmp_path):
     _runs(tmp_path)
-    s = training.train_drone_policy(
-        "gru", tmp_path / "data", tmp_path / "p", TINY, seeds=1, progress=False, closed_loop=False
+    spec = TrainingSpec(
+        "gru", tmp_path / "data", replace(TINY, seeds=1), progress=False, closed_loop=False
     )
+    s = training.train_drone_policy(spec, tmp_path / "p")
     assert s["closed_loop"] is False and s["synthetic"] is None and s["synthetic_target"] is None
     assert not (tmp_path / "p" / "synthetic").exists()
 
 
 def test_without_pretraining_the_target_phase_starts_from_fresh_weights(tmp_path):
     _runs(tmp_path)
-    s = training.train_drone_policy(
+    spec = TrainingSpec(
         "gru",
         tmp_path / "data",
-        tmp_path / "p",
-        TINY,
+        replace(TINY, seeds=1),
         synthetic_target=tmp_path / "syn",
-        seeds=1,
         progress=False,
         pretrain=False,
     )
+    s = training.train_drone_policy(spec, tmp_path / "p")
     assert (
         s["pretrain"] is None
         and s["synthetic"] is None
@@ -296,32 +303,20 @@ def test_without_pretraining_the_target_phase_starts_from_fresh_weights(tmp_path
     )
 
 
-def test_train_subcommand_passes_no_pretrain(tmp_path, monkeypatch, capsys):
+def test_train_subcommand_passes_no_pretrain(tmp_path, capsys):
     seen = {}
 
-    def fake(model, data, out, profile, **kw):
-        seen.update(kw)
+    def fake(spec, out):
+        seen.update(pretrain=spec.pretrain)
         return {
             "seconds": 1.0,
             "pretrain": None,
             "finetune": {"selected_seed": 0, "best": {"train_loss": 0.5}},
         }
 
-    monkeypatch.setattr(training, "train_drone_policy", fake)
-    assert (
-        main(
-            [
-                "drone",
-                "train",
-                "--model",
-                "cfc",
-                "--data",
-                str(tmp_path),
-                "--out",
-                str(tmp_path / "p"),
-                "--no-pretrain",
-            ]
-        )
-        == 0
-    )
+    argv = ["drone", "train", "--model", "cfc", "--data", str(tmp_path)]
+    argv += ["--out", str(tmp_path / "p"), "--no-pretrain"]
+    parser = argparse.ArgumentParser(prog="flymimic")
+    register(parser.add_subparsers(dest="command"))
+    assert run_train(parser.parse_args(argv), train=fake) == 0
     assert seen["pretrain"] is False and "no pretraining" in capsys.readouterr().out

@@ -3,11 +3,11 @@
 flymimic drone collect --env training_woods --flights 100 --out data/
 flymimic drone fly --policy expert --env urban_patio --flights 20 --out runs/expert_patio
 flymimic drone fly --policy expert --env training_woods --distances 10 20 30 45 --flights 5
-flymimic drone fly --policy runs/a/policy runs/b/policy --reduce median --env urban_patio   # an ensemble
-flymimic drone select --policy runs/s{0,100,200,300}/dagger/cfc --env docs/scenes/heldout_plaza.yaml --top 3
+flymimic drone fly --policy runs/a/policy runs/b/policy --reduce median --env urban_patio
+flymimic drone select --policy runs/s{0,100,200,300}/dagger/cfc --env heldout_plaza.yaml --top 3
 flymimic drone synthesize --data data/ --out synthetic/
 flymimic drone train --model ncp --profile quick --data data/ --out runs/drone/ncp_quick
-flymimic drone dagger --policy runs/drone/gru --data data_cmd/ --rounds 4 --out runs/drone/gru_dagger
+flymimic drone dagger --policy runs/drone/gru --data data_cmd/ --rounds 4 --out runs/gru_dagger
 flymimic drone benchmark --profile quick --out runs/drone_benchmark
 """
 
@@ -16,18 +16,14 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from flymimic.drone.world.scene import available_scenes
 
+RENDERERS = ["auto", "gl", "tiny"]
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "drone",
-        help="the simulated drone world: collect demonstrations, fly the closed-loop protocol",
-    )
-    sub = p.add_subparsers(dest="drone_command", metavar="SUBCOMMAND")
-    envs = ", ".join(available_scenes())
 
+def _add_collect(sub: argparse._SubParsersAction, envs: str) -> None:
     c = sub.add_parser(
         "collect",
         help="record expert demonstrations (long runs over the five targets + per-target slices)",
@@ -43,15 +39,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="output folder; runs go to OUT/ENV/run_NNNN[_target]",
     )
     c.add_argument("--seed", type=int, default=0, help="run i uses seed SEED + i")
-    c.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
+    c.add_argument("--renderer", default="auto", choices=RENDERERS)
     c.add_argument(
         "--labels",
         default="imu",
         choices=["imu", "command"],
-        help="imu: measured velocities and yaw rate, as the thesis (default); command: the expert's commands",
+        help="imu: measured velocities and yaw rate, as the thesis (default); "
+        "command: the expert's commands",
+    )
+    c.add_argument(
+        "--time-per-target",
+        type=float,
+        default=None,
+        help="seconds the expert has to hold a target before it moves on (default: the "
+        "collection's, 45)",
     )
     c.set_defaults(run=run_collect)
 
+
+def _add_fly(sub: argparse._SubParsersAction, envs: str) -> None:
     f = sub.add_parser(
         "fly", help="fly a policy under the closed-loop test protocol (Tables 5.1 / 5.2)"
     )
@@ -59,12 +65,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--policy",
         required=True,
         nargs="+",
-        help="'expert', 'hover', or a trained policy: a run folder or a checkpoint folder; several folders fly as one ensemble",
+        help="'expert', 'hover', or a trained policy: a run folder or a checkpoint folder; "
+        "several folders fly as one ensemble",
     )
     f.add_argument(
         "--reduce",
         choices=["mean", "median"],
-        help="how an ensemble combines its members' commands (default mean; needs two or more --policy)",
+        help="how an ensemble combines its members' commands (default mean; needs two or more "
+        "--policy)",
     )
     f.add_argument("--env", default="training_woods", help=f"preset ({envs}) or scene .yaml")
     f.add_argument(
@@ -87,12 +95,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="write an MP4 (or GIF) per flight: camera beside a top-down map",
     )
-    f.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
+    f.add_argument("--renderer", default="auto", choices=RENDERERS)
     f.set_defaults(run=run_fly)
 
+
+def _add_select(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser(
         "select",
-        help="fly trained policies (seeds of one recipe) in a validation scene, rank them, keep the top k",
+        help="fly trained policies (seeds of one recipe) in a validation scene, rank them, "
+        "keep the top k",
     )
     s.add_argument(
         "--policy",
@@ -103,7 +114,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument(
         "--env",
         required=True,
-        help="the validation scene: a preset or scene .yaml that is neither the training scene nor the test",
+        help="the validation scene: a preset or scene .yaml that is neither the training scene "
+        "nor the test",
     )
     s.add_argument(
         "--flights", type=int, default=100, help="flights per candidate, the same starts for each"
@@ -123,9 +135,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="output folder: candidate_NN/ flights, selection.json (a stopped selection resumes)",
     )
     s.add_argument("--workers", type=int, default=1, help="parallel worker processes")
-    s.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
+    s.add_argument("--renderer", default="auto", choices=RENDERERS)
     s.set_defaults(run=run_select)
 
+
+def _add_synthesize(sub: argparse._SubParsersAction) -> None:
     y = sub.add_parser(
         "synthesize",
         help="closed-loop synthetic sequences from recordings (Algorithm 1), training-only",
@@ -152,25 +166,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--boxes",
         type=Path,
         default=None,
-        help="CSV of target boxes for real recordings: run,frame,x0,y0,x1,y1 (default: each run's boxes.csv, else the simulator's meta)",
+        help="CSV of target boxes for real recordings: run,frame,x0,y0,x1,y1 (default: each "
+        "run's boxes.csv, else the simulator's meta)",
     )
     y.add_argument("--seed", type=int, default=0)
     y.set_defaults(run=run_synthesize)
 
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser(
         "train",
-        help="train a policy from pixels (Algorithm 2): all runs + synthetic, fine-tune on one target, best of S seeds",
+        help="train a policy from pixels (Algorithm 2): all runs + synthetic, fine-tune on one "
+        "target, best of S seeds",
     )
     t.add_argument(
         "--model",
         default="ncp",
-        help="sequence model of the zoo after the CNN head (ncp, cfc, sparse_cfc, ltc, ctrnn, gruode, lstm, tcn)",
+        help="sequence model of the zoo after the CNN head (ncp, cfc, sparse_cfc, ltc, ctrnn, "
+        "gruode, lstm, tcn)",
     )
     t.add_argument(
         "--profile",
         default="quick",
-        choices=["quick", "paper"],
-        help="quick: 72x128, few epochs and seeds; paper: Tables 4.3/4.4",
+        choices=["tiny", "quick", "paper"],
+        help="tiny: the test suite's, learns nothing; quick: 72x128, few epochs and seeds; "
+        "paper: Tables 4.3/4.4",
     )
     t.add_argument(
         "--data",
@@ -207,7 +227,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--no-pretrain",
         action="store_true",
-        help="leave out the first phase (all runs): train on the target's slices + synthetic sequences alone",
+        help="leave out the first phase (all runs): train on the target's slices + synthetic "
+        "sequences alone",
     )
     t.add_argument(
         "overrides",
@@ -216,9 +237,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     t.set_defaults(run=run_train)
 
+
+def _add_dagger(sub: argparse._SubParsersAction) -> None:
     g = sub.add_parser(
         "dagger",
-        help="DAgger (ours, beyond the thesis): fly a trained policy, label its frames with the expert's commands, fine-tune, repeat",
+        help="DAgger (ours, beyond the thesis): fly a trained policy, label its frames with the "
+        "expert's commands, fine-tune, repeat",
     )
     g.add_argument(
         "--policy",
@@ -251,7 +275,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="training_woods",
         help="environment the policy flies in (a preset name or a scene YAML)",
     )
-    g.add_argument("--renderer", default="auto", choices=["auto", "gl", "tiny"])
+    g.add_argument("--renderer", default="auto", choices=RENDERERS)
     g.add_argument(
         "overrides",
         nargs="*",
@@ -259,9 +283,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     g.set_defaults(run=run_dagger)
 
+
+def _add_benchmark(sub: argparse._SubParsersAction) -> None:
     b = sub.add_parser(
         "benchmark",
-        help="chapter 5 end to end: train every architecture, Tables 5.1/5.2 (+ no-synthetic ablation), stress test, saliency, report",
+        help="chapter 5 end to end: train every architecture, Tables 5.1/5.2 (+ no-synthetic "
+        "ablation), stress test, saliency, report",
     )
     b.add_argument(
         "--profile",
@@ -288,7 +315,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument(
         "--train-env",
         default=None,
-        help="where demonstrations are collected and DAgger flies: a preset or a scene .yaml (default: the profile's, training_woods)",
+        help="where demonstrations are collected and DAgger flies: a preset or a scene .yaml "
+        "(default: the profile's, training_woods)",
     )
     b.add_argument(
         "--dagger-rounds",
@@ -306,55 +334,71 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--flights",
         type=int,
         default=None,
-        help="Table 5.1's flights per cell (default: the profile's, 20 as the thesis; starts SEED .. SEED+N-1)",
+        help="Table 5.1's flights per cell (default: the profile's, 20 as the thesis; starts "
+        "SEED .. SEED+N-1)",
     )
     b.set_defaults(run=run_benchmark)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "drone",
+        help="the simulated drone world: collect demonstrations, fly the closed-loop protocol",
+    )
+    sub = p.add_subparsers(dest="drone_command", metavar="SUBCOMMAND")
+    envs = ", ".join(available_scenes())
+    _add_collect(sub, envs)
+    _add_fly(sub, envs)
+    _add_select(sub)
+    _add_synthesize(sub)
+    _add_train(sub)
+    _add_dagger(sub)
+    _add_benchmark(sub)
     p.set_defaults(run=lambda args: (p.print_help(), 2)[1])
 
 
 def run_collect(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from flymimic.drone.learn.collect import collect_run
+    from flymimic.drone.learn.collect import MAX_TIME_PER_TARGET, collect_runs
     from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
 
     world = DroneWorld(args.env, WorldConfig(renderer=args.renderer))
     root = Path(args.out) / world.spec.name
-    root.mkdir(parents=True, exist_ok=True)
-    held = total = 0
+    limit = MAX_TIME_PER_TARGET if args.time_per_target is None else args.time_per_target
     try:
-        for i in tqdm(range(args.flights), desc=f"collecting {world.spec.name}", unit="run"):
-            run = root / f"run_{args.seed + i:04d}"
-            meta = collect_run(world, args.seed + i, run, labels=args.labels)
-            held += sum(s["held"] for s in meta["segments"])
-            total += len(meta["segments"])
+        metas = collect_runs(
+            world, root, args.flights, args.seed, args.labels, limit, progress=True
+        )
     finally:
         world.close()
+    held = sum(s["held"] for m in metas for s in m["segments"])
+    total = sum(len(m["segments"]) for m in metas)
     print(
-        f"wrote {args.flights} runs and {total} per-target slices to {root} ({held}/{total} targets held)"
+        f"wrote {args.flights} runs and {total} per-target slices to {root} "
+        f"({held}/{total} targets held)"
     )
     return 0
 
 
-def _policy_factory(name: str, command: str = "fly"):  # noqa: ANN202
-    from flymimic.drone.policies.expert import ExpertFactory
+def _policy_factory(name: str, command: str = "fly") -> Any:
+    """:func:`flymimic.drone.eval.cells.policy_factory` of ``--policy NAME``, a trained policy
+    loaded once here so that a bad folder fails now, named, and not in a worker."""
+    from flymimic.drone.eval.cells import EXPERT, HOVER, policy_factory
 
-    if name == "expert":
-        return ExpertFactory()
-    if name == "hover":
-        return _Hover()
+    if name in (EXPERT, HOVER):
+        return policy_factory(name)
     path = Path(name)
-    if path.exists():
-        from flymimic.drone.policies.learned import PolicyFactory, load_policy
+    if not path.exists():
+        raise SystemExit(
+            f"flymimic drone {command}: --policy {name!r} is neither 'expert', 'hover' nor an "
+            "existing folder"
+        )
+    from flymimic.drone.policies.learned import load_policy
 
-        try:
-            load_policy(path)  # fail here, with the file named, rather than in a worker
-        except (OSError, ValueError) as err:
-            raise SystemExit(f"flymimic drone {command}: --policy {name}: {err}") from None
-        return PolicyFactory(path)
-    raise SystemExit(
-        f"flymimic drone {command}: --policy {name!r} is neither 'expert', 'hover' nor an existing folder"
-    )
+    try:
+        load_policy(path)
+    except (OSError, ValueError) as err:
+        raise SystemExit(f"flymimic drone {command}: --policy {name}: {err}") from None
+    return policy_factory(path)
 
 
 def _require_trained(names: list[str], command: str, refusal: str) -> None:
@@ -366,20 +410,11 @@ def _require_trained(names: list[str], command: str, refusal: str) -> None:
             raise SystemExit(f"flymimic drone {command}: {refusal}, not {name!r}")
 
 
-def _ensemble_factory(names: list[str], reduce: str):  # noqa: ANN202
+def _ensemble_factory(names: list[str], reduce: str) -> Any:
     from flymimic.drone.policies.ensemble import EnsembleFactory
 
     _require_trained(names, "fly", "an ensemble is of trained policies")
     return EnsembleFactory(names, reduce)
-
-
-class _Hover:
-    """Picklable factory of hover policies (a do-nothing baseline: scores timeout)."""
-
-    def __call__(self, seed: int):  # noqa: ANN204
-        from flymimic.drone.policies.base import HoverPolicy
-
-        return HoverPolicy()
 
 
 def _check_scene(env: str, command: str) -> None:
@@ -390,6 +425,21 @@ def _check_scene(env: str, command: str) -> None:
         load_scene(env)
     except (ValueError, OSError) as err:
         raise SystemExit(f"flymimic drone {command}: --env {env}: {err}") from None
+
+
+def _fly_factory(args: argparse.Namespace) -> tuple[Any, str]:
+    """The policy maker of ``--policy`` (one policy, or an ensemble of trained ones) and its
+    name in the results."""
+    if len(args.policy) == 1:
+        if args.reduce is not None:  # silently flying one policy would hide a forgotten member
+            raise SystemExit(
+                "flymimic drone fly: --reduce combines an ensemble's members; give two or more "
+                "--policy folders"
+            )
+        return _policy_factory(args.policy[0]), Path(args.policy[0]).name
+    reduce = args.reduce or "mean"
+    name = f"ensemble_{reduce}_{len(args.policy)}"
+    return _ensemble_factory(args.policy, reduce), name
 
 
 def run_fly(args: argparse.Namespace) -> int:
@@ -403,17 +453,7 @@ def run_fly(args: argparse.Namespace) -> int:
     from flymimic.drone.world.drone_world import WorldConfig
 
     _check_scene(args.env, "fly")
-    if len(args.policy) == 1:
-        if args.reduce is not None:  # silently flying one policy would hide a forgotten member
-            raise SystemExit(
-                "flymimic drone fly: --reduce combines an ensemble's members; give two or more --policy folders"
-            )
-        factory = _policy_factory(args.policy[0])
-        name = Path(args.policy[0]).name
-    else:
-        reduce = args.reduce or "mean"
-        factory = _ensemble_factory(args.policy, reduce)
-        name = f"ensemble_{reduce}_{len(args.policy)}"
+    factory, name = _fly_factory(args)
     out = args.out or Path("runs") / "fly" / f"{name}_{Path(args.env).stem}"
     flights = [f for d in args.distances for f in balanced_flights(args.flights, args.seed, d)]
     results = run_flights(
@@ -478,32 +518,39 @@ def run_synthesize(args: argparse.Namespace) -> int:
         raise SystemExit(f"flymimic drone synthesize: {err}") from None
     b = s["balance"]
     print(
-        f"wrote {s['sequences']} synthetic sequences ({s['frames']} frames) from {s['runs']} runs to {args.out}; mean yaw {b['yaw_mean']:+.4f} rad/s, mean throttle {b['throttle_mean']:+.4f} m/s; crops: {args.out / 'crops.png'}"
+        f"wrote {s['sequences']} synthetic sequences ({s['frames']} frames) from {s['runs']} runs "
+        f"to {args.out}; mean yaw {b['yaw_mean']:+.4f} rad/s, mean throttle "
+        f"{b['throttle_mean']:+.4f} m/s; crops: {args.out / 'crops.png'}"
     )
     return 0
 
 
-def run_train(args: argparse.Namespace) -> int:
+def train_spec(args: argparse.Namespace) -> Any:
+    """``drone train``'s arguments as Algorithm 2's :class:`TrainingSpec`."""
+    from flymimic.drone.learn.training import TrainingSpec, resolve_profile
+
+    profile = resolve_profile(args.profile, args.epochs, args.finetune_epochs, args.seeds)
+    return TrainingSpec(
+        model=args.model,
+        data=Path(args.data),
+        profile=profile,
+        synthetic=args.synthetic,
+        target=args.target,
+        seed=args.seed,
+        overrides=tuple(args.overrides),
+        pretrain=not args.no_pretrain,
+    )
+
+
+def run_train(args: argparse.Namespace, train: Any = None) -> int:
+    """``train``: Algorithm 2's runner (default :func:`train_drone_policy`)."""
     from flymimic.drone.data.recording import RecordingError
     from flymimic.drone.learn.training import train_drone_policy
     from flymimic.train.config import ConfigError
 
     out = args.out or Path("runs") / "drone" / f"{args.model}_{args.profile}"
     try:
-        s = train_drone_policy(
-            args.model,
-            args.data,
-            out,
-            args.profile,
-            synthetic=args.synthetic,
-            target=args.target,
-            seed=args.seed,
-            overrides=args.overrides,
-            epochs=args.epochs,
-            finetune_epochs=args.finetune_epochs,
-            seeds=args.seeds,
-            pretrain=not args.no_pretrain,
-        )
+        s = (train or train_drone_policy)(train_spec(args), out)
     except (RecordingError, ConfigError, FileExistsError, ValueError) as err:
         raise SystemExit(f"flymimic drone train: {err}") from None
     f = s["finetune"]
@@ -513,7 +560,8 @@ def run_train(args: argparse.Namespace) -> int:
         else "no pretraining; "
     )
     print(
-        f"trained {args.model} ({args.profile}) in {s['seconds']:.0f} s: {first}fine-tuned seed {f['selected_seed']} train loss {f['best']['train_loss']:.4f}"
+        f"trained {args.model} ({args.profile}) in {s['seconds']:.0f} s: {first}fine-tuned seed "
+        f"{f['selected_seed']} train loss {f['best']['train_loss']:.4f}"
     )
     print(f"policy: {out} (flymimic drone fly --policy {out})")
     return 0
@@ -541,43 +589,49 @@ def run_dagger(args: argparse.Namespace) -> int:
         raise SystemExit(f"flymimic drone dagger: {err}") from None
     for r in s["rounds"]:
         print(
-            f"round {r['round']}: {r['outcomes'].get('success', 0)}/{r['flights']} successes, {r['within_2m']} within 2 m"
+            f"round {r['round']}: {r['outcomes'].get('success', 0)}/{r['flights']} successes, "
+            f"{r['within_2m']} within 2 m"
         )
     print(f"policy: {args.out} (flymimic drone fly --policy {args.out})")
     return 0
 
 
-def run_benchmark(args: argparse.Namespace) -> int:
+def benchmark_profile(args: argparse.Namespace) -> Any:
+    """``--profile`` with the flags that are given in place of its fields; a bad flag is
+    refused here, before the first stage."""
     from dataclasses import replace
 
-    from flymimic.drone.benchmark.pipeline import PROFILES, benchmark
-    from flymimic.drone.data.recording import RecordingError
+    from flymimic.drone.benchmark.profiles import PROFILES
     from flymimic.drone.world.scene import load_scene
-    from flymimic.train.config import ConfigError
 
+    if args.train_env is not None:
+        load_scene(args.train_env)  # a misspelt scene fails now, not after the first stage
+    if (args.dagger_rounds or 0) < 0:
+        raise ValueError(f"--dagger-rounds must be 0 or more, got {args.dagger_rounds}")
+    if args.dagger_lr is not None and not args.dagger_lr > 0:
+        raise ValueError(f"--dagger-lr must be positive, got {args.dagger_lr}")
+    if args.flights is not None and args.flights < 1:
+        raise ValueError(f"--flights must be 1 or more, got {args.flights}")
     given = (
         ("train_env", args.train_env),
         ("dagger_rounds", args.dagger_rounds),
         ("dagger_lr", args.dagger_lr),
         ("flights", args.flights),
     )
-    changes = {k: v for k, v in given if v is not None}
+    return replace(PROFILES[args.profile], **{k: v for k, v in given if v is not None})
+
+
+def run_benchmark(args: argparse.Namespace, benchmark: Any = None, **options: Any) -> int:
+    """``benchmark``: the benchmark's runner (default :func:`pipeline.benchmark`), given
+    ``options`` beside the profile (e.g. ``time_per_target``)."""
+    from flymimic.drone.benchmark import pipeline
+    from flymimic.drone.data.recording import RecordingError
+    from flymimic.train.config import ConfigError
+
+    run = benchmark or pipeline.benchmark
     try:
-        if args.train_env is not None:
-            load_scene(args.train_env)  # a misspelt scene fails now, not after the first stage
-        if (args.dagger_rounds or 0) < 0:
-            raise ValueError(f"--dagger-rounds must be 0 or more, got {args.dagger_rounds}")
-        if args.dagger_lr is not None and not args.dagger_lr > 0:
-            raise ValueError(f"--dagger-lr must be positive, got {args.dagger_lr}")
-        if args.flights is not None and args.flights < 1:
-            raise ValueError(f"--flights must be 1 or more, got {args.flights}")
-        r = benchmark(
-            replace(PROFILES[args.profile], **changes),
-            args.out,
-            data=args.data,
-            seed=args.seed,
-            archs=args.archs,
-        )
+        profile = benchmark_profile(args)
+        r = run(profile, args.out, data=args.data, seed=args.seed, archs=args.archs, **options)
     except (RecordingError, ConfigError, ValueError, OSError) as err:
         raise SystemExit(f"flymimic drone benchmark: {err}") from None
     env = r["config"]["profile"]["envs"][0]

@@ -9,29 +9,31 @@ import yaml
 
 from flymimic.common.stats import wilson_interval
 from flymimic.drone.benchmark import pipeline as benchmark
-from flymimic.drone.cli import register
-from flymimic.drone.learn import collect
+from flymimic.drone.benchmark import stages
+from flymimic.drone.cli import register, run_benchmark
+from flymimic.drone.eval.cells import policy_factory
+
+
+def _args(argv):
+    parser = argparse.ArgumentParser(prog="flymimic")
+    register(parser.add_subparsers(dest="command"))
+    return parser.parse_args(argv)
 
 
 def _run(argv):
-    parser = argparse.ArgumentParser(prog="flymimic")
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
+    args = _args(argv)
     return args.run(args)
 
 
-def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
-    monkeypatch.setattr(
-        collect, "MAX_TIME_PER_TARGET", 8.0
-    )  # short demonstrations (with an approach after the search)
+def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path):
     out = tmp_path / "bench"
     flown = []
-    factory = benchmark._factory
-    monkeypatch.setattr(
-        benchmark, "_factory", lambda policy: flown.append(policy) or factory(policy)
+    options = dict(
+        factory=lambda policy: flown.append(policy) or policy_factory(policy),
+        time_per_target=8.0,  # short demonstrations (with an approach after the search)
     )
     argv = ["drone", "benchmark", "--profile", "tiny", "--out", str(out), "--dagger-lr", "1e-3"]
-    assert _run(argv) == 0
+    assert run_benchmark(_args(argv), **options) == 0
     m = json.loads((out / "metrics.json").read_text())
     p = benchmark.PROFILES["tiny"]
     envs = list(p.envs)
@@ -90,7 +92,7 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path, monkeypatch):
     assert all(c["reached_radius"] == p.flights for c in m["closed_loop"]["expert"].values())
     # a second run finds every stage's output and only rewrites the report
     mtime = (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns
-    assert _run(argv) == 0
+    assert run_benchmark(_args(argv), **options) == 0
     assert (out / "policies" / "cfc" / "summary.json").stat().st_mtime_ns == mtime
     again = json.loads((out / "metrics.json").read_text())
     assert (
@@ -110,12 +112,11 @@ def test_unknown_architecture_is_refused(tmp_path):
         benchmark.benchmark("tiny", tmp_path, archs=["transformer"])
 
 
-def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatch):
+def test_architectures_train_and_dagger_in_parallel_workers(tmp_path):
     # two architectures at once in spawned processes, one torch thread each, each followed by
     # its DAgger round; the parent only reads what the workers wrote. Collected, and DAgger-ed,
     # in the jittered training woods (train_env), not the default scene, and DAgger fine-tunes
     # at its own learning rate (dagger_lr), not the training's
-    monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 8.0)
     p = replace(
         benchmark.PROFILES["tiny"],
         archs=("cfc", "lstm"),
@@ -124,10 +125,13 @@ def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatc
         train_env="training_woods_jittered",
         dagger_lr=5e-4,
     )
-    data = benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, p.labels, p.train_env)
+    data = stages.collect_data(
+        tmp_path / "data", p.collect_flights, 0, p.labels, p.train_env, time_per_target=8.0
+    )
     assert [d.name for d in data.iterdir() if d.is_dir()] == ["training_woods_jittered"]
-    figures = benchmark.train_policies(
-        p, data, tmp_path / "policies", p.archs, True, 0, None, None, dagger_out=tmp_path / "dagger"
+    spec = stages.training_spec(p, data, 0, True, None, None)
+    figures = stages.train_policies(
+        p, spec, tmp_path / "policies", p.archs, dagger_out=tmp_path / "dagger"
     )
     assert set(figures) == {"cfc", "lstm"}
     for arch in p.archs:
@@ -158,11 +162,11 @@ def test_architectures_train_and_dagger_in_parallel_workers(tmp_path, monkeypatc
     with pytest.raises(
         ValueError, match="command-labelled"
     ):  # a collection is not reused with other labels
-        benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, "imu", p.train_env)
+        stages.collect_data(tmp_path / "data", p.collect_flights, 0, "imu", p.train_env)
     with pytest.raises(
         ValueError, match="from training_woods_jittered, .* from training_woods;"
     ):  # nor scene
-        benchmark.collect_data(tmp_path / "data", p.collect_flights, 0, p.labels)
+        stages.collect_data(tmp_path / "data", p.collect_flights, 0, p.labels)
 
 
 @pytest.mark.parametrize(
@@ -183,10 +187,9 @@ def test_benchmark_refuses_a_bad_training_scene_round_count_or_lr_before_collect
     assert not (tmp_path / "b").exists()
 
 
-def test_a_cell_is_reused_only_for_the_same_starts(tmp_path, monkeypatch):
+def test_a_cell_is_reused_only_for_the_same_starts(tmp_path):
     """A benchmark resumed with another --flights or --seed flies its cells again (and leaves no
     flight files of the old starts), while an unchanged cell is read back, not flown."""
-    from flymimic.drone.eval import protocol
     from flymimic.drone.eval.protocol import FlightResult, balanced_flights
 
     flown = []
@@ -200,17 +203,17 @@ def test_a_cell_is_reused_only_for_the_same_starts(tmp_path, monkeypatch):
             for f in flights
         ]
 
-    monkeypatch.setattr(protocol, "run_flights", fake_run_flights)
     cell = tmp_path / "cell"
-    assert benchmark.fly_cell(None, "urban_patio", balanced_flights(4, 0), cell, 1)["flights"] == 4
-    assert (
-        benchmark.fly_cell(None, "urban_patio", balanced_flights(4, 0), cell, 1)["success_rate"]
-        == 0.5
-    )
+
+    def fly_cell(policy, env, flights, out, workers):
+        return stages.table_cell(policy, env, flights, out, workers, fly=fake_run_flights)
+
+    assert fly_cell(None, "urban_patio", balanced_flights(4, 0), cell, 1)["flights"] == 4
+    assert fly_cell(None, "urban_patio", balanced_flights(4, 0), cell, 1)["success_rate"] == 0.5
     assert flown == [[0, 1, 2, 3]]  # the second call read the cell back
-    wider = benchmark.fly_cell(None, "urban_patio", balanced_flights(6, 0), cell, 1)
+    wider = fly_cell(None, "urban_patio", balanced_flights(6, 0), cell, 1)
     assert wider["flights"] == 6 and wider["ci95"] == list(wilson_interval(3, 6))
-    moved = benchmark.fly_cell(None, "urban_patio", balanced_flights(2, 10), cell, 1)
+    moved = fly_cell(None, "urban_patio", balanced_flights(2, 10), cell, 1)
     assert moved["outcomes"]["success"] == 1 and flown[1:] == [[0, 1, 2, 3, 4, 5], [10, 11]]
     assert sorted(f.name for f in (cell / "flights").iterdir()) == [
         "flight_00010_10m.json",
@@ -218,31 +221,16 @@ def test_a_cell_is_reused_only_for_the_same_starts(tmp_path, monkeypatch):
     ]
 
 
-def test_benchmark_flags_reach_the_profile(tmp_path, monkeypatch):
+def test_benchmark_flags_reach_the_profile(tmp_path):
     seen = {}
 
     def fake_benchmark(p, out, data=None, seed=0, archs=None):
         seen.update(profile=p, seed=seed)
         return {"config": {"profile": {"envs": list(p.envs)}}, "closed_loop": {}}
 
-    monkeypatch.setattr(benchmark, "benchmark", fake_benchmark)
-    assert (
-        _run(
-            [
-                "drone",
-                "benchmark",
-                "--profile",
-                "quick",
-                "--out",
-                str(tmp_path),
-                "--flights",
-                "100",
-                "--seed",
-                "7",
-            ]
-        )
-        == 0
-    )
+    argv = ["drone", "benchmark", "--profile", "quick", "--out", str(tmp_path)]
+    argv += ["--flights", "100", "--seed", "7"]
+    assert run_benchmark(_args(argv), benchmark=fake_benchmark) == 0
     assert (
         seen["profile"] == replace(benchmark.PROFILES["quick"], flights=100) and seen["seed"] == 7
     )

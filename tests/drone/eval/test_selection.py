@@ -3,7 +3,7 @@ import json
 import pytest
 
 from flymimic.cli import main
-from flymimic.drone.eval import selection
+from flymimic.drone.eval import cells
 from flymimic.drone.eval.protocol import FlightResult
 from flymimic.drone.eval.selection import rank_candidates, select_policies
 from flymimic.drone.world.drone_world import WorldConfig
@@ -63,17 +63,17 @@ def fake_flights(wins_by_policy: dict[str, int], calls: list[str]):
 def fake_checkpoints(monkeypatch, wins: dict[str, int]) -> dict[str, str]:
     """Candidates without files: their digests are a dict the test can change (a retraining)."""
     digests = {name: "v1" for name in wins}
-    monkeypatch.setattr(selection, "_checkpoint_digest", lambda name: digests[name])
+    monkeypatch.setattr(cells, "checkpoint_digest", lambda name: digests[name])
     return digests
 
 
 def test_select_keeps_the_top_k_and_writes_the_command(tmp_path, monkeypatch):
     calls: list[str] = []
     wins = {"p0": 2, "p1": 5, "p 2": 5, "p3": 1}
-    monkeypatch.setattr(selection, "run_flights", fake_flights(wins, calls))
+    fly = fake_flights(wins, calls)
     fake_checkpoints(monkeypatch, wins)
     out = tmp_path / "select"
-    sel = select_policies(list(wins), "urban_lawn", out, flights=6, seed=40, top=2)
+    sel = select_policies(list(wins), "urban_lawn", out, flights=6, seed=40, top=2, fly=fly)
     assert sel["chosen"] == ["p1", "p 2"] and calls == list(wins)
     assert sel["command"] == "flymimic drone fly --policy p1 'p 2' --reduce median --env TEST_SCENE"
     on_disk = json.loads((out / "selection.json").read_text())
@@ -82,7 +82,9 @@ def test_select_keeps_the_top_k_and_writes_the_command(tmp_path, monkeypatch):
     assert [f["seed"] for f in flown["per_flight"]] == list(range(40, 46)) and flown[
         "candidate"
     ] == "p3"
-    one = select_policies(list(wins), "urban_lawn", out, flights=6, seed=40, top=1, reduce="mean")
+    one = select_policies(
+        list(wins), "urban_lawn", out, flights=6, seed=40, top=1, reduce="mean", fly=fly
+    )
     assert (
         one["command"] == "flymimic drone fly --policy p1 --env TEST_SCENE"
     )  # one policy: no --reduce
@@ -91,15 +93,15 @@ def test_select_keeps_the_top_k_and_writes_the_command(tmp_path, monkeypatch):
 def test_select_resumes_only_what_is_flown_and_unchanged(tmp_path, monkeypatch):
     calls: list[str] = []
     wins = {"p0": 2, "p1": 5, "p2": 3}
-    monkeypatch.setattr(selection, "run_flights", fake_flights(wins, calls))
+    fly = fake_flights(wins, calls)
     digests = fake_checkpoints(monkeypatch, wins)
     out = tmp_path / "select"
-    first = select_policies(list(wins), "urban_lawn", out, flights=6, top=1)
+    first = select_policies(list(wins), "urban_lawn", out, flights=6, top=1, fly=fly)
 
     def again(**kwargs) -> list[str]:
         calls.clear()
         sel = select_policies(
-            list(wins), kwargs.pop("scene", "urban_lawn"), out, flights=6, top=1, **kwargs
+            list(wins), kwargs.pop("scene", "urban_lawn"), out, flights=6, top=1, fly=fly, **kwargs
         )
         assert sel["ranking"] == first["ranking"]
         return list(calls)
@@ -120,7 +122,7 @@ def test_select_resumes_only_what_is_flown_and_unchanged(tmp_path, monkeypatch):
     scene.write_text("extends: urban_lawn\nname: lawn_copy\nwind: {sigma: [0.1, 0.3]}\n")  # edited
     assert again(scene=str(scene)) == list(wins)
     calls.clear()
-    select_policies(list(wins), str(scene), out, flights=6, seed=6, top=1)
+    select_policies(list(wins), str(scene), out, flights=6, seed=6, top=1, fly=fly)
     assert calls == list(wins)  # other starts
     kept = sorted(f.name for f in (out / "candidate_00" / "flights").iterdir())
     assert kept == [

@@ -12,15 +12,13 @@ def runs(tmp_path_factory):
     """One long run (seed 3, 5 s per target) collected twice: IMU labels and command labels."""
     out = tmp_path_factory.mktemp("collect")
     world = DroneWorld("training_woods", WorldConfig(renderer="tiny"))
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(collect, "MAX_TIME_PER_TARGET", 5.0)
-        try:
-            metas = {
-                k: collect.collect_run(world, 3, out / k / "run_0003", labels=k)
-                for k in ("imu", "command")
-            }
-        finally:
-            world.close()
+    try:
+        metas = {
+            k: collect.collect_run(world, 3, out / k / "run_0003", labels=k, time_per_target=5.0)
+            for k in ("imu", "command")
+        }
+    finally:
+        world.close()
     return out, metas
 
 

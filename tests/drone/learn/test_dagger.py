@@ -10,7 +10,7 @@ import pytest
 from flymimic.cli import main
 from flymimic.drone.data.recording import load_run, write_run
 from flymimic.drone.eval.protocol import ProtocolConfig
-from flymimic.drone.learn import collect, training
+from flymimic.drone.learn import training
 from flymimic.drone.learn.dagger import dagger, label_flights
 from flymimic.drone.learn.task import drone_task
 from flymimic.drone.policies.base import HoverPolicy
@@ -133,9 +133,8 @@ def test_imu_labelled_recordings_are_refused(tmp_path):
         )
 
 
-def test_one_round_end_to_end(tmp_path, monkeypatch):
-    monkeypatch.setattr(collect, "MAX_TIME_PER_TARGET", 3.0)
-    monkeypatch.setitem(training.PROFILES, "quick", TINY)
+def test_one_round_end_to_end(tmp_path):
+    assert training.PROFILES["tiny"] == TINY
     data, policy = tmp_path / "data", tmp_path / "policy"
     assert (
         main(
@@ -144,6 +143,8 @@ def test_one_round_end_to_end(tmp_path, monkeypatch):
                 "collect",
                 "--flights",
                 "2",
+                "--time-per-target",
+                "3",
                 "--labels",
                 "command",
                 "--out",
@@ -161,6 +162,8 @@ def test_one_round_end_to_end(tmp_path, monkeypatch):
                 "train",
                 "--model",
                 "gru",
+                "--profile",
+                "tiny",
                 "--data",
                 str(data),
                 "--out",

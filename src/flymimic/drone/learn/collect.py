@@ -45,16 +45,104 @@ def target_layout(world: DroneWorld, seed: int) -> dict[str, tuple[float, float]
     return out
 
 
+def _fly_to_targets(
+    world: DroneWorld,
+    pilot: ExpertPilot,
+    writer: RunWriter,
+    order: list[str],
+    frame: np.ndarray,
+    labels: str,
+    time_per_target: float,
+) -> tuple[list[list[float]], list[dict[str, Any]]]:
+    """The expert flies to each target of ``order`` in turn from ``frame``, every frame written
+    with its ``labels``; returns the poses and the segments (each target's rows)."""
+    poses: list[list[float]] = []
+    segments: list[dict[str, Any]] = []
+    dt = world.nominal_dt
+    for name in order:
+        pilot.new_target()
+        first, t0 = len(writer), world.time
+        approach = first  # the row after the last searching one: where the approach begins
+        while not pilot.done and world.time - t0 < time_per_target:
+            s = world.state
+            pilot.observe_truth(
+                Truth(world.time, s.position.copy(), s.yaw, world.target_position(name))
+            )
+            cmd = pilot.act(frame, dt)
+            if pilot.phase == "search":
+                approach = len(writer) + 1
+            writer.add(frame, frame_label(world, cmd, labels), world.time)
+            poses.append(
+                [round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)]
+            )
+            frame, dt = world.step(cmd)
+        stop = len(writer)
+        approach = min(approach, stop)
+        segments.append(
+            {
+                "target": name,
+                "start": first,
+                "approach": approach,
+                "stop": stop,
+                "held": bool(pilot.done),
+            }
+        )
+    return poses, segments
+
+
+def _run_meta(world: DroneWorld, seed: int, labels: str) -> dict[str, Any]:
+    """What a run's meta says of its world and labels."""
+    camera = world.config.camera
+    return {
+        "environment": world.spec.name,
+        "variant": world.scene.variant,
+        "seed": seed,
+        "camera": {
+            "width": camera.width,
+            "height": camera.height,
+            "hfov_deg": camera.hfov_deg,
+            "tilt_deg": camera.tilt_deg,
+        },
+        "control_hz": world.config.control_hz,
+        "labels": labels,
+    }
+
+
+def _write_slices(out: Path, meta: dict[str, Any]) -> None:
+    """Each target's approach (from the search's end) as its own run folder ``out_<target>``."""
+    shared = {k: meta[k] for k in ("environment", "variant", "seed", "camera", "control_hz")}
+    for seg in meta["segments"]:
+        a, b = seg["approach"], seg["stop"]
+        if b - a < 2:
+            continue  # never got out of the search: no approach to slice
+        write_slice(
+            out,
+            out.parent / f"{out.name}_{seg['target']}",
+            a,
+            b,
+            meta={
+                **shared,
+                "labels": meta["labels"],
+                "target": seg["target"],
+                "slice_of": out.name,
+                "rows": [a, b],
+                "poses": meta["poses"][a:b],
+            },
+        )
+
+
 def collect_run(
     world: DroneWorld,
     seed: int,
     out: str | Path,
     expert_config: ExpertConfig | None = None,
     labels: str = "imu",
+    time_per_target: float = MAX_TIME_PER_TARGET,
 ) -> dict[str, Any]:
     """Fly and write one long run to ``out`` plus ``out_<target>`` slices; returns its meta.
     ``labels``: "imu" (the thesis's: measured body-frame velocities and yaw rate) or "command"
-    (the expert's commands, clipped to the flight controller's limits)."""
+    (the expert's commands, clipped to the flight controller's limits); ``time_per_target``: s
+    the expert has to hold a target before it gives it up."""
     if labels not in LABEL_SOURCES:
         raise ValueError(f"labels: expected one of {LABEL_SOURCES}, got {labels!r}")
     out = Path(out)
@@ -69,73 +157,39 @@ def collect_run(
     frame = world.reset(seed, start, targets=layout, corridors=corridors)
     pilot = ExpertPilot(seed, expert_config, hold_forever=False)
     writer = RunWriter(out)
-    poses: list[list[float]] = []
-    segments: list[dict[str, Any]] = []
-    dt = world.nominal_dt
-    for name in order:
-        pilot.new_target()
-        first, t0 = len(writer), world.time
-        approach = first  # the row after the last searching one: where the approach begins
-        while not pilot.done and world.time - t0 < MAX_TIME_PER_TARGET:
-            s = world.state
-            pilot.observe_truth(
-                Truth(world.time, s.position.copy(), s.yaw, world.target_position(name))
-            )
-            cmd = pilot.act(frame, dt)
-            if pilot.phase == "search":
-                approach = len(writer) + 1
-            writer.add(frame, frame_label(world, cmd, labels), world.time)
-            poses.append(
-                [round(world.time, 4), *(round(float(v), 4) for v in s.position), round(s.yaw, 4)]
-            )
-            frame, dt = world.step(cmd)
-        stop = len(writer)
-        segments.append(
-            {
-                "target": name,
-                "start": first,
-                "approach": min(approach, stop),
-                "stop": stop,
-                "held": bool(pilot.done),
-            }
-        )
+    poses, segments = _fly_to_targets(world, pilot, writer, order, frame, labels, time_per_target)
+    base = _run_meta(world, seed, labels)
     meta = {
-        "environment": world.spec.name,
-        "variant": world.scene.variant,
-        "seed": seed,
+        **{k: base[k] for k in ("environment", "variant", "seed")},
         "targets": {k: list(v) for k, v in layout.items()},
         "order": order,
         "segments": segments,
         "poses": poses,
         "pose_columns": ["t", "x", "y", "z", "yaw"],
-        "camera": {
-            "width": world.config.camera.width,
-            "height": world.config.camera.height,
-            "hfov_deg": world.config.camera.hfov_deg,
-            "tilt_deg": world.config.camera.tilt_deg,
-        },
-        "control_hz": world.config.control_hz,
-        "labels": labels,
+        **{k: base[k] for k in ("camera", "control_hz", "labels")},
     }
     writer.close(meta)
-    for seg in segments:
-        a, b = seg["approach"], seg["stop"]
-        if b - a < 2:
-            continue  # never got out of the search: no approach to slice
-        write_slice(
-            out,
-            out.parent / f"{out.name}_{seg['target']}",
-            a,
-            b,
-            meta={
-                **{
-                    k: meta[k]
-                    for k in ("environment", "variant", "seed", "camera", "control_hz", "labels")
-                },
-                "target": seg["target"],
-                "slice_of": out.name,
-                "rows": [a, b],
-                "poses": poses[a:b],
-            },
-        )
+    _write_slices(out, meta)
     return meta
+
+
+def collect_runs(
+    world: DroneWorld,
+    root: Path,
+    flights: int,
+    seed: int,
+    labels: str = "imu",
+    time_per_target: float = MAX_TIME_PER_TARGET,
+    progress: bool = False,
+) -> list[dict[str, Any]]:
+    """``flights`` long runs (run i: seed ``seed + i``) into ``root/run_NNNN`` and their slices;
+    returns their metas."""
+    from tqdm import tqdm
+
+    root.mkdir(parents=True, exist_ok=True)
+    seeds = range(seed, seed + flights)
+    bar = tqdm(seeds, desc=f"collecting {world.spec.name}", unit="run", disable=not progress)
+    return [
+        collect_run(world, s, root / f"run_{s:04d}", labels=labels, time_per_target=time_per_target)
+        for s in bar
+    ]

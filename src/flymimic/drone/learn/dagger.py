@@ -2,15 +2,16 @@
 
     flymimic drone collect --flights 20 --labels command --out data/drone_cmd
     flymimic drone train --model gru --data data/drone_cmd --out runs/drone/gru --no-pretrain
-    flymimic drone dagger --policy runs/drone/gru --data data/drone_cmd --rounds 4 --out runs/drone/gru_dagger
+    flymimic drone dagger --policy runs/drone/gru --data data/drone_cmd --rounds 4 \
+        --out runs/drone/gru_dagger
     flymimic drone fly --policy runs/drone/gru_dagger
 
 The thesis trains by behaviour cloning alone ("without any additional on-policy corrections")
 and leaves the recovery from the policy's own mistakes to Algorithm 1's synthetic sequences.
 In the simulated world the expert can say what it would have done in any state, so the
-policy's own flights can be labelled instead. Measured here (docs/drone.md): cloned policies
-steer to the chair and descend with it, but arrive too fast and do not hold at the stand-off,
-states the demonstrations never visit.
+policy's own flights can be labelled instead: the states a cloned policy reaches by its own
+mistakes (arriving too fast, overshooting the stand-off) are those the demonstrations never
+visit.
 
 Each round i (beta = 0: the policy alone flies, the expert only labels):
 
@@ -26,8 +27,8 @@ After the last round its policy flies one more set of flights (seeds 20000 + 100
 every policy of the sequence, the starting one included, has been judged on flights of its
 own; OUT/checkpoints/best is the one whose flights went best (the latest on a tie), and
 OUT/summary.json has each round's outcomes, training figures and the selection. DAgger's
-guarantee (Ross et al. 2011) is for the best policy of the sequence, not the last, and here the
-last was not the best (docs/drone.md).
+guarantee (Ross et al. 2011) is for the best policy of the sequence, not the last, so the last
+is not kept by default.
 
 Labels: the expert's commands, so the recordings must hold commands too (``drone collect
 --labels command``). IMU-labelled recordings (the thesis's) are the commands through the
@@ -45,10 +46,11 @@ from typing import Any
 
 import numpy as np
 
+from flymimic.common.files import atomic_write_json
 from flymimic.drone.data.recording import write_run
 from flymimic.drone.eval.protocol import FlightResult, ProtocolConfig, balanced_flights, fly_one
 from flymimic.drone.learn.task import recorded_runs
-from flymimic.drone.learn.training import Profile, phase_config, publish_best
+from flymimic.drone.learn.training import Profile, frame_options, phase_config, publish_best
 from flymimic.drone.policies.base import Policy, Truth
 from flymimic.drone.policies.expert import ExpertPilot
 from flymimic.drone.policies.learned import load_policy
@@ -99,8 +101,9 @@ def label_flights(
     prefix: str = "flight",
     protocol: ProtocolConfig | None = None,
 ) -> list[FlightResult]:
-    """Fly ``flights`` balanced protocol flights (seeds ``seed`` + k) with ``policy`` in control and
-    write each as an expert-labelled run folder ``out/<env>/<prefix>_<seed>``; returns the results."""
+    """Fly ``flights`` balanced protocol flights (seeds ``seed`` + k) with ``policy`` in control
+    and write each as an expert-labelled run folder ``out/<env>/<prefix>_<seed>``; returns the
+    results."""
     protocol = protocol or ProtocolConfig()
     results = []
     for flight in balanced_flights(flights, seed=seed, distance=protocol.distance):
@@ -131,9 +134,111 @@ def _check_labels(data: Path, target: str) -> None:
     kinds = {m.get("labels", "imu") for _, m in recorded_runs(data, target)}
     if kinds != {"command"}:
         raise ValueError(
-            f"{data}: the recordings of {target!r} are labelled {sorted(kinds)}; DAgger labels the policy's "
-            "flights with the expert's commands, so collect with `flymimic drone collect --labels command`"
+            f"{data}: the recordings of {target!r} are labelled {sorted(kinds)}; DAgger labels the "
+            "policy's flights with the expert's commands, so collect with "
+            "`flymimic drone collect --labels command`"
         )
+
+
+def _round_row(
+    i: int, current: Path, results: list[FlightResult], radius: float, seconds: float
+) -> dict[str, Any]:
+    """Round ``i``'s figures: who flew, the outcomes, how many came within the success radius."""
+    outcomes = Counter(r.outcome for r in results)
+    return {
+        "round": i,
+        "flown_by": str(current),
+        "flights": len(results),
+        "outcomes": dict(outcomes),
+        "success_rate": outcomes["success"] / len(results),
+        "within_2m": sum(r.closest_distance <= radius for r in results),
+        "fly_seconds": round(seconds, 1),
+    }
+
+
+def _fine_tune_options(source: dict[str, Any], data: Path, onpolicy: Path) -> dict[str, Any]:
+    """Every round fine-tunes on the same sources; the onpolicy folder grows by a round's
+    flights."""
+    prof = Profile(**source["profile"])
+    synthetic = source.get("synthetic_target")
+    return {
+        "data": str(data),
+        "target": source["target"],
+        **frame_options(prof),
+        "onpolicy": str(onpolicy),
+        **({"synthetic": synthetic} if synthetic else {}),
+    }
+
+
+def _summary(
+    source: dict[str, Any], history: list[dict[str, Any]], settings: dict[str, Any]
+) -> dict[str, Any]:
+    """summary.json; the policy kept is the one whose flights went best (the latest on a tie)."""
+    selected = max(reversed(history), key=lambda r: r["success_rate"])
+    return {
+        "policy": settings["policy"],
+        "data": settings["data"],
+        "env": settings["env"],
+        "rounds": history,
+        "target": source["target"],
+        "model": source["model"],
+        "seed": source["seed"],
+        "synthetic_target": source.get("synthetic_target"),
+        "profile": asdict(Profile(**source["profile"])),
+        "steps_per_round": settings["steps"],
+        "flights_per_round": settings["flights"],
+        "selected": selected["flown_by"],
+        "selected_round": selected["round"],
+        "selected_success_rate": selected["success_rate"],
+        "overrides": settings["overrides"],
+    }
+
+
+def _rounds(
+    world: DroneWorld,
+    policy: Path,
+    out: Path,
+    source: dict[str, Any],
+    options: dict[str, Any],
+    rounds: int,
+    flights: int,
+    pairs: list[tuple[str, Any]],
+    protocol: ProtocolConfig,
+    progress: bool,
+) -> list[dict[str, Any]]:
+    """Steps 1-2 of every round, then the last policy's own flights; returns each round's row."""
+    history: list[dict[str, Any]] = []
+    current = policy
+    for i in range(rounds + 1):
+        t0 = time.perf_counter()
+        seed = FLIGHT_SEED + 1000 * i
+        policy_i = load_policy(current)
+        results = label_flights(
+            world,
+            policy_i,
+            out / "onpolicy",
+            flights,
+            seed,
+            source["target"],
+            f"round{i}",
+            protocol,
+        )
+        row = _round_row(i, current, results, protocol.success_radius, time.perf_counter() - t0)
+        history.append(row)
+        if progress:
+            print(f"round {i}: {current.name} flew {row['outcomes']}", flush=True)
+        if i == rounds:
+            break  # the last policy's flights: only to judge it
+        prof = Profile(**source["profile"])
+        name, seed = f"{out.name}/round{i}", source["seed"] + i
+        cfg = phase_config(
+            source["model"], prof, name, seed, options, 10**6, 1, pairs, progress, init_from=current
+        )
+        t0 = time.perf_counter()
+        run = train(cfg, out / f"round{i}")
+        row.update(train=run.best, steps=run.step, train_seconds=round(time.perf_counter() - t0, 1))
+        current = out / f"round{i}"
+    return history
 
 
 def dagger(
@@ -162,95 +267,21 @@ def dagger(
     if (out / "summary.json").is_file():
         raise FileExistsError(f"{out}: holds a DAgger run already; choose another --out")
     source = json.loads((policy / "summary.json").read_text())
-    target = source["target"]
-    _check_labels(data, target)
-    prof = Profile(**source["profile"])
-    pairs = parse_overrides(
-        [*source.get("overrides", []), *(overrides or []), f"train.steps={steps}"]
-    )
-    onpolicy = out / "onpolicy"
-    # every round fine-tunes on the same sources; the onpolicy folder grows by a round's flights
-    options = {
-        "data": str(data),
-        "target": target,
-        "height": prof.height,
-        "width": prof.width,
-        "cache": prof.cache,
-        "onpolicy": str(onpolicy),
-        **({"synthetic": source["synthetic_target"]} if source.get("synthetic_target") else {}),
-    }
+    _check_labels(data, source["target"])
+    own = [*source.get("overrides", []), *(overrides or [])]
+    pairs = parse_overrides([*own, f"train.steps={steps}"])
+    options = _fine_tune_options(source, data, out / "onpolicy")
     world = DroneWorld(env, world_config)
-    history: list[dict[str, Any]] = []
-    current = policy
     started = time.perf_counter()
     try:
-        for i in range(rounds + 1):
-            t0 = time.perf_counter()
-            results = label_flights(
-                world,
-                load_policy(current),
-                onpolicy,
-                flights,
-                FLIGHT_SEED + 1000 * i,
-                target,
-                prefix=f"round{i}",
-                protocol=protocol,
-            )
-            outcomes = Counter(r.outcome for r in results)
-            row = {
-                "round": i,
-                "flown_by": str(current),
-                "flights": len(results),
-                "outcomes": dict(outcomes),
-                "success_rate": outcomes["success"] / len(results),
-                "within_2m": sum(r.closest_distance <= protocol.success_radius for r in results),
-                "fly_seconds": round(time.perf_counter() - t0, 1),
-            }
-            history.append(row)
-            if progress:
-                print(f"round {i}: {current.name} flew {dict(outcomes)}", flush=True)
-            if i == rounds:
-                break  # the last policy's flights: only to judge it
-            cfg = phase_config(
-                source["model"],
-                prof,
-                f"{out.name}/round{i}",
-                source["seed"] + i,
-                options,
-                10**6,
-                1,
-                pairs,
-                progress,
-                init_from=current,
-            )
-            t0 = time.perf_counter()
-            run = train(cfg, out / f"round{i}")
-            row.update(
-                train=run.best, steps=run.step, train_seconds=round(time.perf_counter() - t0, 1)
-            )
-            current = out / f"round{i}"
+        history = _rounds(
+            world, policy, out, source, options, rounds, flights, pairs, protocol, progress
+        )
     finally:
         world.close()
-    # the policy whose flights went best (the latest on a tie)
-    selected = max(reversed(history), key=lambda r: r["success_rate"])
-    publish_best(trained_checkpoint(selected["flown_by"]), out)
-    summary = {
-        "policy": str(policy),
-        "data": str(data),
-        "env": env,
-        "rounds": history,
-        "target": target,
-        "model": source["model"],
-        "seed": source["seed"],
-        "synthetic_target": source.get("synthetic_target"),
-        "profile": asdict(prof),
-        "steps_per_round": steps,
-        "flights_per_round": flights,
-        "selected": selected["flown_by"],
-        "selected_round": selected["round"],
-        "selected_success_rate": selected["success_rate"],
-        "overrides": [*source.get("overrides", []), *(overrides or [])],
-        "seconds": round(time.perf_counter() - started, 1),
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    settings = {"policy": str(policy), "data": str(data), "env": env, "steps": steps}
+    summary = _summary(source, history, {**settings, "flights": flights, "overrides": own})
+    publish_best(trained_checkpoint(summary["selected"]), out)
+    summary["seconds"] = round(time.perf_counter() - started, 1)
+    atomic_write_json(out / "summary.json", summary)
     return summary

@@ -12,16 +12,14 @@ Steps (thesis chapter 4, Fine-tuning, Checkpoint Selection):
     5. OUT/checkpoints/best = the chosen seed's best checkpoint, so `flymimic drone fly
        --policy OUT` flies it; OUT/summary.json has both phases' figures and timings.
 
-``pretrain=False`` leaves out steps 1-2: the target phase starts from fresh weights. Measured
-on the simulated world (docs/drone.md): a policy pretrained on the long runs copies the drone's
-own turning (visible in the frames, and during the searches the best predictor of the label)
-and turns past the target in closed loop; policies trained on the chair's slices and
-Algorithm 1 alone steered to the chair in most flights, though they did not stop at it.
+``pretrain=False`` leaves out steps 1-2: the target phase starts from fresh weights. The long
+runs' frames show the drone's own turning, which during the searches predicts the label best,
+so a policy pretrained on them can learn to copy that turning rather than steer to the target.
 
-Both phases warm the learning rate up over their first ``WARMUP_STEPS`` (ours): without it
-Adam's first steps killed the CNN head's last ReLU layer in some runs. Cloned policies still did
-not succeed in closed loop; ``flymimic drone dagger`` (:mod:`flymimic.drone.learn.dagger`) fine-tunes
-one on its own flights labelled by the expert, and those did.
+Both phases warm the learning rate up linearly over their first ``WARMUP_STEPS`` (ours), so
+Adam's first, largest steps cannot turn off every unit of the CNN head's last ReLU layer.
+``flymimic drone dagger`` (:mod:`flymimic.drone.learn.dagger`) fine-tunes a cloned policy on
+its own flights labelled by the expert.
 
 Synthetic sequences are train-only in both phases. Target t is the red camping chair, the
 thesis's test target. Learning rate and decay per architecture are Table 4.1's; the cores'
@@ -42,19 +40,19 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from flymimic.common.files import copy_folder
+from flymimic.common.files import atomic_write_json, copy_folder
 from flymimic.drone.learn.synthetic import SyntheticConfig, synthesize
 from flymimic.train.config import RunConfig, apply_overrides, from_dict, parse_overrides
 from flymimic.train.multiseed import train_seeds
 from flymimic.train.trainer import train
 
 FINETUNE_TARGET = "red_camping_chair"  # the thesis's test target (chapter 5)
-# optimiser steps of linear learning-rate warmup in both phases (ours, not the thesis's): without
-# it, Adam's first steps turned off every unit of the head's last ReLU layer in some runs
+# optimiser steps of linear learning-rate warmup in both phases (ours, not the thesis's): Adam's
+# first steps at the full rate can turn off every unit of the head's last ReLU layer
 WARMUP_STEPS = 50
 
 # Table 4.1: learning rate and its per-epoch decay for each architecture
@@ -153,136 +151,170 @@ def publish_best(checkpoint: Path, out: Path) -> None:
     copy_folder(checkpoint, out / "checkpoints" / "best")
 
 
-def _synthesize(data: Path, out: Path, per_run: int, seed: int, target: str | None) -> Path | None:
+def synthesize_cached(
+    data: Path, out: Path, per_run: int, seed: int, target: str | None
+) -> Path | None:
     """Algorithm 1 into ``out`` (kept if there already); None when no frame allowed a sequence."""
     if not (out / "summary.json").is_file():
         synthesize(data, out, per_run=per_run, seed=seed, config=SyntheticConfig(), target=target)
     return out if json.loads((out / "summary.json").read_text())["sequences"] > 0 else None
 
 
-def train_drone_policy(
-    model: str,
-    data: str | Path,
-    out: str | Path,
-    profile: str | Profile = "quick",
-    synthetic: str | Path | None = None,
-    target: str = FINETUNE_TARGET,
-    synthetic_target: str | Path | None = None,
-    seed: int = 0,
-    overrides: list[str] | None = None,
+def resolve_profile(
+    profile: str | Profile,
     epochs: int | None = None,
     finetune_epochs: int | None = None,
     seeds: int | None = None,
-    progress: bool = True,
-    closed_loop: bool = True,
-    head_from: str | Path | None = None,
-    pretrain: bool = True,
-) -> dict[str, Any]:
-    """Run Algorithm 2 into ``out`` (see the module docstring); returns ``out/summary.json``'s dict.
+) -> Profile:
+    """A profile by name (or itself), the sizes that are given (not None) in place of its own."""
+    prof = PROFILES[profile] if isinstance(profile, str) else profile
+    given = (("epochs", epochs), ("finetune_epochs", finetune_epochs), ("seeds", seeds))
+    return replace(prof, **{k: v for k, v in given if v is not None})
+
+
+@dataclass(frozen=True)
+class TrainingSpec:
+    """One run of Algorithm 2: a core of the zoo trained on the recordings in ``data``.
 
     ``synthetic`` / ``synthetic_target``: Algorithm 1 sequences made already (all targets / the
-    fine-tuning target), e.g. shared by every architecture of a benchmark; by default they are
-    made in ``out``. ``head_from``: train the core alone on the frozen CNN head of that trained
-    policy (both phases). ``closed_loop=False`` leaves Algorithm 1 out of both phases (the thesis's ablation: policies
-    trained on the recordings alone, "none of which flew"). ``pretrain=False``: the target phase
-    alone, from fresh weights."""
-    prof = PROFILES[profile] if isinstance(profile, str) else profile
-    prof = replace(
-        prof,
-        **{
-            k: v
-            for k, v in (("epochs", epochs), ("finetune_epochs", finetune_epochs), ("seeds", seeds))
-            if v is not None
-        },
-    )
-    data, out = Path(data), Path(out)
-    if (out / "summary.json").is_file():
-        raise FileExistsError(f"{out}: holds a trained policy already; choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    pairs = parse_overrides(list(overrides or []))
-    frames = {"height": prof.height, "width": prof.width, "cache": prof.cache}
-    started = time.perf_counter()
+    fine-tuning target), e.g. shared by every architecture of a benchmark; None: made in the run
+    folder. ``head_from``: train the core alone on the frozen CNN head of that trained policy
+    (both phases). ``closed_loop=False`` leaves Algorithm 1 out of both phases (the thesis's
+    ablation: policies trained on the recordings alone, "none of which flew"). ``pretrain=False``:
+    the target phase alone, from fresh weights. ``overrides``: dotted keys for both phases."""
 
-    # 1-2: all runs + synthetic sequences of every target
-    if not closed_loop or not pretrain:
-        syn = None
-    elif synthetic is not None:
-        syn = Path(synthetic)
-    else:
-        syn = _synthesize(data, out / "synthetic", prof.synthetic_per_run, seed, None)
-    options = {"data": str(data), **frames, **({"synthetic": str(syn)} if syn else {})}
-    head = Path(head_from) if head_from is not None else None
-    first = None
-    if pretrain:
-        pre = phase_config(
-            model,
-            prof,
-            f"{out.name}/pretrain",
-            seed,
-            options,
-            prof.epochs,
-            1,
-            pairs,
-            progress,
-            head_from=head,
-        )
-        first = train(pre, out / "pretrain")
-    t_pretrain = time.perf_counter() - started
+    model: str
+    data: Path
+    profile: Profile = field(default_factory=lambda: PROFILES["quick"])
+    synthetic: Path | None = None
+    synthetic_target: Path | None = None
+    target: str = FINETUNE_TARGET
+    seed: int = 0
+    overrides: tuple[str, ...] = ()
+    closed_loop: bool = True
+    head_from: Path | None = None
+    pretrain: bool = True
+    progress: bool = True
 
-    # 3-4: fresh synthetic sequences of the target only; its slices; S seeds from pi
-    if not closed_loop:
-        syn_t = None
-    elif synthetic_target is not None:
-        syn_t = Path(synthetic_target)
-    else:
-        syn_t = _synthesize(
-            data, out / f"synthetic_{target}", prof.synthetic_per_run, seed + 1, target
-        )
+
+def _pretrain_synthetic(spec: TrainingSpec, out: Path) -> Path | None:
+    """Step 1: Algorithm 1's sequences of every target, for the first phase."""
+    if not spec.closed_loop or not spec.pretrain:
+        return None
+    if spec.synthetic is not None:
+        return Path(spec.synthetic)
+    per_run = spec.profile.synthetic_per_run
+    return synthesize_cached(spec.data, out / "synthetic", per_run, spec.seed, None)
+
+
+def _target_synthetic(spec: TrainingSpec, out: Path) -> Path | None:
+    """Step 3: fresh sequences of the target only (new offsets: the next seed)."""
+    if not spec.closed_loop:
+        return None
+    if spec.synthetic_target is not None:
+        return Path(spec.synthetic_target)
+    folder = out / f"synthetic_{spec.target}"
+    per_run = spec.profile.synthetic_per_run
+    return synthesize_cached(spec.data, folder, per_run, spec.seed + 1, spec.target)
+
+
+def frame_options(profile: Profile) -> dict[str, Any]:
+    """The drone task's options for the frames a profile trains on."""
+    return {"height": profile.height, "width": profile.width, "cache": profile.cache}
+
+
+def _phase(
+    spec: TrainingSpec,
+    out: Path,
+    phase: str,
+    synthetic: Path | None,
+    epochs: int,
+    seeds: int,
+    init_from: Path | None = None,
+) -> RunConfig:
+    """The configuration of one phase: "pretrain" (every run) or "finetune" (the target's slices),
+    with Algorithm 1's ``synthetic`` sequences when there are any."""
     options = {
-        "data": str(data),
-        "target": target,
-        **frames,
-        **({"synthetic": str(syn_t)} if syn_t else {}),
+        "data": str(spec.data),
+        **({"target": spec.target} if phase == "finetune" else {}),
+        **frame_options(spec.profile),
+        **({"synthetic": str(synthetic)} if synthetic else {}),
     }
-    fine = phase_config(
-        model,
-        prof,
-        f"{out.name}/finetune",
-        seed,
+    pairs = parse_overrides(list(spec.overrides))
+    name = f"{out.name}/{phase}"
+    return phase_config(
+        spec.model,
+        spec.profile,
+        name,
+        spec.seed,
         options,
-        prof.finetune_epochs,
-        prof.seeds,
+        epochs,
+        seeds,
         pairs,
-        progress,
-        init_from=out / "pretrain" if pretrain else None,
-        head_from=head,
+        spec.progress,
+        init_from=init_from,
+        head_from=spec.head_from,
     )
-    finetune = train_seeds(fine, out / "finetune")
-    seconds = time.perf_counter() - started
 
-    # 5: the chosen checkpoint where `drone fly --policy OUT` looks
-    publish_best(out / "finetune" / "checkpoints" / "best", out)
-    summary = {
-        "model": model,
-        "profile": asdict(prof),
-        "target": target,
-        "seed": seed,
-        "overrides": list(overrides or []),
-        "closed_loop": closed_loop,
-        "head_from": str(head) if head is not None else None,
-        "synthetic": str(syn) if syn else None,
-        "synthetic_target": str(syn_t) if syn_t else None,
-        "pretrain": {
+
+def _summary(
+    spec: TrainingSpec, first: Any, finetune: dict[str, Any], sources: dict[str, Any]
+) -> dict[str, Any]:
+    """summary.json: the spec, both phases' figures and ``sources`` (synthetic sets, seconds)."""
+    pretrain = None
+    if first is not None:
+        pretrain = {
             "best_epoch": first.best_epoch,
             **first.best,
             "epochs": first.epochs,
             "steps": first.step,
-            "seconds": round(t_pretrain, 1),
+            "seconds": sources.pop("pretrain_seconds"),
         }
-        if first is not None
-        else None,
+    return {
+        "model": spec.model,
+        "profile": asdict(spec.profile),
+        "target": spec.target,
+        "seed": spec.seed,
+        "overrides": list(spec.overrides),
+        "closed_loop": spec.closed_loop,
+        "head_from": str(spec.head_from) if spec.head_from is not None else None,
+        "synthetic": sources["synthetic"],
+        "synthetic_target": sources["synthetic_target"],
+        "pretrain": pretrain,
         "finetune": {k: finetune[k] for k in ("selected_seed", "best", "best_epoch", "seeds")},
+        "seconds": sources["seconds"],
+    }
+
+
+def train_drone_policy(spec: TrainingSpec, out: str | Path) -> dict[str, Any]:
+    """Run Algorithm 2 into ``out`` (see the module docstring); returns ``out/summary.json``'s
+    dict."""
+    out = Path(out)
+    if (out / "summary.json").is_file():
+        raise FileExistsError(f"{out}: holds a trained policy already; choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    prof = spec.profile
+    # 1-2: one seed on every run and Algorithm 1's sequences of every target
+    syn = _pretrain_synthetic(spec, out)
+    first = None
+    if spec.pretrain:
+        first = train(_phase(spec, out, "pretrain", syn, prof.epochs, 1), out / "pretrain")
+    t_pretrain = time.perf_counter() - started
+    # 3-4: S seeds on the target's slices and its sequences, from the first phase's weights
+    syn_t = _target_synthetic(spec, out)
+    init = out / "pretrain" if spec.pretrain else None
+    cfg = _phase(spec, out, "finetune", syn_t, prof.finetune_epochs, prof.seeds, init)
+    finetune = train_seeds(cfg, out / "finetune")
+    seconds = time.perf_counter() - started
+    # step 5: the chosen checkpoint where `drone fly --policy OUT` looks
+    publish_best(out / "finetune" / "checkpoints" / "best", out)
+    sources = {
+        "synthetic": str(syn) if syn else None,
+        "synthetic_target": str(syn_t) if syn_t else None,
+        "pretrain_seconds": round(t_pretrain, 1),
         "seconds": round(seconds, 1),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    summary = _summary(spec, first, finetune, sources)
+    atomic_write_json(out / "summary.json", summary)
     return summary

@@ -1,0 +1,148 @@
+"""The benchmark's sizes, its rows and columns, and the thesis's numbers to compare against.
+
+A :class:`BenchmarkProfile` is everything a benchmark run is sized by; it is written whole under
+``config.profile`` of metrics.json, so a report states what it measured. ``archs`` are Table
+5.1's rows (with LTC), ``envs`` its four environments, ``range_distances`` Table 5.2's starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+ARCHS = (
+    "lstm",
+    "ctrnn",
+    "gruode",
+    "tcn",
+    "ltc",
+    "ncp",
+    "cfc",
+    "sparse_cfc",
+)  # Table 5.1's rows + LTC
+ENVIRONMENTS = ("training_woods", "alternative_woods", "urban_lawn", "urban_patio")
+
+# Tables 5.1 and 5.2 of the thesis, for the report's side-by-side (CT-RNN is its "ODE-RNN";
+# it has no LTC row and its range test has only LSTM and NCP)
+THESIS_TABLE_5_1 = {
+    "lstm": (75, 90, 70, 25),
+    "gruode": (25, 5, 35, 15),
+    "ctrnn": (65, 80, 15, 15),
+    "tcn": (15, 0, 0, 0),
+    "cfc": (95, 85, 65, 5),
+    "sparse_cfc": (50, 90, 95, 65),
+    "ncp": (100, 90, 55, 55),
+}
+THESIS_TABLE_5_2 = {"lstm": (80, 80, 20, 0), "ncp": (100, 100, 60, 100)}
+
+
+@dataclass
+class BenchmarkProfile:
+    """One benchmark size; every field is recorded under ``config.profile`` of metrics.json."""
+
+    name: str
+    collect_flights: int = 100  # long runs (the thesis: ~100)
+    train: str = "paper"  # a profile of flymimic.drone.learn.training
+    train_overrides: list[str] = field(default_factory=list)
+    epochs: int | None = None  # None: the training profile's
+    finetune_epochs: int | None = None
+    seeds: int | None = None
+    # the shared head's own training (None: epochs / finetune_epochs)
+    head_epochs: int | None = None
+    head_finetune_epochs: int | None = None
+    # after train_overrides, for the shared head
+    head_overrides: list[str] = field(default_factory=list)
+    pretrain: bool = True  # Algorithm 2's first phase on all runs (False: the target phase alone)
+    labels: str = "imu"  # the collection's labels (drone collect --labels); DAgger needs "command"
+    # 0: the thesis (behaviour cloning alone); else DAgger rounds after Algorithm 2 (ours)
+    dagger_rounds: int = 0
+    dagger_flights: int = 30  # expert-labelled flights of the policy per round
+    dagger_steps: int = 200  # fine-tuning optimiser steps per round
+    # DAgger's fine-tuning learning rate (None: the policy's training one)
+    dagger_lr: float | None = None
+    # where the demonstrations are collected and DAgger flies (preset or .yaml)
+    train_env: str = "training_woods"
+    shared_head: str | None = None
+    """None: every architecture trains its own CNN head end to end (the thesis). A zoo name: a
+    policy with that core is trained end to end once (with and once without Algorithm 1), and
+    every architecture trains its core on that policy's frozen head, which costs a third as much"""
+    archs: tuple[str, ...] = ARCHS
+    no_synthetic_archs: tuple[str, ...] = ARCHS
+    envs: tuple[str, ...] = ENVIRONMENTS
+    flights: int = 20  # Table 5.1: n = 20
+    range_env: str = "training_woods"
+    range_distances: tuple[float, ...] = (10.0, 20.0, 30.0, 45.0)
+    range_flights: int = 5  # Table 5.2: n = 5
+    stress_runs: int = 5  # recorded chair slices perturbed
+    stress_repeats: int = 10  # draws per perturbation and severity (Figure 5-1: 10 runs)
+    saliency_steps: int = 40  # frames of the expert sequence per environment
+    openloop_flights: int = 6  # expert protocol flights the open-loop agreement is measured on
+    openloop_seconds: float = 8.0  # their first seconds (the approach, where the policies fail)
+    videos: int = 1  # flight videos per environment of the best architecture
+    workers: int = 2  # flight worker processes
+    train_workers: int = 1  # architectures trained (and DAgger-ed) at once, one torch thread each
+
+
+PROFILES: dict[str, BenchmarkProfile] = {
+    "paper": BenchmarkProfile("paper"),
+    # every architecture end to end on the chair's slices + Algorithm 1 (no pretraining: the
+    # long runs teach copying the drone's own turning, learn.training), then 4 rounds of DAgger
+    # to correct the cloned policies on their own flights
+    "quick": BenchmarkProfile(
+        "quick",
+        collect_flights=20,
+        labels="command",
+        train="quick",
+        train_overrides=["data.window=32", "data.batch_size=8", "train.lr=2e-3", "train.steps=240"],
+        finetune_epochs=4,
+        seeds=1,
+        pretrain=False,
+        dagger_rounds=4,
+        dagger_flights=30,
+        dagger_steps=200,
+        no_synthetic_archs=("cfc",),
+        flights=20,
+        range_flights=5,
+        stress_runs=3,
+        stress_repeats=10,
+        train_workers=2,
+    ),
+    # the test suite's end-to-end run: one architecture, a flight or two everywhere
+    "tiny": BenchmarkProfile(
+        "tiny",
+        collect_flights=1,
+        labels="command",
+        train="tiny",
+        train_overrides=["data.window=16"],
+        archs=("cfc",),
+        no_synthetic_archs=("cfc",),
+        shared_head="gru",
+        dagger_rounds=1,
+        dagger_flights=1,
+        dagger_steps=2,
+        envs=("training_woods", "urban_patio"),
+        flights=1,
+        range_distances=(10.0, 20.0),
+        range_flights=1,
+        stress_runs=1,
+        stress_repeats=2,
+        saliency_steps=3,
+        openloop_flights=3,
+        openloop_seconds=1.0,
+        videos=0,
+        workers=1,
+    ),
+}
+
+
+def with_archs(p: BenchmarkProfile, archs: list[str] | None) -> BenchmarkProfile:
+    """``p`` limited to ``archs`` (None or empty: all of ``p``'s); unknown names are refused."""
+    if not archs:
+        return p
+    unknown = sorted(set(archs) - set(ARCHS))
+    if unknown:
+        raise ValueError(f"unknown architectures {unknown}; choose from {', '.join(ARCHS)}")
+    return replace(
+        p,
+        archs=tuple(archs),
+        no_synthetic_archs=tuple(a for a in archs if a in p.no_synthetic_archs),
+    )
