@@ -100,44 +100,11 @@ def test_collect_synthesize_train_fly(tmp_path):
     assert main([*collect, "--time-per-target", "3"]) == 0  # short flights: ~30 frames per target
     # TINY: the tiny training profile with two seeds and batches of 8
     assert replace(training.PROFILES["tiny"], seeds=2, batch_size=8) == TINY
-    assert (
-        main(
-            [
-                "drone",
-                "synthesize",
-                "--data",
-                str(data),
-                "--out",
-                str(tmp_path / "syn"),
-                "--per-run",
-                "1",
-            ]
-        )
-        == 0
-    )
-    assert (
-        main(
-            [
-                "drone",
-                "train",
-                "--model",
-                "ncp",
-                "--profile",
-                "tiny",
-                "--seeds",
-                "2",
-                "--data",
-                str(data),
-                "--synthetic",
-                str(tmp_path / "syn"),
-                "--out",
-                str(out),
-                "train.progress=false",
-                "data.batch_size=8",
-            ]
-        )
-        == 0
-    )
+    syn = str(tmp_path / "syn")
+    assert main(["drone", "synthesize", "--data", str(data), "--out", syn, "--per-run", "1"]) == 0
+    train = ["drone", "train", "--model", "ncp", "--profile", "tiny", "--seeds", "2"]
+    train += ["--data", str(data), "--synthetic", syn, "--out", str(out)]
+    assert main([*train, "train.progress=false", "data.batch_size=8"]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["finetune"]["selected_seed"] in (0, 1) and len(s["finetune"]["seeds"]) == 2
     assert np.isfinite(s["pretrain"]["train_loss"]) and np.isfinite(

@@ -57,11 +57,12 @@ class Bench:
     factory: Callable[[Path | None], Any] = policy_factory  # a row's policy -> its flights' maker
     time_per_target: float = MAX_TIME_PER_TARGET  # the collection's (learn.collect)
     started: float = field(default_factory=time.perf_counter)
-    stages: dict[str, float] = field(default_factory=dict)
-    runs: list[dict[str, float]] = field(default_factory=list)
+    stages: dict[str, float] = field(default_factory=dict)  # this invocation's
+    runs: list[dict[str, float]] = field(init=False)  # every invocation's, this one's last
+    wall: float | None = field(init=False)  # the training workers' clock (None: quiet)
 
     def __post_init__(self) -> None:
-        self.wall = time.time() if self.progress else None  # the training workers' clock
+        self.wall = time.time() if self.progress else None
         file = self.out / "timings.json"
         self.runs = json.loads(file.read_text()) if file.is_file() else []
         self.runs.append(self.stages)
