@@ -109,3 +109,13 @@ def _empty(tmp_path):
     path = tmp_path / "empty.yaml"
     path.write_text("")
     return path
+
+
+def test_a_field_without_a_default_must_be_given():
+    @dataclass
+    class Needs:
+        modes: list[str]
+        rate: float = 1.0
+
+    with pytest.raises(ConfigError, match=r"^b\.yaml: modes: missing; it has no default$"):
+        from_dict(Needs, {"rate": 2}, where="b.yaml")

@@ -114,7 +114,7 @@ def test_collect_synthesize_train_fly(tmp_path):
         (out / "finetune" / "config.yaml").read_text()
     )  # phase 2 starts from phase 1
     assert (
-        fine["model"]["hparams"]["init_from"] == str(out / "pretrain")
+        fine["train"]["init_from"] == str(out / "pretrain")
         and fine["data"]["options"]["target"] == "red_camping_chair"
     )
     policy = load_policy(out)
@@ -245,7 +245,7 @@ def test_without_pretraining_the_target_phase_starts_from_fresh_weights(tmp_path
     )
     fine = yaml.safe_load((tmp_path / "p" / "finetune" / "config.yaml").read_text())
     assert (
-        "init_from" not in fine["model"]["hparams"]
+        fine["train"]["init_from"] is None
         and fine["data"]["options"]["target"] == "red_camping_chair"
     )
     # a fresh head, normalising with the target phase's frames

@@ -135,13 +135,21 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
     if not isinstance(data, dict):
         raise ConfigError(f"{prefix or 'config'}: expected {describe(cls)}, got {data!r}")
     hints = typing.get_type_hints(cls)
-    fields = [f.name for f in dataclasses.fields(cls) if f.init]
+    fields = [f for f in dataclasses.fields(cls) if f.init]
+    names = [f.name for f in fields]
     dotted = (lambda name: f"{prefix}.{name}") if prefix else (lambda name: name)
-    unknown = sorted(set(data) - set(fields), key=str)
+    unknown = sorted(set(data) - set(names), key=str)
     if unknown:
-        raise ConfigError(f"{dotted(unknown[0])}: unknown key; allowed: {', '.join(fields)}")
-    kwargs = {n: convert(hints[n], data[n], dotted(n)) for n in fields if n in data}
+        raise ConfigError(f"{dotted(unknown[0])}: unknown key; allowed: {', '.join(names)}")
+    missing = [f.name for f in fields if f.name not in data and _required(f)]
+    if missing:
+        raise ConfigError(f"{dotted(missing[0])}: missing; it has no default")
+    kwargs = {n: convert(hints[n], data[n], dotted(n)) for n in names if n in data}
     return cls(**kwargs)  # a class's own checks raise ConfigError naming their key
+
+
+def _required(f: dataclasses.Field) -> bool:
+    return f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
 
 
 def to_dict(config: Any) -> dict[str, Any]:

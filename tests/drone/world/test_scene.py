@@ -56,7 +56,7 @@ def test_patio_has_red_distractor_chairs_near_the_target():
 
 
 def test_unknown_keys_kinds_and_targets_are_refused_by_name():
-    with pytest.raises(ValueError, match=r"unknown key\(s\) \['colour_typo'\]"):
+    with pytest.raises(ValueError, match=r"<dict>: colour_typo: unknown key; allowed: name, "):
         scene_from_dict({"name": "x", "colour_typo": 1})
     with pytest.raises(ValueError, match=r"groups\[0\].kind: 'spaceship'"):
         scene_from_dict({"name": "x", "groups": [{"kind": "spaceship"}]})

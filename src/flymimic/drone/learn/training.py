@@ -116,10 +116,11 @@ def phase_config(
     CNN head this one starts from and keeps frozen)."""
     table = TABLE_4_1.get(model, {})
     hparams: dict[str, Any] = {"head": {"height": profile.height, "width": profile.width}}
+    start: dict[str, Any] = {}
     if init_from is not None:
-        hparams["init_from"] = str(init_from)
+        start["init_from"] = str(init_from)
     if head_from is not None:
-        hparams.update(head_from=str(head_from), freeze_head=True)
+        start.update(head_from=str(head_from), freeze_head=True)
     data = {
         "name": name,
         "seed": seed,
@@ -140,6 +141,7 @@ def phase_config(
             "progress": progress,
             "warmup_steps": WARMUP_STEPS,
             **table,
+            **start,
         },
     }
     return from_dict(RunConfig, apply_overrides(data, overrides))

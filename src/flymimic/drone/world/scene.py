@@ -24,11 +24,12 @@ import dataclasses
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Union, get_args, get_origin, get_type_hints
+from typing import Any, Union
 
 import numpy as np
 import yaml
 
+from flymimic.common.config import ConfigError, from_dict
 from flymimic.drone.world.geometry import MATERIALS, Primitive
 from flymimic.drone.world.objects import BUILDERS, FOOTPRINT, TARGETS
 
@@ -196,101 +197,26 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _convert(tp: Any, value: Any, where: str) -> Any:
-    """``value`` (from YAML) as type ``tp`` of a spec field, or a ValueError naming ``where``."""
-    if dataclasses.is_dataclass(tp):
-        return _build(tp, value, where)
-    origin = get_origin(tp)
-    if origin is list:
-        (item,) = get_args(tp)
-        if not isinstance(value, list):
-            raise ValueError(f"{where}: expected a list, got {value!r}")
-        return [_convert(item, v, f"{where}[{i}]") for i, v in enumerate(value)]
-    if origin is Union or str(origin) == "<class 'types.UnionType'>":
-        return _convert_union(get_args(tp), value, where)
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise ValueError(
-                f"{where}: expected a list of {len(get_args(tp))} numbers, got {value!r}"
-            )
-        args = get_args(tp)
-        if len(value) != len(args):
-            raise ValueError(f"{where}: expected {len(args)} values, got {len(value)}")
-        return tuple(float(v) for v in value)
-    if origin is dict or tp is dict:
-        if not isinstance(value, dict):
-            raise ValueError(f"{where}: expected a mapping, got {value!r}")
-        return dict(value)
-    if tp in _SCALARS:
-        what, accepts = _SCALARS[tp]
-        if not accepts(value):
-            raise ValueError(f"{where}: expected {what}, got {value!r}")
-        return float(value) if tp is float else value
-    return value
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-# a scalar field's type -> (what the error message asks for, the values it accepts)
-_SCALARS: dict[type, tuple[str, Any]] = {
-    float: ("a number", _is_number),
-    int: ("an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
-    str: ("a string", lambda v: isinstance(v, str)),
-    bool: ("true/false", lambda v: isinstance(v, bool)),
-}
-
-
-def _convert_union(args: tuple[Any, ...], value: Any, where: str) -> Any:
-    """An optional field, or a ``Range``: a list goes to the tuple member, a number stays one."""
-    if value is None and type(None) in args:
-        return None
-    if isinstance(value, list | tuple):
-        tup = [a for a in args if get_origin(a) is tuple or get_origin(a) is list]
-        if tup:
-            return _convert(tup[0], value, where)
-    for a in args:
-        if a in (float, int) and _is_number(value):
-            return float(value) if a is float else value
-    for a in args:
-        if a is not type(None):
-            return _convert(a, value, where)
-    return value
-
-
-def _build(cls: type, data: Any, where: str) -> Any:
-    if not isinstance(data, dict):
-        raise ValueError(f"{where}: expected a mapping, got {data!r}")
-    hints = get_type_hints(cls, globalns={**globals(), "Range": Range})
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {sorted(names)}")
-    kwargs = {k: _convert(hints[k], v, f"{where}.{k}") for k, v in data.items()}
-    return cls(**kwargs)
-
-
 def scene_from_dict(data: dict[str, Any], source: str = "<dict>") -> SceneSpec:
     """Parse and check a scene spec; unknown keys, kinds, targets and materials are refused by
     name."""
-    spec = _build(SceneSpec, data, source)
+    spec = from_dict(SceneSpec, data, where=source)
     if spec.ground.material not in MATERIALS:
-        raise ValueError(
-            f"{source}.ground.material: {spec.ground.material!r} is not one of {sorted(MATERIALS)}"
+        raise ConfigError(
+            f"{source}: ground.material: {spec.ground.material!r} is not one of {sorted(MATERIALS)}"
         )
     if not 0.0 <= spec.ground.colour_jitter <= 1.0:
-        raise ValueError(
-            f"{source}.ground.colour_jitter: {spec.ground.colour_jitter} is not in [0, 1]"
+        raise ConfigError(
+            f"{source}: ground.colour_jitter: {spec.ground.colour_jitter} is not in [0, 1]"
         )
     for i, g in enumerate(spec.groups):
         if g.kind not in BUILDERS:
-            raise ValueError(
-                f"{source}.groups[{i}].kind: {g.kind!r} is not one of {sorted(BUILDERS)}"
+            raise ConfigError(
+                f"{source}: groups[{i}].kind: {g.kind!r} is not one of {sorted(BUILDERS)}"
             )
     for t in [spec.target, *spec.collect_targets]:
         if t not in TARGETS:
-            raise ValueError(f"{source}: target {t!r} is not one of {sorted(TARGETS)}")
+            raise ConfigError(f"{source}: target {t!r} is not one of {sorted(TARGETS)}")
     return spec
 
 

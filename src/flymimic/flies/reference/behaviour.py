@@ -39,7 +39,6 @@ Parameters live in :class:`BehaviourConfig`; ``PRESETS`` holds named ones, and
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +46,7 @@ from typing import Any
 
 import torch
 
+from flymimic.common.config import ConfigError, from_dict, read_file
 from flymimic.flies.reference.forward import forward_log_likelihood
 from flymimic.flies.world.perception import FLIES, N_SLICES, SLICE_WIDTH, WALL
 
@@ -98,16 +98,16 @@ class BehaviourConfig:
     def __post_init__(self) -> None:
         K = len(self.modes)
         if K < 1:
-            raise ValueError("BehaviourConfig.modes: at least one mode is needed")
+            raise ConfigError("modes: at least one mode is needed")
         if len(self.transitions) != K or any(len(r) != K for r in self.transitions):
-            raise ValueError(f"BehaviourConfig.transitions must be {K}x{K} (one row per mode)")
+            raise ConfigError(f"transitions: must be {K}x{K} (one row per mode)")
         if any(v < 0 for r in self.transitions for v in r):
-            raise ValueError("BehaviourConfig.transitions: entries must be >= 0")
-        for m in self.modes:
+            raise ConfigError("transitions: entries must be >= 0")
+        for i, m in enumerate(self.modes):
             if len(m.sigma) != 9 or min(m.sigma) <= 0:
-                raise ValueError(f"mode {m.name!r}: sigma must be 9 positive values")
+                raise ConfigError(f"modes[{i}].sigma: mode {m.name!r} needs 9 positive values")
             if len(m.drive) != N_FEATURES:
-                raise ValueError(f"mode {m.name!r}: drive must have {N_FEATURES} values")
+                raise ConfigError(f"modes[{i}].drive: mode {m.name!r} needs {N_FEATURES} values")
 
     @property
     def mode_names(self) -> list[str]:
@@ -118,26 +118,8 @@ class BehaviourConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], source: str = "config") -> BehaviourConfig:
-        """Build from plain data; unknown keys are refused by name."""
-        d = dict(d)
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(
-                f"{source}: unknown behaviour key(s) {unknown}; known: {sorted(known)}"
-            )
-        mode_known = {f.name for f in dataclasses.fields(Mode)}
-        modes = []
-        for i, m in enumerate(d.pop("modes", [])):
-            bad = sorted(set(m) - mode_known)
-            if bad:
-                raise ValueError(
-                    f"{source}: modes[{i}] has unknown key(s) {bad}; known: {sorted(mode_known)}"
-                )
-            modes.append(Mode(**m))
-        if "transitions" not in d:
-            raise ValueError(f"{source}: missing key 'transitions'")
-        return cls(modes=modes, **d)
+        """Build from plain data, strictly (:mod:`flymimic.common.config`)."""
+        return from_dict(cls, d, where=source)
 
 
 def _default_modes() -> list[Mode]:
@@ -238,18 +220,10 @@ def load_behaviour(spec: str | Path) -> BehaviourConfig:
         return PRESETS[str(spec)]()
     path = Path(spec)
     if not path.exists():
-        raise ValueError(
+        raise ConfigError(
             f"behaviour {str(spec)!r} is neither a preset {sorted(PRESETS)} nor a file"
         )
-    text = path.read_text()
-    if path.suffix.lower() == ".json":
-        data = json.loads(text)
-    else:
-        import yaml
-
-        data = yaml.safe_load(text)
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping of behaviour fields at top level")
+    data = read_file(path)
     return BehaviourConfig.from_dict(data, source=str(path))
 
 
