@@ -162,8 +162,10 @@ def test_bad_input_is_refused_with_a_clear_message():
         model(torch.zeros(2, 3, IN), timespans=torch.ones(3, 2))
     with pytest.raises(ValueError, match="unknown sequence model 'transformer'; available: "):
         build("transformer", 3, 2)
-    with pytest.raises(TypeError, match="unknown hyperparameter.*hidden.*allowed: units"):
+    with pytest.raises(TypeError, match="cfc hyperparameter hidden: unknown key; allowed: units"):
         build("cfc", 3, 2, hidden=5)
+    with pytest.raises(TypeError, match="cfc hyperparameter units: expected an integer, got 'x'"):
+        build("cfc", 3, 2, units="x")
     with pytest.raises(ValueError, match="unknown mode 'fast'"):
         build("cfc", 3, 2, mode="fast")
 

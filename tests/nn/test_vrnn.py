@@ -85,7 +85,7 @@ def test_policies_have_their_own_registry():
     assert type(build_any("vrnn", X, Y, **SMALL)).__name__ == "VRNN"
     with pytest.raises(ValueError, match="unknown sequence model 'nope'"):
         build_any("nope", X, Y)
-    with pytest.raises(TypeError, match="unknown hyperparameter"):
+    with pytest.raises(TypeError, match="vrnn hyperparameter latent_size: unknown key; allowed: "):
         build_policy("vrnn", X, Y, latent_size=3)
 
 

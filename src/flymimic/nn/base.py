@@ -20,6 +20,7 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
+from flymimic.common.config import ConfigError, from_dict
 from flymimic.common.registry import Registry
 
 State = torch.Tensor | tuple[torch.Tensor, ...]
@@ -59,6 +60,11 @@ def build(name: str, input_size: int, output_size: int, **hparams: Any) -> Seque
     return cls(int(input_size), int(output_size), config)
 
 
+class HyperparameterError(ConfigError, TypeError):
+    """A hyperparameter a model's ``Config`` does not have, or one of the wrong type; also a
+    ``TypeError``, as an unknown keyword argument is."""
+
+
 class SequenceModel(nn.Module):
     """Base class: input validation, default state handling and ``step`` in terms of ``forward``.
 
@@ -85,14 +91,12 @@ class SequenceModel(nn.Module):
     # ----------------------------------------------------------------- configuration
     @classmethod
     def make_config(cls, **hparams: Any) -> Any:
-        fields = {f.name: f for f in dataclasses.fields(cls.Config)}
-        unknown = sorted(set(hparams) - set(fields))
-        if unknown:
-            raise TypeError(
-                f"{cls.name}: unknown hyperparameter(s) {', '.join(unknown)}; "
-                f"allowed: {', '.join(fields)}"
-            )
-        return cls.Config(**hparams)
+        """The model's ``Config`` from ``hparams``, read like every configuration
+        (:mod:`flymimic.common.config`): an unknown name or a value of the wrong type is refused."""
+        try:
+            return from_dict(cls.Config, hparams)
+        except ConfigError as e:
+            raise HyperparameterError(f"{cls.name} hyperparameter {e}") from None
 
     def hparams(self) -> dict[str, Any]:
         """The hyperparameters as plain JSON-able values (what a checkpoint stores)."""
