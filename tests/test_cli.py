@@ -40,8 +40,71 @@ def test_oscillator_task_is_reproducible_and_irregular():
 
 
 def test_unknown_command_gets_help(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as stop:
         main(["fly-to-the-moon"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("flymimic: error: argument COMMAND")
+    assert "'fly-to-the-moon'" in err and "drone" in err  # what was found, what is allowed
+
+
+def _flymimic(*argv):
+    """``python -m flymimic.cli ARGV`` in a fresh process."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = dict(os.environ)
+    src = str(Path(__file__).parents[1] / "src")
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (src, env.get("PYTHONPATH")) if p)
+    return subprocess.run(
+        [sys.executable, "-m", "flymimic.cli", *argv],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+
+
+def test_a_bad_flag_value_is_one_line_on_stderr_naming_the_full_command():
+    done = _flymimic("drone", "fly", "--policy", "expert", "--flights", "many")
+    assert done.returncode == 2 and done.stdout == ""
+    assert "Traceback" not in done.stderr and done.stderr.count("\n") == 1
+    assert done.stderr.startswith(
+        "flymimic drone fly: error: argument --flights: invalid int value: 'many'"
+    )
+
+
+def test_a_bad_value_found_by_the_command_itself_is_one_line_on_stderr(tmp_path):
+    out = tmp_path / "flies.h5"
+    out.write_text("a user's")
+    argv = ["flies", "simulate", "--arenas", "1", "--steps", "2", "--seed", "0", "--out", str(out)]
+    done = _flymimic(*argv)
+    assert done.returncode == 2 and done.stdout == ""
+    assert "Traceback" not in done.stderr and done.stderr.count("\n") == 1
+    assert done.stderr.startswith(f"flymimic flies simulate: error: {out} exists; choose another")
+    assert out.read_text() == "a user's"
+    bad = _flymimic("flies", "simulate", "--arenas", "x", "--steps", "2", "--seed", "0")
+    assert bad.returncode == 2 and bad.stdout == "" and bad.stderr.count("\n") == 1
+    assert bad.stderr.startswith("flymimic flies simulate: error: argument --arenas")
+
+
+def test_nested_subcommands_parse_with_one_line_errors_and_know_their_name():
+    from flymimic.cli import build_parser
+    from flymimic.common.cli import Parser
+
+    args = build_parser("drone").parse_args(["drone", "fly", "--policy", "expert"])
+    assert args.prog == "flymimic drone fly"
+    drone = build_parser("drone")._subparsers._group_actions[0].choices["drone"]
+    assert all(isinstance(p, Parser) for p in drone._subparsers._group_actions[0].choices.values())
+
+
+def test_a_command_s_refusal_is_exit_2_and_one_line(tmp_path, capsys):
+    assert main(["flies", "benchmark", "--out", str(tmp_path)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1
+    assert err.startswith(f"flymimic flies benchmark: error: {tmp_path} exists")
 
 
 def test_help_answers_without_importing_torch():

@@ -6,7 +6,9 @@ import math
 import pytest
 
 from flymimic.cli import main
+from flymimic.common.cli import UsageError
 from flymimic.demo import DEMO_MARK, run_demo, run_flies_demo
+from tests.cli_errors import assert_one_line_error
 
 
 def test_flies_demo_replaces_its_own_folder_and_prints_the_headline(tmp_path, capsys):
@@ -26,21 +28,23 @@ def test_flies_demo_leaves_a_folder_it_did_not_write_alone(tmp_path):
     out = tmp_path / "mine"
     out.mkdir()
     (out / "results.txt").write_text("a user's")
-    with pytest.raises(SystemExit, match="not written by `flymimic demo`"):
+    with pytest.raises(UsageError, match="not written by `flymimic demo`"):
         run_flies_demo(out, "tiny")
     assert (out / "results.txt").read_text() == "a user's"
 
 
-def test_demo_refuses_an_unknown_flies_profile():
-    with pytest.raises(SystemExit, match="--flies-profile 'huge'"):
-        main(["demo", "--models", "--flies-profile", "huge"])
+def test_demo_refuses_an_unknown_flies_profile(capsys):
+    assert main(["demo", "--models", "--flies-profile", "huge"]) == 2
+    assert_one_line_error(capsys, "flymimic demo", "--flies-profile 'huge'")
 
 
-def test_demo_refuses_a_foreign_flies_folder_before_training_anything(tmp_path):
+def test_demo_refuses_a_foreign_flies_folder_before_training_anything(tmp_path, capsys):
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "a.txt").write_text("a user's")
-    with pytest.raises(SystemExit, match="not written by"):
-        main(["demo", "--out", str(tmp_path / "demo"), "--flies-out", str(tmp_path / "mine")])
+    assert (
+        main(["demo", "--out", str(tmp_path / "demo"), "--flies-out", str(tmp_path / "mine")]) == 2
+    )
+    assert_one_line_error(capsys, "flymimic demo", "not written by")
     assert not (tmp_path / "demo").exists()  # the oscillator part did not start
 
 

@@ -12,6 +12,8 @@ import argparse
 import importlib
 import sys
 
+from flymimic.common.cli import Parser, run_command
+
 # name on the command line -> (module with `register(subparsers)` adding that name's parser,
 # the one-line help `flymimic --help` shows without importing the module: so it needs no torch)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -43,8 +45,12 @@ SUBCOMMAND_MODULES: dict[str, str] = {name: module for name, (module, _) in SUBC
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    """The parser with the full subcommand ``only`` (imported) and a stub for every other."""
-    parser = argparse.ArgumentParser(
+    """The parser with the full subcommand ``only`` (imported) and a stub for every other.
+
+    Every (sub)parser is a :class:`Parser` (``add_subparsers`` makes its parsers of the class of
+    the parser it is called on, down to ``flymimic drone fly``), so argparse's own complaints are
+    one line on stderr naming the full command, and ``args.prog`` is that command."""
+    parser = Parser(
         prog="flymimic",
         description="Imitation learning of recurrent policies that act on what they perceive.",
     )
@@ -65,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "run", None):
         parser.print_help()
         return 0 if args.command is None else 2
-    return int(args.run(args) or 0)
+    return run_command(args.prog, lambda: args.run(args))
 
 
 if __name__ == "__main__":

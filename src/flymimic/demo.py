@@ -31,6 +31,7 @@ from pathlib import Path
 
 import torch
 
+from flymimic.common.cli import UsageError
 from flymimic.nn import available, model_class
 from flymimic.train.checkpoints import load_trained
 from flymimic.train.config import RunConfig, from_dict
@@ -208,7 +209,7 @@ def _print_header(
 def _check_flies_out(out: Path) -> None:
     """Refuse a non-empty ``out`` that a previous demo did not write."""
     if out.exists() and any(out.iterdir()) and not (out / DEMO_MARK).is_file():
-        raise SystemExit(
+        raise UsageError(
             f"{out} exists and was not written by `flymimic demo`; remove it or "
             "choose another --flies-out"
         )
@@ -239,11 +240,11 @@ def _run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     unknown = sorted(set(args.models) - set(available()))
     if unknown:
-        raise SystemExit(
+        raise UsageError(
             f"unknown model(s) {', '.join(unknown)}; available: {', '.join(available())}"
         )
     if args.flies_profile != "none" and args.flies_profile not in PROFILES:
-        raise SystemExit(
+        raise UsageError(
             f"--flies-profile {args.flies_profile!r}: not a profile; available: "
             f"{', '.join(PROFILES)}, none"
         )

@@ -4,6 +4,7 @@ import pytest
 
 from flymimic.cli import main
 from flymimic.drone.data.recording import list_runs, load_run
+from tests.cli_errors import assert_one_line_error
 
 
 def test_fly_expert_writes_summary_with_success_rate(tmp_path):
@@ -32,7 +33,7 @@ def test_fly_expert_writes_summary_with_success_rate(tmp_path):
     assert flight["path"] and flight["outcome"] == "success"
 
 
-def test_fly_accepts_a_scene_file_nobody_shipped(tmp_path):
+def test_fly_accepts_a_scene_file_nobody_shipped(tmp_path, capsys):
     """A held-out environment written by someone else: a YAML spec by path, here a beach with
     rocks and the red chair."""
     scene = tmp_path / "beach.yaml"
@@ -64,7 +65,8 @@ def test_fly_accepts_a_scene_file_nobody_shipped(tmp_path):
         and s["flights"] == 1
         and s["per_flight"][0]["outcome"] == "success"
     )
-    with pytest.raises(SystemExit, match="unknown environment 'beech'"):
+    capsys.readouterr()  # the flights' progress bars
+    assert (
         main(
             [
                 "drone",
@@ -79,10 +81,13 @@ def test_fly_accepts_a_scene_file_nobody_shipped(tmp_path):
                 str(out),
             ]
         )
+        == 2
+    )
+    assert_one_line_error(capsys, "flymimic drone fly", "unknown environment 'beech'")
 
 
-def test_fly_learned_policy_path_gives_a_clear_error(tmp_path):
-    with pytest.raises(SystemExit, match="config.json is missing"):
+def test_fly_learned_policy_path_gives_a_clear_error(tmp_path, capsys):
+    assert (
         main(
             [
                 "drone",
@@ -95,6 +100,9 @@ def test_fly_learned_policy_path_gives_a_clear_error(tmp_path):
                 str(tmp_path / "o"),
             ]
         )
+        == 2
+    )
+    assert_one_line_error(capsys, "flymimic drone fly", "config.json is missing")
 
 
 @pytest.mark.slow

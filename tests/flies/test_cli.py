@@ -1,23 +1,19 @@
 from __future__ import annotations
 
-import argparse
-
 from PIL import Image
 
-from flymimic.flies.cli import register
+from flymimic.cli import main
 from flymimic.flies.data.dataset import read_meta, read_windows
 from flymimic.flies.data.formats import Tracks, write_flytracker, write_trx
 from flymimic.flies.reference.simulate import simulate
+from tests.cli_errors import assert_one_line_error
 
 
 def _run(*argv: str) -> int:
-    p = argparse.ArgumentParser()
-    register(p.add_subparsers(dest="command"))
-    args = p.parse_args(["flies", *argv])
-    return args.run(args)
+    return main(["flies", *argv])
 
 
-def test_simulate_then_show_writes_a_dataset_and_a_picture(tmp_path):
+def test_simulate_then_show_writes_a_dataset_and_a_picture(tmp_path, capsys):
     out = tmp_path / "d.h5"
     assert (
         _run("simulate", "--arenas", "3", "--steps", "220", "--seed", "2", "--out", str(out)) == 0
@@ -26,7 +22,9 @@ def test_simulate_then_show_writes_a_dataset_and_a_picture(tmp_path):
     w, _, _ = read_windows(out, "train")
     assert w.shape[1:] == (200, 160)
     # refuses to overwrite
+    capsys.readouterr()
     assert _run("simulate", "--arenas", "1", "--steps", "5", "--seed", "2", "--out", str(out)) == 2
+    assert_one_line_error(capsys, "flymimic flies simulate", f"{out} exists; choose another --out")
     png = tmp_path / "d.png"
     assert _run("show", str(out), "--png", str(png)) == 0
     assert Image.open(png).size[0] > 300
@@ -48,8 +46,14 @@ def test_import_reads_both_formats_and_reports_bad_files(tmp_path, capsys):
     assert meta["source"] == "import" and len(meta["files"]) == 2
     bad = tmp_path / "bad.mat"
     bad.write_bytes(b"nope")
+    capsys.readouterr()
     assert _run("import", str(bad), "--out", str(tmp_path / "x.h5")) == 2
-    assert "bad.mat" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    # the cleared progress bar ends in a carriage return; then the error's one line
+    line = err.rpartition("\r")[2]
+    assert line.count("\n") == 1 and err.endswith(line)
+    assert line.startswith("flymimic flies import: error: ") and "bad.mat" in line
+    assert "Traceback" not in err and "bad.mat" not in out
 
 
 def _facing_wall_sequence():

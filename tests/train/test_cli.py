@@ -1,5 +1,6 @@
 from flymimic.cli import main
 from flymimic.train.runs import list_runs
+from tests.cli_errors import assert_one_line_error
 
 from .conftest import TINY
 
@@ -52,3 +53,14 @@ def test_train_prints_progress_and_runs_lists_the_run(tmp_path, capsys):
     table = capsys.readouterr().out
     assert "osc" in table and "cfc" in table
     assert list_runs(tmp_path)[0]["status"] == "finished"
+
+
+def test_a_bad_config_or_override_is_one_line_and_exit_2(tmp_path, capsys):
+    missing = tmp_path / "nowhere.yaml"
+    assert main(["train", str(missing)]) == 2
+    assert_one_line_error(capsys, "flymimic train", f"{missing}: cannot read")
+    assert main(["train", "defaults", "train.lr=fast", "--runs", str(tmp_path)]) == 2
+    assert_one_line_error(capsys, "flymimic train", "train.lr")
+    assert main(["tune", str(missing)]) == 2
+    assert_one_line_error(capsys, "flymimic tune", f"{missing}: cannot read")
+    assert not any(tmp_path.iterdir())

@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from flymimic.common.cli import CommandFailed, UsageError
 from flymimic.drone.world.scene import available_scenes
 
 RENDERERS = ["auto", "gl", "tiny"]
@@ -361,6 +362,7 @@ def run_collect(args: argparse.Namespace) -> int:
     from flymimic.drone.learn.collect import MAX_TIME_PER_TARGET, collect_runs
     from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
 
+    _check_scene(args.env)
     world = DroneWorld(args.env, WorldConfig(renderer=args.renderer))
     root = Path(args.out) / world.spec.name
     limit = MAX_TIME_PER_TARGET if args.time_per_target is None else args.time_per_target
@@ -379,7 +381,7 @@ def run_collect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _policy_factory(name: str, command: str = "fly") -> Any:
+def _policy_factory(name: str) -> Any:
     """:func:`flymimic.drone.eval.cells.policy_factory` of ``--policy NAME``, a trained policy
     loaded once here so that a bad folder fails now, named, and not in a worker."""
     from flymimic.drone.eval.cells import EXPERT, HOVER, policy_factory
@@ -388,43 +390,40 @@ def _policy_factory(name: str, command: str = "fly") -> Any:
         return policy_factory(name)
     path = Path(name)
     if not path.exists():
-        raise SystemExit(
-            f"flymimic drone {command}: --policy {name!r} is neither 'expert', 'hover' nor an "
-            "existing folder"
-        )
+        raise UsageError(f"--policy {name!r} is neither 'expert', 'hover' nor an existing folder")
     from flymimic.drone.policies.learned import load_policy
 
     try:
         load_policy(path)
     except (OSError, ValueError) as err:
-        raise SystemExit(f"flymimic drone {command}: --policy {name}: {err}") from None
+        raise UsageError(f"--policy {name}: {err}") from None
     return policy_factory(path)
 
 
-def _require_trained(names: list[str], command: str, refusal: str) -> None:
-    """Exit naming the first of ``names`` that is not a trained policy folder that loads."""
+def _require_trained(names: list[str], refusal: str) -> None:
+    """Refuse the first of ``names`` that is not a trained policy folder that loads."""
     from flymimic.drone.policies.learned import PolicyFactory
 
     for name in names:
-        if not isinstance(_policy_factory(name, command), PolicyFactory):
-            raise SystemExit(f"flymimic drone {command}: {refusal}, not {name!r}")
+        if not isinstance(_policy_factory(name), PolicyFactory):
+            raise UsageError(f"{refusal}, not {name!r}")
 
 
 def _ensemble_factory(names: list[str], reduce: str) -> Any:
     from flymimic.drone.policies.ensemble import EnsembleFactory
 
-    _require_trained(names, "fly", "an ensemble is of trained policies")
+    _require_trained(names, "an ensemble is of trained policies")
     return EnsembleFactory(names, reduce)
 
 
-def _check_scene(env: str, command: str) -> None:
-    """A clear error for a bad --env here, not in a worker."""
+def _check_scene(env: str, flag: str = "--env") -> None:
+    """A clear error for a bad ``flag`` (a scene) here, not in a worker."""
     from flymimic.drone.world.scene import load_scene
 
     try:
         load_scene(env)
     except (ValueError, OSError) as err:
-        raise SystemExit(f"flymimic drone {command}: --env {env}: {err}") from None
+        raise UsageError(f"{flag} {env}: {err}") from None
 
 
 def _fly_factory(args: argparse.Namespace) -> tuple[Any, str]:
@@ -432,9 +431,8 @@ def _fly_factory(args: argparse.Namespace) -> tuple[Any, str]:
     name in the results."""
     if len(args.policy) == 1:
         if args.reduce is not None:  # silently flying one policy would hide a forgotten member
-            raise SystemExit(
-                "flymimic drone fly: --reduce combines an ensemble's members; give two or more "
-                "--policy folders"
+            raise UsageError(
+                "--reduce combines an ensemble's members; give two or more --policy folders"
             )
         return _policy_factory(args.policy[0]), Path(args.policy[0]).name
     reduce = args.reduce or "mean"
@@ -452,7 +450,7 @@ def run_fly(args: argparse.Namespace) -> int:
     )
     from flymimic.drone.world.drone_world import WorldConfig
 
-    _check_scene(args.env, "fly")
+    _check_scene(args.env)
     factory, name = _fly_factory(args)
     out = args.out or Path("runs") / "fly" / f"{name}_{Path(args.env).stem}"
     flights = [f for d in args.distances for f in balanced_flights(args.flights, args.seed, d)]
@@ -478,44 +476,38 @@ def run_select(args: argparse.Namespace) -> int:
     from flymimic.drone.eval.selection import select_policies, selection_table
     from flymimic.drone.world.drone_world import WorldConfig
 
-    _check_scene(args.env, "select")
-    _require_trained(args.policy, "select", "candidates are trained policies")
-    try:
-        selection = select_policies(
-            args.policy,
-            args.env,
-            args.out,
-            flights=args.flights,
-            seed=args.seed,
-            top=args.top,
-            reduce=args.reduce,
-            workers=args.workers,
-            world_cfg=WorldConfig(renderer=args.renderer),
-            progress=True,
-        )
-    except ValueError as err:
-        raise SystemExit(f"flymimic drone select: {err}") from None
+    _check_scene(args.env)
+    _require_trained(args.policy, "candidates are trained policies")
+    selection = select_policies(  # a ValueError (e.g. --top out of range) is the user's
+        args.policy,
+        args.env,
+        args.out,
+        flights=args.flights,
+        seed=args.seed,
+        top=args.top,
+        reduce=args.reduce,
+        workers=args.workers,
+        world_cfg=WorldConfig(renderer=args.renderer),
+        progress=True,
+    )
     print(selection_table(selection))
     print(f"results: {Path(args.out) / 'selection.json'}")
     return 0
 
 
 def run_synthesize(args: argparse.Namespace) -> int:
-    from flymimic.drone.data.recording import RecordingError
     from flymimic.drone.learn.synthetic import synthesize
 
-    try:
-        s = synthesize(
-            args.data,
-            args.out,
-            per_run=args.per_run,
-            seed=args.seed,
-            target=args.target,
-            boxes=args.boxes,
-            progress=True,
-        )
-    except (RecordingError, FileExistsError) as err:
-        raise SystemExit(f"flymimic drone synthesize: {err}") from None
+    # a RecordingError (a ValueError) or FileExistsError is the user's: run_command reports it
+    s = synthesize(
+        args.data,
+        args.out,
+        per_run=args.per_run,
+        seed=args.seed,
+        target=args.target,
+        boxes=args.boxes,
+        progress=True,
+    )
     b = s["balance"]
     print(
         f"wrote {s['sequences']} synthetic sequences ({s['frames']} frames) from {s['runs']} runs "
@@ -544,15 +536,11 @@ def train_spec(args: argparse.Namespace) -> Any:
 
 def run_train(args: argparse.Namespace, train: Any = None) -> int:
     """``train``: Algorithm 2's runner (default :func:`train_drone_policy`)."""
-    from flymimic.drone.data.recording import RecordingError
     from flymimic.drone.learn.training import train_drone_policy
-    from flymimic.train.config import ConfigError
 
     out = args.out or Path("runs") / "drone" / f"{args.model}_{args.profile}"
-    try:
-        s = (train or train_drone_policy)(train_spec(args), out)
-    except (RecordingError, ConfigError, FileExistsError, ValueError) as err:
-        raise SystemExit(f"flymimic drone train: {err}") from None
+    # a RecordingError or ConfigError (both ValueErrors) or FileExistsError is the user's
+    s = (train or train_drone_policy)(train_spec(args), out)
     f = s["finetune"]
     first = (
         f"pretrain train loss {s['pretrain']['train_loss']:.4f}; "
@@ -568,12 +556,10 @@ def run_train(args: argparse.Namespace, train: Any = None) -> int:
 
 
 def run_dagger(args: argparse.Namespace) -> int:
-    from flymimic.drone.data.recording import RecordingError
     from flymimic.drone.learn.dagger import dagger
     from flymimic.drone.world.drone_world import WorldConfig
-    from flymimic.train.config import ConfigError
 
-    try:
+    try:  # a RecordingError or ConfigError (ValueErrors) goes to run_command as it is
         s = dagger(
             args.policy,
             args.data,
@@ -585,8 +571,10 @@ def run_dagger(args: argparse.Namespace) -> int:
             overrides=args.overrides,
             world_config=WorldConfig(renderer=args.renderer),
         )
-    except (RecordingError, ConfigError, FileExistsError, ValueError, OSError) as err:
-        raise SystemExit(f"flymimic drone dagger: {err}") from None
+    except (FileNotFoundError, FileExistsError):
+        raise  # the user's: run_command says so, exit 2
+    except OSError as err:  # the disk or the system failed at run time: one line, exit 1
+        raise CommandFailed(str(err)) from None
     for r in s["rounds"]:
         print(
             f"round {r['round']}: {r['outcomes'].get('success', 0)}/{r['flights']} successes, "
@@ -602,16 +590,15 @@ def benchmark_profile(args: argparse.Namespace) -> Any:
     from dataclasses import replace
 
     from flymimic.drone.benchmark.profiles import PROFILES
-    from flymimic.drone.world.scene import load_scene
 
-    if args.train_env is not None:
-        load_scene(args.train_env)  # a misspelt scene fails now, not after the first stage
+    if args.train_env is not None:  # a misspelt scene fails now, not after the first stage
+        _check_scene(args.train_env, "--train-env")
     if (args.dagger_rounds or 0) < 0:
-        raise ValueError(f"--dagger-rounds must be 0 or more, got {args.dagger_rounds}")
+        raise UsageError(f"--dagger-rounds must be 0 or more, got {args.dagger_rounds}")
     if args.dagger_lr is not None and not args.dagger_lr > 0:
-        raise ValueError(f"--dagger-lr must be positive, got {args.dagger_lr}")
+        raise UsageError(f"--dagger-lr must be positive, got {args.dagger_lr}")
     if args.flights is not None and args.flights < 1:
-        raise ValueError(f"--flights must be 1 or more, got {args.flights}")
+        raise UsageError(f"--flights must be 1 or more, got {args.flights}")
     given = (
         ("train_env", args.train_env),
         ("dagger_rounds", args.dagger_rounds),
@@ -625,15 +612,15 @@ def run_benchmark(args: argparse.Namespace, benchmark: Any = None, **options: An
     """``benchmark``: the benchmark's runner (default :func:`pipeline.benchmark`), given
     ``options`` beside the profile (e.g. ``time_per_target``)."""
     from flymimic.drone.benchmark import pipeline
-    from flymimic.drone.data.recording import RecordingError
-    from flymimic.train.config import ConfigError
 
     run = benchmark or pipeline.benchmark
-    try:
+    try:  # a RecordingError or ConfigError (ValueErrors) goes to run_command as it is
         profile = benchmark_profile(args)
         r = run(profile, args.out, data=args.data, seed=args.seed, archs=args.archs, **options)
-    except (RecordingError, ConfigError, ValueError, OSError) as err:
-        raise SystemExit(f"flymimic drone benchmark: {err}") from None
+    except (FileNotFoundError, FileExistsError):
+        raise  # the user's: run_command says so, exit 2
+    except OSError as err:  # the disk or the system failed at run time: one line, exit 1
+        raise CommandFailed(str(err)) from None
     env = r["config"]["profile"]["envs"][0]
     for arch, row in r["closed_loop"].items():
         print(f"{arch:>12}: {100 * row[env]['success_rate']:.0f}% in {env}")
@@ -642,7 +629,9 @@ def run_benchmark(args: argparse.Namespace, benchmark: Any = None, **options: An
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(prog="flymimic")
+    from flymimic.common.cli import Parser, run_command
+
+    parser = Parser(prog="flymimic")
     register(parser.add_subparsers(dest="command"))
     a = parser.parse_args()
-    sys.exit(a.run(a))
+    sys.exit(run_command(a.prog, lambda: a.run(a)))

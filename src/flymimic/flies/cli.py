@@ -7,6 +7,8 @@ import json
 import os
 from pathlib import Path
 
+from flymimic.common.cli import UsageError
+
 _EPILOG = """examples:
   flymimic flies simulate --arenas 100 --steps 2000 --seed 0 --out data/flies.h5
   flymimic flies import movie-track.mat other/trx.mat --out data/real.h5
@@ -136,11 +138,9 @@ def _model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder")
 
 
-def _refuse_existing(out: Path) -> int | None:
+def _refuse_existing(out: Path) -> None:
     if out.exists():
-        print(f"error: {out} exists; choose another --out or remove it first")
-        return 2
-    return None
+        raise UsageError(f"{out} exists; choose another --out or remove it first")
 
 
 def _one_thread() -> None:
@@ -157,8 +157,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     from flymimic.flies.reference.simulate import simulate
     from flymimic.flies.world.arena import Arena
 
-    if (rc := _refuse_existing(args.out)) is not None:
-        return rc
+    _refuse_existing(args.out)
     _one_thread()
     with tqdm(total=args.steps, desc="simulate", unit="step") as bar:
         rec = simulate(
@@ -185,26 +184,26 @@ def run_import(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from flymimic.flies.data.dataset import sequences_from_tracks, write_dataset
-    from flymimic.flies.data.formats import GapPolicy, TrackFormatError, load_tracks
+    from flymimic.flies.data.formats import GapPolicy, load_tracks
 
-    if (rc := _refuse_existing(args.out)) is not None:
-        return rc
+    _refuse_existing(args.out)
     _one_thread()
     policy = GapPolicy(max_interp=args.max_interp, min_length=args.min_length)
     seqs, reports, arena = [], {}, None
-    for k, p in enumerate(tqdm(args.paths, desc="import", unit="file")):
+    with tqdm(total=len(args.paths), desc="import", unit="file") as bar:
         try:
-            tracks = load_tracks(p)
-        except TrackFormatError as e:
-            print(f"error: {e}")
-            return 2
-        s, rep = sequences_from_tracks(tracks, arena_id=k, gaps=policy)
-        seqs += s
-        reports[str(p)] = {**rep, **tracks.report}
-        arena = arena or tracks.arena
+            for k, p in enumerate(args.paths):
+                tracks = load_tracks(p)  # a TrackFormatError (a ValueError) goes to run_command
+                s, rep = sequences_from_tracks(tracks, arena_id=k, gaps=policy)
+                seqs += s
+                reports[str(p)] = {**rep, **tracks.report}
+                arena = arena or tracks.arena
+                bar.update(1)
+        except BaseException:
+            bar.leave = False  # the bar is cleared: the error's one line is what stays on screen
+            raise
     if not seqs:
-        print("error: no stretch long enough survived the gap policy; lower --min-length")
-        return 2
+        raise UsageError("no stretch long enough survived the gap policy; lower --min-length")
     assert arena is not None
     meta = {
         "source": "import",
@@ -228,9 +227,8 @@ def run_show(args: argparse.Namespace) -> int:
     png = args.png or args.path.with_suffix(".png")
     try:
         out = draw(args.path, png, seq=args.seq, frame=args.frame, steps=args.steps)
-    except (ValueError, OSError) as e:
-        print(f"error: {e}")
-        return 2
+    except OSError as e:  # e.g. not an HDF5 file; a ValueError goes to run_command as it is
+        raise UsageError(str(e)) from None
     print(out)
     return 0
 
@@ -245,9 +243,8 @@ def run_continue(args: argparse.Namespace) -> int:
     try:
         held = load_held_out(args.data, args.split)
         c = continuations(load_actor(args.model, held.meta), held, settings, args.seed)
-    except (ValueError, OSError) as e:
-        print(f"error: {e}")
-        return 2
+    except OSError as e:  # e.g. not an HDF5 file; a ValueError goes to run_command as it is
+        raise UsageError(str(e)) from None
     args.out.mkdir(parents=True, exist_ok=True)
     c.meta.update(
         {"model": str(args.model), "data": str(args.data), "split": held.meta["evaluated_split"]}
@@ -276,9 +273,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     try:
         actor = load_actor(args.model, read_meta(args.data), args.particles)
         result = evaluate(actor, args.data, args.out, settings, args.seed)
-    except (ValueError, OSError) as e:
-        print(f"error: {e}")
-        return 2
+    except OSError as e:  # e.g. not an HDF5 file; a ValueError goes to run_command as it is
+        raise UsageError(str(e)) from None
     print(json.dumps(result, indent=2))
     return 0
 
@@ -286,18 +282,15 @@ def run_evaluate(args: argparse.Namespace) -> int:
 def run_benchmark(args: argparse.Namespace) -> int:
     from flymimic.flies.benchmark.pipeline import benchmark
 
-    if (rc := _refuse_existing(args.out)) is not None:
-        return rc
+    _refuse_existing(args.out)
     if args.data is not None and not args.data.is_file():
-        print(f"error: --data {args.data}: no such file")
-        return 2
+        raise UsageError(f"--data {args.data}: no such file")
+    if args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
     try:
-        if args.workers < 1:
-            raise ValueError(f"--workers must be >= 1, got {args.workers}")
         result = benchmark(args.profile, args.out, args.data, args.seed, workers=args.workers)
-    except (ValueError, OSError) as e:
-        print(f"error: {e}")
-        return 2
+    except OSError as e:  # e.g. not an HDF5 file; a ValueError goes to run_command as it is
+        raise UsageError(str(e)) from None
     summary = {
         k: {
             "nll_per_step": m["nll_per_step"],

@@ -68,32 +68,27 @@ def resolve_config(args: argparse.Namespace) -> tuple[RunConfig, Path]:
 
 def _run(args: argparse.Namespace) -> int:
     own_options(args, ("resume", "print_config"), ("name", "runs"))
-    try:
-        config, run_dir = resolve_config(args)
-    except ConfigError as e:
-        raise SystemExit(f"flymimic train: {e}") from None
+    config, run_dir = resolve_config(args)  # a ConfigError (a ValueError) goes to run_command
     if args.print_config:
         print(json.dumps(to_dict(config), indent=2))
         return 0
-    try:
-        if config.seeds > 1:
-            summary = train_seeds(config, run_dir, resume=args.resume)
-            print(f"selected seed {summary['selected_seed']} by {summary['select_by']} loss")
-            for s in summary["seeds"]:
-                print(
-                    f"  seed {s['seed']}: train {s['train_loss']:.4g}  val {s['val_loss']:.4g}  "
-                    f"sum {s['sum_loss']:.4g}  (best epoch {s['best_epoch']})"
-                )
-        else:
-            r = train(config, run_dir, resume=args.resume)
-            b = r.best
+    # a ConfigError or ValueError, FileExistsError or FileNotFoundError goes to run_command
+    if config.seeds > 1:
+        summary = train_seeds(config, run_dir, resume=args.resume)
+        print(f"selected seed {summary['selected_seed']} by {summary['select_by']} loss")
+        for s in summary["seeds"]:
             print(
-                f"{r.status} after {r.epochs} epochs ({r.step} steps); best epoch "
-                f"{r.best_epoch} by {config.train.select_by}: train {b['train_loss']:.4g}  "
-                f"val {b['val_loss']:.4g}  sum {b['sum_loss']:.4g}"
+                f"  seed {s['seed']}: train {s['train_loss']:.4g}  val {s['val_loss']:.4g}  "
+                f"sum {s['sum_loss']:.4g}  (best epoch {s['best_epoch']})"
             )
-    except (ConfigError, FileExistsError, FileNotFoundError, ValueError) as e:
-        raise SystemExit(f"flymimic train: {e}") from None
+    else:
+        r = train(config, run_dir, resume=args.resume)
+        b = r.best
+        print(
+            f"{r.status} after {r.epochs} epochs ({r.step} steps); best epoch "
+            f"{r.best_epoch} by {config.train.select_by}: train {b['train_loss']:.4g}  "
+            f"val {b['val_loss']:.4g}  sum {b['sum_loss']:.4g}"
+        )
     print(f"run folder: {run_dir}")
     return 0
 

@@ -249,18 +249,13 @@ def _run(args: argparse.Namespace) -> int:
     from flymimic.train.cli import own_options
 
     own_options(args, ("report",), ("storage", "runs"))
-    try:
-        config = load_config(args.config, parse_overrides(args.overrides))
-    except ConfigError as e:
-        raise SystemExit(f"flymimic tune: {e}") from None
+    # a ConfigError (a ValueError) goes to run_command: one line, exit 2
+    config = load_config(args.config, parse_overrides(args.overrides))
     run_dir = Path(args.runs) / config.name
     if args.report:
         print(report(config, run_dir, args.storage))
         return 0
-    try:
-        ran = tune(config, run_dir, args.storage)
-    except ConfigError as e:
-        raise SystemExit(f"flymimic tune: {e}") from None
+    ran = tune(config, run_dir, args.storage)
     print(f"this worker ran {ran} trial(s); `flymimic tune {args.config} --report` summarises")
     return 0
 

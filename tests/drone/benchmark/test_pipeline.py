@@ -7,6 +7,7 @@ from dataclasses import replace
 import pytest
 import yaml
 
+from flymimic.common.cli import UsageError
 from flymimic.common.stats import wilson_interval
 from flymimic.drone.benchmark import pipeline as benchmark
 from flymimic.drone.benchmark import stages
@@ -182,7 +183,7 @@ def test_architectures_train_and_dagger_in_parallel_workers(tmp_path):
 def test_benchmark_refuses_a_bad_training_scene_round_count_or_lr_before_collecting(
     tmp_path, flag, value, message
 ):
-    with pytest.raises(SystemExit, match=message):
+    with pytest.raises(UsageError, match=message):
         _run(["drone", "benchmark", "--profile", "tiny", "--out", str(tmp_path / "b"), flag, value])
     assert not (tmp_path / "b").exists()
 

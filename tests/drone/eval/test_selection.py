@@ -7,6 +7,7 @@ from flymimic.drone.eval import cells
 from flymimic.drone.eval.protocol import FlightResult
 from flymimic.drone.eval.selection import rank_candidates, select_policies
 from flymimic.drone.world.drone_world import WorldConfig
+from tests.cli_errors import assert_one_line_error
 from tests.drone.policies.test_ensemble import save_policies
 
 
@@ -164,7 +165,7 @@ def test_select_cli_flies_saved_policies_and_prints_the_ranking(tmp_path, capsys
     sel = json.loads((out / "selection.json").read_text())
     assert len(sel["chosen"]) == 1 and {r["policy"] for r in sel["ranking"]} == set(paths)
     assert "| 1 |" in capsys.readouterr().out
-    with pytest.raises(SystemExit, match="candidates are trained policies, not 'expert'"):
+    assert (
         main(
             [
                 "drone",
@@ -178,7 +179,12 @@ def test_select_cli_flies_saved_policies_and_prints_the_ranking(tmp_path, capsys
                 str(out),
             ]
         )
-    with pytest.raises(SystemExit, match="drone select: --policy 'nowhere' is neither"):
+        == 2
+    )
+    assert_one_line_error(
+        capsys, "flymimic drone select", "candidates are trained policies, not 'expert'"
+    )
+    assert (
         main(
             [
                 "drone",
@@ -192,9 +198,12 @@ def test_select_cli_flies_saved_policies_and_prints_the_ranking(tmp_path, capsys
                 str(out),
             ]
         )
-    with pytest.raises(SystemExit, match="drone select: --env beech"):
-        main(["drone", "select", "--policy", *paths, "--env", "beech", "--out", str(out)])
-    with pytest.raises(SystemExit, match="top must be between"):
+        == 2
+    )
+    assert_one_line_error(capsys, "flymimic drone select", "--policy 'nowhere' is neither")
+    assert main(["drone", "select", "--policy", *paths, "--env", "beech", "--out", str(out)]) == 2
+    assert_one_line_error(capsys, "flymimic drone select", "--env beech")
+    assert (
         main(
             [
                 "drone",
@@ -211,3 +220,6 @@ def test_select_cli_flies_saved_policies_and_prints_the_ranking(tmp_path, capsys
                 str(out),
             ]
         )
+        == 2
+    )
+    assert_one_line_error(capsys, "flymimic drone select", "top must be between")

@@ -5,7 +5,6 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from flymimic.cli import main
 from flymimic.drone.data.recording import load_run, write_run
@@ -15,6 +14,7 @@ from flymimic.drone.learn.dagger import dagger, label_flights
 from flymimic.drone.learn.task import drone_task
 from flymimic.drone.policies.base import HoverPolicy
 from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
+from tests.cli_errors import assert_one_line_error
 
 SHORT = ProtocolConfig(reach_timeout_s=2.0, hold_s=1.0)  # flights of at most 4 s
 TINY = training.Profile(
@@ -89,7 +89,7 @@ def test_onpolicy_runs_are_their_own_train_only_source(tmp_path):
     ).data.train_only_sources == ["onpolicy"]
 
 
-def test_imu_labelled_recordings_are_refused(tmp_path):
+def test_imu_labelled_recordings_are_refused(tmp_path, capsys):
     rng = np.random.default_rng(0)
     write_run(
         tmp_path / "data" / "run_0_red_camping_chair",
@@ -103,7 +103,7 @@ def test_imu_labelled_recordings_are_refused(tmp_path):
             {"target": "red_camping_chair", "profile": asdict(TINY), "model": "gru", "seed": 0}
         )
     )
-    with pytest.raises(SystemExit, match="--labels command"):
+    assert (
         main(
             [
                 "drone",
@@ -116,7 +116,10 @@ def test_imu_labelled_recordings_are_refused(tmp_path):
                 str(tmp_path / "out"),
             ]
         )
-    with pytest.raises(SystemExit, match="rounds, flights and steps must be at least 1"):
+        == 2
+    )
+    assert_one_line_error(capsys, "flymimic drone dagger", "--labels command")
+    assert (
         main(
             [
                 "drone",
@@ -131,6 +134,11 @@ def test_imu_labelled_recordings_are_refused(tmp_path):
                 "0",
             ]
         )
+        == 2
+    )
+    assert_one_line_error(
+        capsys, "flymimic drone dagger", "rounds, flights and steps must be at least 1"
+    )
 
 
 def test_one_round_end_to_end(tmp_path):

@@ -138,7 +138,7 @@ def test_synthesize_skips_its_own_output_and_refuses_to_overwrite(tmp_path):
     synthesize(tmp_path / "data", tmp_path / "data" / "syn", per_run=1, config=cfg)
     again = synthesize(tmp_path / "data", tmp_path / "syn2", per_run=1, config=cfg)
     assert again["runs"] == 1  # the synthetic run under data/ is not a source
-    with pytest.raises(SystemExit, match="refusing to overwrite"):
+    with pytest.raises(FileExistsError, match="refusing to overwrite"):
         cli.run_synthesize(
             type(
                 "A",

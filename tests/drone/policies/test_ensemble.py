@@ -10,6 +10,7 @@ from flymimic.drone.policies.ensemble import EnsembleFactory, EnsemblePolicy, lo
 from flymimic.drone.policies.learned import LearnedPolicy, pixel_policy_model
 from flymimic.nn import checkpoint
 from flymimic.train.data import Normaliser
+from tests.cli_errors import assert_one_line_error
 
 H, W = 64, 96
 
@@ -95,7 +96,7 @@ def test_factory_pickles_paths_and_loads_the_saved_members(tmp_path):
     )
 
 
-def test_fly_cli_flies_an_ensemble_and_names_its_members(tmp_path):
+def test_fly_cli_flies_an_ensemble_and_names_its_members(tmp_path, capsys):
     paths = save_policies(tmp_path)
     out = tmp_path / "fly"
     assert (
@@ -119,9 +120,15 @@ def test_fly_cli_flies_an_ensemble_and_names_its_members(tmp_path):
     )
     s = json.loads((out / "summary.json").read_text())
     assert s["policy"] == "ensemble_median_2" and s["members"] == paths and s["flights"] == 1
-    with pytest.raises(SystemExit, match="ensemble is of trained policies, not 'expert'"):
+    capsys.readouterr()  # the flights' progress bars
+    assert (
         main(["drone", "fly", "--policy", paths[0], "expert", "--flights", "1", "--out", str(out)])
-    with pytest.raises(SystemExit, match="config.json is missing"):
+        == 2
+    )
+    assert_one_line_error(
+        capsys, "flymimic drone fly", "ensemble is of trained policies, not 'expert'"
+    )
+    assert (
         main(
             [
                 "drone",
@@ -135,7 +142,10 @@ def test_fly_cli_flies_an_ensemble_and_names_its_members(tmp_path):
                 str(out),
             ]
         )
-    with pytest.raises(SystemExit, match="--reduce combines an ensemble's members"):
+        == 2
+    )
+    assert_one_line_error(capsys, "flymimic drone fly", "config.json is missing")
+    assert (
         main(
             [
                 "drone",
@@ -150,3 +160,6 @@ def test_fly_cli_flies_an_ensemble_and_names_its_members(tmp_path):
                 str(out),
             ]
         )
+        == 2
+    )
+    assert_one_line_error(capsys, "flymimic drone fly", "--reduce combines an ensemble's members")

@@ -103,6 +103,7 @@ def test_load_refuses_a_plain_sequence_model(tmp_path):
 
 
 def test_fly_cli_flies_a_saved_policy(tmp_path):
+    from flymimic.common.cli import UsageError
     from flymimic.drone import cli
     from flymimic.drone.eval.protocol import FlightSpec, run_flights
     from flymimic.drone.world.drone_world import WorldConfig
@@ -121,6 +122,6 @@ def test_fly_cli_flies_a_saved_policy(tmp_path):
         res[0].outcome in ("success", "lost_target", "timeout", "crash")
         and len(res[0].commands) > 3
     )
-    with pytest.raises(SystemExit, match="config.json"):
+    with pytest.raises(UsageError, match="config.json"):
         (tmp_path / "empty").mkdir()
         cli._policy_factory(str(tmp_path / "empty"))

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from flymimic.common.cli import UsageError
 from flymimic.flies.benchmark.profiles import MODELS, PROFILES, model_spec
 from flymimic.flies.eval.histograms import FEATURES
 
@@ -74,14 +75,14 @@ def test_models_trained_in_parallel_score_as_one_at_a_time(bench, tmp_path):
         assert a["nll_per_step"] == b["nll_per_step"] and a["hist_l1"] == b["hist_l1"], name
 
 
-def test_benchmark_refuses_an_existing_out_folder(bench, capsys):
+def test_benchmark_refuses_an_existing_out_folder(bench):
     from flymimic.flies.cli import register
 
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())
     args = parser.parse_args(["flies", "benchmark", "--profile", "tiny", "--out", str(bench)])
-    assert args.run(args) == 2
-    assert "exists" in capsys.readouterr().out
+    with pytest.raises(UsageError, match="exists"):
+        args.run(args)
 
 
 def test_paper_profile_uses_the_papers_latent_sizes():
