@@ -14,7 +14,6 @@ flymimic drone benchmark --profile quick --out runs/drone_benchmark
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -626,12 +625,3 @@ def run_benchmark(args: argparse.Namespace, benchmark: Any = None, **options: An
         print(f"{arch:>12}: {100 * row[env]['success_rate']:.0f}% in {env}")
     print(f"report: {args.out / 'report.md'}")
     return 0
-
-
-if __name__ == "__main__":
-    from flymimic.common.cli import Parser, run_command
-
-    parser = Parser(prog="flymimic")
-    register(parser.add_subparsers(dest="command"))
-    a = parser.parse_args()
-    sys.exit(run_command(a.prog, lambda: a.run(a)))
