@@ -26,6 +26,7 @@ def _run(argv):
     return args.run(args)
 
 
+@pytest.mark.slow  # about a minute: CI runs it after the default suite
 def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path):
     out = tmp_path / "bench"
     flown = []
