@@ -365,6 +365,8 @@ def run_collect(args: argparse.Namespace) -> int:
     world = DroneWorld(args.env, WorldConfig(renderer=args.renderer))
     root = Path(args.out) / world.spec.name
     limit = MAX_TIME_PER_TARGET if args.time_per_target is None else args.time_per_target
+    if limit <= 0:
+        raise UsageError(f"--time-per-target: must be more than 0 seconds, got {limit}")
     try:
         metas = collect_runs(
             world, root, args.flights, args.seed, args.labels, limit, progress=True

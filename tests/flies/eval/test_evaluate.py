@@ -155,3 +155,13 @@ def test_cli_continue_and_evaluate(data, trained, tmp_path, capsys):
     settings = EvalSettings(seed_steps=10, steps=20, samples=2, arenas=4)
     direct = evaluate(actor_from_run(trained["gru"]), data, tmp_path / "direct", settings)
     assert json.loads(json.dumps(direct["models"]["gru"])) == row
+
+
+def test_evaluate_refuses_a_best_of_k_below_one(data, trained, tmp_path, capsys):
+    from flymimic.cli import main
+
+    argv = ["evaluate", "--model", trained["gru"], "--data", data, "--best-of-k", 0]
+    assert main(["flies", *map(str, argv), "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("flymimic flies evaluate: error: --best-of-k: must be at least 1, got 0")
+    assert err.count("\n") == 1 and not (tmp_path / "e").exists()

@@ -145,6 +145,8 @@ def collect_run(
     the expert has to hold a target before it gives it up."""
     if labels not in LABEL_SOURCES:
         raise ValueError(f"labels: expected one of {LABEL_SOURCES}, got {labels!r}")
+    if time_per_target <= 0:
+        raise ValueError(f"time_per_target: must be more than 0 s, got {time_per_target}")
     out = Path(out)
     layout = target_layout(world, seed)
     rng = np.random.default_rng([seed, 6])

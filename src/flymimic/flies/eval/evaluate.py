@@ -45,6 +45,10 @@ class EvalSettings:
     split: str = "test"
     max_windows: int | None = None
 
+    def __post_init__(self) -> None:
+        if self.best_of_k < 1:
+            raise ValueError(f"--best-of-k: must be at least 1, got {self.best_of_k}")
+
 
 @dataclass
 class HeldOut:
