@@ -43,8 +43,10 @@ def register_task(name: str, aliases: tuple[str, ...] = ()) -> Callable[[TaskLoa
 
 
 def resolve_task(name: str) -> TaskLoader:
-    if name in TASKS:
-        return TASKS.get(name)
+    try:
+        return TASKS.get(name)  # a registered name, an entry point or an alias
+    except ValueError:
+        pass
     if ":" in name:
         module, _, attr = name.partition(":")
         try:
