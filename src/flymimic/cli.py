@@ -15,6 +15,7 @@ import sys
 
 from flymimic.common.cli import Parser, run_command
 from flymimic.common.flags import normalise_flags, parse_command_line, route_extras
+from flymimic.common.progress import set_quiet
 
 # name on the command line -> (module with `register(subparsers)` adding that name's parser
 # ("module:function" for another function than `register`),
@@ -61,6 +62,12 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         prog="flymimic",
         description="Imitation learning of recurrent policies that act on what they perceive.",
     )
+    parser.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bars or stage lines (results and errors still print); "
+        "give it before the command: flymimic --quiet drone fly ...",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, summary) in SUBCOMMANDS.items():
         if name == only:
@@ -74,6 +81,8 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = normalise_flags(sys.argv[1:] if argv is None else list(argv))
     command = next((a for a in argv if not a.startswith("-")), None)
+    if "--quiet" in argv[: argv.index(command) if command in argv else len(argv)]:
+        set_quiet()  # before the command's module (and so tqdm) is imported
     parser = build_parser(command if command in SUBCOMMAND_MODULES else None)
     args, extras = parse_command_line(parser, argv)
     if not getattr(args, "run", None):

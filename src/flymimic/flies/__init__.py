@@ -14,3 +14,12 @@ holds the rule):
 
 Importing this package imports none of them.
 """
+
+
+def parallel_env(**kwargs):
+    """The dish world as a PettingZoo ``ParallelEnv`` (PettingZoo's constructor convention):
+    ``flymimic.flies.parallel_env(n_flies=2, max_steps=1000)``; keywords as
+    :class:`flymimic.flies.world.env.FlyParallelEnv`."""
+    from flymimic.flies.world.env import FlyParallelEnv
+
+    return FlyParallelEnv(**kwargs)

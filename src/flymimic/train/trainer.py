@@ -56,6 +56,7 @@ from flymimic.common.files import (
     non_finite_keys,
     replace_non_finite,
 )
+from flymimic.common.progress import bar_disabled
 from flymimic.nn import build_any
 from flymimic.nn.device import module_device, resolve_device, to_device
 from flymimic.train import checkpoints
@@ -482,7 +483,7 @@ def _run_epochs(
     bar = tqdm(
         total=run.total_steps,
         initial=state.step,
-        disable=not config.train.progress,
+        disable=bar_disabled(config.train.progress),
         unit="step",
         desc=config.name,
         dynamic_ncols=True,

@@ -35,3 +35,18 @@ def test_turning_away_terminates_with_loss_of_target():
             break
     assert terminated and info["outcome"] == "lost_target" and reward < 0
     env.close()
+
+
+def test_gymnasium_makes_the_env_by_module_path_in_a_fresh_interpreter():
+    """Gymnasium 1.x loads no plugins; ``module:id`` imports the module that registers the id."""
+    import subprocess
+    import sys
+
+    code = (
+        "import gymnasium, sys; assert 'flymimic.drone' not in sys.modules; "
+        "env = gymnasium.make('flymimic.drone.eval.gym_env:flymimic/FlyToTarget-v0', "
+        "env='urban_patio'); obs, _ = env.reset(seed=0); print(obs.shape)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "(144, 256, 3)"

@@ -22,3 +22,11 @@ def test_env_observation_is_each_flys_perception_and_seeded():
         obs, rew, term, trunc, info = env.step(act)
     assert all(trunc.values()) and env.agents == []
     assert info["fly_0"]["actual_action"][1] in (np.float32(1.0),) or info["fly_0"]["clipped"]
+
+
+def test_the_package_offers_pettingzoos_parallel_env_constructor():
+    import flymimic.flies
+
+    env = flymimic.flies.parallel_env(n_flies=3, max_steps=5)
+    obs, _ = env.reset(seed=1)
+    assert isinstance(env, FlyParallelEnv) and sorted(obs) == ["fly_0", "fly_1", "fly_2"]

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from flymimic.common.files import atomic_write_json
+from flymimic.common.progress import bar_disabled
 from flymimic.drone.data.recording import RunWriter, write_slice
 from flymimic.drone.policies.base import Truth
 from flymimic.drone.policies.expert import ExpertConfig, ExpertPilot
@@ -205,7 +206,9 @@ def collect_runs(
         "labels": labels,
         "time_per_target": time_per_target,
     }
-    bar = tqdm(seeds, desc=f"collecting {world.spec.name}", unit="run", disable=not progress)
+    bar = tqdm(
+        seeds, desc=f"collecting {world.spec.name}", unit="run", disable=bar_disabled(progress)
+    )
     metas = []
     for s in bar:
         out = root / f"run_{s:04d}"
