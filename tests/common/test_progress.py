@@ -35,3 +35,12 @@ def test_flymimic_quiet_prints_the_result_without_the_progress_bar(tmp_path):
     assert "simulate:" in loud.stderr and "100%" in loud.stderr
     assert quiet.stderr == ""
     assert '"windows"' in quiet.stdout and quiet.stdout == loud.stdout.replace("flies0", "flies1")
+
+
+def test_the_countdown_extrapolates_the_pace_so_far(monkeypatch):
+    import flymimic.common.progress as progress
+
+    monkeypatch.setattr(progress.time, "time", lambda: 100.0)
+    assert progress.countdown_text(2, 8, 40.0) == "2 of 8 done, about 180 s left"
+    assert progress.countdown_text(8, 8, 40.0) == "8 of 8 done"
+    assert progress.countdown_text(0, 8, 40.0, "trained") == "0 of 8 trained"

@@ -28,16 +28,27 @@ def sigterm_raises() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
 
 
-def map_in_processes(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int) -> list[Any]:
+def map_in_processes(
+    fn: Callable[[Any], Any],
+    jobs: Iterable[Any],
+    workers: int,
+    on_done: Callable[[int, Any], None] | None = None,
+) -> list[Any]:
     """``[fn(job) for job in jobs]``, in ``workers`` spawned processes when there are more than
     one of each, else here; ``fn`` and the jobs must pickle. Spawned, not forked: a forked child
     would inherit the parent's torch thread pool and any live GL context. If the map is
-    interrupted (an error, Ctrl-C, SIGTERM) the workers are terminated, not left to finish."""
+    interrupted (an error, Ctrl-C, SIGTERM) the workers are terminated, not left to finish.
+    ``on_done(index, result)`` runs here as each job finishes, in the order they finish."""
     jobs = list(jobs)
+    on_done = on_done or (lambda index, result: None)
     if workers <= 1 or len(jobs) <= 1:
-        return [fn(job) for job in jobs]
+        results = []
+        for i, job in enumerate(jobs):
+            results.append(fn(job))
+            on_done(i, results[-1])
+        return results
     import multiprocessing
-    from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     with sigterm_raises():
         pool = ProcessPoolExecutor(
@@ -45,10 +56,13 @@ def map_in_processes(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int
         )
         try:
             futures = [pool.submit(fn, job) for job in jobs]
-            done, _ = wait(futures, return_when=FIRST_EXCEPTION)  # a failure surfaces at once,
-            for f in futures:  # not after the jobs before it in the list
-                if f in done and f.exception() is not None:
-                    raise f.exception()
+            pending = set(futures)
+            while pending:  # a failure surfaces at once, not after the jobs before it
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for f in sorted(done, key=futures.index):
+                    if f.exception() is not None:
+                        raise f.exception()
+                    on_done(futures.index(f), f.result())
             return [f.result() for f in futures]
         except BaseException:
             # shutdown() alone waits for the running jobs; the executor has no public kill

@@ -50,3 +50,12 @@ def stage_line(started: float | None) -> Callable[[str], None]:
     if started is None or quiet():
         return lambda message: None
     return lambda message: print(stage_text(started, message), flush=True)
+
+
+def countdown_text(done: int, total: int, started: float, what: str = "done") -> str:
+    """``3 of 8 done, about 120 s left``: the time left at the mean pace so far (wall seconds
+    since ``started``, a ``time.time()``, per job done; jobs running side by side count once)."""
+    if done <= 0 or done >= total:
+        return f"{done} of {total} {what}"
+    left = (time.time() - started) / done * (total - done)
+    return f"{done} of {total} {what}, about {left:.0f} s left"

@@ -1,6 +1,8 @@
 """``flymimic flies benchmark``: the tiny profile end to end, its metrics, report and figures."""
 
 import argparse
+import contextlib
+import io
 import json
 
 import numpy as np
@@ -22,8 +24,23 @@ def bench(tmp_path_factory):
     args = parser.parse_args(
         ["flies", "benchmark", "--profile", "tiny", "--workers", "2", "--out", str(out)]
     )
-    assert args.run(args) == 0
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert args.run(args) == 0
+    (out.parent / "stdout.txt").write_text(printed.getvalue())
     return out
+
+
+@pytest.mark.slow  # the tiny benchmark: CI runs it after the default suite
+def test_each_model_s_end_is_a_stage_line_counting_down_the_rest(bench):
+    lines = (bench.parent / "stdout.txt").read_text().splitlines()
+    ends = [line for line in lines if " done: " in line]
+    assert len(ends) == len(MODELS)
+    assert {line.split("] ")[1].split(" done")[0] for line in ends} == set(MODELS)
+    assert [line.split("done: ")[1].split(" of")[0] for line in ends] == [
+        str(k) for k in range(1, len(MODELS) + 1)
+    ]
+    assert "s left" in ends[0] and ends[-1].endswith(f"{len(MODELS)} of {len(MODELS)} models")
 
 
 @pytest.mark.slow  # the tiny benchmark, ~15 s: CI runs it after the default suite

@@ -47,7 +47,7 @@ import torch
 
 from flymimic.common.files import atomic_write_json
 from flymimic.common.processes import map_in_processes
-from flymimic.common.progress import stage_line
+from flymimic.common.progress import countdown_text, stage_line
 from flymimic.flies.benchmark.profiles import MODELS, PROFILES, Profile
 from flymimic.flies.benchmark.report import headline, write_report
 from flymimic.flies.benchmark.training import make_data, train_model, window_counts
@@ -82,7 +82,6 @@ def _train_and_evaluate(job: tuple) -> dict[str, Any]:
     settings = p.eval_settings()
     m = _evaluate(actor, held, settings, seed, out / "figures", name, floor_lp, f"{name}_")
     m.update(record)
-    say(f"{name} done")
     return m
 
 
@@ -143,7 +142,17 @@ def benchmark(
     jobs = [(name, data, p, out, seed, floor_lp, started) for name in models]
     # one model per process, each on one thread; every model seeds its own draws, so the
     # numbers are those of a sequential run
-    rows = map_in_processes(_train_and_evaluate, jobs, workers)
+    models_started = time.time()
+    finished: list[str] = []
+
+    def count(index: int, row: dict[str, Any]) -> None:
+        finished.append(models[index])
+        say(
+            f"{models[index]} done: "
+            + countdown_text(len(finished), len(models), models_started, "models")
+        )
+
+    rows = map_in_processes(_train_and_evaluate, jobs, workers, on_done=count)
     result["models"] = dict(zip(models, rows, strict=True))
     if (reference := reference_actor(held.meta)) is not None:
         say("evaluating the reference fly")
