@@ -300,6 +300,7 @@ def run_show(args: ShowOptions) -> int:
 def run_continue(args: ContinueOptions) -> int:
     from flymimic.flies.eval.evaluate import EvalSettings, continuations, load_held_out
     from flymimic.flies.eval.figures import draw_continuation
+    from flymimic.flies.eval.video import write_rollout_gif
     from flymimic.flies.policies.loading import load_actor
 
     _one_thread()
@@ -316,7 +317,9 @@ def run_continue(args: ContinueOptions) -> int:
     )
     tracks = c.save(args.out / "tracks.npz")
     png = draw_continuation(c, args.out / "continuation.png")
-    print(json.dumps({"tracks": str(tracks), "png": str(png), "shape": list(c.state.shape)}))
+    gif = write_rollout_gif(c, args.out / "rollout.gif")
+    files = {"tracks": str(tracks), "png": str(png), "gif": str(gif)}
+    print(json.dumps({**files, "shape": list(c.state.shape)}))
     return 0
 
 

@@ -157,6 +157,7 @@ def test_cli_continue_and_evaluate(data, trained, tmp_path, capsys):
     z = np.load(tmp_path / "c" / "tracks.npz")
     assert z["state"].shape[1:] == (3, 2, 31, 9)
     assert (tmp_path / "c" / "continuation.png").exists()
+    assert (tmp_path / "c" / "rollout.gif").exists()
     assert (
         _flies(
             "evaluate", "--model", trained["gru"], *common, "--samples", 2, "--out", tmp_path / "e"
