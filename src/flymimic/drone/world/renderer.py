@@ -64,7 +64,14 @@ def make_renderer(cam: CameraConfig, backend: str = "auto") -> Renderer:
                 _warned = True
     from flymimic.drone.world.render_tiny import TinyRenderer
 
-    return TinyRenderer(cam)
+    try:
+        return TinyRenderer(cam)
+    except ModuleNotFoundError as err:
+        raise RuntimeError(
+            f"the {backend!r} renderer needs pybullet ({err}): "
+            "pip install 'flymimic[fallback-renderer]', or install EGL "
+            "(scripts/system-deps.sh) for the OpenGL renderer"
+        ) from None
 
 
 class BlankRenderer:
