@@ -68,5 +68,7 @@ def test_sigterm_to_the_parent_ends_its_workers():
 def test_each_finished_job_is_reported_once_with_its_index_and_result():
     for workers in (1, 2):
         seen: list[tuple[int, int]] = []
-        out = map_in_processes(abs, [-3, 1, -2], workers, on_done=lambda i, r: seen.append((i, r)))
+        out = map_in_processes(
+            abs, [-3, 1, -2], workers, on_done=lambda i, r, s=seen: s.append((i, r))
+        )
         assert out == [3, 1, 2] and sorted(seen) == [(0, 3), (1, 1), (2, 2)]
