@@ -186,3 +186,25 @@ def test_a_fly_actor_on_cuda_scores_as_on_the_cpu():
     torch.testing.assert_close(gpu.log_prob(x, y, observed), actor.log_prob(x, y, observed))
     state = gpu.seed(x, y, observed, 2, g)
     assert gpu.act(x[:, 0].repeat_interleave(2, 0), state, g)[0].device == CPU
+
+
+@NO_CUDA
+def test_the_flies_benchmark_refuses_cuda_without_cuda_before_it_starts(tmp_path, capsys):
+    from flymimic.cli import main
+
+    assert (
+        main(
+            [
+                "flies",
+                "benchmark",
+                "--profile",
+                "tiny",
+                "--device",
+                "cuda",
+                "--out",
+                str(tmp_path / "b"),
+            ]
+        )
+        == 2
+    )
+    assert "device: cuda requested" in capsys.readouterr().err and not (tmp_path / "b").exists()

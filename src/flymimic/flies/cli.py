@@ -161,6 +161,13 @@ class BenchmarkOptions:
     the numbers do not depend on it"""
     json: bool = False
     """print the metrics as JSON instead of the headline table"""
+    device: str = "cpu"
+    """where the models train and run: cpu, cuda, cuda:N or auto (CUDA when present)"""
+
+    def __post_init__(self) -> None:
+        from flymimic.nn.device import resolve_device  # torch: only once the command runs
+
+        resolve_device(self.device, "device")  # cuda where there is none: refused now
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -365,7 +372,13 @@ def run_benchmark(args: BenchmarkOptions) -> int:
         raise UsageError(f"--data {args.data}: no such file")
     try:
         result = benchmark(
-            args.profile, args.out, args.data, args.seed, workers=args.workers, progress=True
+            args.profile,
+            args.out,
+            args.data,
+            args.seed,
+            workers=args.workers,
+            progress=True,
+            device=args.device,
         )
     except OSError as e:  # e.g. not an HDF5 file; a ValueError goes to run_command as it is
         raise UsageError(str(e)) from None

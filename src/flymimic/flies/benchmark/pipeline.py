@@ -71,13 +71,13 @@ __all__ = ["MODELS", "PROFILES", "Profile", "benchmark", "headline"]
 
 def _train_and_evaluate(job: tuple) -> dict[str, Any]:
     """One model of the benchmark: train it, then evaluate it (a worker process's task)."""
-    name, data, p, out, seed, floor_lp, started = job
+    name, data, p, out, seed, floor_lp, started, device = job
     say = stage_line(started)
     torch.set_num_threads(1)
     say(f"training {name}")
-    run_dir, record = train_model(name, data, p, out / "runs" / name, seed)
+    run_dir, record = train_model(name, data, p, out / "runs" / name, seed, device)
     say(f"evaluating {name} (trained in {record['train_seconds']:.0f} s)")
-    actor = actor_from_run(run_dir, particles=p.eval_particles)
+    actor = actor_from_run(run_dir, particles=p.eval_particles, device=device)
     held = load_held_out(data, "test", p.max_windows)
     settings = p.eval_settings()
     m = _evaluate(actor, held, settings, seed, out / "figures", name, floor_lp, f"{name}_")
@@ -120,10 +120,12 @@ def benchmark(
     models: tuple[str, ...] = MODELS,
     workers: int = 1,
     progress: bool = False,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     """Run the benchmark into ``out`` (which should be new or empty); returns metrics.json.
     ``workers`` > 1 trains and evaluates that many models at once, one process each;
-    ``progress``: a line as each stage and each model starts and ends."""
+    ``progress``: a line as each stage and each model starts and ends; ``device``: where the
+    models train and run (cpu, cuda, cuda:N, auto); the reference fly runs on the CPU."""
     p = PROFILES[profile] if isinstance(profile, str) else profile
     out = Path(out)
     figures = out / "figures"
@@ -139,7 +141,7 @@ def benchmark(
     floor_lp, floor_metrics = floor(held)
     result: dict[str, Any] = {"models": {}, **floor_metrics}
     say(f"{len(models)} models, {min(workers, len(models))} at a time: {', '.join(models)}")
-    jobs = [(name, data, p, out, seed, floor_lp, started) for name in models]
+    jobs = [(name, data, p, out, seed, floor_lp, started, device) for name in models]
     # one model per process, each on one thread; every model seeds its own draws, so the
     # numbers are those of a sequential run
     models_started = time.time()
@@ -165,6 +167,7 @@ def benchmark(
         coverages["reference"] = result["reference"]["coverage"]
     draw_reliability(coverages, figures / "reliability.png")
     result["config"] = _config(p, data, data_seconds, held, seed, workers, wall)
+    result["config"]["device"] = device
     plain = json.loads(json.dumps(result, default=_json_default))  # numpy scalars as numbers
     atomic_write_json(out / "metrics.json", plain)  # a figure that is not finite: null
     write_report(result, out)

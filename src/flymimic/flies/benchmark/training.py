@@ -63,8 +63,11 @@ def _data_section(options: dict[str, Any], p: Profile, validate: bool) -> Any:
     )
 
 
-def run_config(name: str, data: Path, p: Profile, seed: int) -> tuple[Any, dict[str, Any]]:
-    """(the trainer's RunConfig of benchmark model ``name``, the record's first fields)."""
+def run_config(
+    name: str, data: Path, p: Profile, seed: int, device: str = "cpu"
+) -> tuple[Any, dict[str, Any]]:
+    """(the trainer's RunConfig of benchmark model ``name`` on ``device``, the record's first
+    fields)."""
     from flymimic.train.config import ModelSection, ObjectiveSection, RunConfig, TrainSection
 
     model, hparams, objective = model_spec(name, p)
@@ -94,6 +97,7 @@ def run_config(name: str, data: Path, p: Profile, seed: int) -> tuple[Any, dict[
             select_by="val" if validate else "train",
             progress=False,
             threads=1,
+            device=device,
         ),
     )
     record = {
@@ -105,12 +109,13 @@ def run_config(name: str, data: Path, p: Profile, seed: int) -> tuple[Any, dict[
 
 
 def train_model(
-    name: str, data: Path, p: Profile, run_dir: Path, seed: int
+    name: str, data: Path, p: Profile, run_dir: Path, seed: int, device: str = "cpu"
 ) -> tuple[Path, dict[str, Any]]:
-    """Train benchmark model ``name`` on ``data``'s training windows; (run dir, its record)."""
+    """Train benchmark model ``name`` on ``data``'s training windows on ``device``; (run dir,
+    its record)."""
     from flymimic.train.trainer import train
 
-    config, record = run_config(name, data, p, seed)
+    config, record = run_config(name, data, p, seed, device)
     selected_by = config.train.select_by
     torch.manual_seed(seed)
     start = time.perf_counter()
