@@ -1,3 +1,4 @@
+import hashlib
 import json
 
 import numpy as np
@@ -8,6 +9,9 @@ from flymimic.drone.data.recording import load_run, write_run
 from flymimic.drone.learn.synthetic import (
     SyntheticConfig,
     balance,
+    commands_for,
+    crop_geometry,
+    final_zoom,
     synthesize,
     synthetic_sequence,
     target_pixels,
@@ -17,8 +21,10 @@ H, W = 144, 256
 TARGET = (150.0, 80.0)  # (col, row) of the red square's centre
 
 
-def image_with_target(col: float = TARGET[0], row: float = TARGET[1]) -> np.ndarray:
-    img = np.full((H, W, 3), 90, np.uint8)
+def image_with_target(
+    col: float = TARGET[0], row: float = TARGET[1], size: tuple[int, int] = (W, H)
+) -> np.ndarray:
+    img = np.full((size[1], size[0], 3), 90, np.uint8)
     c, r = int(col), int(row)
     img[r - 2 : r + 3, c - 2 : c + 3] = (255, 0, 0)  # 5x5 px, centred on (c + 0.5, r + 0.5)
     return img
@@ -30,48 +36,127 @@ def red_centroid(frame: np.ndarray) -> np.ndarray:
     return np.array([(red * (cols + 0.5)).sum(), (red * (rows + 0.5)).sum()]) / red.sum()
 
 
-def test_crops_move_the_target_from_the_offset_to_the_centre():
+def progress(seq) -> np.ndarray:
+    """f for every frame: (T - t) / T for t = 1..T, 0 on the still frames."""
+    T = len(seq.frames) - seq.still
+    return np.clip((T - np.arange(1, len(seq.frames) + 1)) / T, 0, 1)
+
+
+def test_start_crop_is_the_thesis_codes():
+    # crop width W - 2.2 frame_size_padding, the padding 50 px at 256 wide
+    assert SyntheticConfig().c0 == pytest.approx(1 - 2.2 * 50 / 256)  # 0.570
+    assert SyntheticConfig(frame_size_padding=None).c0 == pytest.approx(1 - 2.2 * 31.25 / 256)
+    # the padding is in thesis pixels like the offsets: at 512x288 the first crop is
+    # 512 - 2.2 x 100 px wide, the code's formula with the padding scaled to the frame
     cfg = SyntheticConfig()
-    seq = synthetic_sequence(
-        image_with_target(), (TARGET[0] + 0.5, TARGET[1] + 0.5), np.random.default_rng(0), cfg
+    g = crop_geometry(
+        np.array([256.0, 144.0]), (512, 288), np.array([30.0, 10.0]), 100, 20, 2.0, cfg
     )
-    assert seq is not None
+    width = (g.crops[:, 2] - g.crops[:, 0]) * g.zoom  # the window before the zoom
+    np.testing.assert_allclose(width, 512 - 2.2 * 100)
+    with pytest.raises(ValueError, match="start crop"):
+        SyntheticConfig(frame_size_padding=120.0)
+
+
+@pytest.mark.parametrize("size", [(W, H), (2 * W, 2 * H)])
+def test_on_screen_offset_is_the_crop_offset_times_zoom_over_c0(size):
+    cfg = SyntheticConfig()
+    s = size[0] / W
+    target = (TARGET[0] * s, TARGET[1] * s)
+    img = image_with_target(*target, size=size)
+    seq = synthetic_sequence(
+        img, (int(target[0]) + 0.5, int(target[1]) + 0.5), np.random.default_rng(2), cfg
+    )
+    assert seq is not None and seq.zoom == 2.0
     L, T = len(seq.frames), len(seq.frames) - seq.still
-    o = np.array(seq.offset)
+    o, f = np.array(seq.offset), progress(seq)
     assert 10 <= abs(o[0]) <= 70 and 5 <= abs(o[1]) <= 40
-    f = np.clip((T - np.arange(1, L + 1)) / T, 0, 1)
-    np.testing.assert_allclose(seq.screen_offset, o[None] * f[:, None])
+    z = 1 + (2.0 - 1) * (1 - f)
+    np.testing.assert_allclose(seq.screen_offset, o[None] * (f * z / cfg.c0)[:, None])
     for k in (0, T // 3, T // 2, T - 1, L - 1):
-        # at 256x144 one thesis pixel is one pixel: the target sits d_t from the frame centre
+        # the target sits o f z / c_0 thesis pixels from the frame centre, within a pixel
         np.testing.assert_allclose(
-            red_centroid(seq.frames[k]), np.array([W / 2, H / 2]) + seq.screen_offset[k], atol=0.75
+            red_centroid(seq.frames[k]) / s,
+            np.array([W / 2, H / 2]) + o * f[k] * z[k] / cfg.c0,
+            atol=1.0,
         )
     width = seq.crops[:, 2] - seq.crops[:, 0]
-    np.testing.assert_allclose(width[0] / width[-1], 2.0, rtol=0.02)  # zoom to 2x
+    np.testing.assert_allclose(width[0] / width[-1], z[-1] / z[0])  # zoom to 2x
+    np.testing.assert_allclose(width[-1], cfg.c0 * size[0] / 2)
     np.testing.assert_allclose((seq.crops[:, 3] - seq.crops[:, 1]) / width, H / W)  # aspect kept
-    assert seq.crops[:, :2].min() >= 0 and seq.crops[:, 2].max() <= W and seq.crops[:, 3].max() <= H
+    assert seq.crops[:, :2].min() >= 0 and seq.crops[:, 2].max() <= size[0]
+    assert seq.crops[:, 3].max() <= size[1]
 
 
-def test_commands_follow_algorithm_1():
-    cfg = SyntheticConfig(pitch_gain=2.0)
-    seq = synthetic_sequence(image_with_target(), TARGET, np.random.default_rng(3), cfg)
+def test_commands_follow_the_thesis_code():
+    seq = synthetic_sequence(image_with_target(), TARGET, np.random.default_rng(3))
     T = len(seq.frames) - seq.still
-    d, cmd = seq.screen_offset, seq.commands
-    c = (seq.crops[:, 2] - seq.crops[:, 0]) / W
-    np.testing.assert_allclose(
-        cmd[:T, 3], -0.01 * d[:T, 0], atol=1e-6
-    )  # yaw: right of centre -> clockwise
-    np.testing.assert_allclose(
-        cmd[:T, 2], -0.01 * d[:T, 1], atol=1e-6
-    )  # throttle: below centre -> down
-    np.testing.assert_allclose(
-        cmd[:T, 0], 2.0 * c[:T], rtol=1e-5
-    )  # pitch proportional to the crop size
+    o, f, cmd = np.array(seq.offset), progress(seq), seq.commands
+    z = 1 + (2.0 - 1) * (1 - f)
+    # yaw: right of centre -> clockwise; throttle: below centre -> down; both on the crop offset
+    np.testing.assert_allclose(cmd[:, 3], -0.01 * o[0] * f, atol=1e-6)
+    np.testing.assert_allclose(cmd[:, 2], -0.01 * o[1] * f, atol=1e-6)
+    np.testing.assert_allclose(cmd[:, 0], 0.45 * (2.0 - z), atol=1e-6)  # FORWARD_P (k_z - z)
+    assert cmd[0, 0] == pytest.approx(0.45, abs=0.01)
     assert (cmd[:, 1] == 0).all()  # roll = 0
-    assert (cmd[T:] == 0).all()  # still frames: zero command
-    assert np.all(
-        np.diff(np.abs(cmd[:T, 3])) <= 1e-7
-    )  # the yaw command decays as the target centres
+    assert (cmd[T - 1 :] == 0).all()  # the last moving frame and the still frames: zero
+    assert np.all(np.diff(np.abs(cmd[:T, 3])) <= 1e-7)  # the yaw command decays
+
+
+@pytest.mark.parametrize("distance", [None, 3.5, 5.0, 7.0])
+def test_pitch_goes_continuously_to_zero_at_the_last_moving_frame(distance):
+    cfg = SyntheticConfig()
+    seq = synthetic_sequence(
+        image_with_target(128, 72), (128.5, 72.5), np.random.default_rng(4), cfg, distance=distance
+    )
+    T, vx = len(seq.frames) - seq.still, seq.commands[:, 0]
+    assert vx[0] > 0.2 and vx[T - 1] == 0 and (vx[T:] == 0).all()
+    assert np.abs(np.diff(vx)).max() < 0.06  # no step anywhere, at the still frames neither
+    if distance is not None:
+        # the last crop shows the target at the stand-off: the expert holds still there
+        c = (seq.crops[:, 2] - seq.crops[:, 0]) / W
+        assert distance * c[T - 1] == pytest.approx(cfg.standoff)
+        assert seq.zoom == pytest.approx(distance * cfg.c0 / cfg.standoff)
+
+
+def test_pitch_is_the_approach_law_at_the_distance_a_crop_shows():
+    cfg = SyntheticConfig()
+    for distance in (3.5, 7.0):
+        zoom = final_zoom(cfg, distance)
+        g = crop_geometry(
+            np.array([128.0, 72.0]), (W, H), np.array([60.0, 20.0]), 100, 20, zoom, cfg
+        )
+        vx = commands_for(g, cfg, distance)[:, 0]
+        shown = distance * cfg.c0 / g.zoom  # a crop c upscaled 1 / c looks as from D c
+        beta = np.arctan(g.screen_offset[:, 0] / cfg.focal)
+        want = np.clip(cfg.approach_gain * (shown - cfg.standoff), 0, cfg.cruise_speed)
+        np.testing.assert_allclose(vx, want * np.cos(beta) ** 2, atol=1e-6)
+        assert shown[0] == pytest.approx(distance * cfg.c0, rel=0.03)  # D c_0 at the start, not D
+    # too near to approach, or so far the last crop would be upscaled more than 3 / c_0 times
+    assert final_zoom(cfg, 2.5) is None and final_zoom(cfg, 8.0) is None
+    img = image_with_target(128, 72)
+    assert synthetic_sequence(img, (128.5, 72.5), np.random.default_rng(0), distance=8.0) is None
+
+
+@pytest.mark.parametrize("distance", [None, 4.0])
+def test_identical_frames_carry_identical_labels(distance):
+    # a textured source: two different crops never render the same bytes
+    img = np.random.default_rng(5).integers(0, 256, (H, W, 3), dtype=np.uint8)
+    rng = np.random.default_rng(6)
+    cfg = SyntheticConfig(length=(60, 90))
+    label, seen_in, frames = {}, {}, 0
+    for k in range(4):
+        seq = synthetic_sequence(img, (131.0, 70.0), rng, cfg, distance=distance)
+        frames += len(seq.frames)
+        for frame, cmd in zip(seq.frames, seq.commands, strict=True):
+            key = hashlib.sha1(frame.tobytes()).hexdigest()
+            if key in label:
+                np.testing.assert_array_equal(cmd, label[key])
+            label[key] = cmd
+            seen_in.setdefault(key, set()).add(k)
+    # the test has teeth: the still crop repeats within and across the sequences
+    assert max(len(v) for v in seen_in.values()) == 4
+    assert frames - len(label) >= 4 * 10  # the still frames of four sequences, 20-35 % of 60+
 
 
 def test_length_and_still_fraction():
@@ -125,6 +210,8 @@ def test_synthesize_balances_yaw_and_throttle(tmp_path):
     run = tmp_path / "syn" / "data" / "syn_run_0_00"
     rec = load_run(run)  # the recording format, training-only in its meta
     assert 40 <= len(rec.frames) <= 60 and rec.meta["synthetic"] and rec.meta["train_only"]
+    # boxes give no distance: the thesis code's zoom and start crop
+    assert rec.meta["zoom"] == 2.0 and rec.meta["start_crop"] == pytest.approx(cfg.c0)
     assert (tmp_path / "syn" / "crops.png").stat().st_size > 10_000  # Figure 4-1E
     commands = [
         load_run(p, frames=False).actions for p in sorted((tmp_path / "syn" / "data").iterdir())
@@ -182,9 +269,10 @@ def test_simulated_runs_use_the_true_target_position(tmp_path):
     np.testing.assert_allclose(pix[0][:2], want[0], atol=1e-6)
     assert pix[0][2] == "red_camping_chair"
     assert target_pixels(run, SyntheticConfig(), target="red_bag") == {}
-    # frames nearer than min_distance (or farther than max_distance) are no sources
-    assert target_pixels(run, SyntheticConfig(min_distance=6.5)) == {}
-    assert target_pixels(run, SyntheticConfig(max_distance=5.5)) == {}
+    # ~6 m away: a zoom of 6 c_0 / d_s = 2.4 to the stand-off; frames whose zoom would fall
+    # outside zoom_range are no sources
+    assert target_pixels(run, SyntheticConfig(standoff=3.0)) == {}  # zoom ~1.1
+    assert target_pixels(run, SyntheticConfig(zoom_range=(1.25, 2.0))) == {}
     # a slice finds the target positions in its long run's meta
     slice_meta = {
         "target": "red_camping_chair",
@@ -223,29 +311,3 @@ def test_synthesize_subcommand_is_registered(tmp_path, capsys):
     assert args.run(args) == 0
     assert "wrote 1 synthetic sequences" in capsys.readouterr().out
     assert (tmp_path / "syn" / "crops.png").is_file()
-
-
-def test_pitch_follows_the_approach_law_at_the_distance_a_crop_shows():
-    from flymimic.drone.learn.synthetic import commands_for, crop_geometry
-
-    cfg = SyntheticConfig()
-    crops, d, c = crop_geometry(
-        np.array([128.0, 72.0]), (256, 144), np.array([40.0, 20.0]), 100, 20, cfg
-    )
-    near = commands_for(d, c, 20, cfg, distance=3.0)
-    far = commands_for(d, c, 20, cfg, distance=10.0)
-    shown = 3.0 * c / cfg.c0  # 3 m at the first crop, 1.5 m at the last moving one
-    np.testing.assert_allclose(
-        near[:80, 0],
-        np.clip(cfg.approach_gain * (shown[:80] - cfg.standoff), 0, cfg.cruise_speed),
-        atol=1e-6,
-    )
-    assert near[0, 0] > 0 and near[79, 0] == pytest.approx(
-        cfg.approach_gain * (1.5 - cfg.standoff), abs=1e-5
-    )
-    assert (far[:80, 0] >= near[:80, 0]).all() and far[0, 0] == pytest.approx(cfg.cruise_speed)
-    assert (near[80:] == 0).all()  # the still frames
-    # without a distance (a real recording's boxes): the thesis's proportional law
-    np.testing.assert_allclose(
-        commands_for(d, c, 20, cfg)[:80, 0], cfg.pitch_gain * c[:80], atol=1e-6
-    )

@@ -4,28 +4,53 @@ From one frame with the target in view, a sequence of crops makes the target app
 from an offset to the centre of the frame while growing (the window shrinks, each crop is
 upscaled back to full size), labelled with the commands that would produce that motion, then
 held still with a zero command. Over a sequence of L frames, the first T = L - S of them moving
-and the last S still, with f = (T - t) / T for t = 1..T (1 -> 0, as in Algorithm 1):
+and the last S still, with f = (T - t) / T for t = 1..T (1 -> 0, as in Algorithm 1) and f = 0
+on the still frames:
 
-    screen offset   d_t = o f                                  px at 256x144, (right, down)
-    zoom            z_t = 1 + (k_z - 1)(1 - f)                 1 -> k_z = 2
-    crop            size c_t (W, H) with c_t = c_0 / z_t,  centre p - d_t c_t (s_W, s_H)
-    command         vx = k_p c_t,  vy = 0,  vz = -k_t d_ty,  omega_z = -k_y d_tx
+    crop offset     o f                            px at 256x144 in the crop, (right, down)
+    zoom            z = 1 + (k_z - 1)(1 - f)       1 -> k_z
+    crop            fraction c = c_0 / z of the frame (W, H), centre p - o f (s_W, s_H)
+    screen offset   d = o f z / c_0                px at 256x144, (right, down)
+    command         vx (below),  vy = 0,  vz = -k_t o_y f,  omega_z = -k_y o_x f
 
-where p is the target's pixel in the source frame, (s_W, s_H) = (W / 256, H / 144) scales the
-thesis's pixel figures to the frame, and the crop's centre is placed so that, once upscaled by
-1 / c_t, the target sits exactly d_t from the frame centre. Defaults (thesis ch. 4): |o_x| ~ U(10,
-70), |o_y| ~ U(5, 40) px; k_y = k_t = 0.01 per px; S = 20-35 % of L; L ~ U{120..250}. The signs:
-a target right of centre needs a clockwise turn (omega_z < 0, counter-clockwise positive), one
-below centre a descent (vz < 0). Pitch is "proportional to the size of the cropped window"; the
-thesis gives no gain, so k_p (m/s at a full-frame crop) is ours. The starting crop c_0 leaves
-room for the largest offset, as the thesis code did (W - 2.2 x the mean offset bound).
+where p is the target's pixel in the source frame and (s_W, s_H) = (W / 256, H / 144) scales
+the thesis's pixel figures to the frame. This is the construction of the thesis code
+(``preprocess/synthetic_aug.py`` of drone_causality): a window of c_0 of the frame is shifted
+so that the target sits o f from its centre, zoomed by z about its centre, and resized to the
+frame, so on screen the target sits o f z / c_0 from the centre (1 / c_0 = 1.75 times o on the
+first frame); the yaw and throttle labels are its proportional controllers on the offset in the
+crop, with setpoint 0 (``-0.01 x_offset``). The start crop leaves room for the offsets as the
+code's does: a crop width of W - 2.2 p_f with the padding p_f = 50 px at 256 wide, c_0 = 1 -
+2.2 p_f / 256 = 0.570. The padding is in thesis pixels like the offsets (p_f s_W px of a frame
+W wide), so c_0 does not depend on the frame's size. Defaults (thesis ch. 4 and its code):
+|o_x| ~ U(10, 70), |o_y| ~ U(5, 40) px; k_y = k_t = 0.01 per px; S = 20-35 % of L; L ~
+U{120..250}. The signs: a target right of centre needs a clockwise turn (omega_z < 0,
+counter-clockwise positive), one below centre a descent (vz < 0).
 
-Pitch where the distance is known. A crop c_t of the frame shows the target as if from
-D c_t / c_0, D its distance in the source frame; a simulated recording knows D, and there pitch
-is the expert's approach law at that distance, vx = clip(k_d (D c_t / c_0 - standoff), 0,
-cruise). The proportional law commands ~0.6 m/s even in a crop that shows the target at the
-stand-off, where the recorded pilot holds still, so it would teach flying on into the target.
-Sources nearer than ``min_distance`` are not used at all.
+Pitch, and why it must reach zero. The last moving frame (f = 0) is the still frames' crop,
+pixel for pixel, so its label must be theirs, zero, and the labels before it should reach zero
+continuously: under a mean-squared loss, one image labelled both 1.9 m/s and 0 teaches their
+mean, a policy that creeps on instead of stopping. Two laws do this, and every frame with
+f = 0 is labelled zero:
+
+- Where the target's distance is unknown (a real recording's boxes), the thesis code's law:
+  vx = k_p (k_z - z) with k_p = 0.45 m/s (its ``FORWARD_P`` = 0.3 x 1.5) and k_z = 2, i.e.
+  0.45 m/s on the first frame, 0 at full zoom.
+- Where it is known (simulated recordings), the expert's approach law at the distance the frame
+  shows. A crop of fraction c upscaled by 1 / c magnifies the target by 1 / c, as seeing it from
+  D c does (a pinhole image's size goes as 1 / distance), D being its distance in the source
+  frame; the first frame already shows it from D c_0, not from D. So, with the middle of the
+  expert's gain, stand-off and cruise-speed ranges and its slowing when off-centre,
+
+      vx = clip(k_d (D c - d_s), 0, v_cruise) cos^2(beta),  beta = atan(d_x / F)
+
+  (beta the bearing the frame shows, F the focal length in pixels at 256 wide), and the zoom
+  is the one at which the last moving frame shows the target at the stand-off, k_z = D c_0 / d_s,
+  where the expert holds still. Frames for which that zoom falls outside ``zoom_range`` are no
+  sources: nearer than d_s k_min / c_0 there is almost nothing to approach, farther than d_s
+  k_max / c_0 the last crop would be upscaled more than k_max / c_0 times (the thesis's is 3.5).
+  The thesis's 0.45 (k_z - z) would give these frames labels unlike the expert's on real frames
+  of the same look (it cruises at ~1.9 m/s and holds at ~1.4 m).
 
 Balance: the thesis balanced the synthetic set "such that the mean control signal across all
 generated data points was zero for the throttle and yaw channels". Here each new sequence takes
@@ -75,36 +100,53 @@ THESIS_W, THESIS_H = 256, 144  # the offsets and gains of the thesis are in pixe
 
 @dataclass
 class SyntheticConfig:
-    offset_x: tuple[float, float] = (10.0, 70.0)  # |o_x| px at 256 wide (thesis ch. 4)
-    offset_y: tuple[float, float] = (5.0, 40.0)  # |o_y| px at 144 high (thesis ch. 4)
-    max_zoom: float = 2.0  # k_z: the last crop is half the first (a 2x zoom)
-    yaw_gain: float = 0.01  # k_y, rad/s per px (thesis ch. 4)
-    throttle_gain: float = 0.01  # k_t, m/s per px (thesis ch. 4)
-    pitch_gain: float = 1.5  # k_p, m/s for a full-frame crop; ours, the thesis gives none
-    # where the source frame's target distance D is known (simulated runs), pitch follows the
-    # expert's approach law at the distance the crop shows, D c_t / c_0 (a crop of half the
-    # frame looks like half the distance): vx = clip(k_d (D c_t / c_0 - standoff), 0, cruise),
-    # with the middle of the expert's gain, stand-off and cruise-speed ranges
-    approach_gain: float = float(np.mean(ExpertConfig.approach_gain))  # 1/s (0.7)
-    standoff: float = float(np.mean(ExpertConfig.standoff))  # m (1.4)
-    cruise_speed: float = float(np.mean(ExpertConfig.cruise_speed))  # m/s (1.9)
+    offset_x: tuple[float, float] = (10.0, 70.0)  # |o_x| px at 256 wide in the crop (thesis ch. 4)
+    offset_y: tuple[float, float] = (5.0, 40.0)  # |o_y| px at 144 high in the crop (thesis ch. 4)
+    # p_f, px at 256 wide: c_0 = 1 - 2.2 p_f / 256 (thesis code's frame_size_padding); None: the
+    # mean of the four offset bounds (the code's fallback when it is not given)
+    frame_size_padding: float | None = 50.0
+    yaw_gain: float = 0.01  # k_y, rad/s per px of crop offset (thesis code YAW_P)
+    throttle_gain: float = 0.01  # k_t, m/s per px of crop offset (thesis code THROT_ROLL_P)
+    # where the target's distance is unknown: vx = k_p (k_z - z) with k_z = max_zoom
+    max_zoom: float = 2.0  # thesis code
+    pitch_gain: float = 0.45  # k_p, m/s per unit of zoom left (thesis code FORWARD_P = 0.3 x 1.5)
+    # where it is known: the expert's approach law at the distance shown, the middle of its ranges
+    approach_gain: float = float(np.mean(ExpertConfig.approach_gain))  # k_d, 1/s (0.7)
+    standoff: float = float(np.mean(ExpertConfig.standoff))  # d_s, m (1.4)
+    cruise_speed: float = float(np.mean(ExpertConfig.cruise_speed))  # v_cruise, m/s (1.9)
+    hfov_deg: float = ExpertConfig.hfov_deg  # the camera's, for the bearing beta a frame shows
+    # the zooms k_z = D c_0 / d_s allowed: sources 3.1-7.4 m away at the defaults
+    zoom_range: tuple[float, float] = (1.25, 3.0)
     length: tuple[int, int] = (120, 250)  # L, frames (thesis ch. 4)
     still_fraction: tuple[float, float] = (0.20, 0.35)  # S / L (thesis ch. 4)
-    start_crop: float | None = None  # c_0; None: 1 - 2.2 mean(offset bounds) / 256 (thesis code)
-    max_distance: float = 12.0  # m; simulated frames with the target farther are not used
-    # m; nor nearer: a sequence zooms 2x, i.e. flies half the way in, so from the stand-off
-    # (~1.5 m, where the expert holds and half of a slice's frames are) it would teach flying
-    # forward into the target
-    min_distance: float = 3.0
     margin: float = 4.0  # px the target's pixel keeps from the frame's edge
     attempts: int = 20  # offset draws per frame before another frame is tried
 
+    def __post_init__(self) -> None:
+        if not 0.0 < self.c0 <= 1.0:
+            raise ValueError(
+                f"frame_size_padding {self.frame_size_padding} leaves a start crop c_0 = "
+                f"{self.c0:.3f}; it must be in (0, 1] (padding under {THESIS_W / 2.2:.1f} px)"
+            )
+        lo, hi = self.zoom_range
+        if not (1.0 <= lo <= hi and self.max_zoom >= 1.0):
+            raise ValueError(
+                f"zooms must be >= 1 with zoom_range low <= high, got max_zoom {self.max_zoom}, "
+                f"zoom_range {self.zoom_range}"
+            )
+
     @property
     def c0(self) -> float:
-        if self.start_crop is not None:
-            return self.start_crop
-        pad = np.mean([*self.offset_x, *self.offset_y])
+        """The start crop c_0, a fraction of the frame's width and height."""
+        pad = self.frame_size_padding
+        if pad is None:
+            pad = float(np.mean([*self.offset_x, *self.offset_y]))
         return float(1.0 - 2.2 * pad / THESIS_W)
+
+    @property
+    def focal(self) -> float:
+        """F, the camera's focal length in pixels at 256 wide."""
+        return float((THESIS_W / 2) / np.tan(np.deg2rad(self.hfov_deg) / 2))
 
 
 @dataclass
@@ -112,10 +154,33 @@ class SyntheticSequence:
     frames: np.ndarray  # uint8 [L, H, W, 3]
     commands: np.ndarray  # float32 [L, 4] (vx, vy, vz, omega_z)
     crops: np.ndarray  # [L, 4] (x0, y0, x1, y1) source pixels
-    screen_offset: np.ndarray  # [L, 2] d_t, px at 256x144 (right, down)
+    screen_offset: np.ndarray  # [L, 2] d = o f z / c_0, px at 256x144 (right, down)
     still: int  # frames at the end with the zero command
-    offset: tuple[float, float]  # o
+    offset: tuple[float, float]  # o, px at 256x144 in the crop
+    zoom: float  # k_z, the last crop's zoom
     info: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class CropGeometry:
+    """The crops of one sequence and what they show; arrays over its L frames."""
+
+    progress: np.ndarray  # f [L], 1 -> 0, 0 on the still frames
+    zoom: np.ndarray  # z [L], 1 -> k_z
+    crop_offset: np.ndarray  # o f [L, 2], px at 256x144 in the crop (right, down)
+    screen_offset: np.ndarray  # d = o f z / c_0 [L, 2], px at 256x144 (right, down)
+    crop_fraction: np.ndarray  # c = c_0 / z [L]
+    crops: np.ndarray  # [L, 4] (x0, y0, x1, y1) source pixels
+
+
+def final_zoom(config: SyntheticConfig, distance: float | None = None) -> float | None:
+    """k_z: ``max_zoom`` where the target's distance is unknown; for one D m away, the zoom at
+    which the crop shows it at the stand-off, D c_0 / d_s, or None outside ``zoom_range``."""
+    if distance is None:
+        return config.max_zoom
+    k = distance * config.c0 / config.standoff
+    lo, hi = config.zoom_range
+    return float(k) if lo <= k <= hi else None
 
 
 def crop_geometry(
@@ -124,23 +189,33 @@ def crop_geometry(
     offset: np.ndarray,
     length: int,
     still: int,
+    zoom: float,
     config: SyntheticConfig,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Crops [L, 4] (x0, y0, x1, y1), screen offsets d_t [L, 2] and crop fractions c_t [L].
+) -> CropGeometry:
+    """Algorithm 1's crops, the thesis code's way: the window c_0 (W, H) shifted by the crop
+    offset o f, then zoomed by z about its own centre.
 
-    target: (col, row) source pixel; size: (W, H); offset: o = (o_x, o_y) px at 256x144.
+    target: p = (col, row) source pixel; size: (W, H); offset: o = (o_x, o_y) px at 256x144;
+    zoom: k_z.
     """
     w, h = size
     scale = np.array([w / THESIS_W, h / THESIS_H])
     moving = length - still
     t = np.arange(1, length + 1, dtype=np.float64)
     f = np.clip((moving - t) / moving, 0.0, 1.0)  # still frames keep f = 0
-    d = np.asarray(offset, dtype=np.float64)[None, :] * f[:, None]
-    c = config.c0 / (1.0 + (config.max_zoom - 1.0) * (1.0 - f))
-    centre = np.asarray(target, dtype=np.float64)[None, :] - d * scale[None, :] * c[:, None]
+    z = 1.0 + (zoom - 1.0) * (1.0 - f)
+    o_f = np.asarray(offset, dtype=np.float64)[None, :] * f[:, None]
+    c = config.c0 / z
+    centre = np.asarray(target, dtype=np.float64)[None, :] - o_f * scale[None, :]
     half = np.stack([c * w / 2, c * h / 2], axis=1)
-    crops = np.concatenate([centre - half, centre + half], axis=1)
-    return crops, d, c
+    return CropGeometry(
+        progress=f,
+        zoom=z,
+        crop_offset=o_f,
+        screen_offset=o_f * z[:, None] / config.c0,
+        crop_fraction=c,
+        crops=np.concatenate([centre - half, centre + half], axis=1),
+    )
 
 
 def fits(crops: np.ndarray, size: tuple[int, int]) -> bool:
@@ -153,25 +228,32 @@ def fits(crops: np.ndarray, size: tuple[int, int]) -> bool:
     )
 
 
-def commands_for(
-    d: np.ndarray, c: np.ndarray, still: int, config: SyntheticConfig, distance: float | None = None
+def pitch_for(
+    geometry: CropGeometry, config: SyntheticConfig, distance: float | None = None
 ) -> np.ndarray:
-    """Algorithm 1's labels [L, 4]: vx = k_p c_t, vy = 0, vz = -k_t d_y, omega_z = -k_y d_x; zero
-    on the still frames. With the source frame's target ``distance`` D, vx follows the approach
-    law at the distance shown instead (see :class:`SyntheticConfig`)."""
+    """vx [L]: k_p (k_z - z) without a distance; with the source's target ``distance`` D, the
+    expert's approach law at the distance shown, clip(k_d (D c - d_s), 0, v_cruise) cos^2(beta)."""
     if distance is None:
-        vx = config.pitch_gain * c
-    else:
-        vx = np.clip(
-            config.approach_gain * (distance * c / config.c0 - config.standoff),
-            0.0,
-            config.cruise_speed,
-        )
+        return config.pitch_gain * (geometry.zoom[-1] - geometry.zoom)
+    shown = distance * geometry.crop_fraction
+    beta = np.arctan(geometry.screen_offset[:, 0] / config.focal)
+    approach = np.clip(config.approach_gain * (shown - config.standoff), 0.0, config.cruise_speed)
+    return approach * np.cos(beta) ** 2
+
+
+def commands_for(
+    geometry: CropGeometry, config: SyntheticConfig, distance: float | None = None
+) -> np.ndarray:
+    """Algorithm 1's labels [L, 4]: vx from :func:`pitch_for`, vy = 0, vz = -k_t o_y f,
+    omega_z = -k_y o_x f; zero where f = 0 (the last moving frame and the still frames, one
+    crop)."""
+    o_f = geometry.crop_offset
+    vx = pitch_for(geometry, config, distance)
     cmd = np.stack(
-        [vx, np.zeros_like(c), -config.throttle_gain * d[:, 1], -config.yaw_gain * d[:, 0]], axis=1
+        [vx, np.zeros_like(vx), -config.throttle_gain * o_f[:, 1], -config.yaw_gain * o_f[:, 0]],
+        axis=1,
     )
-    if still:
-        cmd[-still:] = 0.0
+    cmd[geometry.progress == 0.0] = 0.0
     return cmd.astype(np.float32)
 
 
@@ -199,9 +281,13 @@ def synthetic_sequence(
 
     ``signs``: the signs of (o_x, o_y) to use (balancing); None draws them. ``distance``: the
     target's distance in the source frame, m, where known (pitch then follows the approach law).
-    Returns None when no offset drawn lets every crop fit inside the frame.
+    Returns None when no offset drawn lets every crop fit inside the frame, or when the distance
+    asks for a zoom outside ``zoom_range``.
     """
     config = config or SyntheticConfig()
+    zoom = final_zoom(config, distance)
+    if zoom is None:
+        return None
     h, w = image.shape[:2]
     length = int(rng.integers(config.length[0], config.length[1] + 1))
     still = int(round(rng.uniform(*config.still_fraction) * length))
@@ -213,15 +299,16 @@ def synthetic_sequence(
             if signs is not None
             else rng.choice([-1.0, 1.0], size=2)
         )
-        crops, d, c = crop_geometry(target, (w, h), offset, length, still, config)
-        if fits(crops, (w, h)):
+        geometry = crop_geometry(target, (w, h), offset, length, still, zoom, config)
+        if fits(geometry.crops, (w, h)):
             return SyntheticSequence(
-                frames=render_crops(image, crops),
-                commands=commands_for(d, c, still, config, distance),
-                crops=crops,
-                screen_offset=d,
+                frames=render_crops(image, geometry.crops),
+                commands=commands_for(geometry, config, distance),
+                crops=geometry.crops,
+                screen_offset=geometry.screen_offset,
                 still=still,
                 offset=(float(offset[0]), float(offset[1])),
+                zoom=zoom,
             )
     return None
 
@@ -318,9 +405,9 @@ def target_pixels(
     run: Path, config: SyntheticConfig, target: str | None = None, boxes: str | Path | None = None
 ) -> dict[int, tuple[float, float, str | None, float | None]]:
     """frame -> (col, row, target name or None, distance in m or None) for the usable frames of
-    ``run``: the target in front, inside the frame by ``margin`` px and (simulated)
-    ``min_distance`` to ``max_distance`` away (a boxes CSV gives no distance: its frames are all
-    used)."""
+    ``run``: the target in front, inside the frame by ``margin`` px and (simulated) at a distance
+    whose zoom to the stand-off is in ``zoom_range`` (:func:`final_zoom`; a boxes CSV gives no
+    distance: its frames are all used)."""
     meta = run_meta(run)
     files = frame_files(run)
     if not files:
@@ -340,7 +427,7 @@ def target_pixels(
         }
     else:
         for i, (col, row, depth, dist, name) in simulated_targets(run, meta, target).items():
-            if depth > 0.3 and config.min_distance <= dist <= config.max_distance:
+            if depth > 0.3 and final_zoom(config, dist) is not None:
                 pix[i] = (col, row, name, dist)
     m = config.margin
     return {i: p for i, p in pix.items() if m <= p[0] <= w - m and m <= p[1] <= h - m}
@@ -393,6 +480,7 @@ def synthesize(
                     "frame": i,
                     "length": len(seq.frames),
                     "still": seq.still,
+                    "zoom": seq.zoom,
                 }
             )
             if len(written) == 1:
@@ -420,6 +508,7 @@ def _summary(
         "seed": seed,
         "target": target,
         "balance": balance(commands),
+        "start_crop": config.c0,
         "config": asdict(config),
         "written": written,
     }
@@ -489,6 +578,8 @@ def _write_sequence(
             "target_distance": pixel[3],
             "target": pixel[2],
             "offset_px": list(seq.offset),
+            "start_crop": config.c0,
+            "zoom": seq.zoom,
             "length": len(seq.frames),
             "still": seq.still,
             "crops": np.round(seq.crops, 3).tolist(),
@@ -547,8 +638,9 @@ def crops_figure(
     h, w = image.shape[:2]
     ax.set_title(
         f"crop windows of one synthetic sequence in its {w}x{h} px source frame: "
-        f"{len(seq.frames)} frames, the last {seq.still} still; screen offset o = "
-        f"({seq.offset[0]:.0f}, {seq.offset[1]:.0f}) px at {THESIS_W}x{THESIS_H}",
+        f"{len(seq.frames)} frames, the last {seq.still} still; crop offset o = "
+        f"({seq.offset[0]:.0f}, {seq.offset[1]:.0f}) px at {THESIS_W}x{THESIS_H}, "
+        f"zoom to {seq.zoom:.2f}x",
         fontsize=10,
     )
     ax.axis("off")
