@@ -23,8 +23,9 @@ crop, with setpoint 0 (``-0.01 x_offset``). The start crop leaves room for the o
 code's does: a crop width of W - 2.2 p_f with the padding p_f = 50 px at 256 wide, c_0 = 1 -
 2.2 p_f / 256 = 0.570. The padding is in thesis pixels like the offsets (p_f s_W px of a frame
 W wide), so c_0 does not depend on the frame's size. Defaults (thesis ch. 4 and its code):
-|o_x| ~ U(10, 70), |o_y| ~ U(5, 40) px; k_y = k_t = 0.01 per px; S = 20-35 % of L; L ~
-U{120..250}. The signs: a target right of centre needs a clockwise turn (omega_z < 0,
+|o_x| ~ U(10, 70), |o_y| ~ U(5, 40) px; k_y = k_t = 0.01 per px; S = 20-35 % of L and L ~
+U{120..250} as the text has them (the code appends 20-35 % of T still frames to T ~
+U{120..249}). The signs: a target right of centre needs a clockwise turn (omega_z < 0,
 counter-clockwise positive), one below centre a descent (vz < 0).
 
 Pitch, and why it must reach zero. The last moving frame (f = 0) is the still frames' crop,
