@@ -144,3 +144,18 @@ def test_collect_refuses_a_time_per_target_that_is_not_positive(tmp_path, capsys
     expected = "--time-per-target: expected a finite number > 0"
     assert_one_line_error(capsys, "flymimic drone collect", expected)
     assert not (tmp_path / "c").exists() or not any((tmp_path / "c").rglob("meta.json"))
+
+
+@pytest.mark.slow  # a flight, ~5-20 s on a loaded machine: CI runs it after the default suite
+def test_fly_threshold_baseline_flies_by_name(tmp_path):
+    out = tmp_path / "fly"
+    argv = ["drone", "fly", "--policy", "threshold", "--flights", "1", "--out", str(out)]
+    assert main(argv) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["policy"] == "threshold" and s["per_flight"][0]["outcome"] == "success"
+
+
+def test_fly_names_the_scripted_policies_when_a_name_is_misspelt(tmp_path, capsys):
+    argv = ["drone", "fly", "--policy", "thresold", "--flights", "1", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    assert_one_line_error(capsys, "flymimic drone fly", "'expert', 'hover', 'threshold'")

@@ -290,3 +290,20 @@ def test_train_subcommand_passes_no_pretrain(tmp_path, capsys):
     register(parser.add_subparsers(dest="command"))
     assert run_train(*read_command(parser.parse_args(argv)), train=fake) == 0
     assert seen["pretrain"] is False and "no pretraining" in capsys.readouterr().out
+
+
+@pytest.mark.slow  # a tiny training, ~10 s on a busy 2-core VM: CI runs it after the default suite
+def test_the_run_config_records_table_4_1s_decay_and_the_rate_the_user_chose(tmp_path):
+    _runs(tmp_path)
+    spec = TrainingSpec(
+        "cfc",
+        tmp_path / "data",
+        replace(TINY, seeds=1),
+        progress=False,
+        closed_loop=False,
+        pretrain=False,
+        overrides=("train.lr=2e-3",),
+    )
+    training.train_drone_policy(spec, tmp_path / "p")
+    t = yaml.safe_load((tmp_path / "p" / "finetune" / "config.yaml").read_text())["train"]
+    assert (t["lr"], t["lr_decay"], t["weight_decay"]) == (2e-3, 0.91, 4.23e-8)

@@ -172,3 +172,9 @@ def test_a_model_without_weight_constraints_has_a_no_op_hook(tiny_config):
     before = {k: v.clone() for k, v in model.state_dict().items()}
     model.apply_weight_constraints()
     assert all(torch.equal(before[k], v) for k, v in model.state_dict().items())
+
+
+def test_training_decays_the_learning_rate_by_the_factor_once_per_epoch(tiny_config, tmp_path):
+    train(tiny_config("train.epochs=2", "train.lr=0.01", "train.lr_decay=0.9"), tmp_path / "run")
+    rows = read_metrics(tmp_path / "run" / "metrics.csv")
+    assert [r["lr"] for r in rows] == pytest.approx([0.01, 0.009])  # each epoch's last step

@@ -60,8 +60,8 @@ class FlyOptions:
     """fly a policy under the closed-loop test protocol (Tables 5.1 / 5.2)"""
 
     policy: list[str]
-    """'expert', 'hover', or a trained policy: a run folder, a checkpoint folder or an exported
-    .onnx file; several folders fly as one ensemble"""
+    """'expert', 'hover', 'threshold' (the colour-threshold baseline), or a trained policy: a run
+    folder, a checkpoint folder or an exported .onnx file; several folders fly as one ensemble"""
     reduce: Reduce | None = None
     """how an ensemble combines its members' commands (null: mean; needs two or more --policy)"""
     env: str = "training_woods"
@@ -294,13 +294,14 @@ def run_collect(args: CollectOptions) -> int:
 def _policy_factory(name: str, device: str = "cpu") -> Any:
     """:func:`flymimic.drone.eval.cells.policy_factory` of ``--policy NAME``, a trained policy
     loaded once here so that a bad folder fails now, named, and not in a worker."""
-    from flymimic.drone.eval.cells import EXPERT, HOVER, policy_factory
+    from flymimic.drone.eval.cells import SCRIPTED, policy_factory
 
-    if name in (EXPERT, HOVER):
+    if name in SCRIPTED:
         return policy_factory(name)
     path = Path(name)
     if not path.exists():
-        raise UsageError(f"--policy {name!r} is neither 'expert', 'hover' nor an existing folder")
+        scripted = ", ".join(repr(s) for s in SCRIPTED)
+        raise UsageError(f"--policy {name!r} is neither one of {scripted} nor an existing folder")
     if path.suffix == ".onnx":
         from flymimic.drone.policies.onnx import load_onnx_policy
 

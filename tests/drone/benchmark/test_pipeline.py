@@ -40,10 +40,11 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     p = benchmark.PROFILES["tiny"]
     envs = list(p.envs)
-    assert set(m["closed_loop"]) == {"expert", "cfc", "gru_head"} and set(m["no_synthetic"]) == {
-        "cfc",
-        "gru_head",
-    }
+    baselines = {"expert", "threshold"}  # beside the learned rows of Tables 5.1 and 5.2
+    assert set(m["closed_loop"]) == baselines | {"cfc", "gru_head"}
+    assert set(m["range"]) == baselines | {"cfc", "gru_head"}
+    assert set(m["no_synthetic"]) == {"cfc", "gru_head"}
+    assert "threshold" in flown
     for table in (m["closed_loop"], m["no_synthetic"]):
         for row in table.values():
             assert list(row) == envs
@@ -86,7 +87,7 @@ def test_tiny_benchmark_writes_every_table_and_resumes(tmp_path):
         "r2",
     }
     report = (out / "report.md").read_text()
-    assert "Open-loop agreement" in report
+    assert "Open-loop agreement" in report and "Against the colour-threshold baseline" in report
     assert (
         "Table 5.1" in report
         and "Table 5.2" in report

@@ -17,10 +17,12 @@ Stages (each is skipped when its output is on disk already, so a stopped run res
                 OUT/dagger/<arch> and OUT/dagger_no_synthetic/<arch>; the tables then fly
                 DAgger's selected policy,
                 and its round 0 (the cloned policy on its own flights) is behaviour cloning's
-    fly         Table 5.1: the expert and every policy in the four environments, ``flights``
-                each from ~10 m; Table 5.2: the range test in training_woods from 10/20/30/45 m,
-                ``range_flights`` each (the thesis: n = 20 and n = 5); the no-synthetic
-                policies in the four environments. OUT/flights/<table>/<arch>/<env>/
+    fly         Table 5.1: the expert, the colour-threshold baseline
+                (:mod:`flymimic.drone.policies.threshold`) and every policy in the four
+                environments, ``flights`` each from ~10 m; Table 5.2: the range test in
+                training_woods from 10/20/30/45 m, ``range_flights`` each (the thesis: n = 20
+                and n = 5); the no-synthetic policies in the four environments.
+                OUT/flights/<table>/<arch>/<env>/
     stress      Figure 5-1 on the first ``stress_runs`` recorded chair slices
                 (:mod:`flymimic.drone.eval.stress`)
     saliency    VisualBackProp overlays and the saliency mass inside the target's true box
@@ -41,7 +43,8 @@ Stages (each is skipped when its output is on disk already, so a stopped run res
      "training": {"<arch>": {...}}, "dagger": {"closed_loop": {"<arch>": {"successes": [per round],
      "selected_round", ...}}, "no_synthetic": {...}}, "config": {...}}
 
-``expert`` is one of the archs of ``closed_loop`` and ``range``. Success rates carry a 95 %
+``expert`` and ``threshold`` (the baselines) are rows of ``closed_loop`` and ``range``, and the
+report names the learned rows that beat the threshold baseline. Success rates carry a 95 %
 Wilson score interval: with n = 20 an observed 50 % spans roughly 30-70 %, so differences of
 less than ~30 points between two rows are not evidence of anything.
 
@@ -70,7 +73,7 @@ from flymimic.drone.benchmark.profiles import (
     with_archs,
 )
 from flymimic.drone.benchmark.report import render_report
-from flymimic.drone.benchmark.stages import Bench
+from flymimic.drone.benchmark.stages import Bench, RowPolicy
 from flymimic.drone.eval.cells import policy_factory
 from flymimic.drone.learn.collect import MAX_TIME_PER_TARGET
 from flymimic.drone.learn.training import FINETUNE_TARGET
@@ -105,9 +108,10 @@ class TrainedArm:
     head_figures: dict[str, Any] | None
     flown: Path
 
-    def rows(self, b: Bench, expert: bool) -> dict[str, Path | None]:
-        """The table's rows: (the expert,) every architecture, the shared head's own policy."""
-        rows: dict[str, Path | None] = {"expert": None} if expert else {}
+    def rows(self, b: Bench, baselines: bool) -> dict[str, stages.RowPolicy]:
+        """The table's rows: (the expert and the threshold baseline,) every architecture, the
+        shared head's own policy."""
+        rows = dict(stages.BASELINE_ROWS) if baselines else {}
         rows.update({a: self.flown / a for a in self.training})
         if self.head is not None:  # the end-to-end policy whose head the others share
             rows[f"{b.p.shared_head}_head"] = self.head
@@ -235,11 +239,11 @@ def benchmark(
     seed: int = 0,
     archs: list[str] | None = None,
     progress: bool = True,
-    factory: Callable[[Path | None], Any] = policy_factory,
+    factory: Callable[[RowPolicy], Any] = policy_factory,
     time_per_target: float = MAX_TIME_PER_TARGET,
 ) -> dict[str, Any]:
     """Run every stage into ``out`` (see the module docstring); returns metrics.json's dict.
-    ``factory``: a table row's policy folder (None: the expert) -> its flights' policy maker;
+    ``factory``: a table row's policy (:data:`~.stages.RowPolicy`) -> its flights' policy maker;
     ``time_per_target``: the collection's (:mod:`flymimic.drone.learn.collect`)."""
     p = with_archs(PROFILES[profile] if isinstance(profile, str) else profile, archs)
     out = Path(out)

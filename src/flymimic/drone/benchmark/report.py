@@ -13,6 +13,7 @@ from typing import Any
 from flymimic.drone.benchmark.profiles import ENVIRONMENTS, THESIS_TABLE_5_1, THESIS_TABLE_5_2
 
 KINDS = ("closed_loop", "no_synthetic")  # with Algorithm 1, and the ablation without it
+BASELINES = ("expert", "threshold")  # the rows that are not learned
 
 
 def _cell(c: dict[str, Any]) -> str:
@@ -43,6 +44,18 @@ def _rate_table(
     return lines
 
 
+def _learning_rate(overrides: list[str]) -> str:
+    """Which learning rates the cores trained at: Table 4.1's own, unless ``train.lr`` is set
+    for them all (the decay stays each one's own unless ``train.lr_decay`` is set too)."""
+    lr = [o.split("=", 1)[1] for o in overrides if o.startswith("train.lr=")]
+    decay = any(o.startswith("train.lr_decay=") for o in overrides)
+    if not lr:
+        return "learning rate" + ("" if decay else " and its decay") + " per core: Table 4.1's; "
+    return (
+        f"learning rate {lr[-1]} for every core" + ("" if decay else ", decay Table 4.1's") + "; "
+    )
+
+
 def _training_recipe(r: dict[str, Any]) -> str:
     """What the policies were trained on and for how long."""
     p, tp, target = r["config"]["profile"], r["config"]["train_profile"], r["config"]["target"]
@@ -51,6 +64,7 @@ def _training_recipe(r: dict[str, Any]) -> str:
         f"Trained on {p['collect_flights']} expert long runs in {train_env} (+ their per-target "
         f"slices; labels: {p.get('labels', 'imu')}) with the `{p['train']}` training profile "
         f"({tp['height']}x{tp['width']} frames; overrides {p['train_overrides'] or 'none'}; "
+        + _learning_rate(p["train_overrides"])
     )
     finetune_epochs, seeds = (
         p["finetune_epochs"] or tp["finetune_epochs"],
@@ -127,6 +141,60 @@ def _tables(r: dict[str, Any]) -> list[str]:
         "",
         *_rate_table(r["no_synthetic"], envs, envs),
     ]
+
+
+def _versus(cell: dict[str, Any], baseline: dict[str, Any]) -> str:
+    """A learned cell against the baseline's: the difference in points, marked where the 95 %
+    intervals do not overlap (clearly better or worse)."""
+    diff = 100 * (cell["success_rate"] - baseline["success_rate"])
+    mark = " ▲" if cell["ci95"][0] > baseline["ci95"][1] else ""
+    mark = " ▼" if cell["ci95"][1] < baseline["ci95"][0] else mark
+    return f"{diff:+.0f}{mark}"
+
+
+def beats_threshold(table: dict[str, Any], baseline: dict[str, Any]) -> dict[str, list[str]]:
+    """Per learned row of ``table``, the columns where its success rate is above ``baseline``'s
+    (the threshold row's cells, same columns)."""
+    return {
+        arch: [c for c, cell in row.items() if cell["success_rate"] > baseline[c]["success_rate"]]
+        for arch, row in table.items()
+        if arch not in BASELINES
+    }
+
+
+def _threshold(r: dict[str, Any]) -> list[str]:
+    """Every learned row against the colour-threshold baseline (absent from older metrics)."""
+    if "threshold" not in r["closed_loop"]:
+        return []
+    tables = [  # the ablation flew the same starts as Table 5.1, so it meets the same baseline
+        ("Table 5.1", r["closed_loop"], r["closed_loop"]["threshold"]),
+        ("Table 5.2", r["range"], r["range"]["threshold"]),
+        ("without Algorithm 1", r["no_synthetic"], r["closed_loop"]["threshold"]),
+    ]
+    lines = [
+        "",
+        "## Against the colour-threshold baseline",
+        "",
+        "The `threshold` row flies towards the largest blob of the chair's red with a hand-set "
+        "control law (policies/threshold.py): pixels only, no learning. A learned policy has "
+        "learned something the task needs only where it beats it. Per cell, the learned row's "
+        "success minus the baseline's, in points (▲ / ▼: the 95 % intervals do not overlap).",
+    ]
+    for title, table, baseline in tables:
+        columns = list(baseline)
+        lines += ["", f"{title}:", "", *_header("policy", columns)]
+        beats = beats_threshold(table, baseline)
+        for arch in beats:
+            cells = " | ".join(_versus(table[arch][c], baseline[c]) for c in columns)
+            lines.append(f"| {arch} | {cells} |")
+        everywhere = [a for a, cols in beats.items() if len(cols) == len(columns)]
+        anywhere = [a for a, cols in beats.items() if cols]
+        lines += [
+            "",
+            f"Above the baseline in every column: {', '.join(everywhere) or 'none'}; "
+            f"in at least one: {', '.join(anywhere) or 'none'}.",
+        ]
+    return lines
 
 
 def _outcomes(r: dict[str, Any]) -> list[str]:
@@ -317,6 +385,7 @@ def _videos(r: dict[str, Any]) -> list[str]:
 SECTIONS = (
     _intro,
     _tables,
+    _threshold,
     _outcomes,
     lambda r: _lookalike_table(r["closed_loop"]),
     _training,

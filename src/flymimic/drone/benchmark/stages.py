@@ -24,7 +24,7 @@ from flymimic.common.processes import map_in_processes
 from flymimic.common.progress import stage_line
 from flymimic.common.stats import wilson_interval
 from flymimic.drone.benchmark.profiles import BenchmarkProfile
-from flymimic.drone.eval.cells import cell_key, fly_cell, policy_factory
+from flymimic.drone.eval.cells import THRESHOLD, cell_key, fly_cell, policy_factory
 from flymimic.drone.eval.protocol import (
     FlightResult,
     FlightSpec,
@@ -43,6 +43,13 @@ from flymimic.drone.learn.training import (
 from flymimic.drone.learn.training import PROFILES as TRAIN_PROFILES
 from flymimic.drone.world.drone_world import WorldConfig
 
+# A table row's policy: a trained policy's folder, a scripted policy's name, or None (the expert)
+RowPolicy = Path | str | None
+# the rows every table flies beside the trained policies: the expert (the demonstrator, with the
+# truth) and the colour-threshold baseline (pixels only, no learning; a learned policy that does
+# not beat it has learned nothing the task needs)
+BASELINE_ROWS: dict[str, RowPolicy] = {"expert": None, THRESHOLD: THRESHOLD}
+
 
 @dataclass
 class Bench:
@@ -55,7 +62,7 @@ class Bench:
     out: Path
     seed: int
     progress: bool = True
-    factory: Callable[[Path | None], Any] = policy_factory  # a row's policy -> its flights' maker
+    factory: Callable[[RowPolicy], Any] = policy_factory  # a row's policy -> its flights' maker
     time_per_target: float = MAX_TIME_PER_TARGET  # the collection's (learn.collect)
     stages: dict[str, float] = field(default_factory=dict)  # this invocation's
     runs: list[dict[str, float]] = field(init=False)  # every invocation's, this one's last
@@ -324,18 +331,19 @@ def train_policies(
 
 
 def table_cell(
-    policy: Path | None,
+    policy: RowPolicy,
     env: str,
     flights: list[FlightSpec],
     out: Path,
     workers: int,
     video: bool = False,
-    factory: Callable[[Path | None], Any] = policy_factory,
+    factory: Callable[[RowPolicy], Any] = policy_factory,
     fly: Callable[..., list[FlightResult]] = run_flights,
 ) -> dict[str, Any]:
-    """One table cell (``policy`` None: the expert): flown into OUT (a flight cell, reused only
-    for the same policy files, scene, renderer and starts), as rate, n, 95 % interval, outcomes,
-    the flights that came within the success radius (held or not) and look-alike starts."""
+    """One table cell (``policy``: a :data:`RowPolicy`) flown into OUT (a flight cell, reused
+    only for the same policy files, scene, renderer and starts), as rate, n, 95 % interval,
+    outcomes, the flights that came within the success radius (held or not) and look-alike
+    starts."""
     key = cell_key(policy, env, WorldConfig().renderer)
     s = fly_cell(
         out, key, factory(policy), flights, out.parent.name, workers=workers, video=video, fly=fly
@@ -360,11 +368,11 @@ def table_cell(
 
 def fly_table(
     b: Bench,
-    rows: dict[str, Path | None],
+    rows: dict[str, RowPolicy],
     cells: dict[str, tuple[str, list[FlightSpec], str]],
     out: Path,
 ) -> dict[str, Any]:
-    """Each row (name -> policy folder; None: the expert) flown in every cell (column -> (env,
+    """Each row (name -> :data:`RowPolicy`) flown in every cell (column -> (env,
     flights, folder name)), written under ``out/<row>/<folder>``."""
     table: dict[str, Any] = {}
     for name, policy in rows.items():
@@ -378,13 +386,13 @@ def fly_table(
     return table
 
 
-def closed_loop_table(b: Bench, rows: dict[str, Path | None], out: Path) -> dict[str, Any]:
+def closed_loop_table(b: Bench, rows: dict[str, RowPolicy], out: Path) -> dict[str, Any]:
     """Table 5.1: every row in every environment from ~10 m."""
     flights = balanced_flights(b.p.flights, b.seed)
     return fly_table(b, rows, {env: (env, flights, env) for env in b.p.envs}, out)
 
 
-def range_table(b: Bench, rows: dict[str, Path | None], out: Path) -> dict[str, Any]:
+def range_table(b: Bench, rows: dict[str, RowPolicy], out: Path) -> dict[str, Any]:
     """Table 5.2: every row from each start distance in ``range_env``."""
     p = b.p
     cells = {

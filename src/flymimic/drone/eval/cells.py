@@ -12,7 +12,8 @@ again, and a re-flown cell keeps no flight files of its old starts. The benchmar
 and ``drone select``'s candidates are such cells.
 
 :func:`policy_factory` makes the picklable policy maker the flight workers need from a policy's
-name: ``expert`` (or None), ``hover``, or a trained run or checkpoint folder.
+name: ``expert`` (or None), ``hover``, ``threshold`` (the colour-threshold baseline), or a
+trained run or checkpoint folder.
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ from flymimic.train.checkpoints import trained_checkpoint
 
 EXPERT = "expert"
 HOVER = "hover"
+THRESHOLD = "threshold"
+SCRIPTED = (EXPERT, HOVER, THRESHOLD)  # policies by name, no files
 
 
 class Hover:
@@ -55,14 +58,19 @@ class Hover:
 
 def policy_factory(policy: str | Path | None, device: str = "cpu") -> Any:
     """The picklable policy maker for the flight workers: None or "expert" the expert pilot,
-    "hover" the hover baseline, a ``.onnx`` file an exported policy run by onnxruntime, else
-    the trained policy in that folder (not loaded here), run on ``device``."""
+    "hover" the hover baseline, "threshold" the colour-threshold baseline, a ``.onnx`` file an
+    exported policy run by onnxruntime, else the trained policy in that folder (not loaded
+    here), run on ``device``."""
     if policy is None or str(policy) == EXPERT:
         from flymimic.drone.policies.expert import ExpertFactory
 
         return ExpertFactory()
     if str(policy) == HOVER:
         return Hover()
+    if str(policy) == THRESHOLD:
+        from flymimic.drone.policies.threshold import ThresholdFactory
+
+        return ThresholdFactory()
     if str(policy).endswith(".onnx"):
         from flymimic.drone.policies.onnx import OnnxPolicyFactory
 
@@ -74,7 +82,7 @@ def policy_factory(policy: str | Path | None, device: str = "cpu") -> Any:
 
 def checkpoint_digest(policy: str | Path) -> str:
     """Of the files a policy loads from, so a folder trained again is flown again."""
-    if str(policy) in (EXPERT, HOVER):
+    if str(policy) in SCRIPTED:
         return str(policy)  # no files: the same pilot every time
     h = hashlib.sha256()
     if Path(policy).is_file():  # an exported .onnx policy: the file is all it loads
