@@ -48,7 +48,9 @@ class BenchmarkProfile:
     train: str = "paper"
     """a profile of flymimic.drone.learn.training (tiny, quick, paper)"""
     train_overrides: list[str] = field(default_factory=list)
-    """dotted run-config overrides of the training, e.g. data.batch_size=8"""
+    """dotted run-config overrides of the training, e.g. data.batch_size=8; without train.lr,
+    train.lr_decay or train.weight_decay each core trains at its own Table 4.1 value
+    (learn.training.TABLE_4_1), with one of them every core trains at that value"""
     epochs: int | None = field(default=None, metadata=at_least(1))
     """first-phase epochs (null: the training profile's)"""
     finetune_epochs: int | None = field(default=None, metadata=at_least(1))
@@ -117,7 +119,9 @@ PROFILES: dict[str, BenchmarkProfile] = {
     "paper": BenchmarkProfile("paper"),
     # every architecture end to end on the chair's slices + Algorithm 1 (no pretraining: the
     # long runs teach copying the drone's own turning, learn.training), then 4 rounds of DAgger
-    # to correct the cloned policies on their own flights
+    # to correct the cloned policies on their own flights. train.lr=2e-3 trains every core at
+    # one rate (each keeps its Table 4.1 decay); at Table 4.1's rates instead, give the list
+    # without it: --train-overrides data.window=32 data.batch_size=8 train.steps=240
     "quick": BenchmarkProfile(
         "quick",
         collect_flights=20,

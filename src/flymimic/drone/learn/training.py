@@ -132,7 +132,9 @@ def phase_config(
     head_from: Path | None = None,
 ) -> RunConfig:
     """The run configuration of one phase of Algorithm 2 (``head_from``: a trained policy whose
-    CNN head this one starts from and keeps frozen)."""
+    CNN head this one starts from and keeps frozen). Its learning rate, per-epoch decay and
+    weight decay are ``model``'s in :data:`TABLE_4_1` (the run config's defaults for a core
+    the table lacks) unless ``overrides`` set them: the overrides are applied last."""
     table = TABLE_4_1.get(model, {})
     hparams: dict[str, Any] = {"head": {"height": profile.height, "width": profile.width}}
     start: dict[str, Any] = {}
