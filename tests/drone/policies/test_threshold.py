@@ -87,11 +87,14 @@ def test_it_turns_climbs_and_approaches_towards_the_blob():
     assert pilot.act(_frame((128, 72, at_standoff + 20)), 0.1)[0] < 0  # too close: backs off
 
 
-def test_with_nothing_seen_it_turns_to_where_it_last_saw_the_target():
+def test_before_a_sighting_it_creeps_ahead_and_after_one_turns_to_where_it_was():
     pilot = ThresholdPilot()
-    pilot.act(_frame((240, 72, 10)), 0.1)  # last seen on the right
+    assert list(pilot.act(_frame(), 0.1)) == [pilot.config.creep_speed, 0, 0, 0]
+    pilot.act(_frame((240, 72, 10)), 0.1)  # seen on the right
     vx, _, vz, wz = pilot.act(_frame(), 0.1)
     assert wz == -pilot.config.search_yaw_rate and vx <= 0 and vz == 0
+    pilot.reset()  # a new flight: nothing seen yet
+    assert pilot.act(_frame(), 0.1)[0] == pilot.config.creep_speed
 
 
 @pytest.mark.parametrize("env", ["training_woods", "urban_patio"])

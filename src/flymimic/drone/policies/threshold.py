@@ -26,9 +26,11 @@ No learning and no truth (it has no ``observe_truth``): it sees only the RGB fra
 A blob that touches the top or bottom of the frame is cut off: its height is too small and
 the range too long, so the pilot does not fly forward on it (vx <= 0).
 
-When no blob is seen it searches: turns at ``search_yaw_rate`` towards the side the target
-was last seen on and backs off at ``search_speed`` (a target lost up close, under the
-camera, comes back into view as the drone retreats).
+When no blob is seen it creeps or searches. Before the first sighting it creeps straight
+ahead at ``creep_speed``: the protocol starts with the target in view, and beyond ~25 m the
+haze pales its red below the threshold. After it, it turns at ``search_yaw_rate`` towards the
+side the target was last seen on and backs off at ``search_speed`` (a target lost up close,
+under the camera, comes back into view as the drone retreats).
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ class ThresholdConfig:
     standoff: float = 1.4  # m; the expert: 1.2-1.6
     max_yaw_rate: float = 1.0  # rad/s, the expert's
     search_yaw_rate: float = 0.7  # rad/s, the expert's
+    creep_speed: float = 1.0  # m/s forward until the target is first seen
     search_speed: float = -0.3  # m/s forward while searching (negative: backing off)
 
 
@@ -110,13 +113,17 @@ class ThresholdPilot:
         self.reset()
 
     def reset(self) -> None:
+        self.seen = False  # the target has been seen this flight
         self.last_side = 1.0  # +1: last seen left of centre (turn counter-clockwise)
 
     def act(self, frame: np.ndarray, dt: float) -> np.ndarray:
         c = self.config
         blob = largest_blob(red_mask(frame, c), c.min_pixels, c.gap_px)
+        if blob is None and not self.seen:
+            return np.array([c.creep_speed, 0.0, 0.0, 0.0])
         if blob is None:
             return np.array([c.search_speed, 0.0, 0.0, self.last_side * c.search_yaw_rate])
+        self.seen = True
         f = self.camera.focal * frame.shape[1] / self.camera.width  # any frame size
         beta = float(np.arctan2(-blob.u, f))
         self.last_side = 1.0 if beta >= 0 else -1.0
