@@ -146,7 +146,7 @@ def test_collect_refuses_a_time_per_target_that_is_not_positive(tmp_path, capsys
     assert not (tmp_path / "c").exists() or not any((tmp_path / "c").rglob("meta.json"))
 
 
-@pytest.mark.slow  # a flight, ~5-20 s on a loaded machine: CI runs it after the default suite
+@pytest.mark.slow  # a flight, 2-20 s as the machine is loaded: CI runs it after the default suite
 def test_fly_threshold_baseline_flies_by_name(tmp_path):
     out = tmp_path / "fly"
     argv = ["drone", "fly", "--policy", "threshold", "--flights", "1", "--out", str(out)]

@@ -292,7 +292,7 @@ def test_train_subcommand_passes_no_pretrain(tmp_path, capsys):
     assert seen["pretrain"] is False and "no pretraining" in capsys.readouterr().out
 
 
-@pytest.mark.slow  # a tiny training, ~10 s on a busy 2-core VM: CI runs it after the default suite
+@pytest.mark.slow  # a tiny training, 2-10 s as the VM is loaded: CI runs it after the default suite
 def test_the_run_config_records_table_4_1s_decay_and_the_rate_the_user_chose(tmp_path):
     _runs(tmp_path)
     spec = TrainingSpec(
