@@ -6,12 +6,17 @@ import torch
 from PIL import Image
 
 from flymimic.drone.eval.attention import (
+    UNTRAINED_SEEDS,
+    head_maps,
     mass_in_box,
     overlay,
     record_sequence,
     saliency,
     saliency_report,
+    scored_against_untrained,
     target_box,
+    untrained_head,
+    untrained_saliency,
 )
 from flymimic.drone.eval.protocol import FlightSpec, ProtocolConfig, start_pose
 from flymimic.drone.policies.learned import LearnedPolicy, pixel_policy_model
@@ -183,9 +188,24 @@ def test_saliency_report_writes_the_grid_and_scores_every_policy(tmp_path, world
     assert set(report) == {"cfc", "lstm", "figure"}
     for name in policies:
         score = report[name]["training_woods"]
-        assert set(score) == {"in_box", "box_area", "frames"}
+        assert set(score) == {
+            "in_box",
+            "box_area",
+            "frames",
+            "untrained_in_box",
+            "untrained_in_box_each",
+            "untrained_seeds",
+        }
         assert score["frames"] == 5
         assert 0.0 <= score["in_box"] <= 1.0 and 0.0 < score["box_area"] < 1.0
+        assert score["untrained_seeds"] == list(UNTRAINED_SEEDS)
+        assert score["untrained_in_box"] == pytest.approx(np.mean(score["untrained_in_box_each"]))
+    # cfc was built from seed 0, so its head is the first untrained one; lstm's (seed 1) the second
+    cfc, lstm = report["cfc"]["training_woods"], report["lstm"]["training_woods"]
+    assert cfc["untrained_in_box_each"][0] == pytest.approx(cfc["in_box"], abs=1e-6)
+    assert lstm["untrained_in_box_each"][1] == pytest.approx(lstm["in_box"], abs=1e-6)
+    # the two cores share one head construction: one untrained baseline
+    assert cfc["untrained_in_box_each"] == pytest.approx(lstm["untrained_in_box_each"], abs=1e-6)
     # one sequence, shared by both policies
     assert (
         report["cfc"]["training_woods"]["box_area"] == report["lstm"]["training_woods"]["box_area"]
@@ -193,3 +213,44 @@ def test_saliency_report_writes_the_grid_and_scores_every_policy(tmp_path, world
     with Image.open(report["figure"]) as im:
         assert im.format == "PNG" and im.size[0] > im.size[1]
     assert json.loads((tmp_path / "saliency.json").read_text()) == json.loads(json.dumps(report))
+
+
+def test_untrained_head_is_the_fresh_construction_with_the_policys_pixel_statistics():
+    trained = _tiny_policy("cfc", 0)
+    head = trained.model.head
+    head.set_normalisation([0.2, 0.3, 0.4], [0.01, 0.02, 0.03])
+    with torch.no_grad():  # "training": the weights move away from their initial draw
+        for conv in head.convs:
+            conv.weight.mul_(1.5).add_(0.01)
+    torch.manual_seed(123)
+    expected_next = torch.rand(3)
+    torch.manual_seed(123)
+    fresh = untrained_head(head, seed=0)
+    np.testing.assert_array_equal(torch.rand(3), expected_next)  # the global generator untouched
+    torch.manual_seed(0)
+    constructed = pixel_policy_model("cfc", 72, 128).head  # seed 0, as _tiny_policy built it
+    for a, b in zip(fresh.convs, constructed.convs, strict=True):
+        torch.testing.assert_close(a.weight, b.weight)
+    torch.testing.assert_close(fresh.mean, head.mean)
+    torch.testing.assert_close(fresh.var, head.var)
+    assert not fresh.training
+    assert not torch.allclose(fresh.convs[0].weight, head.convs[0].weight)
+
+
+def test_saliency_beside_the_untrained_head_differs_for_a_trained_head():
+    frames = np.random.default_rng(2).integers(0, 256, size=(4, 72, 128, 3), dtype=np.uint8)
+    boxes = np.tile([20.0, 10.0, 60.0, 40.0], (4, 1))
+    policy = _tiny_policy("cfc", 9)  # weights that are none of the untrained seeds'
+    maps, score = scored_against_untrained(policy, frames, boxes, seeds=(0, 1))
+    np.testing.assert_allclose(maps, saliency(policy, frames))
+    assert score["in_box"] == pytest.approx(mass_in_box(maps, boxes)["in_box"])
+    each = [mass_in_box(untrained_saliency(policy, frames, s), boxes)["in_box"] for s in (0, 1)]
+    assert score["untrained_in_box_each"] == pytest.approx(each)
+    assert each[0] != pytest.approx(each[1])  # two draws, two baselines
+    assert abs(score["in_box"] - score["untrained_in_box"]) > 1e-4
+    np.testing.assert_allclose(
+        untrained_saliency(policy, frames, 0),
+        head_maps(untrained_head(policy.model.head, 0), frames),
+    )
+    none = scored_against_untrained(policy, frames, np.full((4, 4), np.nan), seeds=(0,))[1]
+    assert none["in_box"] is None and none["untrained_in_box"] is None

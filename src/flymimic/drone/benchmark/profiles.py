@@ -95,8 +95,14 @@ class BenchmarkProfile:
     """the range test's start distances in m (Table 5.2)"""
     range_flights: int = field(default=5, metadata=at_least(1))
     """flights per start distance (Table 5.2: 5)"""
-    stress_runs: int = field(default=5, metadata=at_least(1))
-    """recorded chair slices perturbed"""
+    stress_source: Literal["own", "pooled", "expert"] = "own"
+    """the stress test's sequences: own (each policy perturbed on its own closed-loop flights),
+    pooled (the thesis: one set of flights, shared out among the policies, all perturbed on
+    all) or expert (the first recorded chair slices of the training data)"""
+    stress_envs: tuple[str, ...] = ("training_woods", "urban_patio")
+    """where the stress test's flights are flown (Figure 5-1: the training woods and urban)"""
+    stress_flights: int = field(default=5, metadata=at_least(1))
+    """stress test flights per environment (Figure 5-1: 5 + 5); expert: the chair slices"""
     stress_repeats: int = field(default=10, metadata=at_least(1))
     """draws per perturbation and severity (Figure 5-1: 10 runs)"""
     saliency_steps: int = field(default=40, metadata=at_least(1))
@@ -133,7 +139,7 @@ PROFILES: dict[str, BenchmarkProfile] = {
         no_synthetic_archs=("cfc",),
         flights=20,
         range_flights=5,
-        stress_runs=3,
+        stress_flights=5,
         stress_repeats=10,
         train_workers=2,
     ),
@@ -154,7 +160,7 @@ PROFILES: dict[str, BenchmarkProfile] = {
         flights=1,
         range_distances=(10.0, 20.0),
         range_flights=1,
-        stress_runs=1,
+        stress_flights=1,
         stress_repeats=2,
         saliency_steps=3,
         openloop_flights=3,

@@ -255,6 +255,8 @@ def _stress(r: dict[str, Any]) -> list[str]:
         "",
         "## Stress test (Figure 5-1)",
         "",
+        _stress_source(r["stress"]["config"]),
+        "",
         _stress_table(r["stress"]),
         "",
         f"![stress test]({r['figures']['stress']})",
@@ -262,22 +264,58 @@ def _stress(r: dict[str, Any]) -> list[str]:
     ]
 
 
+def _stress_source(cfg: dict[str, Any]) -> str:
+    """Which sequences were perturbed, and how their flights ended."""
+    source = cfg.get("source", "expert")
+    if source == "expert":
+        return f"Perturbed: {len(cfg['runs'])} recorded expert chair slice(s) of the training data."
+    seqs = cfg["sequences"]
+    flights = [q for qs in seqs.values() for q in qs] if isinstance(seqs, dict) else seqs
+    scenes = sorted({q["scene"] for q in flights})
+    seeds = sorted({q["seed"] for q in flights})
+    outcomes: dict[str, int] = {}
+    for q in flights:
+        outcomes[q["outcome"]] = outcomes.get(q["outcome"], 0) + 1
+    who = (
+        "each policy perturbed on its own flights"
+        if source == "own"
+        else "flown in turn by the policies, every policy perturbed on all of them (the thesis)"
+    )
+    return (
+        f"Perturbed: closed-loop protocol flights in {', '.join(scenes)} (seeds {seeds[0]}-"
+        f"{seeds[-1]} in each), {who}; the first {cfg['fraction']:.0%} of each flight's frames. "
+        f"The {len(flights)} flights ended: "
+        + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
+        + "."
+    )
+
+
 def _saliency(r: dict[str, Any]) -> list[str]:
     envs = list(r["config"]["profile"]["envs"])
     lines = [
         "## Saliency inside the target's box (VisualBackProp)",
         "",
-        "Fraction of saliency mass inside the target's true screen box, with the box's share of "
-        "the image (what a uniform map would score) in brackets.",
+        "Fraction of saliency mass inside the target's true screen box; in brackets the same "
+        "architecture's head untrained (mean over its random initialisations) and the box's share "
+        "of the image (what a uniform map would score). Training put attention on the target by "
+        "the lift over the untrained head, not over the box's share.",
         "",
         *_header("policy", envs),
     ]
     for arch, row in r["saliency_in_target"].items():
-        cells = [f"{row[e]['in_box']:.3f} [{row[e]['box_area']:.3f}]" for e in envs]
-        lines.append(f"| {arch} | " + " | ".join(cells) + " |")
+        lines.append(f"| {arch} | " + " | ".join(_saliency_cell(row[e]) for e in envs) + " |")
     if r["figures"].get("saliency"):
         lines += ["", f"![saliency]({r['figures']['saliency']})"]
     return lines
+
+
+def _saliency_cell(score: dict[str, Any]) -> str:
+    """ "trained [untrained u, box a]"; a score without the target in view is "-"."""
+    if score.get("in_box") is None:
+        return "-"
+    untrained = score.get("untrained_in_box")
+    base = f"untrained {untrained:.3f}, " if untrained is not None else ""
+    return f"{score['in_box']:.3f} [{base}box {score['box_area']:.3f}]"
 
 
 def _openloop(r: dict[str, Any]) -> list[str]:

@@ -410,15 +410,21 @@ def videos(b: Bench, arch: str, policies: Path, out: Path, seed: int) -> list[st
 
 
 def stress(b: Bench, data: Path, policies: dict[str, Any], figures: Path) -> dict[str, Any]:
-    """Figure 5-1 on the first ``stress_runs`` recorded chair slices (kept if on disk)."""
-    from flymimic.drone.eval.stress import stress_figure, stress_test
+    """Figure 5-1 (kept if on disk): on ``stress_flights`` closed-loop flights in each of
+    ``stress_envs`` (the policies' own, or pooled as in the thesis), or on the first
+    ``stress_flights`` recorded chair slices (``stress_source`` expert)."""
+    from flymimic.drone.eval.stress import closed_loop_sequences, stress_figure, stress_test
 
     file = figures / "stress.json"
     if file.is_file():
         return json.loads(file.read_text())
     p = b.p
-    slices = chair_slices(data, p.stress_runs)
-    result = stress_test(policies, slices, repeats=p.stress_repeats, seed=b.seed, progress=False)
+    if p.stress_source == "expert":
+        runs: Any = chair_slices(data, p.stress_flights)
+    else:
+        runs = closed_loop_sequences(policies, p.stress_envs, p.stress_flights, p.stress_source)
+    result = stress_test(policies, runs, repeats=p.stress_repeats, seed=b.seed, progress=False)
+    result["config"]["source"] = p.stress_source
     stress_figure(result, figures / "stress.png")
     atomic_write_json(file, result, indent=1)
     return result

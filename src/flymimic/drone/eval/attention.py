@@ -11,6 +11,14 @@ camera's resolution) and B_t the target's true screen box,
 A uniform map scores exactly ``box_area``; a map that is all on the target scores 1. Pixels the
 box cuts count with the fraction of their area inside it.
 
+Chance is not the only baseline: an untrained CNN head's VisualBackProp map is not uniform
+either (it lights up bright, high-contrast regions, and the target is one), so a trained
+policy's score is reported beside its untrained head's, ``untrained_in_box``: the mean of the
+in-box scores of :data:`UNTRAINED_SEEDS` heads of the same construction (``CNNHead`` with the
+policy's head's config and pixel statistics, which ``ConvSequenceModel.adapt`` set from the
+data before training) with weights freshly drawn from each seed. What training added is the
+lift over that, not over ``box_area``.
+
 The box. The target's primitives (the same solids the renderers draw,
 ``drone/world/objects.py``) are turned into mesh vertices and projected with
 :func:`flymimic.drone.world.camera.project`; the box is their extent, clipped to the image.
@@ -22,6 +30,7 @@ front. Occlusion is ignored: a target behind a tree keeps its box (it is where t
     frames, boxes = record_sequence("urban_patio", seed=0, steps=40)   # the expert's flight
     maps = saliency(policy, frames)                                     # [T, 144, 256] in [0, 1]
     mass_in_box(maps, boxes)          # {"in_box": 0.31, "box_area": 0.02, "frames": 40}
+    mass_in_box(untrained_saliency(policy, frames), boxes)              # the untrained baseline
     saliency_report({"ncp": ncp, "lstm": lstm}, ["training_woods", "urban_patio"], "out/")
 """
 
@@ -47,11 +56,13 @@ from flymimic.drone.world.camera import project
 from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
 from flymimic.drone.world.geometry import Primitive, primitive_triangles
 from flymimic.drone.world.objects import TARGETS
+from flymimic.nn.cnn_head import CNNHead
 from flymimic.nn.saliency import head_saliency
 
 # (x0, y0, x1, y1) in camera pixels, (0, 0) the top-left corner of the top-left pixel
 Box = tuple[float, float, float, float]
 BOX_COLOUR = (255, 0, 255)  # magenta: absent from viridis and from the scenes
+UNTRAINED_SEEDS = (0, 1, 2)  # the untrained heads' weight seeds
 
 
 # ---------------------------------------------------------------- the target's true screen box
@@ -164,7 +175,12 @@ def record_sequence(
 
 def saliency(policy: LearnedPolicy, frames: np.ndarray, batch: int = 32) -> np.ndarray:
     """VisualBackProp of the policy's CNN head: frames uint8 [T, H, W, 3] -> float32 [T, H, W]
-    in [0, 1], at the frames' size.
+    in [0, 1], at the frames' size (:func:`head_maps`)."""
+    return head_maps(policy.model.head, frames, batch)
+
+
+def head_maps(head: CNNHead, frames: np.ndarray, batch: int = 32) -> np.ndarray:
+    """VisualBackProp of a CNN head: frames uint8 [T, H, W, 3] -> float32 [T, H, W] in [0, 1].
 
     The frames are resized to the head's resolution as :meth:`LearnedPolicy.act` does, and each
     map is upsampled (bilinear) back to the frame's size, so it lines up with the frame.
@@ -172,7 +188,6 @@ def saliency(policy: LearnedPolicy, frames: np.ndarray, batch: int = 32) -> np.n
     frames = np.asarray(frames)
     if frames.ndim != 4:
         raise ValueError(f"saliency: expected frames [T, H, W, 3], got {frames.shape}")
-    head = policy.model.head
     cfg = head.config
     device = next(head.parameters()).device
     size = tuple(frames.shape[1:3])
@@ -184,6 +199,43 @@ def saliency(policy: LearnedPolicy, frames: np.ndarray, batch: int = 32) -> np.n
             s = F.interpolate(s[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
         out.append(s.clamp(0.0, 1.0).cpu().numpy().astype(np.float32))
     return np.concatenate(out) if out else np.zeros((0, *size), dtype=np.float32)
+
+
+def untrained_head(head: CNNHead, seed: int) -> CNNHead:
+    """A head of ``head``'s construction before training: its config and pixel statistics, its
+    weights drawn afresh (``CNNHead.reset_parameters``) from ``seed``; in eval mode, on
+    ``head``'s device. The global torch generator is left as it was."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        fresh = CNNHead(head.config)
+    fresh.set_normalisation(head.mean, head.var)
+    return fresh.to(next(head.parameters()).device).eval()
+
+
+def untrained_saliency(
+    policy: LearnedPolicy, frames: np.ndarray, seed: int = UNTRAINED_SEEDS[0]
+) -> np.ndarray:
+    """:func:`saliency` of the policy's head untrained (:func:`untrained_head` from ``seed``)."""
+    return head_maps(untrained_head(policy.model.head, seed), frames)
+
+
+def scored_against_untrained(
+    policy: LearnedPolicy,
+    frames: np.ndarray,
+    boxes: np.ndarray,
+    seeds: Sequence[int] = UNTRAINED_SEEDS,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """The policy's saliency maps [T, H, W] and their :func:`mass_in_box` score with the
+    untrained baseline beside it: ``untrained_in_box`` (the mean over ``seeds`` of the untrained
+    heads' in-box scores; None with no frame scored) and ``untrained_in_box_each`` (per seed)."""
+    maps = saliency(policy, frames)
+    score = mass_in_box(maps, boxes)
+    each = [mass_in_box(untrained_saliency(policy, frames, s), boxes)["in_box"] for s in seeds]
+    scored = [v for v in each if v is not None]
+    score["untrained_in_box"] = float(np.mean(scored)) if scored else None
+    score["untrained_in_box_each"] = each
+    score["untrained_seeds"] = list(seeds)
+    return maps, score
 
 
 def _coverage(lo: float, hi: float, n: int) -> np.ndarray:
@@ -374,7 +426,8 @@ def saliency_report(
     Each environment's sequence (:func:`record_sequence` from ``seed``, centre slot, ``distance``
     m) is flown once and shown to every policy. Writes ``out_dir/saliency.png`` (the grid) and
     ``out_dir/saliency.json`` (what this returns): ``{name: {env: {"in_box", "box_area",
-    "frames"}}, "figure": path of the PNG}``.
+    "frames", "untrained_in_box", "untrained_in_box_each", "untrained_seeds"}}, "figure": path of
+    the PNG}`` (:func:`scored_against_untrained`).
     """
     if "figure" in policies:
         raise ValueError(
@@ -399,9 +452,8 @@ def saliency_report(
             env, seed, steps, distance=distance, world_config=world_config
         )
         for name, policy in policies.items():
-            maps = saliency(policy, frames)
+            maps, report[name][env] = scored_against_untrained(policy, frames, boxes)
             rows[name][env] = (frames, maps, boxes)
-            report[name][env] = mass_in_box(maps, boxes)
             bar.update()
     bar.close()
     report["figure"] = str(saliency_grid(rows, out / "saliency.png", frames_per_cell))

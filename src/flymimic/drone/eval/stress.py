@@ -48,14 +48,34 @@ true rotation, the run's own frame times and the Euclidean distance.
 Figure 5-1's bars are "the standard deviation across 10 runs" (recorded sequences). Here each
 sequence contributes ``repeats`` noise draws and one value for each deterministic kind
 (repeating brightness, contrast or saturation would only repeat the number), and the mean, std
-and quartiles are over all of them. Every policy sees the same draws (seeded by run, kind,
-severity and draw), so architectures are compared on identical inputs.
+and quartiles are over all of them. Every policy sees the same draws (seeded by the sequence's
+place in its list, kind, severity and draw), so policies shown the same sequences are compared
+on identical inputs.
+
+The sequences. "We average the trajectory deviations for 10 runs recorded by the networks
+running in closed-loop. 5 runs were taken from the training environment, and 5 were taken from
+the urban test task. The perturbed runs were collected across a variety of different network
+types" (Stress Tests). The thesis code's list of them (``perturb_both.json``) holds one flight
+log of each of five networks (NCP, LSTM, CfC, wired CfC, CT-RNN) from Devens (its training
+woods) and one of each from the patio, and every network was perturbed on all ten.
+:func:`closed_loop_sequences` flies them under the protocol (``drone/eval/protocol.py``), from
+balanced starts ~10 m out with seeds :data:`FLIGHT_SEED` + k (k = 0 .. n - 1, the same k in
+every scene), outside the tables' seeds (0-19), the videos' (1000+), the open-loop test's
+(5000+) and DAgger's (20000+). Each flight's frames up to its last command are the sequence;
+its frame times give the timespans and hold times. Two ways to share them out:
+
+    own      every policy flies its own n flights per scene and is perturbed on those alone
+    pooled   the thesis: flight k of the j-th scene is flown by policy (j n + k) mod N (N
+             policies, in order), and every policy is perturbed on all of them
+
+:func:`stress_test` also takes recorded run folders (e.g. the expert's chair slices).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +86,9 @@ from tqdm import tqdm
 from flymimic.common.figures import save_figure
 from flymimic.drone.data.augment import photometric
 from flymimic.drone.data.recording import Recording, check_run, read_frame
+from flymimic.drone.eval.protocol import FlightSpec, ProtocolConfig, balanced_flights, fly_one
 from flymimic.drone.policies.base import Policy
+from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
 
 KINDS = ("noise", "brightness", "contrast", "saturation")
 IDENTITY = {"noise": 0.0, "brightness": 0.0, "contrast": 1.0, "saturation": 1.0}
@@ -78,6 +100,12 @@ THESIS_SEVERITIES: dict[str, tuple[float, ...]] = {
 }
 FRACTION = 0.4  # of each run's frames fed before measuring (Stress Tests)
 REPEATS = 10  # Fig. 5-1 "n=10"
+# "5 runs were taken from the training environment, and 5 ... from the urban test task"; the
+# thesis code's urban runs are from the patio (perturb_both.json)
+SCENES = ("training_woods", "urban_patio")
+FLIGHTS_PER_SCENE = 5
+FLIGHT_SEED = 40000  # flight k of every scene: seed FLIGHT_SEED + k
+SOURCES = ("own", "pooled")
 AXIS_LABELS = {
     "noise": "Gaussian noise std (pixel levels)",
     "brightness": "brightness offset (x max pixel value)",
@@ -162,6 +190,112 @@ def _first_frames(
     return frames, ts[:n].astype(np.float64), hold[:n].astype(np.float64)
 
 
+@dataclass
+class StressSequence:
+    """The frames a stress test perturbs: frames uint8 [n, H, W, 3], the policy's timespans
+    ts [n] (seconds since the previous frame) and each command's hold time [n]; ``meta`` says
+    where they came from (JSON-serialisable)."""
+
+    name: str
+    frames: np.ndarray
+    ts: np.ndarray
+    hold: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def recorded_sequence(run: str | Path, fraction: float, default_dt: float) -> StressSequence:
+    """The first ``fraction`` of a recorded run folder."""
+    frames, ts, hold = _first_frames(Path(run), fraction, default_dt)
+    return StressSequence(str(run), frames, ts, hold, {"run": str(run)})
+
+
+def flown_sequence(
+    world: DroneWorld,
+    policy: Policy,
+    flight: FlightSpec,
+    fraction: float = FRACTION,
+    protocol: ProtocolConfig | None = None,
+    flown_by: str = "",
+) -> StressSequence:
+    """One protocol flight of ``policy`` in ``world``; its first ``fraction`` of frames.
+
+    The flight's T commands were given at frames 0 .. T-1 (the frame after the last command is
+    not part of it); frame 0 is seen at t = 0 after a nominal period, frame i at the time of
+    step i, so ts_i = t_i - t_{i-1} (ts_0 = the nominal period, what the policy was given) and
+    command i is held until frame i + 1: hold_i = t_{i+1} - t_i.
+    """
+    result, frames = fly_one(world, policy, flight, protocol or ProtocolConfig(), keep_frames=True)
+    steps = len(result.commands)
+    if steps == 0:
+        raise ValueError(f"flight {flight.seed} in {world.spec.name}: no commands were flown")
+    times = np.array([0.0, *(row[0] for row in result.path)], dtype=np.float64)  # [T + 1]
+    ts = np.diff(times, prepend=-world.nominal_dt)[:steps]
+    hold = np.diff(times)
+    n = max(1, int(fraction * steps))
+    meta = {
+        "scene": world.spec.name,
+        "seed": flight.seed,
+        "slot": flight.slot,
+        "distance": flight.distance,
+        "flown_by": flown_by,
+        "outcome": result.outcome,
+        "steps": steps,
+    }
+    name = f"{world.spec.name}/{flight.seed}" + (f" ({flown_by})" if flown_by else "")
+    return StressSequence(name, np.stack(frames[:n]).astype(np.uint8), ts[:n], hold[:n], meta)
+
+
+def closed_loop_sequences(
+    policies: Mapping[str, Policy],
+    scenes: Sequence[str] = SCENES,
+    flights: int = FLIGHTS_PER_SCENE,
+    source: str = "own",
+    fraction: float = FRACTION,
+    seed: int = FLIGHT_SEED,
+    world_config: WorldConfig | None = None,
+    protocol: ProtocolConfig | None = None,
+    progress: bool = False,
+) -> dict[str, list[StressSequence]]:
+    """The sequences each policy is perturbed on, flown in closed loop by the policies (see the
+    module's docstring): ``flights`` balanced protocol flights per scene, seeds ``seed`` + k.
+
+    source ``"own"``: each policy's own flights (N x scenes x flights of them); ``"pooled"``:
+    one set, flight k of the j-th scene flown by policy (j flights + k) mod N, shared by all.
+    Returns policy name -> its sequences, scene by scene.
+    """
+    if source not in SOURCES:
+        raise ValueError(
+            f"closed_loop_sequences: unknown source {source!r}; "
+            f"expected one of {', '.join(SOURCES)}"
+        )
+    if not policies or not scenes or flights < 1:
+        raise ValueError(
+            "closed_loop_sequences: need a policy, a scene and a flight per scene, got "
+            f"{list(policies)}, {list(scenes)} and {flights}"
+        )
+    names = list(policies)
+    plan = [
+        (scene, flight, names if source == "own" else [names[(j * flights + k) % len(names)]])
+        for j, scene in enumerate(scenes)
+        for k, flight in enumerate(balanced_flights(flights, seed))
+    ]
+    own: dict[str, list[StressSequence]] = {name: [] for name in names}
+    pooled: list[StressSequence] = []
+    bar = tqdm(total=sum(len(f) for *_, f in plan), desc="stress flights", disable=not progress)
+    for scene in scenes:
+        world = DroneWorld(scene, world_config)
+        try:
+            for _, flight, flyers in (row for row in plan if row[0] == scene):
+                for name in flyers:
+                    seq = flown_sequence(world, policies[name], flight, fraction, protocol, name)
+                    (own[name] if source == "own" else pooled).append(seq)
+                    bar.update()
+        finally:
+            world.close()
+    bar.close()
+    return own if source == "own" else {name: pooled for name in names}
+
+
 def _summary(values: list[float], runs: int) -> dict[str, float | int]:
     v = np.asarray(values, dtype=np.float64)
     q25, q75 = np.percentile(v, [25, 75])
@@ -180,9 +314,12 @@ def severity_key(severity: float) -> str:
     return f"{float(severity):g}"
 
 
+Runs = Sequence["str | Path | StressSequence"]
+
+
 def stress_test(
     policies: Mapping[str, Policy],
-    runs: Sequence[str | Path],
+    runs: Runs | Mapping[str, Runs],
     severities: Mapping[str, Sequence[float]] | None = None,
     fraction: float = FRACTION,
     repeats: int = REPEATS,
@@ -191,28 +328,38 @@ def stress_test(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Figure 5-1's divergences for each policy (name -> ``reset``/``act`` policy, e.g.
-    :class:`flymimic.drone.policies.learned.LearnedPolicy`) over recorded ``runs`` (folders in the
-    format of ``drone/data/recording.py``).
+    :class:`flymimic.drone.policies.learned.LearnedPolicy`) over its sequences.
 
+    runs: the sequences of every policy, or policy name -> its own; each a recorded run folder
+    (in the format of ``drone/data/recording.py``, its first ``fraction`` of frames used) or a
+    :class:`StressSequence` (used whole, e.g. from :func:`closed_loop_sequences`).
     severities: kind -> severities (default :data:`THESIS_SEVERITIES`); repeats: noise draws
     per run and severity; default_dt: seconds between frames of runs without a time column.
     Each run's original frames and all its perturbed versions fly as one batch of parallel
     flights through ``policy.act``. Returns (JSON-serialisable)::
 
         {name: {kind: {severity_key: {"mean", "std", "q25", "q75" (m), "runs", "samples"}}},
-         "config": {"severities", "fraction", "repeats", "seed", "default_dt", "runs", ...}}
+         "config": {"severities", "fraction", "repeats", "seed", "default_dt", "runs",
+                    "frames_used", "sequences", ...}}
+
+    ``runs`` (names), ``frames_used`` (name -> frames) and ``sequences`` (each one's origin)
+    are shared by every policy, or, when the policies have their own, dicts policy -> those.
+    ``fraction`` cuts the recorded runs; a StressSequence comes cut.
     """
     severities = dict(THESIS_SEVERITIES if severities is None else severities)
-    _check_arguments(policies, runs, severities, fraction, repeats)
+    per_policy = isinstance(runs, Mapping)
+    own = {name: list(runs[name] if per_policy else runs) for name in policies}
+    _check_arguments(policies, own, severities, fraction, repeats)
+    loaded: dict[str, StressSequence] = {}  # a recorded run read once for every policy
+    sequences = {
+        name: [_resolve(r, fraction, default_dt, loaded) for r in rs] for name, rs in own.items()
+    }
     draws = _draws(severities, repeats, seed)
     distances: dict[str, dict[tuple[str, float], list[float]]] = {name: {} for name in policies}
-    used: dict[str, int] = {}
-    bar = tqdm(total=len(policies) * len(runs), desc="stress test", disable=not progress)
-    for r, run in enumerate(runs):
-        frames, ts, hold = _first_frames(Path(run), fraction, default_dt)
-        used[str(run)] = len(frames)
-        for name, policy in policies.items():
-            final = _divergences(policy, frames, ts, hold, draws, r)
+    bar = tqdm(total=sum(map(len, own.values())), desc="stress test", disable=not progress)
+    for name, policy in policies.items():
+        for r, seq in enumerate(sequences[name]):
+            final = _divergences(policy, seq.frames, seq.ts, seq.hold, draws, r)
             for (kind, sev, _), dist in zip(draws, final, strict=True):
                 distances[name].setdefault((kind, sev), []).append(float(dist))
             bar.update()
@@ -222,24 +369,65 @@ def stress_test(
     result: dict[str, Any] = {
         name: {
             kind: {
-                severity_key(sev): _summary(per[(kind, float(sev))], len(runs))
+                severity_key(sev): _summary(per[(kind, float(sev))], len(sequences[name]))
                 for sev in severities[kind]
             }
             for kind in kinds
         }
         for name, per in distances.items()
     }
+
     result["config"] = {
         "severities": {kind: [float(s) for s in severities[kind]] for kind in kinds},
         "fraction": fraction,
         "repeats": repeats,
         "seed": seed,
         "default_dt": default_dt,
-        "runs": [str(r) for r in runs],
-        "frames_used": used,
+        **_origins(sequences, per_policy),
         **_CONVENTIONS,
     }
     return result
+
+
+def _origins(sequences: Mapping[str, list[StressSequence]], per_policy: bool) -> dict[str, Any]:
+    """The config's ``runs`` (names), ``frames_used`` (name -> frames) and ``sequences`` (each
+    one's meta): shared by every policy, or per policy when each has its own."""
+    table = {
+        name: {
+            "runs": [q.name for q in qs],
+            "frames_used": {q.name: len(q.frames) for q in qs},
+            "sequences": [q.meta for q in qs],
+        }
+        for name, qs in sequences.items()
+    }
+    if not per_policy:
+        return next(iter(table.values()))
+    return {
+        key: {name: t[key] for name, t in table.items()}
+        for key in ("runs", "frames_used", "sequences")
+    }
+
+
+def _resolve(
+    run: str | Path | StressSequence,
+    fraction: float,
+    default_dt: float,
+    loaded: dict[str, StressSequence],
+) -> StressSequence:
+    if isinstance(run, StressSequence):
+        return run
+    if str(run) not in loaded:
+        loaded[str(run)] = recorded_sequence(run, fraction, default_dt)
+    return loaded[str(run)]
+
+
+def run_count(config: Mapping[str, Any]) -> str:
+    """How many sequences a result's policies were perturbed on, in words ("10", "10 each")."""
+    runs = config["runs"]
+    if not isinstance(runs, Mapping):
+        return str(len(runs))
+    counts = sorted({len(v) for v in runs.values()})
+    return f"{counts[0]}" + (f"-{counts[-1]}" if len(counts) > 1 else "") + " own each"
 
 
 _CONVENTIONS = {
@@ -253,7 +441,7 @@ Draw = tuple[str, float, tuple[int, int, int, int]]  # kind, severity, seed (see
 
 def _check_arguments(
     policies: Mapping[str, Policy],
-    runs: Sequence[str | Path],
+    runs: Mapping[str, list],
     severities: Mapping[str, Sequence[float]],
     fraction: float,
     repeats: int,
@@ -273,8 +461,9 @@ def _check_arguments(
         raise ValueError(
             "stress_test: a policy may not be named 'config' (the result's config key)"
         )
-    if not runs:
-        raise ValueError("stress_test: no recorded runs given")
+    empty = [name for name, rs in runs.items() if not rs]
+    if empty:
+        raise ValueError(f"stress_test: no sequences given for {', '.join(empty)}")
     if not 0 < fraction <= 1:
         raise ValueError(f"stress_test: fraction must be in (0, 1], got {fraction}")
     if repeats < 1:
@@ -345,7 +534,7 @@ def stress_plot(result: Mapping[str, Any]):
     cfg = result["config"]
     fig.suptitle(
         f"Stress tests: final divergence after the first {cfg['fraction']:.0%} of "
-        f"{len(cfg['runs'])} run(s), perturbed vs original (lower is better)",
+        f"{run_count(cfg)} run(s), perturbed vs original (lower is better)",
         fontsize=11,
     )
     fig.tight_layout(rect=(0, 0.55 / height, 1, 1))
