@@ -10,6 +10,7 @@ from flymimic.drone.eval.stress import (
     THESIS_SEVERITIES,
     integrate_path,
     perturb,
+    perturbed_batch,
     severity_key,
     stress_figure,
     stress_test,
@@ -156,6 +157,20 @@ def test_identity_severities_leave_frames_unchanged():
     x = frames(2)
     for kind, sev in [("noise", 0), ("brightness", 0), ("contrast", 1), ("saturation", 1)]:
         np.testing.assert_array_equal(perturb(x, kind, sev, seed=3), x.astype(np.float32))
+
+
+def test_perturbed_batch_is_each_draw_perturbed_alone():
+    x = frames(1, seed=4)
+    draws = [("noise", 30.0), ("brightness", 0.3), ("contrast", 1.0), ("contrast", 2.5)]
+    draws += [("saturation", 0.5), ("noise", 0.0), ("brightness", -0.2), ("saturation", 3.25)]
+    batch = perturbed_batch(x, draws, [np.random.default_rng(i) for i in range(len(draws))])
+    assert batch.shape == (1 + len(draws), H, W, 3) and batch.dtype == np.float32
+    np.testing.assert_array_equal(batch[0], x[0])
+    for i, (kind, sev) in enumerate(draws):
+        alone = perturb(x, kind, sev, np.random.default_rng(i))[0]
+        np.testing.assert_allclose(batch[1 + i], alone, atol=1e-3)
+    with pytest.raises(ValueError, match="factor must be >= 0"):
+        perturbed_batch(x, [("saturation", -1.0)], [np.random.default_rng(0)])
 
 
 def test_perturb_refuses_bad_input():

@@ -328,6 +328,7 @@ def saliency_grid(
     rows: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]]],
     path: str | Path,
     frames_per_cell: int = 3,
+    untrained: Mapping[str, Mapping[str, float | None]] | None = None,
 ) -> Path:
     """A PNG like Figures 5-2 to 5-5: the top row the input frames (target box outlined), then
     one row per architecture with its saliency overlays; a group of ``frames_per_cell`` columns
@@ -335,6 +336,7 @@ def saliency_grid(
 
     rows: arch -> env -> (frames [T, H, W, 3], maps [T, H, W], boxes [T, 4]); every arch has the
     same environments, and the frames of one environment are the same for all archs.
+    untrained: arch -> env -> the untrained head's in-box score, shown beside the arch's.
     """
     import matplotlib
 
@@ -361,7 +363,8 @@ def saliency_grid(
             frames, maps, boxes = rows[a][e]
             axes[i, j].imshow(overlay(frames[t], maps[t], boxes[t]))
             if first:
-                _label_score(axes[i, j], maps, boxes)
+                base = (untrained or {}).get(a, {}).get(e)
+                _label_score(axes[i, j], maps, boxes, base)
     for i, label in enumerate(["input", *archs]):
         axes[i, 0].set_ylabel(label, fontsize=8)
     for ax in axes.flat:
@@ -391,11 +394,15 @@ def _grid_axes(
     return archs, envs
 
 
-def _label_score(ax: Any, maps: np.ndarray, boxes: np.ndarray) -> None:
-    """The in-box score of one arch on one environment, and its chance level, in the corner."""
+def _label_score(
+    ax: Any, maps: np.ndarray, boxes: np.ndarray, untrained: float | None = None
+) -> None:
+    """The in-box score of one arch on one environment, its untrained head's (when given) and
+    the chance level, in the corner."""
     score = mass_in_box(maps, boxes)
     if score["frames"]:
-        label = f"in box {score['in_box']:.2f} (chance {score['box_area']:.2f})"
+        base = f"untrained {untrained:.2f}, " if untrained is not None else ""
+        label = f"in box {score['in_box']:.2f} ({base}chance {score['box_area']:.2f})"
         ax.text(
             2,
             2,
@@ -456,6 +463,10 @@ def saliency_report(
             rows[name][env] = (frames, maps, boxes)
             bar.update()
     bar.close()
-    report["figure"] = str(saliency_grid(rows, out / "saliency.png", frames_per_cell))
+    untrained = {
+        name: {env: score["untrained_in_box"] for env, score in report[name].items()}
+        for name in policies
+    }
+    report["figure"] = str(saliency_grid(rows, out / "saliency.png", frames_per_cell, untrained))
     atomic_write_json(out / "saliency.json", report)
     return report

@@ -159,20 +159,57 @@ def perturb(
     x = np.asarray(frames, dtype=np.float32)
     if x.ndim != 4 or x.shape[-1] != 3:
         raise ValueError(f"perturb: expected frames [T, H, W, 3], got {x.shape}")
-    severity = float(severity)
+    severity = _checked_severity(kind, severity)
     if kind == "noise":
-        if severity < 0:
-            raise ValueError(f"perturb: noise std must be >= 0, got {severity}")
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         return x + rng.standard_normal(x.shape, dtype=np.float32) * np.float32(severity)
     if severity == IDENTITY[kind]:
         # photometric's neutral steps are the identity only up to rounding; keep it exact
         return x.copy()
-    if kind != "brightness" and severity < 0:
-        raise ValueError(f"perturb: {kind} factor must be >= 0, got {severity}")
-    params = {"brightness": 0.0, "contrast": 1.0, "saturation": 1.0, kind: severity}
+    params = {**IDENTITY, kind: severity}
+    params.pop("noise")
     out = photometric(torch.from_numpy(x / np.float32(255.0)), **params)
     return (out * 255.0).numpy()
+
+
+def _checked_severity(kind: str, severity: float) -> float:
+    severity = float(severity)
+    if kind == "noise" and severity < 0:
+        raise ValueError(f"perturb: noise std must be >= 0, got {severity}")
+    if kind in ("contrast", "saturation") and severity < 0:
+        raise ValueError(f"perturb: {kind} factor must be >= 0, got {severity}")
+    return severity
+
+
+def perturbed_batch(
+    frame: np.ndarray, draws: Sequence[tuple[str, float]], rngs: Sequence[np.random.Generator]
+) -> np.ndarray:
+    """A frame [1, H, W, 3] and each draw's :func:`perturb` of it (draw i's noise from
+    ``rngs[i]``): float32 [1 + D, H, W, 3], the frame first.
+
+    The same numbers as perturbing one draw at a time, but the brightness, contrast and
+    saturation draws go through one ``photometric`` call over D copies of the frame, each with
+    its own parameters (one call per frame instead of one per draw and frame).
+    """
+    x = np.asarray(frame, dtype=np.float32)
+    out = np.empty((1 + len(draws), *x.shape[1:]), dtype=np.float32)
+    out[0] = x[0]
+    photo = []
+    for i, ((kind, sev), rng) in enumerate(zip(draws, rngs, strict=True)):
+        if kind == "noise" or _checked_severity(kind, sev) == IDENTITY[kind]:
+            out[1 + i] = perturb(x, kind, sev, rng)[0]
+        else:
+            photo.append(i)
+    if photo:
+        params = {
+            k: torch.tensor(
+                [sev if kind == k else IDENTITY[k] for kind, sev in (draws[i] for i in photo)]
+            )
+            for k in ("brightness", "contrast", "saturation")
+        }
+        copies = torch.from_numpy(x / np.float32(255.0)).expand(len(photo), *x.shape)
+        out[[1 + i for i in photo]] = (photometric(copies, **params) * 255.0).numpy()[:, 0]
+    return out
 
 
 def _first_frames(
@@ -492,19 +529,12 @@ def _divergences(
     """Final distance [D] of each perturbed flight from the original one: the original frames
     and every draw's perturbed frames fly as one batch of 1 + D parallel flights."""
     rngs = [np.random.default_rng((run_index, *s)) for _, _, s in draws]
+    kinds = [(kind, sev) for kind, sev, _ in draws]
     policy.reset()
     commands = []
     for t in range(len(frames)):
-        x = frames[t : t + 1]
-        batch = [x.astype(np.float32)]
-        batch += [
-            perturb(x, kind, sev, rng) for (kind, sev, _), rng in zip(draws, rngs, strict=True)
-        ]
-        commands.append(
-            np.asarray(
-                policy.act(np.concatenate(batch), np.full(len(batch), ts[t])), dtype=np.float64
-            )
-        )
+        batch = perturbed_batch(frames[t : t + 1], kinds, rngs)
+        commands.append(np.asarray(policy.act(batch, np.full(len(batch), ts[t])), np.float64))
     paths, _ = integrate_path(np.stack(commands, axis=1), hold)  # [1 + D, n + 1, 3]
     return np.linalg.norm(paths[1:, -1] - paths[0, -1], axis=-1)
 
