@@ -240,6 +240,20 @@ def test_stress_test_divergence_is_the_integrated_command_difference(runs):
     )
 
 
+def test_policies_fed_side_by_side_score_as_each_alone(policies, runs):
+    """Shared sequences go through all policies at once; per-policy lists one at a time: the
+    numbers are the same either way."""
+    sev = {"noise": [30.0], "contrast": [2.0]}
+    together = stress_test(policies, runs, sev, repeats=2, progress=False)
+    separate = stress_test(
+        policies, {n: list(runs) for n in policies}, sev, repeats=2, progress=False
+    )
+    for name, policy in policies.items():
+        alone = stress_test({name: policy}, runs, sev, repeats=2, progress=False)
+        assert together[name] == alone[name] and separate[name] == alone[name]
+    assert separate["config"]["runs"] == {n: [str(r) for r in runs] for n in policies}
+
+
 def test_stress_test_refuses_bad_config(policies, runs):
     with pytest.raises(ValueError, match="unknown perturbation"):
         stress_test(policies, runs, {"blur": [1.0]}, progress=False)

@@ -281,9 +281,10 @@ def _stress_source(cfg: dict[str, Any]) -> str:
         if source == "own"
         else "flown in turn by the policies, every policy perturbed on all of them (the thesis)"
     )
+    seed_range = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
     return (
-        f"Perturbed: closed-loop protocol flights in {', '.join(scenes)} (seeds {seeds[0]}-"
-        f"{seeds[-1]} in each), {who}; the first {cfg['fraction']:.0%} of each flight's frames. "
+        f"Perturbed: closed-loop protocol flights in {', '.join(scenes)} ({seed_range} in each), "
+        f"{who}; the first {cfg['fraction']:.0%} of each flight's frames. "
         f"The {len(flights)} flights ended: "
         + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
         + "."

@@ -394,12 +394,13 @@ def stress_test(
     draws = _draws(severities, repeats, seed)
     distances: dict[str, dict[tuple[str, float], list[float]]] = {name: {} for name in policies}
     bar = tqdm(total=sum(map(len, own.values())), desc="stress test", disable=not progress)
-    for name, policy in policies.items():
-        for r, seq in enumerate(sequences[name]):
-            final = _divergences(policy, seq.frames, seq.ts, seq.hold, draws, r)
-            for (kind, sev, _), dist in zip(draws, final, strict=True):
-                distances[name].setdefault((kind, sev), []).append(float(dist))
-            bar.update()
+    for names in _sharing(policies, runs):
+        for r, seq in enumerate(sequences[names[0]]):
+            final = _divergences([policies[n] for n in names], seq, draws, r)
+            for name, row in zip(names, final, strict=True):
+                for (kind, sev, _), dist in zip(draws, row, strict=True):
+                    distances[name].setdefault((kind, sev), []).append(float(dist))
+                bar.update()
     bar.close()
 
     kinds = [kind for kind in KINDS if kind in severities]
@@ -443,6 +444,18 @@ def _origins(sequences: Mapping[str, list[StressSequence]], per_policy: bool) ->
         key: {name: t[key] for name, t in table.items()}
         for key in ("runs", "frames_used", "sequences")
     }
+
+
+def _sharing(policies: Mapping[str, Policy], runs: Runs | Mapping[str, Runs]) -> list[list[str]]:
+    """The policies in groups that are shown the same sequences (one list of runs for all, or
+    the same list object for several, as a pooled :func:`closed_loop_sequences` gives): each
+    group's perturbed frames are made once and fed to all its policies side by side."""
+    if not isinstance(runs, Mapping):
+        return [list(policies)]
+    groups: dict[int, list[str]] = {}
+    for name in policies:
+        groups.setdefault(id(runs[name]), []).append(name)
+    return list(groups.values())
 
 
 def _resolve(
@@ -519,24 +532,24 @@ def _draws(severities: Mapping[str, Sequence[float]], repeats: int, seed: int) -
 
 
 def _divergences(
-    policy: Policy,
-    frames: np.ndarray,
-    ts: np.ndarray,
-    hold: np.ndarray,
-    draws: list[Draw],
-    run_index: int,
+    policies: Sequence[Policy], seq: StressSequence, draws: list[Draw], run_index: int
 ) -> np.ndarray:
-    """Final distance [D] of each perturbed flight from the original one: the original frames
-    and every draw's perturbed frames fly as one batch of 1 + D parallel flights."""
+    """Final distance [P, D] of each perturbed flight from the original one, per policy: the
+    original frames and every draw's perturbed frames fly as one batch of 1 + D parallel
+    flights through each policy, all policies fed the same batch at each step."""
     rngs = [np.random.default_rng((run_index, *s)) for _, _, s in draws]
     kinds = [(kind, sev) for kind, sev, _ in draws]
-    policy.reset()
-    commands = []
-    for t in range(len(frames)):
-        batch = perturbed_batch(frames[t : t + 1], kinds, rngs)
-        commands.append(np.asarray(policy.act(batch, np.full(len(batch), ts[t])), np.float64))
-    paths, _ = integrate_path(np.stack(commands, axis=1), hold)  # [1 + D, n + 1, 3]
-    return np.linalg.norm(paths[1:, -1] - paths[0, -1], axis=-1)
+    for policy in policies:
+        policy.reset()
+    commands: list[list[np.ndarray]] = [[] for _ in policies]
+    for t in range(len(seq.frames)):
+        batch = perturbed_batch(seq.frames[t : t + 1], kinds, rngs)
+        ts = np.full(len(batch), seq.ts[t])
+        for own, policy in zip(commands, policies, strict=True):
+            own.append(np.asarray(policy.act(batch, ts), dtype=np.float64))
+    flights = np.stack([np.stack(c, axis=1) for c in commands])  # [P, 1 + D, n, 4]
+    paths, _ = integrate_path(flights, seq.hold)  # [P, 1 + D, n + 1, 3]
+    return np.linalg.norm(paths[:, 1:, -1] - paths[:, :1, -1], axis=-1)
 
 
 def stress_plot(result: Mapping[str, Any]):
