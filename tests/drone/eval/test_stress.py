@@ -10,6 +10,7 @@ from flymimic.drone.eval.stress import (
     THESIS_SEVERITIES,
     integrate_path,
     perturb,
+    perturbed_batch,
     severity_key,
     stress_figure,
     stress_test,
@@ -158,6 +159,20 @@ def test_identity_severities_leave_frames_unchanged():
         np.testing.assert_array_equal(perturb(x, kind, sev, seed=3), x.astype(np.float32))
 
 
+def test_perturbed_batch_is_each_draw_perturbed_alone():
+    x = frames(1, seed=4)
+    draws = [("noise", 30.0), ("brightness", 0.3), ("contrast", 1.0), ("contrast", 2.5)]
+    draws += [("saturation", 0.5), ("noise", 0.0), ("brightness", -0.2), ("saturation", 3.25)]
+    batch = perturbed_batch(x, draws, [np.random.default_rng(i) for i in range(len(draws))])
+    assert batch.shape == (1 + len(draws), H, W, 3) and batch.dtype == np.float32
+    np.testing.assert_array_equal(batch[0], x[0])
+    for i, (kind, sev) in enumerate(draws):
+        alone = perturb(x, kind, sev, np.random.default_rng(i))[0]
+        np.testing.assert_allclose(batch[1 + i], alone, atol=1e-3)
+    with pytest.raises(ValueError, match="factor must be >= 0"):
+        perturbed_batch(x, [("saturation", -1.0)], [np.random.default_rng(0)])
+
+
 def test_perturb_refuses_bad_input():
     with pytest.raises(ValueError, match="unknown kind"):
         perturb(frames(1), "blur", 1.0)
@@ -223,6 +238,20 @@ def test_stress_test_divergence_is_the_integrated_command_difference(runs):
     np.testing.assert_allclose(
         result["gru"]["brightness"]["0.3"]["mean"], np.linalg.norm(p1[-1] - p0[-1]), rtol=1e-4
     )
+
+
+def test_policies_fed_side_by_side_score_as_each_alone(policies, runs):
+    """Shared sequences go through all policies at once; per-policy lists one at a time: the
+    numbers are the same either way."""
+    sev = {"noise": [30.0], "contrast": [2.0]}
+    together = stress_test(policies, runs, sev, repeats=2, progress=False)
+    separate = stress_test(
+        policies, {n: list(runs) for n in policies}, sev, repeats=2, progress=False
+    )
+    for name, policy in policies.items():
+        alone = stress_test({name: policy}, runs, sev, repeats=2, progress=False)
+        assert together[name] == alone[name] and separate[name] == alone[name]
+    assert separate["config"]["runs"] == {n: [str(r) for r in runs] for n in policies}
 
 
 def test_stress_test_refuses_bad_config(policies, runs):
