@@ -23,8 +23,8 @@ Stages (each is skipped when its output is on disk already, so a stopped run res
                 training_woods from 10/20/30/45 m, ``range_flights`` each (the thesis: n = 20
                 and n = 5); the no-synthetic policies in the four environments.
                 OUT/flights/<table>/<arch>/<env>/
-    stress      Figure 5-1 on the first ``stress_runs`` recorded chair slices
-                (:mod:`flymimic.drone.eval.stress`)
+    stress      Figure 5-1 on closed-loop flights of the policies, ``stress_flights`` in
+                each of ``stress_envs`` (:mod:`flymimic.drone.eval.stress`)
     saliency    VisualBackProp overlays and the saliency mass inside the target's true box
                 (:mod:`flymimic.drone.eval.attention`)
     openloop    every policy over the expert's own protocol flights in training_woods:

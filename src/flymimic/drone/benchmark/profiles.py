@@ -97,10 +97,11 @@ class BenchmarkProfile:
     """the range test's start distances in m (Table 5.2)"""
     range_flights: int = field(default=5, metadata=at_least(1))
     """flights per start distance (Table 5.2: 5)"""
-    stress_source: Literal["own", "pooled", "expert"] = "own"
-    """the stress test's sequences: own (each policy perturbed on its own closed-loop flights),
-    pooled (the thesis: one set of flights, shared out among the policies, all perturbed on
-    all) or expert (the first recorded chair slices of the training data)"""
+    stress_source: Literal["own", "pooled", "expert"] = "pooled"
+    """the stress test's sequences: pooled (the thesis code: one set of closed-loop flights,
+    flown in turn by the policies, every policy perturbed on all, so all see the same
+    images), own (each policy perturbed on its own flights) or expert (the first recorded
+    chair slices of the training data)"""
     stress_envs: tuple[str, ...] = ("training_woods", "urban_patio")
     """where the stress test's flights are flown (Figure 5-1: the training woods and urban)"""
     stress_flights: int = field(default=5, metadata=at_least(1))
