@@ -7,6 +7,12 @@ image, each at a slightly different altitude, so n flights are balanced. The app
 bearing comes from the scene (``approach_heading_deg``). A flight's seed alone fixes its
 start jitter, scene sample and wind.
 
+Clear starts. The scene keeps the start-to-target corridor free of objects (scene.py); where
+a start is still blocked — the drone's body inside a solid, or a solid between the camera
+and the target's centre — the start is drawn again, from the flight's seed and the draw's
+number (``start_pose``'s ``draw``), until one is clear; ``FlightResult.start_redraws`` says
+how many draws were passed over.
+
 Scoring, per control step with the true distance and the target's place in the image:
 
 - success: within ``success_radius`` (2 m) with the target centred, continuously for
@@ -16,7 +22,10 @@ Scoring, per control step with the true distance and the target's place in the i
 - timeout: no hold under way by ``reach_timeout_s`` (30 s: the policy "maintaining the
   drone in a stable position with the target in sight but with no intent of flying
   towards it"); a hold begun before the deadline may still finish;
-- crash: into the target (closer than its radius) or the ground.
+- crash: into the target (closer than its radius), the ground (below ``min_altitude``) or
+  a solid obstacle (the drone's body sphere touching a tree, a building, a chair...:
+  ``WorldConfig.body_radius``, world/obstacles.py); ``FlightResult.hit`` names which
+  (``"target"``, ``"ground"`` or the obstacle's kind).
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ import json
 import multiprocessing as mp
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -58,6 +68,9 @@ class ProtocolConfig:
     slot_offset: float = 0.45  # where the target starts in the image for left/right slots
     slot_altitudes: tuple[float, float, float] = (1.5, 1.8, 2.1)  # m, left / centre / right
     min_altitude: float = 0.15  # m, lower is a crash
+    # the drone's body touching a solid obstacle is a crash; False: only the target and the
+    # ground are (the rule before obstacles were solid)
+    solid_obstacles: bool = True
 
 
 @dataclass
@@ -81,6 +94,8 @@ class FlightResult:
     in_view: list[bool] = field(default_factory=list)
     target: list[float] = field(default_factory=list)  # [3] target centre
     lookalikes_in_view: int = 0  # objects looking like the target in the first frame (lookalike.py)
+    hit: str | None = None  # what a crash hit: "target", "ground" or an obstacle's kind
+    start_redraws: int = 0  # starts drawn and passed over as blocked before this one
 
 
 def balanced_flights(n: int, seed: int = 0, distance: float = 10.0) -> list[FlightSpec]:
@@ -88,9 +103,15 @@ def balanced_flights(n: int, seed: int = 0, distance: float = 10.0) -> list[Flig
     return [FlightSpec(seed=seed + i, slot=SLOTS[i % 3], distance=distance) for i in range(n)]
 
 
-def start_pose(spec: SceneSpec, flight: FlightSpec, cfg: ProtocolConfig, hfov_deg: float) -> Start:
-    """Start position and yaw so the target (at the origin) appears at the flight's slot."""
-    rng = np.random.default_rng([flight.seed, 3])
+MAX_START_DRAWS = 50  # a flight with no clear start in this many draws is refused
+
+
+def start_pose(
+    spec: SceneSpec, flight: FlightSpec, cfg: ProtocolConfig, hfov_deg: float, draw: int = 0
+) -> Start:
+    """Start position and yaw so the target (at the origin) appears at the flight's slot.
+    ``draw`` > 0: another start of the same flight (its own stream of the flight's seed)."""
+    rng = np.random.default_rng([flight.seed, 3] if draw == 0 else [flight.seed, 3, draw])
     d = flight.distance * (1.0 + rng.uniform(-cfg.distance_jitter, cfg.distance_jitter))
     heading = np.deg2rad(sample_range(spec.approach_heading_deg, rng))
     x, y = d * np.cos(heading), d * np.sin(heading)
@@ -102,6 +123,22 @@ def start_pose(spec: SceneSpec, flight: FlightSpec, cfg: ProtocolConfig, hfov_de
     # optical axis
     yaw = bearing + np.arctan(offset * np.tan(np.deg2rad(hfov_deg) / 2))
     return Start(position=np.array([x, y, z]), yaw=float(yaw))
+
+
+def clear_start(world: DroneWorld, flight: FlightSpec, cfg: ProtocolConfig) -> tuple[Start, int]:
+    """The flight's first start draw that ``world.start_blocker`` finds clear, and how many
+    draws before it were blocked."""
+    blockers = []
+    for draw in range(MAX_START_DRAWS):
+        start = start_pose(world.spec, flight, cfg, world.config.camera.hfov_deg, draw)
+        blocker = world.start_blocker(flight.seed, start)
+        if blocker is None:
+            return start, draw
+        blockers.append(blocker)
+    raise RuntimeError(
+        f"no clear start for flight seed {flight.seed} ({flight.slot}, {flight.distance:g} m) "
+        f"in {world.spec.name!r} in {MAX_START_DRAWS} draws (blocked: {sorted(set(blockers))})"
+    )
 
 
 class Judge:
@@ -118,6 +155,7 @@ class Judge:
         self.hold_start: float | None = None
         self.lost_since: float | None = None
         self.closest = np.inf
+        self.hit: str | None = None  # what a crash hit
 
     def update(
         self,
@@ -126,10 +164,19 @@ class Judge:
         in_view: bool,
         offset: Sequence[float],
         altitude: float = 1.0,
+        obstacle: str | None = None,
     ) -> str | None:
+        """The outcome once decided, else None. ``obstacle``: the kind of solid the drone's
+        body touched in this step (None: none; ignored unless ``solid_obstacles``)."""
         cfg = self.cfg
         self.closest = min(self.closest, distance)
-        if distance < self.target_radius or altitude < cfg.min_altitude:
+        if obstacle is not None and cfg.solid_obstacles:
+            self.hit = obstacle
+        elif distance < self.target_radius:
+            self.hit = "target"
+        elif altitude < cfg.min_altitude:
+            self.hit = "ground"
+        if self.hit is not None:
             return "crash"
         if in_view:
             self.lost_since = None
@@ -185,7 +232,7 @@ def fly_one(
     keep_frames: bool = False,
 ) -> tuple[FlightResult, list[np.ndarray]]:
     """Run one flight under the protocol; returns its result (and the frames when asked)."""
-    start = start_pose(world.spec, flight, cfg, world.config.camera.hfov_deg)
+    start, redraws = clear_start(world, flight, cfg)
     frame = world.reset(flight.seed, start)
     policy.reset()
     privileged = hasattr(policy, "observe_truth")
@@ -201,6 +248,7 @@ def fly_one(
         np.inf,
         world.scene.variant,
         target=world.target_position().tolist(),
+        start_redraws=redraws,
     )
     res.lookalikes_in_view = int(world.in_view(lookalike_centres(world.scene, world.target)).sum())
     max_t = judge.deadline + cfg.hold_s + 1.0
@@ -215,9 +263,15 @@ def fly_one(
         if keep_frames:
             frames.append(frame)
         outcome = judge.update(
-            world.time, view.distance, view.in_view, view.offset, float(world.state.position[2])
+            world.time,
+            view.distance,
+            view.in_view,
+            view.offset,
+            float(world.state.position[2]),
+            world.collided,
         )
     res.outcome = outcome or "timeout"
+    res.hit = judge.hit
     res.time = round(world.time, 4)
     res.closest_distance = round(float(judge.closest), 4)
     return res, frames
@@ -406,6 +460,11 @@ def summarise(results: list[FlightResult], scene: str, policy: str) -> dict[str,
         "flights": n,
         "success_rate": (sum(r.outcome == "success" for r in results) / n) if n else 0.0,
         "outcomes": {o: sum(r.outcome == o for r in results) for o in OUTCOMES},
+        # what the crashes hit ("target", "ground", "tree", ...)
+        "crashes_by_hit": dict(
+            sorted(Counter(r.hit or "unknown" for r in results if r.outcome == "crash").items())
+        ),
+        "starts_redrawn": sum(r.start_redraws > 0 for r in results),
         "by_distance": by_distance,
         "mean_time_s": float(np.mean([r.time for r in results])) if n else 0.0,
         "per_flight": [
@@ -418,6 +477,8 @@ def summarise(results: list[FlightResult], scene: str, policy: str) -> dict[str,
                 "closest_distance": r.closest_distance,
                 "variant": r.variant,
                 "lookalikes_in_view": r.lookalikes_in_view,
+                "hit": r.hit,
+                "start_redraws": r.start_redraws,
             }
             for r in results
         ],
@@ -434,7 +495,12 @@ def summary_table(summary: dict[str, Any]) -> str:
     ]
     for d, row in summary["by_distance"].items():
         lines.append(f"| {d} | {row['flights']} | {100 * row['success_rate']:.0f}% |")
-    lines += ["", "outcomes: " + ", ".join(f"{k} {v}" for k, v in summary["outcomes"].items()), ""]
+    lines += ["", "outcomes: " + ", ".join(f"{k} {v}" for k, v in summary["outcomes"].items())]
+    if summary.get("crashes_by_hit"):
+        lines.append(
+            "crashes: " + ", ".join(f"{k} {v}" for k, v in summary["crashes_by_hit"].items())
+        )
+    lines.append("")
     return "\n".join(lines)
 
 

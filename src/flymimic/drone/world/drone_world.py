@@ -4,6 +4,10 @@
 for one control period and returns the next frame and the true elapsed time (continuous-time
 policies take it as their timespan). The control rate defaults to 10 Hz; with ``dt_jitter``
 the period varies as on a real companion computer.
+
+The drone's body is a sphere of ``body_radius`` about its centre; each step the sphere is
+swept along the path flown against the flight's solid obstacles (obstacles.py), and
+``collided`` names the kind of the first one touched (None: none).
 """
 
 from __future__ import annotations
@@ -12,8 +16,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flymimic.common.checks import at_least
 from flymimic.drone.world.camera import CameraConfig, SensorModel, project
 from flymimic.drone.world.dynamics import DroneState, DynamicsConfig, Gusts, clip_command, step
+from flymimic.drone.world.obstacles import Obstacles
 from flymimic.drone.world.renderer import Renderer, make_renderer
 from flymimic.drone.world.scene import SceneInstance, SceneSpec, instantiate, load_scene
 
@@ -28,6 +34,9 @@ class WorldConfig:
     dt_jitter: float = 0.0  # the true period is (1 +- dt_jitter) / control_hz, uniform
     wind_scale: float = 1.0  # multiplies the scene's gust strength (0: still air)
     renderer: str = "auto"  # "auto" | "gl" | "tiny"
+    # m, the drone's body as a sphere about its centre: half the DJI M300 RTK's 895 mm
+    # diagonal wheelbase (the thesis's quadrotor; DJI's specification), so it holds the motors
+    body_radius: float = field(default=0.45, metadata=at_least(0))
 
 
 @dataclass
@@ -63,8 +72,54 @@ class DroneWorld:
         self.time = 0.0
         self.wind = np.zeros(3)
         self.target = self.spec.target
+        self.obstacles = Obstacles.of([], [])
+        self.collided: str | None = None
+        self._sampled: tuple[tuple, SceneInstance] | None = None
 
     # ------------------------------------------------------------------ lifecycle
+
+    def sample_scene(
+        self,
+        seed: int,
+        start: Start,
+        targets: dict[str, tuple[float, float]] | None = None,
+        variant: str | None = "random",
+        corridors: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    ) -> SceneInstance:
+        """The scene :meth:`reset` builds for these arguments (the last one is kept, so a
+        start checked with :meth:`start_blocker` is not sampled twice)."""
+        tg = targets if targets is not None else {self.spec.target: (0.0, 0.0)}
+        if corridors is None:
+            corridors = [
+                (np.asarray(start.position[:2], float), np.asarray(p, float)) for p in tg.values()
+            ]
+        key = (
+            seed,
+            repr(sorted(tg.items())),
+            variant,
+            repr([(np.asarray(a).tolist(), np.asarray(b).tolist()) for a, b in corridors]),
+        )
+        if self._sampled is None or self._sampled[0] != key:
+            scene = instantiate(self.spec, seed, corridors=corridors, targets=tg, variant=variant)
+            self._sampled = (key, scene)
+        return self._sampled[1]
+
+    def start_blocker(
+        self, seed: int, start: Start, targets: dict[str, tuple[float, float]] | None = None
+    ) -> str | None:
+        """What would make ``start`` unflyable in the flight of ``seed`` (the scene sampled as
+        :meth:`reset` samples it): ``"inside KIND"`` when the body touches a solid, ``"view
+        KIND"`` when one stands between the camera and the target's centre; None: clear."""
+        scene = self.sample_scene(seed, start, targets)
+        obstacles = Obstacles.from_scene(scene)
+        position = np.asarray(start.position, float)
+        inside = obstacles.touching(position, self.config.body_radius)
+        if inside is not None:
+            return f"inside {inside}"
+        name = self.spec.target if self.spec.target in scene.targets else next(iter(scene.targets))
+        eye = position + np.array([0.0, 0.0, -CAMERA_DROP])
+        view = obstacles.blocking(eye, scene.targets[name])
+        return None if view is None else f"view {view}"
 
     def reset(
         self,
@@ -78,12 +133,10 @@ class DroneWorld:
         clear of objects), place the drone at rest at ``start``; returns the first frame
         uint8 [H, W, 3]. ``targets``: name -> ground (x, y); default the scene's target at 0."""
         tg = targets if targets is not None else {self.spec.target: (0.0, 0.0)}
-        if corridors is None:
-            corridors = [
-                (np.asarray(start.position[:2], float), np.asarray(p, float)) for p in tg.values()
-            ]
-        self.scene = instantiate(self.spec, seed, corridors=corridors, targets=tg, variant=variant)
+        self.scene = self.sample_scene(seed, start, tg, variant, corridors)
         self.target = self.spec.target if self.spec.target in tg else next(iter(tg))
+        self.obstacles = Obstacles.from_scene(self.scene)
+        self.collided = None
         self.renderer.load(self.scene)
         rng = np.random.default_rng([seed, 1])
         self.rng = rng
@@ -114,7 +167,8 @@ class DroneWorld:
     def step(self, command: np.ndarray) -> tuple[np.ndarray, float]:
         """Fly ``command`` [4] = (vx, vy, vz, omega_z) for one control period.
 
-        Returns (frame uint8 [H, W, 3], dt: the true elapsed seconds)."""
+        Returns (frame uint8 [H, W, 3], dt: the true elapsed seconds); ``collided`` then names
+        the solid the body touched on the way (None: none)."""
         dt = self.nominal_dt
         if self.config.dt_jitter > 0:
             dt *= 1.0 + self.rng.uniform(-self.config.dt_jitter, self.config.dt_jitter)
@@ -122,6 +176,9 @@ class DroneWorld:
         previous = self.state
         self.wind = self.gusts.step(dt) if self.config.wind_scale > 0 else np.zeros(3)
         self.state = step(self.state, command, dt, self.config.dynamics, self.wind)
+        self.collided = self.obstacles.blocking(
+            previous.position, self.state.position, self.config.body_radius
+        )
         self.time += dt
         if blur > 1:
             # average sub-frames along the path flown during the exposure (the control period)

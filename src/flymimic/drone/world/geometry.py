@@ -3,8 +3,9 @@
 Every object in the drone world (a tree, a chair, a building) is a handful of
 :class:`Primitive` solids. Both renderers draw the same triangles, built here.
 
-World frame: x east, y north, z up, metres. A primitive's ``yaw`` turns it
-counter-clockwise about +z through its anchor point.
+World frame: x east, y north, z up, metres. A primitive's ``tilt`` leans its +z axis
+towards its own +x (a turn about its y axis), then ``yaw`` turns it counter-clockwise about
++z, both through its anchor point: R = Rz(yaw) Ry(tilt) (:func:`rotation`).
 
 - ``box``: ``anchor`` is the centre, ``size`` the full extents (sx, sy, sz).
 - ``cylinder`` / ``cone``: ``anchor`` is the centre of the base disc, ``size`` = (rx, ry, height).
@@ -46,6 +47,7 @@ class Primitive:
     colour: tuple[float, float, float]  # linear RGB in [0, 1]
     material: str = "matte"
     yaw: float = 0.0  # rad
+    tilt: float = 0.0  # rad from vertical (a slanted branch); 0: upright
 
     def __post_init__(self) -> None:
         if self.kind not in ("box", "cylinder", "cone", "ellipsoid"):
@@ -54,6 +56,27 @@ class Primitive:
             raise ValueError(
                 f"unknown material {self.material!r}; expected one of {sorted(MATERIALS)}"
             )
+
+
+def rotations(yaw: np.ndarray, tilt: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(tilt) [N, 3, 3] for yaws and tilts [N]: each primitive's frame in the
+    world's (columns: its axes)."""
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    ct, st = np.cos(tilt), np.sin(tilt)
+    zero = np.zeros_like(cy)
+    return np.stack(
+        [
+            np.stack([cy * ct, -sy, cy * st], -1),
+            np.stack([sy * ct, cy, sy * st], -1),
+            np.stack([-st, zero, ct], -1),
+        ],
+        -2,
+    )
+
+
+def rotation(yaw: float, tilt: float = 0.0) -> np.ndarray:
+    """:func:`rotations` of one primitive: [3, 3]."""
+    return rotations(np.array([yaw], float), np.array([tilt], float))[0]
 
 
 def _box_triangles() -> tuple[np.ndarray, np.ndarray]:
@@ -145,13 +168,13 @@ def primitive_triangles(prim: Primitive, lod: int = 0) -> tuple[np.ndarray, np.n
     """Triangles of one primitive in world coordinates.
 
     Returns positions [3N, 3] and unit normals [3N, 3], counter-clockwise seen from outside.
-    A scale S = diag(size) and rotation R = Rz(yaw) map the unit solid: p = R S p0 + anchor,
-    and normals transform by the inverse transpose, n = R S^-1 n0 (then renormalised).
+    A scale S = diag(size) and rotation R = Rz(yaw) Ry(tilt) map the unit solid:
+    p = R S p0 + anchor, and normals transform by the inverse transpose, n = R S^-1 n0 (then
+    renormalised).
     """
     pos0, nrm0 = _UNIT[lod][prim.kind]
     size = np.asarray(prim.size, dtype=np.float64)
-    c, s = np.cos(prim.yaw), np.sin(prim.yaw)
-    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    rot = rotation(prim.yaw, prim.tilt)
     pos = (pos0 * size) @ rot.T + np.asarray(prim.anchor)
     nrm = (nrm0 / np.maximum(size, 1e-9)) @ rot.T
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
@@ -170,8 +193,8 @@ def bounding_spheres(prims: list[Primitive]) -> tuple[np.ndarray, np.ndarray]:
         elif p.kind == "ellipsoid":
             centres[i] = p.anchor
             radii[i] = max(sx, sy, sz)
-        else:
-            centres[i] = (p.anchor[0], p.anchor[1], p.anchor[2] + sz / 2)
+        else:  # the base disc's centre is the anchor: the middle is half the height up the axis
+            centres[i] = np.asarray(p.anchor) + rotation(p.yaw, p.tilt)[:, 2] * (sz / 2)
             radii[i] = np.sqrt(max(sx, sy) ** 2 + (sz / 2) ** 2)
     return centres, radii
 
@@ -199,14 +222,14 @@ def mesh_vertices(prims: list[Primitive], lod: int = 0) -> np.ndarray:
         pos0, nrm0 = _UNIT[lod][str(kind)]
         size = np.array([prims[i].size for i in ids], dtype=np.float64)[:, None, :]  # [M, 1, 3]
         anchor = np.array([prims[i].anchor for i in ids], dtype=np.float64)[:, None, :]
-        yaw = np.array([prims[i].yaw for i in ids], dtype=np.float64)
-        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        rot = rotations(  # [M, 3, 3]
+            np.array([prims[i].yaw for i in ids], float),
+            np.array([prims[i].tilt for i in ids], float),
+        )
 
-        def turn(v: np.ndarray, c: np.ndarray = c, s: np.ndarray = s) -> np.ndarray:
-            # Rz(yaw) applied to [M, V, 3]
-            return np.stack(
-                [c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1], v[..., 2]], axis=-1
-            )
+        def turn(v: np.ndarray, rot: np.ndarray = rot) -> np.ndarray:
+            # R = Rz(yaw) Ry(tilt) of each primitive applied to its vertices [M, V, 3]
+            return np.einsum("mij,mvj->mvi", rot, v)
 
         pos = turn(pos0[None] * size) + anchor
         nrm = turn(nrm0[None] / np.maximum(size, 1e-9))

@@ -36,6 +36,9 @@ def _pick(rng: np.random.Generator, options: list[Any]) -> Any:
     return options[int(rng.integers(len(options)))]
 
 
+BRANCH_TILT = np.deg2rad(50.0)  # a bare tree's branches, from vertical
+
+
 def tree(
     x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
 ) -> list[Primitive]:
@@ -66,18 +69,20 @@ def tree(
                 )
             )
     else:
-        # a leafless tree: a few slanted branches so it reads as a tree against snow, not a pole
+        # a leafless tree: a few branches slanting out of the trunk so it reads as a tree
+        # against snow, not a pole; each starts inside the trunk and leans away from it
         for k in range(3):
             a = yaw + k * 2.1
             z0 = h * (0.45 + 0.15 * k)
             out.append(
                 Primitive(
                     "cylinder",
-                    _local(x, y, a, 0.5, 0.0, z0),
+                    _local(x, y, a, 0.5 * r, 0.0, z0),
                     (r * 0.35, r * 0.35, h * 0.3),
                     _jitter(trunk, rng, 0.1),
                     "matte",
                     a,
+                    BRANCH_TILT,
                 )
             )
     return out
@@ -340,8 +345,9 @@ def orange_storage_box(
 def black_case(
     x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
 ) -> list[Primitive]:
+    # matte: a mirror-like "metal" case reflects the sky and reads slate grey, not black
     return [
-        Primitive("box", (x, y, 0.25), (0.6, 0.22, 0.5), (0.04, 0.04, 0.045), "metal", yaw),
+        Primitive("box", (x, y, 0.25), (0.6, 0.22, 0.5), (0.04, 0.04, 0.045), "matte", yaw),
         Primitive("box", (x, y, 0.53), (0.2, 0.05, 0.06), (0.02, 0.02, 0.02), "matte", yaw),
     ]
 
@@ -349,11 +355,11 @@ def black_case(
 def burgundy_rc_car(
     x: float, y: float, yaw: float, rng: np.random.Generator, p: dict[str, Any]
 ) -> list[Primitive]:
-    body = (0.45, 0.04, 0.12)
+    body = (0.45, 0.04, 0.12)  # matte: under the "metal" sky reflection it read mauve
     out = [
-        Primitive("box", (x, y, 0.14), (0.45, 0.24, 0.1), body, "metal", yaw),
+        Primitive("box", (x, y, 0.14), (0.45, 0.24, 0.1), body, "matte", yaw),
         Primitive(
-            "box", _local(x, y, yaw, -0.03, 0.0, 0.22), (0.22, 0.18, 0.07), body, "metal", yaw
+            "box", _local(x, y, yaw, -0.03, 0.0, 0.22), (0.22, 0.18, 0.07), body, "matte", yaw
         ),
     ]
     for sx in (-0.16, 0.16):
@@ -402,15 +408,19 @@ BUILDERS: dict[str, Callable[..., list[Primitive]]] = {
     **{name: info.builder for name, info in TARGETS.items()},
 }
 
-# footprint radius (m) used to keep objects out of the flight corridor; 0 = never blocks
+# footprint radius (m) used to keep objects out of the flight corridor; 0 = not by a circle
 FOOTPRINT: dict[str, float] = {
     "tree": 2.0,
     "bush": 1.0,
     "rock": 0.6,
-    "building": 0.0,  # placed far away by their groups' rings
+    "building": 0.0,  # by its outline (CLEARED_BY_OUTLINE)
     "metal_structure": 3.0,
     "lamp_post": 0.4,
     "patio": 0.0,
     "bench": 1.0,
     "chair": 0.5,
 }
+
+# kinds too large and too far from round for a footprint circle (a 30 m x 8 m block): such an
+# object is kept out of a corridor by its own outline seen from above
+CLEARED_BY_OUTLINE = frozenset({"building"})

@@ -10,7 +10,9 @@ rings around it (``ring: [r_min, r_max]`` metres, ``sector_deg`` to restrict the
 a group with ``fixed_layout: true`` is laid out from the scene's ``layout_seed`` — the same
 trees every flight, like a real place — and otherwise from the flight's seed. Objects that
 would stand in the flight corridor (the segment from the start to the target, widened by
-the object's footprint) are left out for that flight, so the target starts in view.
+the object's footprint) are left out for that flight, so the target starts in view; a
+building, too big for a footprint circle, is left out when its outline seen from above comes
+that close (``CORRIDOR_CLEARANCE`` m of the corridor, ``TARGET_CLEARANCE`` m of a target).
 
 Variants (``variants: {winter: {...}}``) are partial specs merged over the base, e.g. the
 thesis's summer / fall / winter-snow woods (Figure 4-2C); one is drawn per flight with
@@ -40,7 +42,8 @@ from flymimic.common.checks import (
 from flymimic.common.config import ConfigError, from_dict, read_file
 from flymimic.drone.world.geometry import MATERIALS, Primitive
 from flymimic.drone.world.object_params import check_params
-from flymimic.drone.world.objects import BUILDERS, FOOTPRINT, TARGETS
+from flymimic.drone.world.objects import BUILDERS, CLEARED_BY_OUTLINE, FOOTPRINT, TARGETS
+from flymimic.drone.world.obstacles import outline_near
 
 Range = Union[float, tuple[float, float]]  # noqa: UP007 - the alias is inspected at run time
 Colour = tuple[float, float, float]
@@ -62,6 +65,9 @@ def sample_range(value: Range, rng: np.random.Generator) -> float:
     lo, hi = value
     return float(rng.uniform(lo, hi))
 
+
+CORRIDOR_CLEARANCE = 1.0  # m, beyond an object's footprint, kept free either side of a corridor
+TARGET_CLEARANCE = 2.0  # m, beyond an object's footprint, kept free around a target
 
 ANGLE_RANGE = finite(interval=True)  # degrees, any turn; [lo, hi] drawn uniformly
 MAX_COUNT = 1000  # objects per group: more would take minutes to place and render
@@ -452,15 +458,36 @@ def _place_objects(
         yaw = np.deg2rad(sample_range(g.yaw_deg, grng))
         obj_rng = np.random.default_rng(grng.integers(2**31)) if g.fixed_layout else rng
         p = np.array([x, y])
-        if radius > 0:
-            near_target = any(np.linalg.norm(p - t) < radius + 2.0 for t in keep_clear)
-            in_corridor = any(
-                _segment_distance(p, np.asarray(a), np.asarray(b)) < radius + 1.0
-                for a, b in corridors
-            )
-            if near_target or in_corridor:
-                continue
-        parts.add(BUILDERS[g.kind](x, y, yaw, obj_rng, g.params), (g.kind, x, y, max(radius, 0.5)))
+        if radius > 0 and _footprint_in_the_way(p, radius, keep_clear, corridors):
+            continue
+        built = BUILDERS[g.kind](x, y, yaw, obj_rng, g.params)
+        if g.kind in CLEARED_BY_OUTLINE and _outline_in_the_way(built, keep_clear, corridors):
+            continue
+        parts.add(built, (g.kind, x, y, max(radius, 0.5)))
+
+
+def _footprint_in_the_way(
+    p: np.ndarray,
+    radius: float,
+    keep_clear: list[np.ndarray],
+    corridors: list[tuple[np.ndarray, np.ndarray]],
+) -> bool:
+    """Whether a footprint circle (centre p [2], radius m) stands near a target or a corridor."""
+    near_target = any(np.linalg.norm(p - t) < radius + TARGET_CLEARANCE for t in keep_clear)
+    return near_target or any(
+        _segment_distance(p, np.asarray(a), np.asarray(b)) < radius + CORRIDOR_CLEARANCE
+        for a, b in corridors
+    )
+
+
+def _outline_in_the_way(
+    built: list[Primitive],
+    keep_clear: list[np.ndarray],
+    corridors: list[tuple[np.ndarray, np.ndarray]],
+) -> bool:
+    """Whether an object's outline seen from above stands near a target or a corridor."""
+    near_target = any(outline_near(built, t, t, TARGET_CLEARANCE) for t in keep_clear)
+    return near_target or any(outline_near(built, a, b, CORRIDOR_CLEARANCE) for a, b in corridors)
 
 
 def _lighting(s: SceneSpec, rng: np.random.Generator) -> dict[str, Any]:
