@@ -1,9 +1,17 @@
+import json
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 
 from flymimic.drone.eval.protocol import (
+    FlightResult,
+    FlightSpec,
+    Judge,
     ProtocolConfig,
     balanced_flights,
+    finished_flights,
+    flight_file,
     fly_one,
     run_flights,
     score_trajectory,
@@ -11,7 +19,7 @@ from flymimic.drone.eval.protocol import (
     summarise,
 )
 from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
-from flymimic.drone.world.scene import load_scene
+from flymimic.drone.world.scene import load_scene, scene_from_dict
 
 
 def _traj(seconds, distance, in_view=True, offset=(0.0, 0.0), dt=0.1):
@@ -140,3 +148,62 @@ def test_parallel_workers_give_the_same_results_as_one_process():
     one = run_flights("urban_lawn", ExpertFactory(), flights)
     two = run_flights("urban_lawn", ExpertFactory(), flights, workers=2)
     assert [r.path for r in one] == [r.path for r in two]
+
+
+def test_each_crash_names_what_it_hit_and_obstacles_count_only_when_solid():
+    judge = Judge(ProtocolConfig())
+    assert judge.update(0.1, 5.0, True, (0, 0), 1.5, "tree") == "crash" and judge.hit == "tree"
+    judge = Judge(ProtocolConfig())
+    assert judge.update(0.1, 0.2, True, (0, 0), 1.5) == "crash" and judge.hit == "target"
+    judge = Judge(ProtocolConfig())
+    assert judge.update(0.1, 5.0, True, (0, 0), 0.05) == "crash" and judge.hit == "ground"
+    judge = Judge(ProtocolConfig(solid_obstacles=False))
+    assert judge.update(0.1, 5.0, True, (0, 0), 1.5, "tree") is None and judge.hit is None
+
+
+class _Sideways:
+    """Flies left (body +y) at 2.5 m/s."""
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, frame, dt):
+        return np.array([0.0, 2.5, 0.0, 0.0])
+
+
+def test_flying_into_a_building_is_a_crash_that_names_the_building():
+    # the start is 10 m west of the target, facing it; a block stands 4.5 m north of the
+    # approach, beside the corridor (so the scene keeps it), across the drone's sideways path
+    block = {
+        "kind": "building",
+        "positions": [[-8.0, 6.5]],
+        "yaw_deg": 0,
+        "params": {"width": [6, 6], "depth": [4, 4], "floors": [2, 3]},
+    }
+    spec = scene_from_dict(
+        {"name": "block", "approach_heading_deg": 180, "target_yaw_deg": 0, "groups": [block]}
+    )
+    world = DroneWorld(spec, WorldConfig(renderer="none", wind_scale=0.0))
+    flight = FlightSpec(0, "centre", 10.0)
+    res, _ = fly_one(world, _Sideways(), flight, ProtocolConfig())
+    assert res.outcome == "crash" and res.hit == "building" and res.start_redraws == 0
+    y = res.path[-1][2]
+    assert 4.5 - 0.45 - 0.26 <= y <= 4.5 - 0.45 + 1e-6  # the body meets the wall (step 0.25 m)
+    assert summarise([res], "block", "sideways")["crashes_by_hit"] == {"building": 1}
+    ghost, _ = fly_one(world, _Sideways(), flight, ProtocolConfig(solid_obstacles=False))
+    assert ghost.outcome != "crash" and ghost.hit is None  # the old rule: it flies through
+
+
+def test_flights_kept_before_crashes_named_what_they_hit_are_read_back(tmp_path):
+    cfg = ProtocolConfig()
+    flight = FlightSpec(4, "left", 10.0)
+    flown_with = {"key": {"candidate": "expert"}, "protocol": asdict(cfg)}
+    old = asdict(FlightResult(4, "left", 10.0, "crash", 3.0, 0.3, None))
+    del old["hit"], old["start_redraws"]  # what a flight file held before
+    path = flight_file(tmp_path, flight)
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps({**old, "flown_with": json.loads(json.dumps(flown_with))}))
+    done = finished_flights(tmp_path, [flight], json.loads(json.dumps(flown_with)))
+    (res,) = done.values()
+    assert res.outcome == "crash" and res.hit is None and res.start_redraws == 0
+    assert summarise([res], "x", "y")["crashes_by_hit"] == {"unknown": 1}

@@ -49,6 +49,8 @@ def test_mesh_vertices_matches_per_primitive_triangles():
         Primitive("ellipsoid", (3.0, 0.0, 4.0), (2.0, 1.5, 1.0), (0.7, 0.8, 0.9), "leaves", -0.4),
         Primitive("cone", (-2.0, 1.0, 1.0), (1.5, 1.5, 5.0), (0.2, 0.4, 0.1), "matte", 2.0),
         Primitive("box", (0.0, 0.0, 0.2), (0.3, 0.3, 0.4), (1.0, 0.0, 0.0), "emissive", 0.0),
+        Primitive("cylinder", (1.0, 1.0, 3.0), (0.1, 0.1, 2.0), (0.3, 0.2, 0.1), "matte", 0.5, 0.9),
+        Primitive("box", (2.0, 1.0, 3.0), (0.5, 0.2, 1.0), (0.3, 0.2, 0.1), "matte", -0.5, 0.4),
     ]
     for lod in (0, 1):
         v = mesh_vertices(prims, lod)
