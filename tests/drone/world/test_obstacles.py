@@ -162,8 +162,8 @@ def test_starts_in_the_scenes_with_buildings_are_clear_at_every_range_distance(e
     _check_starts(env, range(6))
 
 
-# every preset, 30 flights (10 per slot) per distance: about a minute; CI runs it after the
-# default suite
+# every preset, 30 flights (10 per slot) per distance: minutes (7.8 on a loaded 2-core
+# machine); CI runs it after the default suite
 @pytest.mark.slow
 @pytest.mark.parametrize("env", available_scenes())
 def test_every_start_of_every_preset_is_clear_at_every_range_distance(env):

@@ -10,9 +10,11 @@ rings around it (``ring: [r_min, r_max]`` metres, ``sector_deg`` to restrict the
 a group with ``fixed_layout: true`` is laid out from the scene's ``layout_seed`` — the same
 trees every flight, like a real place — and otherwise from the flight's seed. Objects that
 would stand in the flight corridor (the segment from the start to the target, widened by
-the object's footprint) are left out for that flight, so the target starts in view; a
-building, too big for a footprint circle, is left out when its outline seen from above comes
-that close (``CORRIDOR_CLEARANCE`` m of the corridor, ``TARGET_CLEARANCE`` m of a target).
+the object's footprint) are left out for that flight, so the target starts in view. A solid
+object is also left out when its outline seen from above comes within ``OUTLINE_CLEARANCE``
+m of a corridor — a tree's canopy can reach past its footprint, over a drone that climbs to
+keep a far target centred — and a building, too big for a footprint circle, when its outline
+comes within ``TARGET_CLEARANCE`` m of a target.
 
 Variants (``variants: {winter: {...}}``) are partial specs merged over the base, e.g. the
 thesis's summer / fall / winter-snow woods (Figure 4-2C); one is drawn per flight with
@@ -43,7 +45,7 @@ from flymimic.common.config import ConfigError, from_dict, read_file
 from flymimic.drone.world.geometry import MATERIALS, Primitive
 from flymimic.drone.world.object_params import check_params
 from flymimic.drone.world.objects import BUILDERS, CLEARED_BY_OUTLINE, FOOTPRINT, TARGETS
-from flymimic.drone.world.obstacles import outline_near
+from flymimic.drone.world.obstacles import SOLID_KINDS, outline_near
 
 Range = Union[float, tuple[float, float]]  # noqa: UP007 - the alias is inspected at run time
 Colour = tuple[float, float, float]
@@ -68,6 +70,10 @@ def sample_range(value: Range, rng: np.random.Generator) -> float:
 
 CORRIDOR_CLEARANCE = 1.0  # m, beyond an object's footprint, kept free either side of a corridor
 TARGET_CLEARANCE = 2.0  # m, beyond an object's footprint, kept free around a target
+# m between a solid's outline seen from above and a corridor: the drone's body (0.45 m) and
+# the sideways wander of a pilot flying the corridor (the expert strays up to about 1.5 m
+# from the straight line on a 45 m approach, docs/experiments/drone-obstacles.md)
+OUTLINE_CLEARANCE = 2.0
 
 ANGLE_RANGE = finite(interval=True)  # degrees, any turn; [lo, hi] drawn uniformly
 MAX_COUNT = 1000  # objects per group: more would take minutes to place and render
@@ -461,7 +467,9 @@ def _place_objects(
         if radius > 0 and _footprint_in_the_way(p, radius, keep_clear, corridors):
             continue
         built = BUILDERS[g.kind](x, y, yaw, obj_rng, g.params)
-        if g.kind in CLEARED_BY_OUTLINE and _outline_in_the_way(built, keep_clear, corridors):
+        if g.kind in SOLID_KINDS and _outline_in_the_way(
+            built, keep_clear if g.kind in CLEARED_BY_OUTLINE else [], corridors
+        ):
             continue
         parts.add(built, (g.kind, x, y, max(radius, 0.5)))
 
@@ -487,7 +495,7 @@ def _outline_in_the_way(
 ) -> bool:
     """Whether an object's outline seen from above stands near a target or a corridor."""
     near_target = any(outline_near(built, t, t, TARGET_CLEARANCE) for t in keep_clear)
-    return near_target or any(outline_near(built, a, b, CORRIDOR_CLEARANCE) for a, b in corridors)
+    return near_target or any(outline_near(built, a, b, OUTLINE_CLEARANCE) for a, b in corridors)
 
 
 def _lighting(s: SceneSpec, rng: np.random.Generator) -> dict[str, Any]:
