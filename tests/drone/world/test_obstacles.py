@@ -10,7 +10,7 @@ from flymimic.drone.eval.protocol import SLOTS, FlightSpec, ProtocolConfig, clea
 from flymimic.drone.world.drone_world import CAMERA_DROP, DroneWorld, Start, WorldConfig
 from flymimic.drone.world.geometry import Primitive, mesh_vertices
 from flymimic.drone.world.obstacles import SOLID_KINDS, Obstacles, outline_near
-from flymimic.drone.world.scene import available_scenes, scene_from_dict
+from flymimic.drone.world.scene import available_scenes, instantiate, scene_from_dict
 
 GREY = (0.5, 0.5, 0.5)
 RANGE_DISTANCES = (10.0, 20.0, 30.0, 45.0)  # Table 5.2
@@ -205,3 +205,21 @@ def test_flying_into_a_tree_sets_collided_to_tree():
     trunk = world.scene.primitives[world.scene.spans[-1][0]]
     gap = 6.0 - world.state.position[0]  # the body touches the trunk about when gap = r + R
     assert gap <= trunk.size[0] + world.config.body_radius + 1e-9
+
+
+def test_the_scene_leaves_out_a_building_across_the_corridor_and_keeps_one_beside_it():
+    block = {"kind": "building", "yaw_deg": 0, "params": {"width": [12, 12], "depth": [8, 8]}}
+    spec = scene_from_dict(
+        {
+            "name": "blocks",
+            "groups": [
+                {**block, "positions": [[-20.0, 3.0]]},  # y from -1 to 7: across the x axis
+                {**block, "positions": [[-20.0, 10.0]]},  # y from 6 to 14
+            ],
+        }
+    )
+    corridor = [(np.array([-40.0, 0.0]), np.zeros(2))]
+    kept = [(x, y) for k, x, y, _ in instantiate(spec, 0, corridors=corridor).footprints]
+    assert (-20.0, 10.0) in kept and (-20.0, 3.0) not in kept
+    everything = [(x, y) for k, x, y, _ in instantiate(spec, 0).footprints]
+    assert (-20.0, 3.0) in everything  # without the corridor it stands
