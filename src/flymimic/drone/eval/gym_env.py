@@ -5,7 +5,8 @@ success, loss of the target, timeout or crash. Observation: uint8 [H, W, 3] came
 Action: float32 [4] = (vx, vy, vz m/s, yaw rate rad/s), body frame, clipped to the flight
 controller's limits. Reward: 1 on success, -1 on failure, and a small shaping term, the
 decrease in distance to the target per step (users with their own reward use ``info``).
-``info``: distance, target_in_view, target_offset, success, outcome, dt, time, position, yaw.
+``info``: distance, target_in_view, target_offset, success, outcome, hit (what a crash hit),
+dt, time, position, yaw.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from flymimic.drone.eval.protocol import SLOTS, FlightSpec, Judge, ProtocolConfig, start_pose
+from flymimic.drone.eval.protocol import SLOTS, FlightSpec, Judge, ProtocolConfig, clear_start
 from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
 
 
@@ -53,6 +54,7 @@ class FlyToTargetEnv(gym.Env):
             "target_offset": v.offset.copy(),
             "success": outcome == "success",
             "outcome": outcome,
+            "hit": self._judge.hit,
             "dt": dt,
             "time": self.world.time,
             "position": self.world.state.position.copy(),
@@ -70,10 +72,8 @@ class FlyToTargetEnv(gym.Env):
         flight = FlightSpec(
             seed=flight_seed, slot=slot, distance=float(options.get("distance", self.distance))
         )
-        self._frame = self.world.reset(
-            flight.seed,
-            start_pose(self.world.spec, flight, self.protocol, self.world.config.camera.hfov_deg),
-        )
+        start, _ = clear_start(self.world, flight, self.protocol)
+        self._frame = self.world.reset(flight.seed, start)
         self._judge = Judge(
             self.protocol, self.world.scene.target_radius[self.world.target], flight.distance
         )
@@ -85,7 +85,12 @@ class FlyToTargetEnv(gym.Env):
         self._frame, dt = self.world.step(np.asarray(action, dtype=np.float64))
         v = self.world.target_view()
         outcome = self._judge.update(
-            self.world.time, v.distance, v.in_view, v.offset, float(self.world.state.position[2])
+            self.world.time,
+            v.distance,
+            v.in_view,
+            v.offset,
+            float(self.world.state.position[2]),
+            self.world.collided,
         )
         if outcome is None and self.world.time >= self._max_t:
             outcome = "timeout"
