@@ -12,9 +12,10 @@ trees every flight, like a real place — and otherwise from the flight's seed. 
 would stand in the flight corridor (the segment from the start to the target, widened by
 the object's footprint) are left out for that flight, so the target starts in view. A solid
 object is also left out when its outline seen from above comes within ``OUTLINE_CLEARANCE``
-m of a corridor — a tree's canopy can reach past its footprint, over a drone that climbs to
-keep a far target centred — and a building, too big for a footprint circle, when its outline
-comes within ``TARGET_CLEARANCE`` m of a target.
+m of a corridor (more on a long one: ``OUTLINE_CLEARANCE_PER_M`` of its length) — a tree's
+canopy can reach past its footprint, over a drone that climbs to keep a far target centred,
+and a pilot wanders off the straight line — and a building, too big for a footprint circle,
+when its outline comes within ``TARGET_CLEARANCE`` m of a target.
 
 Variants (``variants: {winter: {...}}``) are partial specs merged over the base, e.g. the
 thesis's summer / fall / winter-snow woods (Figure 4-2C); one is drawn per flight with
@@ -70,10 +71,12 @@ def sample_range(value: Range, rng: np.random.Generator) -> float:
 
 CORRIDOR_CLEARANCE = 1.0  # m, beyond an object's footprint, kept free either side of a corridor
 TARGET_CLEARANCE = 2.0  # m, beyond an object's footprint, kept free around a target
-# m between a solid's outline seen from above and a corridor: the drone's body (0.45 m) and
-# the sideways wander of a pilot flying the corridor (the expert strays up to about 1.5 m
-# from the straight line on a 45 m approach, docs/experiments/drone-obstacles.md)
+# m between a solid's outline seen from above and a corridor of length L: at least
+# OUTLINE_CLEARANCE, and OUTLINE_CLEARANCE_PER_M x L on a long one. It holds the drone's body
+# (0.45 m) and the sideways wander of a pilot flying the corridor, which grows with its length
+# (the expert strays up to 0.09 L from the straight line, docs/experiments/drone-obstacles.md)
 OUTLINE_CLEARANCE = 2.0
+OUTLINE_CLEARANCE_PER_M = 0.11
 
 ANGLE_RANGE = finite(interval=True)  # degrees, any turn; [lo, hi] drawn uniformly
 MAX_COUNT = 1000  # objects per group: more would take minutes to place and render
@@ -495,7 +498,15 @@ def _outline_in_the_way(
 ) -> bool:
     """Whether an object's outline seen from above stands near a target or a corridor."""
     near_target = any(outline_near(built, t, t, TARGET_CLEARANCE) for t in keep_clear)
-    return near_target or any(outline_near(built, a, b, OUTLINE_CLEARANCE) for a, b in corridors)
+    return near_target or any(
+        outline_near(built, a, b, _outline_clearance(a, b)) for a, b in corridors
+    )
+
+
+def _outline_clearance(a: np.ndarray, b: np.ndarray) -> float:
+    """m kept between a solid's outline and the corridor a -> b (see OUTLINE_CLEARANCE)."""
+    length = float(np.linalg.norm(np.asarray(b, float) - np.asarray(a, float)))
+    return max(OUTLINE_CLEARANCE, OUTLINE_CLEARANCE_PER_M * length)
 
 
 def _lighting(s: SceneSpec, rng: np.random.Generator) -> dict[str, Any]:
