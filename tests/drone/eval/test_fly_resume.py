@@ -143,3 +143,16 @@ def test_interrupted_flying_keeps_finished_flights_and_the_rerun_completes(tmp_p
         assert f"flown {n - len(kept)}" in rerun.stdout
     assert all((out / "flights" / name).read_bytes() == data for name, data in kept.items())
     assert json.loads((out / "summary.json").read_text())["flights"] == n
+
+
+def test_a_cell_is_keyed_by_the_rules_and_a_scripted_pilot_by_its_code(monkeypatch):
+    import dataclasses
+
+    import flymimic.drone.eval.cells as cells
+
+    key = cells.cell_key("threshold", "urban_lawn", "tiny")
+    assert key["checkpoint_digest"].startswith("threshold-") and key["rules_digest"]
+    assert cells.cell_key("threshold", "urban_lawn", "tiny") == key  # stable
+    softer = dataclasses.make_dataclass("P", [("solid_obstacles", bool, False)])
+    monkeypatch.setattr(cells, "ProtocolConfig", softer)
+    assert cells.cell_key("threshold", "urban_lawn", "tiny")["rules_digest"] != key["rules_digest"]

@@ -31,6 +31,7 @@ from flymimic.common.files import atomic_write_json, atomic_write_text
 from flymimic.drone.eval.protocol import (
     FlightResult,
     FlightSpec,
+    ProtocolConfig,
     flight_file,
     flight_starts,
     run_flights,
@@ -82,8 +83,8 @@ def policy_factory(policy: str | Path | None, device: str = "cpu") -> Any:
 
 def checkpoint_digest(policy: str | Path) -> str:
     """Of the files a policy loads from, so a folder trained again is flown again."""
-    if str(policy) in SCRIPTED:
-        return str(policy)  # no files: the same pilot every time
+    if str(policy) in SCRIPTED:  # no files: the pilot is its code, so an edited pilot flies again
+        return _pilot_digest(str(policy))
     h = hashlib.sha256()
     if Path(policy).is_file():  # an exported .onnx policy: the file is all it loads
         h.update(Path(policy).read_bytes())
@@ -91,6 +92,27 @@ def checkpoint_digest(policy: str | Path) -> str:
     for f in sorted(p for p in trained_checkpoint(policy).iterdir() if p.is_file()):
         h.update(f.name.encode() + f.read_bytes())
     return h.hexdigest()[:16]
+
+
+def _pilot_digest(name: str) -> str:
+    """Of the source of a policy flown by name (hover is defined here)."""
+    import importlib
+
+    module = {EXPERT: "expert", THRESHOLD: "threshold"}.get(name)
+    if module is None:
+        return name
+    source = importlib.import_module(f"flymimic.drone.policies.{module}").__file__
+    return f"{name}-{hashlib.sha256(Path(source).read_bytes()).hexdigest()[:12]}"
+
+
+def rules_digest() -> str:
+    """Of the protocol's rules and the drone's body (what counts as a crash, a success, a start),
+    so cells flown under other rules are flown again."""
+    rules = {
+        "protocol": dataclasses.asdict(ProtocolConfig()),
+        "world": dataclasses.asdict(WorldConfig()),
+    }
+    return hashlib.sha256(json.dumps(rules, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def scene_digest(scene: str) -> str:
@@ -108,6 +130,7 @@ def cell_key(policy: str | Path | None, scene: str, renderer: str) -> dict[str, 
         "scene": scene,
         "scene_digest": scene_digest(scene),
         "renderer": renderer,
+        "rules_digest": rules_digest(),
     }
 
 
@@ -126,6 +149,7 @@ def fly_key(
         "scene": scene,
         "scene_digest": scene_digest(scene),
         "renderer": renderer,
+        "rules_digest": rules_digest(),
     }
 
 
