@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from flymimic.common.checks import at_least, more_than
+from flymimic.common.flags import MAY_BE_EMPTY
 
 ARCHS = (
     "lstm",
@@ -83,8 +84,8 @@ class BenchmarkProfile:
     every architecture trains its core on that policy's frozen head, which costs a third as much"""
     archs: tuple[str, ...] = ARCHS
     """Table 5.1's rows"""
-    no_synthetic_archs: tuple[str, ...] = ARCHS
-    """the architectures also trained without Algorithm 1 (the ablation)"""
+    no_synthetic_archs: tuple[str, ...] = field(default=ARCHS, metadata=MAY_BE_EMPTY)
+    """the architectures also trained without Algorithm 1 (the ablation; the flag alone: none)"""
     envs: tuple[str, ...] = ENVIRONMENTS
     """Table 5.1's environments"""
     flights: int = field(default=20, metadata=at_least(1))
