@@ -35,40 +35,10 @@ def map_in_processes(
     on_done: Callable[[int, Any], None] | None = None,
 ) -> list[Any]:
     """``[fn(job) for job in jobs]``, in ``workers`` spawned processes when there are more than
-    one of each, else here; ``fn`` and the jobs must pickle. Spawned, not forked: a forked child
-    would inherit the parent's torch thread pool and any live GL context. If the map is
-    interrupted (an error, Ctrl-C, SIGTERM) the workers are terminated, not left to finish.
-    ``on_done(index, result)`` runs here as each job finishes, in the order they finish."""
-    jobs = list(jobs)
-    on_done = on_done or (lambda index, result: None)
-    if workers <= 1 or len(jobs) <= 1:
-        results = []
-        for i, job in enumerate(jobs):
-            results.append(fn(job))
-            on_done(i, results[-1])
-        return results
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    one of each, else here; ``fn`` and the jobs must pickle. If the map is interrupted (an
+    error, Ctrl-C, SIGTERM) the workers are terminated, not left to finish. ``on_done(index,
+    result)`` runs here as each job finishes, in the order they finish. The local
+    :class:`~flymimic.common.executors.Executor`'s map."""
+    from flymimic.common.executors import Executor
 
-    with sigterm_raises():
-        pool = ProcessPoolExecutor(
-            min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn")
-        )
-        try:
-            futures = [pool.submit(fn, job) for job in jobs]
-            pending = set(futures)
-            while pending:  # a failure surfaces at once, not after the jobs before it
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in sorted(done, key=futures.index):
-                    if f.exception() is not None:
-                        raise f.exception()
-                    on_done(futures.index(f), f.result())
-            return [f.result() for f in futures]
-        except BaseException:
-            # shutdown() alone waits for the running jobs; the executor has no public kill
-            # before Python 3.14
-            for process in list((pool._processes or {}).values()):
-                process.terminate()
-            raise
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+    return Executor("local", workers).map(fn, list(jobs), on_done)

@@ -1,0 +1,344 @@
+"""Where independent jobs run: here and in local worker processes, or as Ray tasks on a cluster.
+
+    executor = Executor("ray", workers=6, address="auto", gpus=1)
+    rows = executor.map(train_and_evaluate, jobs, on_done=lambda i, row: print(i, "done"))
+
+:meth:`Executor.map` is ``[fn(job) for job in jobs]`` with one contract on both executors:
+
+- at most ``workers`` jobs run at once: local spawned processes (one job here when
+  ``workers`` is 1), or Ray tasks in flight, each asking the cluster for ``cpus`` CPUs and
+  ``gpus`` GPUs, so a cluster runs them where those are free;
+- ``jobs`` is drawn lazily: the next job is taken once a running one has finished and its
+  ``on_done(index, result)`` has run here (a tuning loop asks its study for the next trial
+  after telling it the last one);
+- the results come back in job order; the first job that fails raises its own exception here
+  and the other jobs are ended (terminated processes, cancelled tasks), not awaited.
+
+No shared filesystem is assumed. :func:`map_with_files` runs ``fn(job, folder, inputs)`` with
+``folder`` a fresh empty folder on whatever machine runs the job; every file the job writes
+there comes back with its result (relative path -> bytes) and lands under the driver's ``out``
+as the job finishes, so a stopped run keeps the files of the jobs that finished, and both
+executors write the same files by the same code. ``inputs`` are the driver's files every job
+reads (a dataset): the local pool reads them where they are (same machine), Ray puts their
+bytes in its object store once and each task writes them to a folder of its own.
+
+Ray (``pip install 'flymimic[cluster]'``) is imported only for ``kind="ray"``. Its ``address``:
+None starts a Ray on this machine for the map (and stops it after); ``auto`` joins the cluster
+this machine belongs to (``ray start``); ``ray://HOST:PORT`` connects as a Ray client;
+``HOST:PORT`` is a head node's GCS address. A Ray already initialised in this process (a test's)
+is used as it is. The cluster's nodes need flymimic and its dependencies installed.
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sized
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from flymimic.common.cli import CommandFailed, UsageError
+from flymimic.common.files import atomic_write
+
+Kind = Literal["local", "ray"]
+KINDS = ("local", "ray")
+INSTALL_RAY = "pip install 'flymimic[cluster]'"
+_ADDRESS = re.compile(r"(auto|ray://[^\s:/]+:\d+|[^\s:/]+:\d+)")
+
+
+def check_executor(kind: str, address: str | None) -> None:
+    """Refuse, in one line, an unknown executor, a malformed Ray address, an address for the
+    local executor, or Ray asked for where it is not installed (before anything runs)."""
+    if kind not in KINDS:
+        raise UsageError(f"--executor: expected one of {', '.join(KINDS)}, got {kind!r}")
+    if address is not None and kind != "ray":
+        raise UsageError("--ray-address needs --executor ray")
+    if address is not None and not _ADDRESS.fullmatch(address):
+        raise UsageError(
+            f"--ray-address: expected auto, ray://HOST:PORT or HOST:PORT, got {address!r}"
+        )
+    if kind == "ray":
+        import_ray()
+
+
+def import_ray():
+    """The ``ray`` module, or a one-line UsageError naming the extra that installs it."""
+    try:
+        import ray
+    except ImportError:
+        raise UsageError(f"--executor ray needs Ray: {INSTALL_RAY}") from None
+    return ray
+
+
+@dataclass(frozen=True)
+class Executor:
+    """Where :meth:`map` runs its jobs; see the module docstring."""
+
+    kind: Kind = "local"
+    workers: int = 1
+    """jobs at once: local processes, or Ray tasks in flight"""
+    address: str | None = None
+    """Ray only: None (a Ray on this machine), auto, ray://HOST:PORT or HOST:PORT"""
+    cpus: float = 1.0
+    """Ray only: CPUs each job asks for"""
+    gpus: float = 0.0
+    """Ray only: GPUs each job asks for (1 for a job that trains on CUDA)"""
+
+    def map(
+        self,
+        fn: Callable[..., Any],
+        jobs: Iterable[Any],
+        on_done: Callable[[int, Any], None] | None = None,
+        common: Any = None,
+    ) -> list[Any]:
+        """``[fn(job) for job in jobs]`` (``fn(job, common)`` when ``common`` is given: one
+        value every job receives, put in Ray's object store once); ``fn``, the jobs and the
+        results must pickle."""
+        on_done = on_done or (lambda index, result: None)
+        if self.kind == "ray":
+            with ray_session(self.address) as ray:
+                return _map_on_ray(ray, self, fn, jobs, on_done, common)
+        call = fn if common is None else _WithCommon(fn, common)
+        if self.workers <= 1 or (isinstance(jobs, Sized) and len(jobs) <= 1):
+            return _map_here(call, jobs, on_done)
+        return _map_in_pool(call, jobs, self.workers, on_done)
+
+    def carry(self, inputs: Mapping[str, Path]) -> dict[str, Path | bytes]:
+        """``inputs`` (name -> file here) as a job receives them: the paths themselves for the
+        local pool (this machine's filesystem), the files' bytes for Ray."""
+        if self.kind == "local":
+            return dict(inputs)
+        return {name: Path(path).read_bytes() for name, path in inputs.items()}
+
+
+@dataclass(frozen=True)
+class _WithCommon:
+    fn: Callable[[Any, Any], Any]
+    common: Any
+
+    def __call__(self, job: Any) -> Any:
+        return self.fn(job, self.common)
+
+
+def _map_here(fn, jobs, on_done) -> list[Any]:
+    results = []
+    for i, job in enumerate(jobs):
+        results.append(fn(job))
+        on_done(i, results[-1])
+    return results
+
+
+def _drive(
+    jobs: Iterable[Any],
+    workers: int,
+    submit: Callable[[Any], Any],
+    wait_any: Callable[[list[Any]], tuple[Any, Any]],
+    end: Callable[[list[Any]], None],
+    on_done: Callable[[int, Any], None],
+) -> list[Any]:
+    """The loop both executors share: keep ``workers`` jobs submitted, draw the next job as
+    one finishes; ``wait_any(handles)`` -> (a finished handle, its result) or raises the job's
+    error; ``end(handles)`` stops the unfinished ones after an error or an interrupt."""
+    todo: Iterator[Any] = iter(jobs)
+    index_of: dict[Any, int] = {}
+    results: dict[int, Any] = {}
+    drawn = 0
+
+    def fill() -> None:
+        nonlocal drawn
+        while len(index_of) < workers and (job := next(todo, _END)) is not _END:
+            index_of[submit(job)] = drawn
+            drawn += 1
+
+    try:
+        fill()
+        while index_of:
+            handle, result = wait_any(list(index_of))
+            index = index_of.pop(handle)
+            results[index] = result
+            on_done(index, result)
+            fill()
+    except BaseException:
+        end(list(index_of))
+        raise
+    return [results[i] for i in range(drawn)]
+
+
+_END = object()
+
+
+def _map_in_pool(fn, jobs, workers: int, on_done) -> list[Any]:
+    """Spawned processes, not forked: a forked child would inherit the parent's torch thread
+    pool and any live GL context. Processes start as jobs need them, up to ``workers``."""
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    from flymimic.common.processes import sigterm_raises
+
+    def wait_any(futures):
+        done, _ = wait(futures, return_when=FIRST_COMPLETED)
+        first = min(done, key=futures.index)  # the earliest submitted of those done
+        return first, first.result()  # a job's exception is raised here
+
+    def end(futures) -> None:
+        # shutdown() alone waits for the running jobs; the executor has no public kill
+        # before Python 3.14
+        for process in list((pool._processes or {}).values()):
+            process.terminate()
+
+    with sigterm_raises():
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+        try:
+            return _drive(jobs, workers, lambda job: pool.submit(fn, job), wait_any, end, on_done)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+@contextmanager
+def ray_session(address: str | None) -> Iterator[Any]:
+    """Ray, connected: the Ray this process already initialised, else one started or joined
+    for the block (and shut down after). One that cannot be reached is one UsageError."""
+    ray = import_ray()
+    if ray.is_initialized():
+        yield ray
+        return
+    options: dict[str, Any] = {"address": address, "log_to_driver": True}
+    if address is None:
+        options["include_dashboard"] = False  # seconds of startup for a page nobody opens
+    else:
+        _probe(address)
+    try:
+        ray.init(**options)
+    except Exception as e:  # noqa: BLE001 - Ray raises ConnectionError, RuntimeError, ValueError
+        reason = " ".join(str(e).split())[:200]
+        where = "a Ray on this machine" if address is None else f"Ray at {address!r}"
+        raise UsageError(f"--ray-address: cannot reach {where} ({reason})") from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _probe(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse a HOST:PORT (or ray://HOST:PORT) that takes no TCP connection: Ray itself keeps
+    retrying such an address for many minutes."""
+    import socket
+
+    if address == "auto":
+        return
+    host, port = address.removeprefix("ray://").rsplit(":", 1)
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        reason = e.strerror or type(e).__name__
+        raise UsageError(f"--ray-address: cannot reach Ray at {address!r} ({reason})") from None
+
+
+def _map_on_ray(ray, executor: Executor, fn, jobs, on_done, common) -> list[Any]:
+    task = ray.remote(num_cpus=executor.cpus, num_gpus=executor.gpus)(_call)
+    common_ref = ray.put(common) if common is not None else None
+
+    def submit(job):
+        # a top-level ObjectRef argument reaches the task as its value
+        return task.remote(fn, job, common_ref is not None, common_ref)
+
+    def wait_any(refs):
+        (ref,), _ = ray.wait(refs, num_returns=1)
+        try:
+            return ref, ray.get(ref)
+        except ray.exceptions.RayTaskError as e:  # the job's own exception, not Ray's wrapper
+            cause = getattr(e, "cause", None)
+            raise (cause if isinstance(cause, BaseException) else e) from e
+        except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError) as e:
+            raise CommandFailed(
+                f"a Ray worker died ({type(e).__name__}); what finished is kept"
+            ) from e
+
+    def end(refs) -> None:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+
+    return _drive(jobs, executor.workers, submit, wait_any, end, on_done)
+
+
+def _call(fn, job, with_common: bool, common):
+    return fn(job, common) if with_common else fn(job)
+
+
+# --- files that come back to the driver ------------------------------------------------------
+
+
+def map_with_files(
+    executor: Executor,
+    fn: Callable[[Any, Path, dict[str, Path]], Any],
+    jobs: Iterable[Any],
+    out: str | Path,
+    inputs: Mapping[str, Path] | None = None,
+    on_done: Callable[[int, Any], None] | None = None,
+) -> list[Any]:
+    """``executor.map`` of ``fn(job, folder, inputs)``: ``folder`` is a fresh empty folder on
+    the machine that runs the job, and what the job writes there lands under ``out`` here as
+    the job finishes (before its ``on_done``); ``inputs`` maps each name of ``inputs`` given
+    here to a readable copy of that file there. Returns the results in job order."""
+    out = Path(out)
+    on_done = on_done or (lambda index, result: None)
+
+    def land(index: int, returned: tuple[Any, dict[str, bytes]]) -> None:
+        result, files = returned
+        land_files(files, out)
+        on_done(index, result)
+
+    carried = executor.carry(inputs or {})
+    returned = executor.map(ReturningFiles(fn), jobs, on_done=land, common=carried)
+    return [result for result, files in returned]
+
+
+@dataclass(frozen=True)
+class ReturningFiles:
+    """``fn(job, folder, inputs)`` in a temporary folder of its own, returning
+    ``(result, {relative path: bytes})`` of every file written there; the folder is removed."""
+
+    fn: Callable[[Any, Path, dict[str, Path]], Any]
+
+    def __call__(self, job: Any, carried: Mapping[str, Path | bytes]) -> tuple[Any, dict]:
+        with tempfile.TemporaryDirectory(prefix="flymimic-job-") as tmp:
+            folder, given = Path(tmp) / "out", Path(tmp) / "inputs"
+            folder.mkdir()
+            inputs = _unpack_inputs(carried, given)
+            result = self.fn(job, folder, inputs)
+            return result, read_files(folder)
+
+
+def _unpack_inputs(carried: Mapping[str, Path | bytes], folder: Path) -> dict[str, Path]:
+    """Paths stay as they are; bytes become files named after their key under ``folder``."""
+    inputs = {}
+    for name, value in carried.items():
+        if isinstance(value, bytes):
+            path = folder / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(value)
+            value = path
+        inputs[name] = Path(value)
+    return inputs
+
+
+def read_files(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder``: its path relative to ``folder`` (with /) -> its bytes."""
+    return {
+        path.relative_to(folder).as_posix(): path.read_bytes()
+        for path in sorted(folder.rglob("*"))
+        if path.is_file()
+    }
+
+
+def land_files(files: Mapping[str, bytes], out: Path) -> None:
+    """Write each file under ``out`` at its relative path, replacing one already there (each
+    through a temporary sibling, so a reader never sees half a file)."""
+    for relative, data in files.items():
+        if ".." in Path(relative).parts or Path(relative).is_absolute():
+            raise ValueError(f"a job returned a file outside its folder: {relative!r}")
+        target = out / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(target, lambda tmp, data=data: tmp.write_bytes(data))

@@ -1,0 +1,165 @@
+"""The executors' one contract, on the local pool and on a local Ray (two CPUs)."""
+
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from flymimic.common.cli import UsageError
+from flymimic.common.executors import Executor, check_executor, map_with_files
+
+
+def _slow_abs(x: int) -> int:
+    time.sleep(0.05 * (x % 3))  # jobs finish out of order
+    return abs(x)
+
+
+def _fail_on_negative(x: float) -> float:
+    if x < 0:
+        raise ValueError(f"negative job {x}")
+    time.sleep(x)
+    return x
+
+
+def _write_files(job: int, folder: Path, inputs: dict[str, Path]) -> int:
+    """A job that writes a file of its own, one in a shared subfolder, and reads an input."""
+    data = inputs["data.txt"].read_text()
+    (folder / "runs" / f"job-{job}").mkdir(parents=True)
+    (folder / "runs" / f"job-{job}" / "result.txt").write_text(f"{data} {job * job}")
+    (folder / "figures").mkdir()
+    (folder / "figures" / f"{job}.bin").write_bytes(bytes(range(job + 1)))
+    return job * job
+
+
+def test_an_unreachable_cluster_is_one_line():
+    """Before the module's Ray starts: a Ray already initialised would be used instead."""
+    pytest.importorskip("ray")
+    with pytest.raises(UsageError, match="cannot reach Ray at '127.0.0.1:1'"):
+        Executor("ray", address="127.0.0.1:1").map(abs, [1])
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """One local Ray of two CPUs for the module's Ray tests, shut down after them."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(params=["local", "ray"])
+def kind(request) -> str:
+    """Each executor in turn (the module's Ray started for the second)."""
+    if request.param == "ray":
+        request.getfixturevalue("ray_cluster")
+    return request.param
+
+
+def test_results_come_back_in_job_order_and_each_job_is_reported_once(kind):
+    seen: list[tuple[int, int]] = []
+    jobs = [-5, 4, -3, 2, 1]
+    out = Executor(kind, workers=2).map(_slow_abs, jobs, on_done=lambda i, r: seen.append((i, r)))
+    assert out == [5, 4, 3, 2, 1]
+    assert sorted(seen) == [(0, 5), (1, 4), (2, 3), (3, 2), (4, 1)]
+
+
+def test_jobs_are_drawn_only_as_a_slot_frees(kind):
+    """The next job is drawn after one finished and its on_done ran: never more than
+    ``workers`` drawn ahead of the jobs done."""
+    done: list[int] = []
+    drawn_ahead: list[int] = []
+
+    def jobs():
+        for i in range(5):
+            drawn_ahead.append(i - len(done))
+            yield i
+
+    Executor(kind, workers=2).map(_slow_abs, jobs(), on_done=lambda i, r: done.append(i))
+    assert max(drawn_ahead) == 1  # the third job is drawn only once the first is done
+
+
+def test_a_failing_job_raises_its_own_error_and_the_others_are_ended(kind):
+    started = time.perf_counter()
+    with pytest.raises(ValueError, match="negative job -1"):
+        Executor(kind, workers=2).map(_fail_on_negative, [60, -1, 60])
+    assert time.perf_counter() - started < 50  # the 60 s job was ended, not awaited
+
+
+def test_the_cancelled_ray_tasks_give_their_cpus_back(ray_cluster):
+    with pytest.raises(ValueError):
+        Executor("ray", workers=2).map(_fail_on_negative, [-1, 60, 60])
+    for _ in range(300):  # a cancelled task's worker is killed, and its CPU freed, soon after
+        if ray_cluster.available_resources().get("CPU") == 2:
+            break
+        time.sleep(0.1)
+    assert ray_cluster.available_resources().get("CPU") == 2
+
+
+def test_files_written_on_a_worker_land_under_out(kind, tmp_path):
+    (tmp_path / "data.txt").write_text("shared")
+    out = tmp_path / kind
+    results = map_with_files(
+        Executor(kind, workers=2), _write_files, [1, 2, 3], out, {"data.txt": tmp_path / "data.txt"}
+    )
+    assert results == [1, 4, 9]
+    files = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert files == {
+        **{f"runs/job-{j}/result.txt": f"shared {j * j}".encode() for j in (1, 2, 3)},
+        **{f"figures/{j}.bin": bytes(range(j + 1)) for j in (1, 2, 3)},
+    }
+
+
+def test_local_and_ray_land_the_same_files(ray_cluster, tmp_path):
+    (tmp_path / "data.txt").write_text("x")
+    trees = []
+    for kind in ("local", "ray"):
+        out = tmp_path / kind
+        map_with_files(
+            Executor(kind, workers=2),
+            _write_files,
+            [0, 5],
+            out,
+            {"data.txt": tmp_path / "data.txt"},
+        )
+        trees.append({p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()})
+    assert trees[0] == trees[1] and len(trees[0]) == 4
+
+
+def _write_or_fail(job: int, folder: Path, inputs: dict[str, Path]) -> int:
+    if job < 0:
+        raise ValueError("a failing job")
+    return _write_files(job, folder, inputs)
+
+
+def test_the_files_of_jobs_done_before_a_failure_are_kept(tmp_path):
+    (tmp_path / "data.txt").write_text("x")
+    with pytest.raises(ValueError, match="a failing job"):
+        map_with_files(
+            Executor("local", workers=1),
+            _write_or_fail,
+            [2, -1],
+            tmp_path / "out",
+            {"data.txt": tmp_path / "data.txt"},
+        )
+    assert (tmp_path / "out" / "runs" / "job-2" / "result.txt").read_text() == "x 4"
+
+
+@pytest.mark.parametrize(
+    ("kind", "address", "message"),
+    [
+        ("dask", None, "--executor: expected one of local, ray, got 'dask'"),
+        ("local", "auto", "--ray-address needs --executor ray"),
+        ("ray", "http://head", "--ray-address: expected auto, ray://HOST:PORT or HOST:PORT"),
+        ("ray", "ray://head", "--ray-address: expected auto, ray://HOST:PORT or HOST:PORT"),
+    ],
+)
+def test_a_bad_executor_or_address_is_one_line(kind, address, message):
+    with pytest.raises(UsageError, match="^" + message.replace("(", r"\(")):
+        check_executor(kind, address)
+
+
+def test_ray_missing_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    with pytest.raises(UsageError, match=r"pip install 'flymimic\[cluster\]'"):
+        check_executor("ray", None)
