@@ -1,4 +1,5 @@
-"""The executors' one contract, on the local pool and on a local Ray (two CPUs)."""
+"""The executors' one contract, on the local pool and on a local Ray (two CPUs, the session's
+``ray_cluster``)."""
 
 import sys
 import time
@@ -7,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from flymimic.common.cli import UsageError
-from flymimic.common.executors import Executor, check_executor, map_with_files
+from flymimic.common.executors import Executor, _probe, check_executor, map_with_files
 
 
 def _slow_abs(x: int) -> int:
@@ -23,29 +24,23 @@ def _fail_on_negative(x: float) -> float:
 
 
 def _write_files(job: int, folder: Path, inputs: dict[str, Path]) -> int:
-    """A job that writes a file of its own, one in a shared subfolder, and reads an input."""
+    """A job that writes a file of its own (naming its input, as a run's config names its
+    dataset), one in a shared subfolder, and reads an input."""
     data = inputs["data.txt"].read_text()
     (folder / "runs" / f"job-{job}").mkdir(parents=True)
-    (folder / "runs" / f"job-{job}" / "result.txt").write_text(f"{data} {job * job}")
+    text = f"{data} {job * job} from {inputs['data.txt']}"
+    (folder / "runs" / f"job-{job}" / "result.txt").write_text(text)
     (folder / "figures").mkdir()
     (folder / "figures" / f"{job}.bin").write_bytes(bytes(range(job + 1)))
     return job * job
 
 
 def test_an_unreachable_cluster_is_one_line():
-    """Before the module's Ray starts: a Ray already initialised would be used instead."""
-    pytest.importorskip("ray")
-    with pytest.raises(UsageError, match="cannot reach Ray at '127.0.0.1:1'"):
-        Executor("ray", address="127.0.0.1:1").map(abs, [1])
-
-
-@pytest.fixture(scope="module")
-def ray_cluster():
-    """One local Ray of two CPUs for the module's Ray tests, shut down after them."""
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield ray
-    ray.shutdown()
+    """Ray itself retries such an address for minutes; the probe before it refuses it."""
+    with pytest.raises(UsageError, match="^--ray-address: cannot reach Ray at '127.0.0.1:1'"):
+        _probe("127.0.0.1:1")
+    with pytest.raises(UsageError, match="cannot reach Ray at 'ray://127.0.0.1:1'"):
+        _probe("ray://127.0.0.1:1")
 
 
 @pytest.fixture(params=["local", "ray"])
@@ -105,7 +100,10 @@ def test_files_written_on_a_worker_land_under_out(kind, tmp_path):
     assert results == [1, 4, 9]
     files = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     assert files == {
-        **{f"runs/job-{j}/result.txt": f"shared {j * j}".encode() for j in (1, 2, 3)},
+        **{
+            f"runs/job-{j}/result.txt": f"shared {j * j} from {tmp_path / 'data.txt'}".encode()
+            for j in (1, 2, 3)
+        },
         **{f"figures/{j}.bin": bytes(range(j + 1)) for j in (1, 2, 3)},
     }
 
@@ -142,7 +140,7 @@ def test_the_files_of_jobs_done_before_a_failure_are_kept(tmp_path):
             tmp_path / "out",
             {"data.txt": tmp_path / "data.txt"},
         )
-    assert (tmp_path / "out" / "runs" / "job-2" / "result.txt").read_text() == "x 4"
+    assert (tmp_path / "out" / "runs" / "job-2" / "result.txt").read_text().startswith("x 4")
 
 
 @pytest.mark.parametrize(

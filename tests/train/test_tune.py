@@ -111,3 +111,99 @@ def test_a_trial_whose_worker_died_is_retried_with_its_parameters(tmp_path):
     retry = trials[1]
     assert retry.state == TrialState.COMPLETE and retry.system_attrs["failed_trial"] == 0
     assert {k: retry.params[k] for k in dead.params} == dead.params
+
+
+def test_a_journal_storage_round_trips_a_study(tmp_path):
+    import optuna
+    from optuna.trial import TrialState
+
+    from flymimic.train.tune import open_study, report, tune
+
+    config = load_config(None, [*TINY, "name=study", "tune.trials=2", "train.epochs=1"])
+    config.tune.space = SPACE
+    url = f"journal:///{tmp_path / 'study.log'}"
+    assert tune(config, tmp_path / "study", storage=url) == 2
+    assert not (tmp_path / "study" / "study.db").exists()  # the journal, not the default SQLite
+    reopened = open_study(config, tmp_path / "study", url, create=False)
+    assert [t.state for t in reopened.get_trials()[:2]] == [TrialState.COMPLETE] * 2
+    plain = optuna.load_study(
+        study_name="study",
+        storage=optuna.storages.JournalStorage(
+            optuna.storages.journal.JournalFileBackend(str(tmp_path / "study.log"))
+        ),
+    )
+    assert plain.best_value == reopened.best_value  # Optuna's own reader sees the same study
+    assert report(config, tmp_path / "study", url).startswith("study study: 2 complete")
+
+
+def test_a_journal_in_a_missing_folder_is_one_line(tmp_path, capsys):
+    from flymimic.cli import main
+    from tests.cli_errors import assert_one_line_error
+
+    cfg = write_config(tmp_path / "tune.yaml", trials=1)
+    url = f"journal:///{tmp_path / 'nowhere' / 'study.log'}"
+    assert main(["tune", str(cfg), "--runs", str(tmp_path), "--storage", url]) == 2
+    assert_one_line_error(capsys, "flymimic tune", "expected journal:///PATH")
+
+
+@pytest.mark.slow  # ~20 s on a loaded 2-core machine: CI runs it after the default suite
+def test_tune_on_ray_runs_the_trials_as_tasks_and_brings_their_folders_back(
+    ray_cluster, tmp_path, capsys
+):
+    from optuna.trial import TrialState
+
+    from flymimic.cli import main
+    from flymimic.train.tune import open_study
+
+    cfg = write_config(tmp_path / "tune.yaml", trials=2)
+    args = ["tune", str(cfg), "--runs", str(tmp_path), "--executor", "ray", "--workers", "2"]
+    assert main(args) == 0
+    assert "Ray ran 2 trial(s)" in capsys.readouterr().out
+    config = load_config(str(cfg))
+    study = open_study(config, tmp_path / "study", create=False)
+    trials = [t for t in study.get_trials() if not t.user_attrs.get("over_budget")]
+    assert [t.number for t in trials] == [0, 1]
+    assert all(t.state in (TrialState.COMPLETE, TrialState.PRUNED) for t in trials)
+    assert all(t.intermediate_values for t in trials)  # the tasks' epochs reached the study
+    for t in trials:  # each trial's run folder, written on a worker, is here
+        folder = tmp_path / "study" / "trials" / f"trial-{t.number:04d}"
+        assert (folder / "config.yaml").is_file() and (folder / "metrics.csv").is_file()
+        assert f"trial-{t.number:04d}" in (folder / "config.yaml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--executor", "ray", "--ray-address", "nohost"], "--ray-address: expected auto"),
+        (["--ray-address", "auto"], "--ray-address needs --executor ray"),
+    ],
+)
+def test_a_bad_executor_is_one_line(tmp_path, capsys, flags, message):
+    from flymimic.cli import main
+    from tests.cli_errors import assert_one_line_error
+
+    cfg = write_config(tmp_path / "tune.yaml", trials=1)
+    assert main(["tune", str(cfg), "--runs", str(tmp_path), *flags]) == 2
+    assert_one_line_error(capsys, "flymimic tune", message)
+    assert not (tmp_path / "study").exists()
+
+
+def test_an_unknown_executor_is_one_line(tmp_path, capsys):
+    from flymimic.cli import main
+    from tests.cli_errors import assert_one_line_error
+
+    cfg = write_config(tmp_path / "tune.yaml", trials=1)
+    with pytest.raises(SystemExit) as exit:
+        main(["tune", str(cfg), "--runs", str(tmp_path), "--executor", "dask"])
+    assert exit.value.code == 2
+    assert_one_line_error(capsys, "flymimic tune", "--executor: invalid choice: 'dask'")
+
+
+def test_ray_missing_is_one_line_naming_the_extra(tmp_path, capsys, monkeypatch):
+    from flymimic.cli import main
+    from tests.cli_errors import assert_one_line_error
+
+    monkeypatch.setitem(sys.modules, "ray", None)
+    cfg = write_config(tmp_path / "tune.yaml", trials=1)
+    assert main(["tune", str(cfg), "--runs", str(tmp_path), "--executor", "ray"]) == 2
+    assert_one_line_error(capsys, "flymimic tune", r"pip install 'flymimic\[cluster\]'")

@@ -105,12 +105,13 @@ class Executor:
             return _map_here(call, jobs, on_done)
         return _map_in_pool(call, jobs, self.workers, on_done)
 
-    def carry(self, inputs: Mapping[str, Path]) -> dict[str, Path | bytes]:
+    def carry(self, inputs: Mapping[str, Path]) -> dict[str, Path | tuple[str, bytes]]:
         """``inputs`` (name -> file here) as a job receives them: the paths themselves for the
-        local pool (this machine's filesystem), the files' bytes for Ray."""
+        local pool (this machine's filesystem); for Ray, each path as given and the file's
+        bytes."""
         if self.kind == "local":
             return dict(inputs)
-        return {name: Path(path).read_bytes() for name, path in inputs.items()}
+        return {name: (str(path), Path(path).read_bytes()) for name, path in inputs.items()}
 
 
 @dataclass(frozen=True)
@@ -298,30 +299,53 @@ def map_with_files(
 @dataclass(frozen=True)
 class ReturningFiles:
     """``fn(job, folder, inputs)`` in a temporary folder of its own, returning
-    ``(result, {relative path: bytes})`` of every file written there; the folder is removed."""
+    ``(result, {relative path: bytes})`` of every file written there; the folder is removed.
+    A text file that names a carried input by its copy's path names it by the driver's path
+    instead (a run's config.yaml names its dataset), so the files are those a local run
+    writes."""
 
     fn: Callable[[Any, Path, dict[str, Path]], Any]
 
-    def __call__(self, job: Any, carried: Mapping[str, Path | bytes]) -> tuple[Any, dict]:
+    def __call__(self, job: Any, carried: Mapping[str, Path | tuple[str, bytes]]) -> tuple:
         with tempfile.TemporaryDirectory(prefix="flymimic-job-") as tmp:
-            folder, given = Path(tmp) / "out", Path(tmp) / "inputs"
+            folder, copies = Path(tmp) / "out", Path(tmp) / "inputs"
             folder.mkdir()
-            inputs = _unpack_inputs(carried, given)
+            inputs, renames = _unpack_inputs(carried, copies)
             result = self.fn(job, folder, inputs)
-            return result, read_files(folder)
+            return result, _renamed(read_files(folder), renames)
 
 
-def _unpack_inputs(carried: Mapping[str, Path | bytes], folder: Path) -> dict[str, Path]:
-    """Paths stay as they are; bytes become files named after their key under ``folder``."""
-    inputs = {}
+def _unpack_inputs(
+    carried: Mapping[str, Path | tuple[str, bytes]], folder: Path
+) -> tuple[dict[str, Path], dict[str, str]]:
+    """(name -> a readable path, copy's path -> driver's path): paths stay as they are;
+    (driver's path, bytes) become a file named after its key under ``folder``."""
+    inputs, renames = {}, {}
     for name, value in carried.items():
-        if isinstance(value, bytes):
+        if isinstance(value, tuple):
+            given, data = value
             path = folder / name
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_bytes(value)
+            path.write_bytes(data)
+            renames[str(path)] = given
             value = path
         inputs[name] = Path(value)
-    return inputs
+    return inputs, renames
+
+
+def _renamed(files: dict[str, bytes], renames: Mapping[str, str]) -> dict[str, bytes]:
+    """``files`` with each copy's path replaced by the driver's in the files that are text."""
+    if not renames:
+        return files
+    for relative, data in files.items():
+        try:
+            text = data.decode()
+        except UnicodeDecodeError:
+            continue  # weights, images: binary
+        for copy, given in renames.items():
+            text = text.replace(copy, given)
+        files[relative] = text.encode()
+    return files
 
 
 def read_files(folder: Path) -> dict[str, bytes]:

@@ -162,12 +162,22 @@ class BenchmarkOptions:
     json: bool = False
     """print the metrics as JSON instead of the headline table"""
     device: str = "cpu"
-    """where the models train and run: cpu, cuda, cuda:N or auto (CUDA when present)"""
+    """where the models train and run: cpu, cuda, cuda:N or auto (CUDA when present); with
+    --executor ray each model on cuda asks the cluster for a GPU"""
+    executor: Literal["local", "ray"] = "local"
+    """local: worker processes on this machine; ray: Ray tasks (needs flymimic[cluster]), each
+    model's files sent back here, no shared filesystem needed"""
+    ray_address: str | None = None
+    """with --executor ray: auto (the cluster this machine joined), ray://HOST:PORT (a Ray
+    client) or HOST:PORT; default: a Ray started on this machine for the run"""
 
     def __post_init__(self) -> None:
+        from flymimic.common.executors import check_executor
         from flymimic.nn.device import resolve_device  # torch: only once the command runs
 
-        resolve_device(self.device, "device")  # cuda where there is none: refused now
+        check_executor(self.executor, self.ray_address)
+        if self.executor == "local":  # on Ray the device is the workers', not this machine's
+            resolve_device(self.device, "device")  # cuda where there is none: refused now
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -379,6 +389,8 @@ def run_benchmark(args: BenchmarkOptions) -> int:
             workers=args.workers,
             progress=True,
             device=args.device,
+            executor=args.executor,
+            ray_address=args.ray_address,
         )
     except OSError as e:  # e.g. not an HDF5 file; a ValueError goes to run_command as it is
         raise UsageError(str(e)) from None

@@ -16,8 +16,9 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
+from flymimic.common.checks import at_least
 from flymimic.common.flags import POSITIONAL, add_command
 from flymimic.train.config import (
     ConfigError,
@@ -61,11 +62,25 @@ class TuneCommand:
     config: str = field(metadata=POSITIONAL)
     """YAML or JSON file, or 'defaults'"""
     storage: str | None = None
-    """Optuna RDB URL (null: sqlite study.db in the run folder)"""
+    """Optuna storage: an RDB URL (sqlite:///study.db, postgresql://user@host/db) or
+    journal:///PATH (a journal file on a shared filesystem); null: sqlite study.db in the run
+    folder"""
     report: bool = False
     """print the best trials and write report/*.png instead of tuning"""
     runs: Path = Path("runs")
     """folder of run folders"""
+    executor: Literal["local", "ray"] = "local"
+    """local: this process is one worker of the study (start more on the same --storage); ray:
+    this process holds the study and its trials run as Ray tasks (needs flymimic[cluster])"""
+    ray_address: str | None = None
+    """with --executor ray: auto, ray://HOST:PORT or HOST:PORT; default: a Ray started here"""
+    workers: int = field(default=2, metadata=at_least(1))
+    """with --executor ray: trials at once"""
+
+    def __post_init__(self) -> None:
+        from flymimic.common.executors import check_executor
+
+        check_executor(self.executor, self.ray_address)
 
 
 @dataclass
@@ -126,12 +141,16 @@ def run_train(args: TrainCommand, overrides: Overrides) -> int:
 
 
 def run_tune(args: TuneCommand, overrides: Overrides) -> int:
-    from flymimic.train.tune import report, tune
+    from flymimic.train.tune import report, tune, tune_on_ray
 
     config = load_config(_file(args.config), overrides)  # a ConfigError goes to run_command
     run_dir = run_folder(args.runs, config.name, nested=True)
     if args.report:
         print(report(config, run_dir, args.storage))
+        return 0
+    if args.executor == "ray":
+        ran = tune_on_ray(config, run_dir, args.storage, args.workers, args.ray_address)
+        print(f"Ray ran {ran} trial(s); `flymimic tune {args.config} --report` summarises")
         return 0
     ran = tune(config, run_dir, args.storage)
     print(f"this worker ran {ran} trial(s); `flymimic tune {args.config} --report` summarises")

@@ -12,11 +12,21 @@ decay, units, backbone units/layers, dropout, forget bias, weight decay, NCP con
         train.lr: {type: float, low: 1.0e-4, high: 1.0e-2, log: true}
 
 Storage is a SQLite file ``runs/<name>/study.db`` unless ``tune.storage``/``--storage`` gives
-an Optuna RDB URL (PostgreSQL for many machines): every worker started on the same study
-shares its trials. Trial numbers are handed out by the storage, so workers never repeat one;
-a worker stops when the study has ``tune.trials`` trials numbered below that budget (a trial
-asked for beyond it is marked FAIL with user attribute ``over_budget`` and never trained).
+an Optuna RDB URL (``postgresql://user@host/db`` for many machines) or ``journal:///PATH``, an
+Optuna journal file (for machines that share a filesystem but no database server; it keeps no
+heartbeats, so a killed worker's trial stays RUNNING instead of being retried): every worker
+started on the same study shares its trials. Trial numbers are handed out by the storage, so
+workers never repeat one; a worker stops when the study has ``tune.trials`` trials numbered
+below that budget (a trial asked for beyond it is marked FAIL with user attribute
+``over_budget`` and never trained).
 Each trial is a run folder ``runs/<name>/trials/trial-NNNN/``.
+
+``--executor ray`` (:func:`tune_on_ray`): this process holds the study and asks it for each
+trial's parameters; each trial trains as a Ray task (on any node, with no access to the
+storage) and its run folder comes back here. The task prunes against the study's complete
+trials as they were when it was asked (the median pruner looks at complete trials only), and
+its per-epoch figures are reported to the study when it ends. A dataset file named by
+``data.options.path`` is sent to the tasks; other data must be at the same path on every node.
 
 ``--report`` prints the best trials and writes ``report/history.png`` and
 ``report/importance.png``.
@@ -177,6 +187,22 @@ def _open_storage(
     raise AssertionError("unreachable")
 
 
+JOURNAL = "journal://"
+"""The scheme of an Optuna journal file: ``journal:///abs/study.log``, ``journal://rel.log``."""
+
+
+def _open_journal(optuna, url: str):
+    from optuna.storages.journal import JournalFileBackend
+
+    path = Path(url.removeprefix(JOURNAL))
+    if not path.name or not path.parent.is_dir():
+        raise UsageError(
+            f"--storage / tune.storage: {url!r}: expected journal:///PATH with PATH a file "
+            "in an existing folder"
+        )
+    return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+
+
 def open_study(
     config: RunConfig,
     run_dir: Path,
@@ -187,12 +213,13 @@ def open_study(
     import optuna
 
     url = storage or config.tune.storage or f"sqlite:///{(run_dir / 'study.db').resolve()}"
-    engine_kwargs = {"connect_args": {"timeout": 120}} if url.startswith("sqlite") else {}
-    rdb = _open_storage(optuna, url, engine_kwargs, heartbeat=heartbeat)
+    if url.startswith(JOURNAL):
+        rdb = _open_journal(optuna, url)
+    else:
+        engine_kwargs = {"connect_args": {"timeout": 120}} if url.startswith("sqlite") else {}
+        rdb = _open_storage(optuna, url, engine_kwargs, heartbeat=heartbeat)
     sampler = optuna.samplers.TPESampler(seed=config.tune.sampler_seed, constant_liar=True)
-    pruner = optuna.pruners.MedianPruner(
-        n_startup_trials=config.tune.startup_trials, n_warmup_steps=config.tune.warmup_epochs
-    )
+    pruner = _pruner(optuna, config)
     if not create:
         try:
             return optuna.load_study(
@@ -210,13 +237,23 @@ def open_study(
     )
 
 
+def _pruner(optuna, config: RunConfig):
+    return optuna.pruners.MedianPruner(
+        n_startup_trials=config.tune.startup_trials, n_warmup_steps=config.tune.warmup_epochs
+    )
+
+
 @contextlib.contextmanager
 def heartbeats(study, trial) -> Iterator[None]:
     """Record ``trial``'s heartbeat every ``heartbeat_interval`` seconds from a thread while it
     runs (``study.optimize`` does this for its trials; an ask-and-tell loop must do it
-    itself), so that a trial whose worker was killed goes stale and is retried."""
+    itself), so that a trial whose worker was killed goes stale and is retried. A storage
+    without heartbeats (a journal file) gets none."""
     storage = study._storage  # Optuna keeps the storage and the trial id private
-    interval = storage.get_heartbeat_interval()
+    interval = getattr(storage, "get_heartbeat_interval", lambda: None)()
+    if interval is None:
+        yield
+        return
     stop = threading.Event()
 
     def beat() -> None:
@@ -234,13 +271,15 @@ def heartbeats(study, trial) -> Iterator[None]:
         thread.join()
 
 
-def run_trial(config: RunConfig, run_dir: Path, trial) -> float:
-    """Train one sampled configuration; its value is the lowest train+validation loss."""
+def run_trial(config: RunConfig, run_dir: Path, trial, number: int | None = None) -> float:
+    """Train one sampled configuration; its value is the lowest train+validation loss.
+    ``number``: the trial's number in the study (default: ``trial.number``)."""
     import optuna
 
+    number = trial.number if number is None else number
     params = suggest(trial, search_space(config))
     data = apply_overrides(to_dict(config), params)
-    data["name"] = f"{config.name}/trial-{trial.number:04d}"
+    data["name"] = f"{config.name}/trial-{number:04d}"
     data["seeds"] = 1
     trial_config = from_dict(RunConfig, data)
 
@@ -250,7 +289,7 @@ def run_trial(config: RunConfig, run_dir: Path, trial) -> float:
         if trial.should_prune():
             raise optuna.TrialPruned(f"pruned at epoch {epoch}")
 
-    folder = run_dir / "trials" / f"trial-{trial.number:04d}"
+    folder = run_dir / "trials" / f"trial-{number:04d}"
     try:
         result = train(trial_config, folder, on_epoch=report)
     except optuna.TrialPruned:
@@ -262,13 +301,23 @@ def run_trial(config: RunConfig, run_dir: Path, trial) -> float:
     return min(figures)
 
 
-def tune(
-    config: RunConfig,
-    run_dir: str | Path,
-    storage: str | None = None,
-    heartbeat: tuple[int, int] = (HEARTBEAT_S, GRACE_S),
-) -> int:
-    """Run trials until the study holds ``tune.trials`` of them; return how many this worker ran.
+def _quiet_optuna(optuna) -> None:
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+    # Optuna warns that heartbeats are meant for Study.optimize; :func:`heartbeats` beats here
+    warnings.filterwarnings("ignore", message="Heartbeat of storage", category=UserWarning)
+
+
+def _start(config: RunConfig, run_dir: Path) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if not (run_dir / "config.yaml").exists():
+        from flymimic.train.config import dump_yaml
+
+        atomic_write_text(run_dir / "config.yaml", dump_yaml(config))
+
+
+def _next_trial(study, config: RunConfig):
+    """(the next trial, the number it retries or None), or None once the budget is spent.
 
     Before each trial, RUNNING trials whose heartbeat stopped (their worker was killed) are
     failed and queued again with the same parameters; a queued retry runs even when its number
@@ -276,28 +325,35 @@ def tune(
     import optuna
     from optuna.trial import TrialState
 
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if not (run_dir / "config.yaml").exists():
-        from flymimic.train.config import dump_yaml
+    optuna.storages.fail_stale_trials(study)
+    trial = study.ask()
+    retry_of = study._storage.get_trial(trial._trial_id).system_attrs.get("failed_trial")
+    if trial.number >= config.tune.trials and retry_of is None:
+        trial.set_user_attr("over_budget", True)
+        study.tell(trial, state=TrialState.FAIL)
+        return None
+    return trial, retry_of
 
-        atomic_write_text(run_dir / "config.yaml", dump_yaml(config))
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-    # Optuna warns that heartbeats are meant for Study.optimize; :func:`heartbeats` beats here
-    warnings.filterwarnings("ignore", message="Heartbeat of storage", category=UserWarning)
+
+def tune(
+    config: RunConfig,
+    run_dir: str | Path,
+    storage: str | None = None,
+    heartbeat: tuple[int, int] = (HEARTBEAT_S, GRACE_S),
+) -> int:
+    """Run trials until the study holds ``tune.trials`` of them; return how many this worker ran
+    (see :func:`_next_trial` for the retries)."""
+    import optuna
+
+    run_dir = Path(run_dir)
+    _start(config, run_dir)
+    _quiet_optuna(optuna)
     study = open_study(config, run_dir, storage, heartbeat=heartbeat)
     ran = 0
-    while True:
-        optuna.storages.fail_stale_trials(study)
-        trial = study.ask()
-        retry_of = study._storage.get_trial(trial._trial_id).system_attrs.get("failed_trial")
-        if trial.number >= config.tune.trials and retry_of is None:
-            trial.set_user_attr("over_budget", True)
-            study.tell(trial, state=TrialState.FAIL)
-            return ran
-        _run_and_tell(config, run_dir, study, trial, retry_of)
+    while (asked := _next_trial(study, config)) is not None:
+        _run_and_tell(config, run_dir, study, *asked)
         ran += 1
+    return ran
 
 
 def _run_and_tell(config: RunConfig, run_dir: Path, study, trial, retry_of: int | None) -> None:
@@ -320,6 +376,92 @@ def _run_and_tell(config: RunConfig, run_dir: Path, study, trial, retry_of: int 
         print(f"trial {trial.number}{again}: train+val {value:.4g}")
 
 
+def tune_on_ray(
+    config: RunConfig,
+    run_dir: str | Path,
+    storage: str | None = None,
+    workers: int = 2,
+    address: str | None = None,
+) -> int:
+    """Run the study's trials as Ray tasks, ``workers`` at once (each asking for one CPU, and a
+    GPU when ``train.device`` is cuda), until it holds ``tune.trials``; return how many ran.
+    This process asks, beats the trials' heartbeats and tells; the tasks train."""
+    import optuna
+    from optuna.trial import TrialState
+
+    from flymimic.common.executors import Executor, map_with_files
+
+    run_dir = Path(run_dir)
+    _start(config, run_dir)
+    _quiet_optuna(optuna)
+    study = open_study(config, run_dir, storage)
+    space = search_space(config)
+    asked: list[tuple[Any, int | None, contextlib.ExitStack]] = []
+    path = config.data.options.get("path")
+    inputs = {"data": Path(path)} if isinstance(path, str) and Path(path).is_file() else {}
+
+    def jobs() -> Iterator[tuple]:
+        while (next_trial := _next_trial(study, config)) is not None:
+            trial, retry_of = next_trial
+            beating = contextlib.ExitStack()
+            beating.enter_context(heartbeats(study, trial))
+            asked.append((trial, retry_of, beating))
+            params = dict(suggest(trial, space))
+            complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+            yield to_dict(config), trial.number, params, complete
+
+    def told(index: int, outcome: tuple[str, float | None, dict[int, float]]) -> None:
+        trial, retry_of, beating = asked[index]
+        beating.close()
+        state, value, figures = outcome
+        for epoch, figure in sorted(figures.items()):
+            trial.report(figure, epoch)
+        again = f" (retry of trial {retry_of})" if retry_of is not None else ""
+        if state == "pruned":
+            study.tell(trial, state=TrialState.PRUNED)
+            print(f"trial {trial.number}{again}: pruned")
+        else:
+            study.tell(trial, value)
+            print(f"trial {trial.number}{again}: train+val {value:.4g}")
+
+    gpus = 1.0 if config.train.device.startswith("cuda") else 0.0
+    executor = Executor("ray", workers, address, gpus=gpus)
+    try:
+        return len(map_with_files(executor, _trial_task, jobs(), run_dir, inputs, told))
+    except BaseException:
+        for trial, _, beating in asked:  # the trials still running: failed, not left RUNNING
+            beating.close()
+            if study._storage.get_trial(trial._trial_id).state == TrialState.RUNNING:
+                study.tell(trial, state=TrialState.FAIL)
+        raise
+
+
+def _trial_task(job: tuple, folder: Path, inputs: dict) -> tuple[str, float | None, dict]:
+    """One trial on a Ray worker: ("complete" or "pruned", its value, its per-epoch figures).
+    It prunes against an in-memory study of the complete trials it was sent, its parameters
+    queued there so that :func:`run_trial` suggests them."""
+    import optuna
+
+    config_data, number, params, complete = job
+    if "data" in inputs:  # this node's copy of the dataset
+        config_data["data"]["options"]["path"] = str(inputs["data"])
+    config = from_dict(RunConfig, config_data)
+    _quiet_optuna(optuna)
+    study = optuna.create_study(direction="minimize", pruner=_pruner(optuna, config))
+    study.add_trials(complete)
+    study.enqueue_trial(params)
+    trial = study.ask()
+    try:
+        value = run_trial(config, folder, trial, number)
+    except optuna.TrialPruned:
+        return "pruned", None, _intermediate(study, trial)
+    return "complete", value, _intermediate(study, trial)
+
+
+def _intermediate(study, trial) -> dict[int, float]:
+    return dict(study._storage.get_trial(trial._trial_id).intermediate_values)
+
+
 def report(config: RunConfig, run_dir: str | Path, storage: str | None = None, top: int = 5) -> str:
     """The best trials as text; history and importance plots as PNG under run_dir/report/."""
     import warnings
@@ -332,8 +474,7 @@ def report(config: RunConfig, run_dir: str | Path, storage: str | None = None, t
     import optuna
     from optuna.trial import TrialState
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+    _quiet_optuna(optuna)
     run_dir = Path(run_dir)
     study = open_study(config, run_dir, storage, create=False)
     done = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]

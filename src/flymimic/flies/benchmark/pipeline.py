@@ -45,8 +45,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from flymimic.common.executors import Executor, Kind, map_with_files
 from flymimic.common.files import atomic_write_json
-from flymimic.common.processes import map_in_processes
 from flymimic.common.progress import countdown_text, stage_line
 from flymimic.flies.benchmark.profiles import MODELS, PROFILES, Profile
 from flymimic.flies.benchmark.report import headline, write_report
@@ -69,9 +69,11 @@ from flymimic.flies.policies.reference import reference_actor
 __all__ = ["MODELS", "PROFILES", "Profile", "benchmark", "headline"]
 
 
-def _train_and_evaluate(job: tuple) -> dict[str, Any]:
-    """One model of the benchmark: train it, then evaluate it (a worker process's task)."""
-    name, data, p, out, seed, floor_lp, started, device = job
+def _train_and_evaluate(job: tuple, out: Path, inputs: dict[str, Path]) -> dict[str, Any]:
+    """One model of the benchmark: train it, then evaluate it (a worker's task), writing its run
+    folder and figures under ``out`` (they land under the benchmark's folder)."""
+    name, p, seed, floor_lp, started, device = job
+    data = inputs["data"]
     say = stage_line(started)
     torch.set_num_threads(1)
     say(f"training {name}")
@@ -121,11 +123,16 @@ def benchmark(
     workers: int = 1,
     progress: bool = False,
     device: str = "cpu",
+    executor: Kind = "local",
+    ray_address: str | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark into ``out`` (which should be new or empty); returns metrics.json.
-    ``workers`` > 1 trains and evaluates that many models at once, one process each;
-    ``progress``: a line as each stage and each model starts and ends; ``device``: where the
-    models train and run (cpu, cuda, cuda:N, auto); the reference fly runs on the CPU."""
+    ``workers`` > 1 trains and evaluates that many models at once, one process (or Ray task)
+    each; ``progress``: a line as each stage and each model starts and ends; ``device``: where
+    the models train and run (cpu, cuda, cuda:N, auto); the reference fly runs on the CPU.
+    ``executor``: ``local`` (processes on this machine) or ``ray`` (tasks on the Ray at
+    ``ray_address``, each asking for one CPU, and one GPU on CUDA; the dataset is sent to
+    them and their run folders and figures come back here)."""
     p = PROFILES[profile] if isinstance(profile, str) else profile
     out = Path(out)
     figures = out / "figures"
@@ -141,7 +148,7 @@ def benchmark(
     floor_lp, floor_metrics = floor(held)
     result: dict[str, Any] = {"models": {}, **floor_metrics}
     say(f"{len(models)} models, {min(workers, len(models))} at a time: {', '.join(models)}")
-    jobs = [(name, data, p, out, seed, floor_lp, started, device) for name in models]
+    jobs = [(name, p, seed, floor_lp, started, device) for name in models]
     # one model per process, each on one thread; every model seeds its own draws, so the
     # numbers are those of a sequential run
     models_started = time.time()
@@ -154,7 +161,9 @@ def benchmark(
             + countdown_text(len(finished), len(models), models_started, "models")
         )
 
-    rows = map_in_processes(_train_and_evaluate, jobs, workers, on_done=count)
+    gpus = 1.0 if device.startswith("cuda") else 0.0
+    where = Executor(executor, workers, ray_address, gpus=gpus)
+    rows = map_with_files(where, _train_and_evaluate, jobs, out, {"data": data}, on_done=count)
     result["models"] = dict(zip(models, rows, strict=True))
     if (reference := reference_actor(held.meta)) is not None:
         say("evaluating the reference fly")
@@ -168,6 +177,7 @@ def benchmark(
     draw_reliability(coverages, figures / "reliability.png")
     result["config"] = _config(p, data, data_seconds, held, seed, workers, wall)
     result["config"]["device"] = device
+    result["config"]["executor"] = executor
     plain = json.loads(json.dumps(result, default=_json_default))  # numpy scalars as numbers
     atomic_write_json(out / "metrics.json", plain)  # a figure that is not finite: null
     write_report(result, out)
