@@ -107,6 +107,52 @@ def test_models_trained_in_parallel_score_as_one_at_a_time(bench, tmp_path):
         assert a["nll_per_step"] == b["nll_per_step"] and a["hist_l1"] == b["hist_l1"], name
 
 
+TIMINGS = ("train_seconds", "train_sequences_per_second")
+
+
+@pytest.mark.slow  # the tiny benchmark on Ray too: CI runs it after the default suite
+def test_the_models_trained_as_ray_tasks_score_as_local_ones(bench, tmp_path, ray_cluster):
+    """Each model's run folder and figures come back from its Ray task to the same files, and
+    every metric but the timings is the same as on the local executor."""
+    from flymimic.flies.benchmark.pipeline import benchmark
+
+    local = json.loads((bench / "metrics.json").read_text())
+    models = ("srnn", "vrnn_discrete")
+    benchmark("tiny", tmp_path / "ray", seed=0, models=models, workers=2, executor="ray")
+    on_ray = json.loads((tmp_path / "ray" / "metrics.json").read_text())
+    assert on_ray["config"]["executor"] == "ray"
+    for name in models:
+        a = {k: v for k, v in local["models"][name].items() if k not in TIMINGS}
+        b = {k: v for k, v in on_ray["models"][name].items() if k not in TIMINGS}
+        assert a == b, name
+        for figure in ("continuation", "histograms", "kde"):
+            png = f"figures/{name}_{figure}.png"
+            assert (tmp_path / "ray" / png).read_bytes() == (bench / png).read_bytes()
+        ray_run, local_run = tmp_path / "ray" / "runs" / name, bench / "runs" / name
+        weights = "checkpoints/best/model.safetensors"
+        assert (ray_run / weights).read_bytes() == (local_run / weights).read_bytes()
+        # the run names the driver's dataset, not the worker's copy of it
+        assert str(tmp_path / "ray" / "flies.h5") in (ray_run / "config.yaml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--executor", "ray", "--ray-address", "http://x"], "--ray-address: expected auto"),
+        (["--ray-address", "auto"], "--ray-address needs --executor ray"),
+    ],
+)
+def test_a_bad_executor_flag_is_one_line_before_anything_is_written(tmp_path, flags, message):
+    from flymimic.flies.cli import register
+
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(["flies", "benchmark", "--out", str(tmp_path / "b"), *flags])
+    with pytest.raises(UsageError, match=message):
+        args.run(args)
+    assert not (tmp_path / "b").exists()
+
+
 @pytest.mark.slow  # the tiny benchmark: CI runs it after the default suite
 def test_benchmark_refuses_an_existing_out_folder(bench):
     from flymimic.flies.cli import register
