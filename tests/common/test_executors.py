@@ -124,6 +124,26 @@ def test_local_and_ray_land_the_same_files(ray_cluster, tmp_path):
     assert trees[0] == trees[1] and len(trees[0]) == 4
 
 
+def _count_inputs(job: int, folder: Path, inputs: dict[str, Path]) -> list[str]:
+    """What a job finds in its input folder (relative paths and contents)."""
+    root = inputs["episodes"]
+    return sorted(f"{p.relative_to(root)}={p.read_text()}" for p in root.rglob("*") if p.is_file())
+
+
+def test_an_input_folder_reaches_each_job_whole(kind, tmp_path):
+    (tmp_path / "episodes" / "a").mkdir(parents=True)
+    (tmp_path / "episodes" / "a" / "0.txt").write_text("zero")
+    (tmp_path / "episodes" / "1.txt").write_text("one")
+    found = map_with_files(
+        Executor(kind, workers=2),
+        _count_inputs,
+        [0, 1],
+        tmp_path / "out",
+        {"episodes": tmp_path / "episodes"},
+    )
+    assert found == [["1.txt=one", "a/0.txt=zero"]] * 2
+
+
 def _write_or_fail(job: int, folder: Path, inputs: dict[str, Path]) -> int:
     if job < 0:
         raise ValueError("a failing job")

@@ -18,9 +18,9 @@ No shared filesystem is assumed. :func:`map_with_files` runs ``fn(job, folder, i
 ``folder`` a fresh empty folder on whatever machine runs the job; every file the job writes
 there comes back with its result (relative path -> bytes) and lands under the driver's ``out``
 as the job finishes, so a stopped run keeps the files of the jobs that finished, and both
-executors write the same files by the same code. ``inputs`` are the driver's files every job
-reads (a dataset): the local pool reads them where they are (same machine), Ray puts their
-bytes in its object store once and each task writes them to a folder of its own.
+executors write the same files by the same code. ``inputs`` are the driver's files or folders
+every job reads (a dataset): the local pool reads them where they are (same machine), Ray puts
+their bytes in its object store once and each task writes them to a folder of its own.
 
 Ray (``pip install 'flymimic[cluster]'``) is imported only for ``kind="ray"``. Its ``address``:
 None starts a Ray on this machine for the map (and stops it after); ``auto`` joins the cluster
@@ -105,13 +105,23 @@ class Executor:
             return _map_here(call, jobs, on_done)
         return _map_in_pool(call, jobs, self.workers, on_done)
 
-    def carry(self, inputs: Mapping[str, Path]) -> dict[str, Path | tuple[str, bytes]]:
-        """``inputs`` (name -> file here) as a job receives them: the paths themselves for the
-        local pool (this machine's filesystem); for Ray, each path as given and the file's
-        bytes."""
+    def carry(self, inputs: Mapping[str, Path]) -> dict[str, Carried]:
+        """``inputs`` (name -> file or folder here) as a job receives them: the paths
+        themselves for the local pool (this machine's filesystem); for Ray, each path as given
+        and the file's bytes (a folder's: relative path -> bytes)."""
         if self.kind == "local":
             return dict(inputs)
-        return {name: (str(path), Path(path).read_bytes()) for name, path in inputs.items()}
+        return {name: (str(path), _contents(Path(path))) for name, path in inputs.items()}
+
+
+Carried = Path | tuple[str, bytes | dict[str, bytes]]
+"""An input as a job receives it: a path on this machine, or (the driver's path, contents)."""
+
+
+def _contents(path: Path) -> bytes | dict[str, bytes]:
+    if path.is_dir():
+        return read_files(path)
+    return path.read_bytes()
 
 
 @dataclass(frozen=True)
@@ -241,9 +251,11 @@ def _map_on_ray(ray, executor: Executor, fn, jobs, on_done, common) -> list[Any]
     task = ray.remote(num_cpus=executor.cpus, num_gpus=executor.gpus)(_call)
     common_ref = ray.put(common) if common is not None else None
 
+    named = task.options(name=_name(fn))  # Ray prefixes a task's printed lines with it
+
     def submit(job):
         # a top-level ObjectRef argument reaches the task as its value
-        return task.remote(fn, job, common_ref is not None, common_ref)
+        return named.remote(fn, job, common_ref is not None, common_ref)
 
     def wait_any(refs):
         (ref,), _ = ray.wait(refs, num_returns=1)
@@ -264,6 +276,12 @@ def _map_on_ray(ray, executor: Executor, fn, jobs, on_done, common) -> list[Any]
     return _drive(jobs, executor.workers, submit, wait_any, end, on_done)
 
 
+def _name(fn) -> str:
+    """The name of the function a job runs (through :class:`ReturningFiles`)."""
+    inner = getattr(fn, "fn", fn)
+    return getattr(inner, "__name__", type(inner).__name__).lstrip("_")
+
+
 def _call(fn, job, with_common: bool, common):
     return fn(job, common) if with_common else fn(job)
 
@@ -282,7 +300,7 @@ def map_with_files(
     """``executor.map`` of ``fn(job, folder, inputs)``: ``folder`` is a fresh empty folder on
     the machine that runs the job, and what the job writes there lands under ``out`` here as
     the job finishes (before its ``on_done``); ``inputs`` maps each name of ``inputs`` given
-    here to a readable copy of that file there. Returns the results in job order."""
+    here to a readable copy of that file or folder there. Returns the results in job order."""
     out = Path(out)
     on_done = on_done or (lambda index, result: None)
 
@@ -306,7 +324,7 @@ class ReturningFiles:
 
     fn: Callable[[Any, Path, dict[str, Path]], Any]
 
-    def __call__(self, job: Any, carried: Mapping[str, Path | tuple[str, bytes]]) -> tuple:
+    def __call__(self, job: Any, carried: Mapping[str, Carried]) -> tuple:
         with tempfile.TemporaryDirectory(prefix="flymimic-job-") as tmp:
             folder, copies = Path(tmp) / "out", Path(tmp) / "inputs"
             folder.mkdir()
@@ -316,17 +334,20 @@ class ReturningFiles:
 
 
 def _unpack_inputs(
-    carried: Mapping[str, Path | tuple[str, bytes]], folder: Path
+    carried: Mapping[str, Carried], folder: Path
 ) -> tuple[dict[str, Path], dict[str, str]]:
     """(name -> a readable path, copy's path -> driver's path): paths stay as they are;
-    (driver's path, bytes) become a file named after its key under ``folder``."""
+    (driver's path, contents) become a file (or folder) named after its key under ``folder``."""
     inputs, renames = {}, {}
     for name, value in carried.items():
         if isinstance(value, tuple):
             given, data = value
             path = folder / name
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_bytes(data)
+            if isinstance(data, dict):
+                land_files(data, path)
+            else:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_bytes(data)
             renames[str(path)] = given
             value = path
         inputs[name] = Path(value)

@@ -43,7 +43,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from flymimic.common.cli import UsageError
+from flymimic.common.cli import CommandFailed, UsageError
 from flymimic.common.files import atomic_write_text
 from flymimic.train.config import (
     ConfigError,
@@ -417,6 +417,9 @@ def tune_on_ray(
         for epoch, figure in sorted(figures.items()):
             trial.report(figure, epoch)
         again = f" (retry of trial {retry_of})" if retry_of is not None else ""
+        if state == "failed":
+            study.tell(trial, state=TrialState.FAIL)
+            raise CommandFailed(f"trial {trial.number}{again} failed on its Ray worker: {value}")
         if state == "pruned":
             study.tell(trial, state=TrialState.PRUNED)
             print(f"trial {trial.number}{again}: pruned")
@@ -429,16 +432,20 @@ def tune_on_ray(
     try:
         return len(map_with_files(executor, _trial_task, jobs(), run_dir, inputs, told))
     except BaseException:
-        for trial, _, beating in asked:  # the trials still running: failed, not left RUNNING
+        # the trials still running (ended by the failure or an interrupt) are failed and queued
+        # again with their parameters, for the next run of the study to train
+        for trial, _, beating in asked:
             beating.close()
             if study._storage.get_trial(trial._trial_id).state == TrialState.RUNNING:
                 study.tell(trial, state=TrialState.FAIL)
+                _retry_callback(optuna)(study, study._storage.get_trial(trial._trial_id))
         raise
 
 
-def _trial_task(job: tuple, folder: Path, inputs: dict) -> tuple[str, float | None, dict]:
-    """One trial on a Ray worker: ("complete" or "pruned", its value, its per-epoch figures).
-    It prunes against an in-memory study of the complete trials it was sent, its parameters
+def _trial_task(job: tuple, folder: Path, inputs: dict) -> tuple[str, Any, dict]:
+    """One trial on a Ray worker: ("complete", "pruned" or "failed", its value or the error,
+    its per-epoch figures); the error is returned, not raised, so that the driver knows whose
+    it is. It prunes against an in-memory study of the complete trials it was sent, its parameters
     queued there so that :func:`run_trial` suggests them."""
     import optuna
 
@@ -455,6 +462,8 @@ def _trial_task(job: tuple, folder: Path, inputs: dict) -> tuple[str, float | No
         value = run_trial(config, folder, trial, number)
     except optuna.TrialPruned:
         return "pruned", None, _intermediate(study, trial)
+    except Exception as e:  # noqa: BLE001 - any error of the trial is the driver's to report
+        return "failed", " ".join(f"{type(e).__name__}: {e}".split())[:300], {}
     return "complete", value, _intermediate(study, trial)
 
 
