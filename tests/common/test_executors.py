@@ -81,6 +81,11 @@ def test_a_failing_job_raises_its_own_error_and_the_others_are_ended(kind):
     assert time.perf_counter() - started < 50  # the 60 s job was ended, not awaited
 
 
+def test_a_job_asking_for_a_gpu_the_cluster_lacks_is_refused_not_left_waiting(ray_cluster):
+    with pytest.raises(UsageError, match="asks for 1 GPU.* the Ray cluster has 0"):
+        Executor("ray", gpus=1).map(abs, [1])
+
+
 def test_the_cancelled_ray_tasks_give_their_cpus_back(ray_cluster):
     with pytest.raises(ValueError):
         Executor("ray", workers=2).map(_fail_on_negative, [-1, 60, 60])

@@ -171,6 +171,31 @@ def test_tune_on_ray_runs_the_trials_as_tasks_and_brings_their_folders_back(
         assert f"trial-{t.number:04d}" in (folder / "config.yaml").read_text()
 
 
+@pytest.mark.slow  # Ray workers start torch: CI runs it after the default suite
+def test_a_trial_failing_on_ray_is_one_line_and_leaves_no_trial_running(
+    ray_cluster, tmp_path, capsys
+):
+    from optuna.trial import TrialState
+
+    from flymimic.cli import main
+    from flymimic.train.tune import open_study
+    from tests.cli_errors import assert_one_line_error
+
+    cfg = write_config(tmp_path / "tune.yaml", trials=3)
+    config = load_config(str(cfg))
+    config.tune.space = {**SPACE, "train.lr": {"type": "float", "low": -1.0, "high": -1.0}}
+    cfg.write_text(dump_yaml(config))  # lr -1: every trial fails on its worker
+    args = ["tune", str(cfg), "--runs", str(tmp_path), "--executor", "ray", "--workers", "2"]
+    assert main(args) == 1
+    assert_one_line_error(capsys, "flymimic tune", "failed on its Ray worker: .*train.lr")
+    study = open_study(config, tmp_path / "study", create=False)
+    states = [t.state for t in study.get_trials()]
+    assert TrialState.FAIL in states and TrialState.RUNNING not in states
+    # a trial ended by the failure (if one was still running) is queued again
+    waiting = [t for t in study.get_trials() if t.state == TrialState.WAITING]
+    assert all("failed_trial" in t.system_attrs for t in waiting)
+
+
 @pytest.mark.parametrize(
     ("flags", "message"),
     [

@@ -247,7 +247,19 @@ def _probe(address: str, timeout_s: float = 5.0) -> None:
         raise UsageError(f"--ray-address: cannot reach Ray at {address!r} ({reason})") from None
 
 
+def _refuse_infeasible(ray, executor: Executor) -> None:
+    """A job asking for more CPUs or GPUs than the whole cluster has would wait forever."""
+    have = ray.cluster_resources()
+    for name, wanted in (("CPU", executor.cpus), ("GPU", executor.gpus)):
+        if wanted > have.get(name, 0):
+            raise UsageError(
+                f"each job asks for {wanted:g} {name}(s) and the Ray cluster has "
+                f"{have.get(name, 0):g} in all"
+            )
+
+
 def _map_on_ray(ray, executor: Executor, fn, jobs, on_done, common) -> list[Any]:
+    _refuse_infeasible(ray, executor)
     task = ray.remote(num_cpus=executor.cpus, num_gpus=executor.gpus)(_call)
     common_ref = ray.put(common) if common is not None else None
 
