@@ -157,8 +157,8 @@ class BenchmarkOptions:
     """dataset .h5 (simulate/import) instead of generating one"""
     seed: int = 0
     workers: int = field(default=min(2, os.cpu_count() or 1), metadata=at_least(1))
-    """models trained at once, one process and thread each (2, or 1 on a one-core machine);
-    the numbers do not depend on it"""
+    """models trained at once, one process (or Ray task) and thread each (2, or 1 on a one-core
+    machine); the numbers do not depend on it"""
     json: bool = False
     """print the metrics as JSON instead of the headline table"""
     device: str = "cpu"

@@ -163,7 +163,8 @@ class TuneSection:
         default=10, metadata=at_least(0)
     )  # pruning checked from the 10th epoch
     storage: str | None = None
-    """an Optuna RDB URL; None: sqlite file study.db in the run folder"""
+    """an Optuna RDB URL (sqlite:///..., postgresql://user@host/db) or journal:///PATH (a journal
+    file on a shared filesystem); None: sqlite file study.db in the run folder"""
     sampler_seed: int | None = None
     space: dict[str, Any] = field(default_factory=dict)
     """search-space entries replacing or adding to the model's (see flymimic.train.tune)"""
