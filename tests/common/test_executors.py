@@ -1,6 +1,7 @@
 """The executors' one contract, on the local pool and on a local Ray (two CPUs, the session's
 ``ray_cluster``)."""
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -186,3 +187,50 @@ def test_ray_missing_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
     with pytest.raises(UsageError, match=r"pip install 'flymimic\[cluster\]'"):
         check_executor("ray", None)
+
+
+# a driver that maps two long sleeps over a Ray it starts; each task writes its pid first
+RAY_DRIVER = """
+import os, sys, time
+from pathlib import Path
+from flymimic.common.executors import Executor
+
+def sleep_after_pid(folder):
+    Path(folder, str(os.getpid())).write_text("")
+    time.sleep(600)
+
+folders = [sys.argv[1]] * 2
+Executor("ray", workers=2).map(sleep_after_pid, folders)
+"""
+
+
+@pytest.mark.slow  # starts a Ray of its own: CI runs it after the default suite
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads process states from /proc")
+def test_sigterm_to_a_ray_driver_ends_its_tasks(tmp_path):
+    import signal
+    import subprocess
+
+    pytest.importorskip("ray")
+    from tests.common.test_processes import _alive
+
+    src = str(Path(__file__).parents[2] / "src")
+    tests_root = str(Path(__file__).parents[2])
+    path = os.pathsep.join([src, tests_root, os.environ.get("PYTHONPATH", "")])
+    env = {**os.environ, "PYTHONPATH": path}
+    driver = subprocess.Popen([sys.executable, "-c", RAY_DRIVER, str(tmp_path)], env=env)
+    try:
+        for _ in range(1200):  # Ray's start and two workers: well under two minutes
+            if len(list(tmp_path.iterdir())) == 2:
+                break
+            time.sleep(0.1)
+        pids = [int(p.name) for p in tmp_path.iterdir()]
+        assert len(pids) == 2 and all(_alive(p) for p in pids)
+        driver.send_signal(signal.SIGTERM)
+        assert driver.wait(timeout=120) != 0  # Ray's own SIGTERM handler makes it 1
+        for _ in range(300):
+            if not any(_alive(p) for p in pids):
+                break
+            time.sleep(0.1)
+        assert not any(_alive(p) for p in pids)
+    finally:
+        driver.kill()

@@ -41,6 +41,7 @@ from typing import Any, Literal
 
 from flymimic.common.cli import CommandFailed, UsageError
 from flymimic.common.files import atomic_write
+from flymimic.common.processes import sigterm_raises
 
 Kind = Literal["local", "ray"]
 KINDS = ("local", "ray")
@@ -97,8 +98,8 @@ class Executor:
         value every job receives, put in Ray's object store once); ``fn``, the jobs and the
         results must pickle."""
         on_done = on_done or (lambda index, result: None)
-        if self.kind == "ray":
-            with ray_session(self.address) as ray:
+        if self.kind == "ray":  # SIGTERM too cancels the tasks and stops a Ray started here
+            with sigterm_raises(), ray_session(self.address) as ray:
                 return _map_on_ray(ray, self, fn, jobs, on_done, common)
         call = fn if common is None else _WithCommon(fn, common)
         if self.workers <= 1 or (isinstance(jobs, Sized) and len(jobs) <= 1):
@@ -185,8 +186,6 @@ def _map_in_pool(fn, jobs, workers: int, on_done) -> list[Any]:
     pool and any live GL context. Processes start as jobs need them, up to ``workers``."""
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    from flymimic.common.processes import sigterm_raises
 
     def wait_any(futures):
         done, _ = wait(futures, return_when=FIRST_COMPLETED)
