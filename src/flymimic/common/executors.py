@@ -51,7 +51,8 @@ _ADDRESS = re.compile(r"(auto|ray://[^\s:/]+:\d+|[^\s:/]+:\d+)")
 
 def check_executor(kind: str, address: str | None) -> None:
     """Refuse, in one line, an unknown executor, a malformed Ray address, an address for the
-    local executor, or Ray asked for where it is not installed (before anything runs)."""
+    local executor, Ray asked for where it is not installed, or an address that takes no
+    connection (before anything runs)."""
     if kind not in KINDS:
         raise UsageError(f"--executor: expected one of {', '.join(KINDS)}, got {kind!r}")
     if address is not None and kind != "ray":
@@ -62,6 +63,8 @@ def check_executor(kind: str, address: str | None) -> None:
         )
     if kind == "ray":
         import_ray()
+    if address is not None:
+        _probe(address)
 
 
 def import_ray():

@@ -4,6 +4,7 @@ import argparse
 import contextlib
 import io
 import json
+from importlib.util import find_spec
 
 import numpy as np
 import pytest
@@ -140,6 +141,11 @@ def test_the_models_trained_as_ray_tasks_score_as_local_ones(bench, tmp_path, ra
     [
         (["--executor", "ray", "--ray-address", "http://x"], "--ray-address: expected auto"),
         (["--ray-address", "auto"], "--ray-address needs --executor ray"),
+        pytest.param(
+            ["--executor", "ray", "--ray-address", "127.0.0.1:1"],
+            "cannot reach Ray at",
+            marks=pytest.mark.skipif(find_spec("ray") is None, reason="needs flymimic[cluster]"),
+        ),
     ],
 )
 def test_a_bad_executor_flag_is_one_line_before_anything_is_written(tmp_path, flags, message):
