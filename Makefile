@@ -27,5 +27,5 @@ $(STAMP): pyproject.toml
 	bash scripts/system-deps.sh || echo "warning: EGL/Mesa not installed; the drone world will use its slower fallback renderer"
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[dev,export,fallback-renderer,video]'
+	$(PY) -m pip install -q -e '.[dev,export,fallback-renderer,video,cluster]'
 	touch $(STAMP)
