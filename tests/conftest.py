@@ -1,3 +1,5 @@
+import os
+
 import pytest
 
 
@@ -6,6 +8,9 @@ def ray_cluster():
     """One local Ray of two CPUs, started for the first test that asks for it and shared by
     every Ray test of the session (it takes seconds to start); skipped without Ray."""
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # Ray gives its raylet 30 s to register; a loaded 2-core machine can take longer
+    os.environ.setdefault("RAY_raylet_start_wait_time_s", "180")
+    # address="local": a Ray of its own, never one another process started on this machine
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
