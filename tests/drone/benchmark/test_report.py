@@ -60,3 +60,18 @@ def test_the_recipe_says_whether_the_cores_trained_at_table_4_1s_rates():
     )
     one = _learning_rate(["train.lr=2e-3", "train.steps=240"])
     assert one == "learning rate 2e-3 for every core, decay Table 4.1's; "
+
+
+def test_an_ablation_not_run_is_said_so_not_drawn_as_an_empty_table():
+    from flymimic.drone.benchmark.report import _tables, _threshold
+
+    closed = {"threshold": {"woods": _rate(10)}, "cfc": {"woods": _rate(19)}}
+    r = {
+        "closed_loop": closed,
+        "range": {"threshold": {"10": _rate(5, 5)}, "cfc": {"10": _rate(5, 5)}},
+        "no_synthetic": {},
+        "config": {"profile": {"envs": ["woods"], "range_distances": [10.0], "range_env": "woods"}},
+    }
+    tables = _tables(r)
+    assert tables[-1] == "Not run (`--no-synthetic-archs` named no architecture)."
+    assert "without Algorithm 1:" not in _threshold(r)

@@ -139,7 +139,11 @@ def _tables(r: dict[str, Any]) -> list[str]:
         "",
         "## Without closed-loop augmentation (Algorithm 1 left out of training)",
         "",
-        *_rate_table(r["no_synthetic"], envs, envs),
+        *(
+            _rate_table(r["no_synthetic"], envs, envs)
+            if r["no_synthetic"]
+            else ["Not run (`--no-synthetic-archs` named no architecture)."]
+        ),
     ]
 
 
@@ -171,6 +175,7 @@ def _threshold(r: dict[str, Any]) -> list[str]:
         ("Table 5.2", r["range"], r["range"]["threshold"]),
         ("without Algorithm 1", r["no_synthetic"], r["closed_loop"]["threshold"]),
     ]
+    tables = [t for t in tables if t[1]]  # an ablation not run has no rows to compare
     lines = [
         "",
         "## Against the colour-threshold baseline",

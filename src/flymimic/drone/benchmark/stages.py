@@ -21,7 +21,7 @@ import torch
 
 from flymimic.common.files import atomic_write_json
 from flymimic.common.processes import map_in_processes
-from flymimic.common.progress import stage_line
+from flymimic.common.progress import countdown_text, stage_line
 from flymimic.common.stats import wilson_interval
 from flymimic.drone.benchmark.profiles import BenchmarkProfile
 from flymimic.drone.eval.cells import THRESHOLD, cell_key, fly_cell, policy_factory
@@ -318,7 +318,15 @@ def train_policies(
         )
         for arch in archs
     ]
-    map_in_processes(run_arch_job, [j for j in jobs if not j.done()], p.train_workers)
+    todo = [j for j in jobs if not j.done()]
+    say, trainings_started, finished = stage_line(started), time.time(), []
+
+    def count(index: int, result: None) -> None:
+        finished.append(index)
+        left = countdown_text(len(finished), len(todo), trainings_started, "trainings")
+        say(f"{todo[index].spec.model} trained: {left}")
+
+    map_in_processes(run_arch_job, todo, p.train_workers, on_done=count)
     figures = {}
     for job in jobs:
         figures[job.spec.model] = _training_figures(job.run, spec.closed_loop)
