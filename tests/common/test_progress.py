@@ -3,6 +3,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from flymimic.common.progress import QUIET_VARIABLE, bar_disabled, stage_line, stage_text
 
 
@@ -29,6 +31,7 @@ def _simulate(tmp_path, *before: str) -> subprocess.CompletedProcess:
     return subprocess.run(command + args, capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow  # two CLI processes, ~6 s: CI runs it after the default suite
 def test_flymimic_quiet_prints_the_result_without_the_progress_bar(tmp_path):
     loud, quiet = _simulate(tmp_path), _simulate(tmp_path, "--quiet")
     assert loud.returncode == quiet.returncode == 0, loud.stderr + quiet.stderr

@@ -13,6 +13,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 from flymimic.cli import main
@@ -75,6 +76,7 @@ def test_a_premove_policy_loads_and_flies(tmp_path):
     assert json.loads((out / "summary.json").read_text())["flights"] == 1
 
 
+@pytest.mark.slow  # a drone training resumed, ~2 s: CI runs it after the default suite
 def test_a_premove_run_resumes_and_fine_tunes(tmp_path):
     _recorded(tmp_path)
     shutil.copytree(FIXTURE, tmp_path / "runs" / "old")

@@ -89,6 +89,7 @@ def test_a_bad_storage_url_is_one_line(tmp_path, capsys):
     assert "pw" not in err  # the password is not printed
 
 
+@pytest.mark.slow  # a worker killed and its trial retried, ~3 s: CI runs it after the default suite
 def test_a_trial_whose_worker_died_is_retried_with_its_parameters(tmp_path):
     import time
 

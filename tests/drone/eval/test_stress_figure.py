@@ -51,3 +51,12 @@ def test_one_panel_per_perturbation_with_every_policy_at_every_severity(tmp_path
     assert [t.get_text() for t in legend.get_texts()] == names
     plt.close(fig)
     assert stress_figure(result, tmp_path / "s.png").stat().st_size > 5000
+
+
+def test_the_title_counts_shared_sequences_once_and_own_ones_per_policy():
+    from flymimic.drone.eval.stress import run_count
+
+    shared = ["woods/40000 (a)", "patio/40000 (b)"]
+    assert run_count({"runs": shared}) == "2"
+    assert run_count({"runs": {"a": shared, "b": list(shared)}}) == "2 shared"
+    assert run_count({"runs": {"a": shared, "b": shared[:1]}}) == "1-2 own each"

@@ -472,11 +472,15 @@ def _resolve(
 
 
 def run_count(config: Mapping[str, Any]) -> str:
-    """How many sequences a result's policies were perturbed on, in words ("10", "10 each")."""
+    """How many sequences a result's policies were perturbed on, in words ("10", "10 shared",
+    "10 own each")."""
     runs = config["runs"]
     if not isinstance(runs, Mapping):
         return str(len(runs))
-    counts = sorted({len(v) for v in runs.values()})
+    lists = [list(v) for v in runs.values()]
+    if lists and all(v == lists[0] for v in lists):
+        return f"{len(lists[0])} shared"
+    counts = sorted({len(v) for v in lists})
     return f"{counts[0]}" + (f"-{counts[-1]}" if len(counts) > 1 else "") + " own each"
 
 
@@ -577,7 +581,7 @@ def stress_plot(result: Mapping[str, Any]):
     cfg = result["config"]
     fig.suptitle(
         f"Stress tests: final divergence after the first {cfg['fraction']:.0%} of "
-        f"{run_count(cfg)} run(s), perturbed vs original (lower is better)",
+        f"{run_count(cfg)} sequence(s), perturbed vs original (lower is better)",
         fontsize=11,
     )
     fig.tight_layout(rect=(0, 0.55 / height, 1, 1))
