@@ -76,6 +76,7 @@ def test_a_bad_flag_value_is_one_line_on_stderr_naming_the_full_command():
     )
 
 
+@pytest.mark.slow  # a CLI subprocess, ~2.5 s: CI runs it after the default suite
 def test_a_bad_value_found_by_the_command_itself_is_one_line_on_stderr(tmp_path):
     out = tmp_path / "flies.h5"
     out.write_text("a user's")

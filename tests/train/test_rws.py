@@ -134,6 +134,7 @@ def vrnn_config(tiny_config):
     return make
 
 
+@pytest.mark.slow  # three VRNN trainings, ~6 s: CI runs it after the default suite
 @pytest.mark.parametrize("objective", ["rws", "rws_smc", "relaxed_elbo"])
 def test_vrnn_trains_through_the_trainer_and_the_loss_goes_down(vrnn_config, tmp_path, objective):
     torch.manual_seed(0)

@@ -9,6 +9,7 @@ from flymimic.drone.world.drone_world import WorldConfig
 ENVS = ["training_woods", "alternative_woods", "urban_lawn", "urban_patio"]
 
 
+@pytest.mark.slow  # 4 environments of expert flights, ~7 s: CI runs it after the default suite
 @pytest.mark.parametrize("env", ENVS)
 def test_expert_succeeds_in_every_flight_of_a_small_sample(env):
     # the expert sees the true state, so rendering is skipped here; bench/drone_world.py

@@ -169,6 +169,7 @@ def test_the_diagnosis_scene_files_parse_and_change_what_their_names_say():
     assert {k for k, n in kinds(open_brick).items() if n != 0} == {"rock"}
 
 
+@pytest.mark.slow  # many scene samples, ~2 s: CI runs it after the default suite
 def test_the_randomised_woods_keep_the_geometry_and_draw_ground_glare_and_shadows_per_flight():
     spec, base = load_scene("training_woods_randomised"), load_scene("training_woods")
     seen = []

@@ -146,6 +146,7 @@ def _flies(*argv) -> int:
     return args.run(args)
 
 
+@pytest.mark.slow  # continue and evaluate through the CLI, ~4 s: CI runs it after the default suite
 def test_cli_continue_and_evaluate(data, trained, tmp_path, capsys):
     common = ("--data", data, "--seed-steps", 10, "--steps", 20)
     assert (
