@@ -5,7 +5,7 @@ heading ``ori``) and its two wings as segments from the body centre, at ``wing_*
 tail axis (counter-clockwise positive) with length ``wing_*_len``, with a trail of its last
 positions. The data's own flies are drawn as dark outlines over the sampled ones, so a reader
 sees where the continuation leaves the recording. Drawn and written with Pillow (no ffmpeg, no
-matplotlib: a frame costs about a millisecond).
+matplotlib: a few milliseconds a frame).
 """
 
 from __future__ import annotations
