@@ -74,7 +74,7 @@ class DroneWorld:
         self.target = self.spec.target
         self.obstacles = Obstacles.of([], [])
         self.collided: str | None = None
-        self._sampled: tuple[tuple, SceneInstance] | None = None
+        self._sampled: tuple[tuple, SceneInstance, Obstacles] | None = None
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -86,8 +86,8 @@ class DroneWorld:
         variant: str | None = "random",
         corridors: list[tuple[np.ndarray, np.ndarray]] | None = None,
     ) -> SceneInstance:
-        """The scene :meth:`reset` builds for these arguments (the last one is kept, so a
-        start checked with :meth:`start_blocker` is not sampled twice)."""
+        """The scene :meth:`reset` builds for these arguments (the last one is kept, with its
+        solids, so a start checked with :meth:`start_blocker` is not sampled twice)."""
         tg = targets if targets is not None else {self.spec.target: (0.0, 0.0)}
         if corridors is None:
             corridors = [
@@ -101,7 +101,7 @@ class DroneWorld:
         )
         if self._sampled is None or self._sampled[0] != key:
             scene = instantiate(self.spec, seed, corridors=corridors, targets=tg, variant=variant)
-            self._sampled = (key, scene)
+            self._sampled = (key, scene, Obstacles.from_scene(scene))
         return self._sampled[1]
 
     def start_blocker(
@@ -111,7 +111,7 @@ class DroneWorld:
         :meth:`reset` samples it): ``"inside KIND"`` when the body touches a solid, ``"view
         KIND"`` when one stands between the camera and the target's centre; None: clear."""
         scene = self.sample_scene(seed, start, targets)
-        obstacles = Obstacles.from_scene(scene)
+        obstacles = self._sampled[2]
         position = np.asarray(start.position, float)
         inside = obstacles.touching(position, self.config.body_radius)
         if inside is not None:
@@ -135,7 +135,7 @@ class DroneWorld:
         tg = targets if targets is not None else {self.spec.target: (0.0, 0.0)}
         self.scene = self.sample_scene(seed, start, tg, variant, corridors)
         self.target = self.spec.target if self.spec.target in tg else next(iter(tg))
-        self.obstacles = Obstacles.from_scene(self.scene)
+        self.obstacles = self._sampled[2]  # the solids of the scene just sampled
         self.collided = None
         self.renderer.load(self.scene)
         rng = np.random.default_rng([seed, 1])
