@@ -47,6 +47,7 @@ from tqdm import tqdm
 
 from flymimic.common.figures import save_figure
 from flymimic.common.files import atomic_write_json
+from flymimic.common.progress import bar_disabled
 from flymimic.drone.data.frames import resize_frames
 from flymimic.drone.eval.protocol import FlightSpec, ProtocolConfig, start_pose
 from flymimic.drone.policies.base import truth_of
@@ -452,7 +453,10 @@ def saliency_report(
     }
     report: dict[str, Any] = {name: {} for name in policies}
     bar = tqdm(
-        total=len(envs) * len(policies), desc="saliency", unit="map set", disable=not progress
+        total=len(envs) * len(policies),
+        desc="saliency",
+        unit="map set",
+        disable=bar_disabled(progress),
     )
     for env in envs:
         frames, boxes = record_sequence(

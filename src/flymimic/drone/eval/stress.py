@@ -84,6 +84,7 @@ import torch
 from tqdm import tqdm
 
 from flymimic.common.figures import save_figure
+from flymimic.common.progress import bar_disabled
 from flymimic.drone.data.augment import photometric
 from flymimic.drone.data.recording import Recording, check_run, read_frame
 from flymimic.drone.eval.protocol import FlightSpec, ProtocolConfig, balanced_flights, fly_one
@@ -318,7 +319,9 @@ def closed_loop_sequences(
     ]
     own: dict[str, list[StressSequence]] = {name: [] for name in names}
     pooled: list[StressSequence] = []
-    bar = tqdm(total=sum(len(f) for *_, f in plan), desc="stress flights", disable=not progress)
+    bar = tqdm(
+        total=sum(len(f) for *_, f in plan), desc="stress flights", disable=bar_disabled(progress)
+    )
     for scene in scenes:
         world = DroneWorld(scene, world_config)
         try:
@@ -393,7 +396,9 @@ def stress_test(
     }
     draws = _draws(severities, repeats, seed)
     distances: dict[str, dict[tuple[str, float], list[float]]] = {name: {} for name in policies}
-    bar = tqdm(total=sum(map(len, own.values())), desc="stress test", disable=not progress)
+    bar = tqdm(
+        total=sum(map(len, own.values())), desc="stress test", disable=bar_disabled(progress)
+    )
     for names in _sharing(policies, runs):
         for r, seq in enumerate(sequences[names[0]]):
             final = _divergences([policies[n] for n in names], seq, draws, r)
