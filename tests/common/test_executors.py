@@ -89,8 +89,10 @@ def test_a_job_asking_for_a_gpu_the_cluster_lacks_is_refused_not_left_waiting(ra
 
 def test_the_cancelled_ray_tasks_give_their_cpus_back(ray_cluster):
     with pytest.raises(ValueError):
-        Executor("ray", workers=2).map(_fail_on_negative, [-1, 60, 60])
-    for _ in range(300):  # a cancelled task's worker is killed, and its CPU freed, soon after
+        Executor("ray", workers=2).map(_fail_on_negative, [-1, 600, 600])
+    # a cancelled task's worker is killed and its CPU freed long before the job's 600 s end;
+    # on a loaded 2-core machine Ray took over 30 s to do so
+    for _ in range(900):
         if ray_cluster.available_resources().get("CPU") == 2:
             break
         time.sleep(0.1)
