@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from flymimic.common.checks import at_least, more_than
 from flymimic.common.cli import UsageError
 from flymimic.common.flags import POSITIONAL, add_command, add_group
+from flymimic.train.config import RunConfig
 
 _EPILOG = """examples:
   flymimic flies simulate --arenas 100 --steps 2000 --seed 0 --out data/flies.h5
   flymimic flies import movie-track.mat other/trx.mat --out data/real.h5
+  flymimic flies train --data data/real.h5 --model vrnn_mixed --out runs/vrnn --train.steps 300
   flymimic flies show data/flies.h5 --png runs/flies.png
   flymimic flies continue --model runs/vrnn --data data/flies.h5 --seed-steps 50 --out runs/cont
   flymimic flies evaluate --model runs/vrnn --data data/flies.h5 --out runs/vrnn/eval
@@ -70,6 +73,38 @@ class ImportOptions:
     wing_angles: Literal["auto", "both", "left"] = "auto"
     """trx without wing tips: wing_anglel/r negated both (FlyTracker2WingTracking) or left
     only (ConvertJCtrax2JAABA); auto: left if the file has originaltrackfile"""
+    px_per_mm: str = "paper"
+    """common scale: a px/mm, 'paper' (the median dish at the paper's 65 px radius) or 'keep'
+    (the files' own pixels, which must agree)"""
+    fps: str = "30"
+    """common frame rate: a rate at or below every file's (faster files are resampled) or
+    'keep' (the files' own, which must agree)"""
+
+    def __post_init__(self) -> None:
+        self.units()  # a bad --px-per-mm or --fps is refused before any file is read
+
+    def units(self) -> Any:
+        """The :class:`~flymimic.flies.data.units.Units` of --px-per-mm and --fps."""
+        from flymimic.flies.data.units import Units
+
+        return Units(
+            _unit_value("--px-per-mm", self.px_per_mm, ("paper", "keep")),
+            _unit_value("--fps", self.fps, ("keep",)),
+        )
+
+
+def _unit_value(flag: str, text: str, words: tuple[str, ...]) -> Any:
+    """``text`` as one of ``words`` or a positive number; a UsageError otherwise."""
+    if text in words:
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0 or math.isinf(value):
+        allowed = " or ".join(repr(w) for w in words)
+        raise UsageError(f"{flag}: expected a number > 0 or {allowed}, got {text!r}")
+    return value
 
 
 @dataclass
@@ -143,6 +178,39 @@ class EvaluateOptions(HeldOutOptions):
     """print the metrics as JSON instead of the headline table"""
 
 
+FlyModel = Literal["vrnn_mixed", "vrnn_discrete", "vrnn_gaussian", "srnn", "cfc"]  # MODELS
+
+
+@dataclass
+class TrainOptions:
+    """train a fly policy on a dataset (simulate/import) by one of the benchmark's recipes
+
+    Dotted run-config flags (--train.lr 3e-4, --train.steps 500, --model.hparams.hidden_size 64)
+    override the recipe; --print-config shows the result."""
+
+    data: Path
+    """dataset .h5 (simulate/import); trains on its train split, selects by its val split"""
+    out: Path
+    """run folder (must not exist, unless --resume)"""
+    model: FlyModel = "vrnn_mixed"
+    """the recipe: the paper's VRNN-PI with mixed, discrete or Gaussian latents, the stochastic
+    RNN baseline (srnn) or a CfC with a Gaussian head"""
+    profile: Profile = "quick"
+    """the recipe's sizes and budget, as flies benchmark --profile"""
+    seed: int = 0
+    device: str = "cpu"
+    """cpu, cuda, cuda:N or auto (CUDA when present)"""
+    resume: bool = False
+    """continue OUT from its last checkpoint, with its own config.yaml (+ the flags given)"""
+    print_config: bool = False
+    """print the resolved run config and stop"""
+
+    def __post_init__(self) -> None:
+        from flymimic.nn.device import resolve_device  # torch: only once the command runs
+
+        resolve_device(self.device, "device")
+
+
 @dataclass
 class BenchmarkOptions:
     """train the paper's models on one dataset, evaluate all -> metrics.json, report.md,
@@ -182,11 +250,12 @@ class BenchmarkOptions:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     sub = add_group(
-        subparsers, "flies", help="the fly world: simulate, import, show", epilog=_EPILOG
+        subparsers, "flies", help="the fly world: simulate, import, train, evaluate", epilog=_EPILOG
     )
     add_command(sub, "simulate", run_simulate, SimulateOptions)
     add_command(sub, "import", run_import, ImportOptions)
     add_command(sub, "show", run_show, ShowOptions)
+    add_command(sub, "train", run_train, TrainOptions, RunConfig, sections_only=True)
     add_command(sub, "continue", run_continue, ContinueOptions)
     add_command(sub, "evaluate", run_evaluate, EvaluateOptions)
     add_command(sub, "benchmark", run_benchmark, BenchmarkOptions)
@@ -254,7 +323,9 @@ def run_import(args: ImportOptions) -> int:
         raise UsageError(f"--arena: the radius (third value) must be > 0, got {args.arena[2]}")
     _one_thread()
     policy = GapPolicy(max_interp=args.max_interp, min_length=args.min_length)
-    settings = ImportSettings(policy, args.flies, args.arena, args.wing_angles, args.calibration)
+    settings = ImportSettings(
+        policy, args.flies, args.arena, args.wing_angles, args.calibration, args.units()
+    )
     with tqdm(total=len(args.paths), desc="import", unit="file") as bar:
         try:  # a TrackFormatError (a ValueError) goes to run_command as one line
             result = import_tracks(args.paths, settings, progress=lambda: bar.update(1))
@@ -280,7 +351,7 @@ def run_import(args: ImportOptions) -> int:
         "gap_policy": {"max_interp": args.max_interp, "min_length": args.min_length},
         "arena_radius": median_radius(result.dishes),  # each sequence keeps its own
         "arena_radii": radii(result.dishes),
-        "ppm": first.ppm,
+        "ppm": first.ppm,  # the common units (flies.data.units)
         "fps": first.fps,
         "units": "px",
         "vision": "inverse",
@@ -300,6 +371,67 @@ def _gap_counts(summary: dict) -> str:
         + ", ".join(f"{k.replace('_', ' ')} {r[k]}" for k in keys)
         for r in summary["dishes"]
     )
+
+
+def train_config(args: TrainOptions, overrides: list[tuple[str, Any]]) -> Any:
+    """The run config of ``flies train``: the recipe on ``--data``, then the overrides; with
+    --resume, the run's own config.yaml and the overrides."""
+    from flymimic.flies.benchmark.profiles import PROFILES
+    from flymimic.flies.benchmark.training import run_config
+    from flymimic.train.config import RunConfig, apply_overrides, from_dict, read_file, to_dict
+
+    if args.resume:
+        saved = args.out / "config.yaml"
+        if not saved.is_file():
+            raise UsageError(f"--resume: {saved} not found (train OUT without --resume first)")
+        return from_dict(RunConfig, apply_overrides(read_file(saved), overrides))
+    _refuse_existing(args.out)
+    window = _window_length(args.data)
+    config, _ = run_config(args.model, args.data, PROFILES[args.profile], args.seed, args.device)
+    recipe = to_dict(config)
+    recipe["name"] = args.out.name
+    recipe["train"]["progress"] = True
+    recipe["data"].update(window=window, shift=window)  # whole windows, as the file cut them
+    return from_dict(RunConfig, apply_overrides(recipe, overrides))
+
+
+def _window_length(path: Path) -> int:
+    """The length of the training windows of dataset ``path`` (a UsageError unless it is a
+    dataset file with training windows)."""
+    from flymimic.flies.data.dataset import read_windows
+
+    if not path.is_file():
+        raise UsageError(f"--data {path}: no such file")
+    try:
+        windows, _, _ = read_windows(path, "train")
+    except OSError as e:  # not HDF5; a ConfigError (a ValueError) names what is missing
+        raise UsageError(f"--data {path}: not a flymimic dataset ({e})") from None
+    if not len(windows):
+        raise UsageError(f"--data {path}: its train split has no windows")
+    return int(windows.shape[1])
+
+
+def run_train(args: TrainOptions, overrides: list[tuple[str, Any]] = ()) -> int:
+    import torch
+
+    from flymimic.train.config import to_dict
+    from flymimic.train.trainer import train
+
+    config = train_config(args, list(overrides))  # a ConfigError goes to run_command
+    if args.print_config:
+        print(json.dumps(to_dict(config), indent=2))
+        return 0
+    torch.manual_seed(config.seed)
+    r = train(config, args.out, resume=args.resume)
+    b = r.best
+    what = config.name if args.resume else f"{args.model} ({args.profile})"
+    print(
+        f"{what} {r.status} after {r.step} steps; best epoch "
+        f"{r.best_epoch} by {config.train.select_by}: train {b['train_loss']:.4g}  "
+        f"val {b['val_loss']:.4g}"
+    )
+    print(f"policy: {args.out} (flymimic flies evaluate --model {args.out} --data {args.data})")
+    return 0
 
 
 def run_show(args: ShowOptions) -> int:

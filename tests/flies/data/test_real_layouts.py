@@ -175,7 +175,7 @@ def _run(*argv: str) -> int:
     return main(["flies", *argv])
 
 
-def test_cli_imports_chambers_as_dishes_refuses_mixed_rates_and_trains(tmp_path, rec, capsys):
+def test_cli_imports_chambers_as_dishes_refuses_mixed_rates_kept_and_trains(tmp_path, rec, capsys):
     chambers = [image_rows(rec.state[k], CENTRES[k]) for k in range(2)]
     a = tmp_path / "a" / "movie-track.mat"
     a.parent.mkdir()
@@ -194,43 +194,25 @@ def test_cli_imports_chambers_as_dishes_refuses_mixed_rates_and_trains(tmp_path,
     assert meta["import_summary"]["totals"]["dishes"] == 3
     assert seqs[1].origin == f"{a} chamber 2"
     np.testing.assert_allclose(seqs[1].perception, rec.perception[1], atol=1e-5)
-    # a file of another frame rate is refused, naming both
+    # a file of another frame rate is refused under --fps keep, naming both
     c = tmp_path / "c" / "fast-track.mat"
     c.parent.mkdir()
     mf.write_flytracker_track(c, chambers, v73=True)
     mf.write_flytracker_calibration(c.parent / "fast-calibration.mat", CENTRES, R, fps=60.0)
-    assert _run("import", str(a), str(c), "--out", str(tmp_path / "x.h5"), *flags) == 2
+    x = tmp_path / "x.h5"
+    assert _run("import", str(a), str(c), "--out", str(x), *flags, "--fps", "keep") == 2
     line = capsys.readouterr().err.rpartition("\r")[2]  # after the cleared progress bar
     assert line.count("\n") == 1 and "Traceback" not in line
     assert line.startswith(
         "flymimic flies import: error: files of different frame rates cannot share one dataset "
-        "(movie-track.mat: 30 fps, fast-track.mat: 60 fps)"
+        "(movie-track.mat: 30 fps, fast-track.mat: 60 fps); give --fps"
     )
+    assert not x.exists()
     _train_a_few_steps(out, tmp_path / "gru")
 
 
 def _train_a_few_steps(data, run):
-    import torch
-
-    from flymimic.train.config import RunConfig, from_dict
-    from flymimic.train.trainer import train
-
-    config = from_dict(
-        RunConfig,
-        {
-            "name": "gru",
-            "model": {"name": "gru", "hparams": {"units": 8}},
-            "data": {
-                "task": "flies",
-                "options": {"path": str(data), "split": "train"},
-                "window": 60,
-                "shift": 60,
-                "validation_split": 0.0,
-                "batch_size": 4,
-            },
-            "objective": {"name": "gaussian_nll"},
-            "train": {"epochs": 1, "lr": 1e-2, "progress": False, "threads": 1},
-        },
-    )
-    torch.manual_seed(0)
-    assert train(config, run).status == "finished"
+    """The documented way to train on an imported file: ``flies train`` with a recipe."""
+    argv = ("--model", "srnn", "--profile", "tiny", "--train.steps", "2", "--train.threads", "1")
+    assert _run("train", "--data", str(data), "--out", str(run), *argv) == 0
+    assert (run / "checkpoints").is_dir()

@@ -101,7 +101,7 @@ def _evaluate(
     (``hist_l1_<protocol>``): the report shows both."""
     m, c = evaluate_actor(actor, held, settings, seed, folder, label, floor_lp, prefix)
     other = "paper" if settings.table1 == "ours" else "ours"
-    m[f"hist_l1_{other}"] = table1(c.state[:, :, :, settings.seed_steps :], held, other)
+    m[f"hist_l1_{other}"] = table1(c.state[:, :, :, settings.seed_steps :], held, other, c.radii)
     return m
 
 

@@ -2,9 +2,9 @@
 
 Every dish of every file (:func:`flymimic.flies.data.formats.load_dishes`) becomes its own
 arena of the dataset, so the train/val/test split never shares a dish, and every sequence
-keeps its own dish (radius, fps, px/mm). The dishes of one dataset must share a frame rate and
-a scale: a policy's actions are per-frame displacements in pixels, so files of different fps or
-px/mm are refused (convert them to one rate and scale first, or import them separately).
+keeps its own dish (radius, fps, px/mm). The dishes of one dataset share one frame rate and one
+scale: a policy's actions are per-frame displacements in pixels, so every dish is converted to
+the dataset's common units first (:mod:`flymimic.flies.data.units`).
 
 The summary has a row per dish (file, chamber, flies, frames, frames kept, gaps interpolated,
 gaps that split the track, frames cut as gaps, frames dropped as stretches shorter than
@@ -24,11 +24,11 @@ import numpy as np
 from flymimic.flies.data.dataset import Sequence, sequences_from_tracks
 from flymimic.flies.data.formats import (
     GapPolicy,
-    TrackFormatError,
     Tracks,
     WingAngles,
     load_dishes,
 )
+from flymimic.flies.data.units import Units, convert_dishes
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,7 @@ class ImportSettings:
     arena: tuple[float, float, float] | None = None
     wing_angles: WingAngles = "auto"
     calibration: Path | None = None
+    units: Units = field(default_factory=Units)
 
 
 @dataclass
@@ -56,8 +57,8 @@ def dish_label(t: Tracks, chambers: int) -> str:
 def load_all(
     paths: list[Path], settings: ImportSettings, progress: Callable[[], None] | None = None
 ) -> tuple[list[Tracks], list[dict[str, Any]]]:
-    """Every dish of every file (a TrackFormatError for an unreadable file) and the chambers
-    skipped; refuses dishes of different fps or px/mm."""
+    """Every dish of every file at the common units (a TrackFormatError for an unreadable file
+    or units that cannot be converted) and the chambers skipped."""
     dishes: list[Tracks] = []
     skipped: list[dict[str, Any]] = []
     kwargs: dict[str, Any] = {
@@ -73,34 +74,7 @@ def load_all(
         skipped += loaded.skipped
         if progress is not None:
             progress()
-    refuse_mixed_units(dishes)
-    return dishes, skipped
-
-
-def _differ(values: list[float | None]) -> bool:
-    known = [v for v in values if v is not None]
-    if len(known) != len(values):
-        return bool(known)
-    return bool(known) and max(known) - min(known) > 1e-6 * max(abs(v) for v in known)
-
-
-def refuse_mixed_units(dishes: list[Tracks]) -> None:
-    """A TrackFormatError when the dishes differ in frame rate or px/mm (or some know their
-    px/mm and others do not)."""
-    for name, unit, get in (
-        ("frame rates", "fps", lambda t: t.arena.fps),
-        ("scales", "px/mm", lambda t: t.arena.ppm),
-    ):
-        values = [get(t) for t in dishes]
-        if _differ(values):
-            seen: dict[str, str] = {}
-            for t, v in zip(dishes, values, strict=True):
-                seen.setdefault(Path(t.source).name, "unknown" if v is None else f"{v:g}")
-            listed = ", ".join(f"{k}: {v} {unit}" for k, v in seen.items())
-            raise TrackFormatError(
-                f"files of different {name} cannot share one dataset ({listed}); convert them "
-                f"to one {unit} first or import them separately"
-            )
+    return convert_dishes(dishes, settings.units), skipped
 
 
 def _dish_row(label: str, t: Tracks, rep: dict[str, Any]) -> dict[str, Any]:
@@ -120,6 +94,8 @@ def _dish_row(label: str, t: Tracks, rep: dict[str, Any]) -> dict[str, Any]:
         "infinite_values": t.report.get("infinite_values", 0),
         "beyond_wall": t.report.get("beyond_wall", 0),
         "radius_px": t.arena.radius,
+        "scale": t.report.get("scale", 1.0),
+        "fps_from": t.report.get("fps_from", t.arena.fps),
         "centre_px": t.report.get("centre_px"),
         "fps": t.arena.fps,
         "ppm": t.arena.ppm,
@@ -171,6 +147,7 @@ def summary_table(summary: dict[str, Any]) -> str:
     out = [fmt.format(*head)] + [fmt.format(*map(str, row)) for row in lines]
     for s in summary["skipped"]:
         out.append(f"skipped {Path(s['file']).name} chamber {s['chamber'] + 1}: {s['reason']}")
+    out += _units_lines(summary["dishes"])
     t = summary["totals"]
     out.append(
         f"{t['dishes']} dishes, {t['flies']} flies, {t['kept']} of {t['frames']} frames kept "
@@ -178,6 +155,26 @@ def summary_table(summary: dict[str, Any]) -> str:
         "gaps; short: frames in stretches < --min-length)"
     )
     return "\n".join(out)
+
+
+def _units_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """What the conversion to common units did: the common scale and rate, and each dish that
+    was rescaled or resampled."""
+    if not rows:
+        return []
+    r0 = rows[0]
+    scale = f"{r0['ppm']:.4g} px/mm" if r0["ppm"] is not None else "image px (px/mm unknown)"
+    lines = [f"units: {scale}, {r0['fps']:g} fps"]
+    files: dict[str, str] = {}
+    for r in rows:
+        changed = []
+        if abs(r["scale"] - 1.0) > 1e-9:
+            changed.append(f"lengths x{r['scale']:.4g}")
+        if abs(r["fps_from"] - r["fps"]) > 1e-9:
+            changed.append(f"resampled {r['fps_from']:g} -> {r['fps']:g} fps")
+        if changed:
+            files.setdefault(Path(r["dish"].split(" chamber ")[0]).name, ", ".join(changed))
+    return lines + [f"  {name}: {what}" for name, what in files.items()]
 
 
 def radii(dishes: list[Tracks]) -> list[float]:

@@ -55,6 +55,16 @@ class Continuation:
     seed_steps: int
     meta: dict[str, Any] = field(default_factory=dict)
 
+    def radius(self, a: int) -> float:
+        """The dish radius of seed sequence ``a`` (each sequence continues in its own dish)."""
+        radii = self.meta.get("arena_radii")
+        return float(radii[a]) if radii else float(self.meta.get("arena_radius", 65.0))
+
+    @property
+    def radii(self) -> list[float]:
+        """Every seed sequence's dish radius, in order."""
+        return [self.radius(a) for a in range(self.state.shape[0])]
+
     def save(self, path: str | Path) -> Path:
         import json
 
@@ -187,19 +197,59 @@ def continue_sequences(
     vision: str = "inverse",
 ) -> Continuation:
     """:func:`continue_tracks` on dataset sequences (``flies.dataset.Sequence``), all cut to
-    the length of the shortest, from their first frame."""
+    the length of the shortest, from their first frame, each in its own dish
+    (``Sequence.arena``; ``arena`` for a sequence without one).
+
+    Sequences that share a dish are continued together; the k-th distinct dish draws from
+    seed ``seed + k`` (so data of one dish continue exactly as :func:`continue_tracks` with
+    ``seed``). The result lists the sequences in their given order, with each one's dish
+    radius in ``meta["arena_radii"]``.
+    """
     T0 = min(s.action.shape[1] for s in seqs)
+    default = Arena() if arena is None else arena
+    groups: dict[Arena, list[int]] = {}
+    for k, s in enumerate(seqs):
+        groups.setdefault(s.arena or default, []).append(k)
+    parts = []
+    for g, (dish, idx) in enumerate(groups.items()):
+        parts.append(
+            continue_tracks(
+                actor,
+                *_stacked([seqs[k] for k in idx], T0),
+                seed_steps,
+                steps,
+                samples,
+                seed + g,
+                dish,
+                vision,
+            )
+        )
+    order = [k for idx in groups.values() for k in idx]
+    return _joined(parts, np.argsort(order), seed)
+
+
+def _stacked(seqs: list, T0: int) -> tuple[np.ndarray, ...]:
+    """(state, perception, action, clipped) of ``seqs`` stacked [A, F, ...], cut to T0 steps."""
     stack = lambda name, n: np.stack([getattr(s, name)[:, :n] for s in seqs])  # noqa: E731
-    return continue_tracks(
-        actor,
+    return (
         stack("state", T0 + 1),
         stack("perception", T0),
         stack("action", T0),
         stack("clipped", T0),
-        seed_steps,
-        steps,
-        samples,
-        seed,
-        arena,
-        vision,
+    )
+
+
+def _joined(parts: list[Continuation], inverse: np.ndarray, seed: int) -> Continuation:
+    """The continuations ``parts`` of the dish groups as one, sequences put back in the given
+    order by ``inverse`` (position of each sequence in the groups' concatenation)."""
+    if len(parts) == 1:
+        c = parts[0]
+        c.meta["arena_radii"] = [c.meta["arena_radius"]] * c.state.shape[0]
+        return c
+    join = lambda name: np.concatenate([getattr(c, name) for c in parts])[inverse]  # noqa: E731
+    radii = np.concatenate([[c.meta["arena_radius"]] * c.state.shape[0] for c in parts])
+    meta = {**parts[0].meta, "seed": int(seed), "arena_radii": radii[inverse].tolist()}
+    meta["arena_radius"] = float(np.median(radii))
+    return Continuation(
+        join("state"), join("action"), join("clipped"), join("truth"), parts[0].seed_steps, meta
     )

@@ -86,6 +86,11 @@ class HeldOut:
         return Arena.from_meta(self.meta)
 
     @property
+    def radii(self) -> list[float]:
+        """Each held-out sequence's dish radius (the file's dish for one without its own)."""
+        return [(s.arena or self.arena).radius for s in self.sequences]
+
+    @property
     def vision(self) -> str:
         return str(self.meta.get("vision", "inverse"))
 
@@ -155,12 +160,16 @@ def continuations(actor: Actor, held: HeldOut, settings: EvalSettings, seed: int
     )
 
 
-def table1(rollouts: np.ndarray, held: HeldOut, protocol: str) -> dict[str, float]:
-    """Table 1 of ``rollouts`` [..., F, T+1, 9] by ``protocol``: ``ours`` against the held-out
-    tracks, ``paper`` against the training split's (empty when the file has none)."""
+def table1(
+    rollouts: np.ndarray, held: HeldOut, protocol: str, radii: list[float] | None = None
+) -> dict[str, float]:
+    """Table 1 of ``rollouts`` [A, ..., F, T+1, 9] (seed sequence a in a dish of radius
+    ``radii[a]``, default the file's dish) by ``protocol``: ``ours`` against the held-out tracks, each in its own dish,
+    ``paper`` against the training split's (empty when the file has none)."""
     if protocol == "paper":
         return paper_table1(rollouts, held.training_tracks) if held.training_tracks else {}
-    return histogram_distances(rollouts, held.tracks, held.arena.radius)
+    model_radii = held.arena.radius if radii is None else radii
+    return histogram_distances(rollouts, held.tracks, model_radii, truth_radius=held.radii)
 
 
 def score(
@@ -173,7 +182,7 @@ def score(
 ) -> dict[str, Any]:
     """The metrics of one actor from its continuations ``c`` and the held-out windows."""
     rollouts = c.state[:, :, :, settings.seed_steps :]  # sampled part, from the last seed state
-    m: dict[str, Any] = {"hist_l1": table1(rollouts, held, settings.table1)}
+    m: dict[str, Any] = {"hist_l1": table1(rollouts, held, settings.table1, c.radii)}
     m["table1"] = settings.table1
     m.update(likelihood_metrics(actor, held, settings, seed, floor_lp))
     m["coverage"] = cal.calibration(c)
@@ -212,8 +221,9 @@ def draw(held: HeldOut, c: Continuation, seed_steps: int, folder: Path, prefix: 
     kde}.png``."""
     rollouts = c.state[:, :, :, seed_steps:]
     name = lambda figure: folder / f"{prefix}{figure}"  # noqa: E731
-    radius = held.arena.radius
-    figures.draw_histograms(rollouts, held.tracks, radius, name("histograms.png"), label)
+    figures.draw_histograms(
+        rollouts, held.tracks, c.radii, name("histograms.png"), label, truth_radius=held.radii
+    )
     c.meta["policy"] = label
     figures.draw_continuation(c, name("continuation.png"))
     figures.draw_kde_heatmaps(c, name("kde.png"))

@@ -17,6 +17,7 @@ from flymimic.flies.eval.histograms import (
     FEATURES,
     LABELS,
     NONNEGATIVE,
+    Radius,
     display_edges,
     display_range,
     feature_values,
@@ -47,7 +48,7 @@ def _draw_dish_samples(ax, c: Continuation, a: int, samples: int) -> None:
     from matplotlib import patheffects
     from matplotlib.patches import Circle
 
-    S, R = c.seed_steps, float(c.meta.get("arena_radius", 65.0))
+    S, R = c.seed_steps, c.radius(a)
     ax.add_patch(Circle((0, 0), R, fill=False, color="0.3", lw=1))
     halo = [patheffects.withStroke(linewidth=3.2, foreground="white")]
     alpha = _sample_alpha(samples)
@@ -118,21 +119,23 @@ def draw_continuation(
 def histogram_figure(
     model_state: np.ndarray,
     truth_state: np.ndarray,
-    arena_radius: float,
+    arena_radius: Radius,
     label: str = "model",
+    truth_radius: Radius | None = None,
 ):
     """Figure 4 as a matplotlib figure: per feature (one panel each), the density of the
     rollouts over the held-out data's, on an axis spanning the data's 0.5-99.5 % quantiles
     (:func:`~flymimic.flies.eval.histograms.display_range`) shared by both; the share of the
     rollouts' values outside it is printed in the panel. Titles carry Table 1's L1 (1-unit
-    bins over all values, as the benchmark computes it)."""
+    bins over all values, as the benchmark computes it). The dishes: as
+    :func:`~flymimic.flies.eval.histograms.histogram_distances` takes them."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fa = feature_values(model_state, arena_radius)
-    fb = feature_values(truth_state, arena_radius)
+    fb = feature_values(truth_state, arena_radius if truth_radius is None else truth_radius)
     names = [n for n in FEATURES if fa[n].size and fb[n].size]
     cols = 5
     rows = math.ceil(len(names) / cols)
@@ -174,12 +177,14 @@ def _draw_histogram_panel(ax, name: str, model: np.ndarray, truth: np.ndarray, l
 def draw_histograms(
     model_state: np.ndarray,
     truth_state: np.ndarray,
-    arena_radius: float,
+    arena_radius: Radius,
     out: str | Path,
     label: str = "model",
+    truth_radius: Radius | None = None,
 ) -> Path:
     """Figure 4 (:func:`histogram_figure`) into PNG ``out``."""
-    return save_figure(histogram_figure(model_state, truth_state, arena_radius, label), out)
+    figure = histogram_figure(model_state, truth_state, arena_radius, label, truth_radius)
+    return save_figure(figure, out)
 
 
 def draw_reliability(coverage: dict[str, dict[str, dict[str, float]]], out: str | Path) -> Path:
@@ -246,7 +251,7 @@ def draw_kde_heatmaps(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    R = float(c.meta.get("arena_radius", 65.0))
+    R = c.radius(arena)
     hs = [h for h in horizons if positions_at(c, h) is not None]
     F = c.state.shape[2]
     fig, axes = plt.subplots(

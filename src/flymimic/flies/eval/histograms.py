@@ -59,19 +59,29 @@ _COLUMN = {
 }
 
 
+Radius = float | Sequence[float]
+"""One dish radius, or one per sequence of tracks (see :func:`feature_values`)."""
+
+
 def feature_values(
-    state: np.ndarray | Sequence[np.ndarray], arena_radius: float
+    state: np.ndarray | Sequence[np.ndarray], arena_radius: Radius
 ) -> dict[str, np.ndarray]:
     """Flat values of every feature of tracks ``state`` [..., F, T+1, 9] (F flies on axis -3),
     or of a list of such tracks (sequences of their own lengths), each taken alone so that no
     speed is differenced across the boundary of two sequences.
 
+    ``arena_radius``: the dish of every track, or a radius per sequence: per entry of the list,
+    or per entry of the first axis of an array (each sequence's distance to its own wall).
     Lengths in pixels, angles in degrees; speeds per frame.
     """
-    if isinstance(state, list | tuple):
-        parts = [_track_feature_values(s, arena_radius) for s in state]
-        return {n: np.concatenate([p[n] for p in parts]) for n in FEATURES}
-    return _track_feature_values(state, arena_radius)
+    if isinstance(state, np.ndarray) and np.ndim(arena_radius) == 0:
+        return _track_feature_values(state, float(arena_radius))
+    tracks = list(state)
+    radii = [float(arena_radius)] * len(tracks) if np.ndim(arena_radius) == 0 else arena_radius
+    if len(radii) != len(tracks):
+        raise ValueError(f"feature_values: {len(radii)} dish radii for {len(tracks)} sequences")
+    parts = [_track_feature_values(s, r) for s, r in zip(tracks, radii, strict=True)]
+    return {n: np.concatenate([p[n] for p in parts]) for n in FEATURES}
 
 
 def _track_feature_values(state: np.ndarray, arena_radius: float) -> dict[str, np.ndarray]:
@@ -130,14 +140,16 @@ def histogram_l1(a: np.ndarray, b: np.ndarray, bin_size: float = 1.0) -> float:
 def histogram_distances(
     model_state: np.ndarray | Sequence[np.ndarray],
     truth_state: np.ndarray | Sequence[np.ndarray],
-    arena_radius: float,
+    arena_radius: Radius,
     bin_sizes: dict[str, float] | None = None,
+    truth_radius: Radius | None = None,
 ) -> dict[str, float]:
     """Table 1 (and the locomotion features) for tracks [..., F, T+1, 9] (or lists of them, see
-    :func:`feature_values`) of each side."""
+    :func:`feature_values`) of each side; the model's dishes ``arena_radius``, the truth's
+    ``truth_radius`` (default: the same)."""
     bins = {**BIN_SIZES, **(bin_sizes or {})}
     fa = feature_values(model_state, arena_radius)
-    fb = feature_values(truth_state, arena_radius)
+    fb = feature_values(truth_state, arena_radius if truth_radius is None else truth_radius)
     return {n: histogram_l1(fa[n], fb[n], bins[n]) for n in FEATURES if fa[n].size and fb[n].size}
 
 

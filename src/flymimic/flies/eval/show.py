@@ -78,7 +78,8 @@ class _View:
 
 
 def _view(s: Sequence, meta: dict[str, Any], t: int) -> _View:
-    R = float(meta.get("arena_radius") or np.nanmax(np.hypot(s.state[..., 0], s.state[..., 1])))
+    dish = s.arena.radius if s.arena is not None else meta.get("arena_radius")  # its own first
+    R = float(dish or np.nanmax(np.hypot(s.state[..., 0], s.state[..., 1])))
     F = s.perception.shape[0]
     return _View(
         s,

@@ -49,7 +49,7 @@ def _draw_fly(draw: ImageDraw.ImageDraw, s: np.ndarray, to_px, colour, ghost: bo
 
 def _frame(c: Continuation, seq: int, sample: int, t: int, size: int) -> np.ndarray:
     """Step ``t`` of sample ``sample`` of seed sequence ``seq``: uint8 [size + 16, size, 3]."""
-    R = float(c.meta.get("arena_radius", 65.0))
+    R = c.radius(seq)
     scale, top = size / (2.1 * R), 16
 
     def to_px(x: float, y: float) -> tuple[float, float]:
