@@ -10,7 +10,8 @@ r"""Action codec: the 9 deltas y_{t,f} of the paper (section 3.1) and their inve
 
 Motion is measured in the fly's *new* frame, after it turned in place by d_ori (the paper:
 "with respect to the fly's new orientation"); lateral is positive to the fly's left.
-:func:`apply_actions` inverts it exactly, then (given an arena) stops a fly at the wall, so
+:func:`apply_actions` inverts it exactly, then (given an arena) stops a fly at the wall and,
+with ``contact``, flies at contact (:mod:`flymimic.flies.world.contact`), so
 ``encode_actions(s, apply_actions(s, y, arena))`` is the motion that actually happened.
 """
 
@@ -19,6 +20,7 @@ from __future__ import annotations
 import torch
 
 from flymimic.flies.world.arena import Arena
+from flymimic.flies.world.contact import stop_at_contact
 from flymimic.flies.world.state import FlyState, wrap_angle
 
 N_ACTION = 9
@@ -48,9 +50,10 @@ def encode_actions(state: FlyState, next_state: FlyState) -> torch.Tensor:
 
 
 def apply_actions_clipped(
-    state: FlyState, actions: torch.Tensor, arena: Arena | None = None
+    state: FlyState, actions: torch.Tensor, arena: Arena | None = None, contact: bool = False
 ) -> tuple[FlyState, torch.Tensor]:
-    """:func:`apply_actions` that also returns where the wall stopped a fly, bool [B, F]."""
+    """:func:`apply_actions` that also returns where the wall (or, with ``contact``, another
+    fly) stopped a fly, bool [B, F]."""
     if actions.shape[-1] != N_ACTION or actions.shape[:-1] != state.shape:
         raise ValueError(
             f"actions must be [B, F, 9] = {(*state.shape, N_ACTION)}, got {tuple(actions.shape)}"
@@ -66,6 +69,10 @@ def apply_actions_clipped(
     else:
         x, y, clipped = arena.confine(state.x, state.y, x, y)
     others = {n: getattr(state, n) + actions[..., 3 + i] for i, n in enumerate(_DELTA_FIELDS)}
+    if contact:  # the bodies as they end the step
+        minor = torch.maximum(state.minor, others["minor"])
+        x, y, stopped = stop_at_contact(state.x, state.y, x, y, minor)
+        clipped = clipped | stopped
     return FlyState(x=x, y=y, ori=ori, **others), clipped
 
 

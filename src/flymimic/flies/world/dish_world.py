@@ -1,7 +1,8 @@
 """The world ζ: full state of B independent arenas x F flies, stepped by everyone's actions.
 
     x_t = perceive(state_t)                          [B, F, 151]
-    state_{t+1} = confine(apply(state_t, y_t))       the wall stops a fly leaving the dish
+    state_{t+1} = confine(apply(state_t, y_t))       the wall stops a fly leaving the dish,
+                                                     and flies stop at contact
     y_t^actual = encode(state_t, state_{t+1})        what the codec records
 
 ``reset`` draws the initial state c_f from a uniform prior over the permitted values
@@ -105,8 +106,9 @@ class DishWorld:
     """Batched dish world. ``reset(seed, ...) -> x``; ``step(actions) -> x``.
 
     After each step ``actual_actions`` [B, F, 9] holds what the codec recorded and
-    ``clipped`` [B, F] (bool) where the wall stopped a fly, so the requested action's
-    density does not describe that step.
+    ``clipped`` [B, F] (bool) where the wall (or, with ``contact``, another fly) stopped a fly,
+    so the requested action's density does not describe that step. ``contact``: flies do not
+    pass through one another (:mod:`flymimic.flies.world.contact`).
     """
 
     def __init__(
@@ -115,11 +117,13 @@ class DishWorld:
         vision: str = "inverse",
         body: BodyPrior | None = None,
         dtype: torch.dtype = torch.float64,
+        contact: bool = True,
     ) -> None:
         self.arena = Arena() if arena is None else arena
         self.vision = vision
         self.body = BodyPrior() if body is None else body
         self.dtype = dtype
+        self.contact = contact
         self.state: FlyState | None = None
         self.actual_actions: torch.Tensor | None = None
         self.clipped: torch.Tensor | None = None
@@ -153,7 +157,7 @@ class DishWorld:
         """Apply ``actions`` [B, F, 9] to every fly at once; returns the new x [B, F, 151]."""
         if self.state is None:
             raise RuntimeError("call reset() before step()")
-        nxt, clipped = apply_actions_clipped(self.state, actions, self.arena)
+        nxt, clipped = apply_actions_clipped(self.state, actions, self.arena, self.contact)
         self.actual_actions = encode_actions(self.state, nxt)
         self.clipped = clipped
         self.state = nxt
