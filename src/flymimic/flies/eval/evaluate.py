@@ -164,8 +164,9 @@ def table1(
     rollouts: np.ndarray, held: HeldOut, protocol: str, radii: list[float] | None = None
 ) -> dict[str, float]:
     """Table 1 of ``rollouts`` [A, ..., F, T+1, 9] (seed sequence a in a dish of radius
-    ``radii[a]``, default the file's dish) by ``protocol``: ``ours`` against the held-out tracks, each in its own dish,
-    ``paper`` against the training split's (empty when the file has none)."""
+    ``radii[a]``, default the file's dish) by ``protocol``: ``ours`` against the held-out
+    tracks, each in its own dish, ``paper`` against the training split's (empty when the file
+    has none)."""
     if protocol == "paper":
         return paper_table1(rollouts, held.training_tracks) if held.training_tracks else {}
     model_radii = held.arena.radius if radii is None else radii
