@@ -8,7 +8,11 @@ import torch
 
 from flymimic.deploy.runtime import OnnxPolicy, PolicyFileError, PolicyInputError
 from flymimic.drone.policies.learned import load_policy
-from flymimic.drone.policies.onnx import OnnxPolicyFactory, load_onnx_policy
+from flymimic.drone.policies.onnx import (
+    OnnxPolicyFactory,
+    RealtimeDronePolicy,
+    load_onnx_policy,
+)
 from flymimic.export.drone_graph import drone_policy_graph
 from flymimic.export.exporter import load_exported, write_graph
 from flymimic.export.graphs import flatten_state
@@ -98,12 +102,65 @@ def test_a_file_of_another_kind_or_major_version_is_refused(drone_onnx):
 def test_policy_factory_recognises_an_onnx_file_and_pickles(drone_onnx):
     from flymimic.drone.eval.cells import policy_factory
 
-    factory = policy_factory(drone_onnx)
-    assert isinstance(factory, OnnxPolicyFactory)
+    factory = policy_factory(drone_onnx, serve_rate=50.0)
+    assert isinstance(factory, OnnxPolicyFactory) and factory.rate_hz == 50.0
     again = pickle.loads(pickle.dumps(factory))
     policy = again(0)
+    assert isinstance(policy, RealtimeDronePolicy) and policy.rate_hz == 50.0
     policy.reset()
     assert policy.act(np.zeros((144, 256, 3), np.uint8), 0.1).shape == (4,)
+    assert policy.realtime_record()["steps"] == 1
+
+
+def test_a_bad_frame_through_the_runner_is_the_same_one_line_error(drone_onnx):
+    policy = RealtimeDronePolicy(drone_onnx, rate_hz=200.0)
+    policy.reset()
+    with pytest.raises(PolicyInputError) as err:
+        policy.act(np.zeros((144, 256, 3), np.float32), 0.1)
+    assert "\n" not in str(err.value) and "found float32 [1, 144, 256, 3]" in str(err.value)
+
+
+def test_the_runner_gives_onnxruntimes_commands_and_times_every_step(drone_onnx):
+    direct, timed = load_onnx_policy(drone_onnx), RealtimeDronePolicy(drone_onnx, rate_hz=500.0)
+    direct.reset()
+    timed.reset()
+    for f, dt in _frames(3, steps=20):
+        np.testing.assert_array_equal(timed.act(f, dt), direct.act(f, dt))
+    record = timed.realtime_record()
+    assert record["steps"] == record["frames_received"] == len(record["latencies_ms"]) == 20
+    assert record["frames_dropped"] == 0 and timed.realtime_record() is None
+
+
+def test_drone_fly_flies_an_onnx_file_through_the_runner_at_serve_rate(drone_onnx):
+    from flymimic.drone.cli import FlyOptions, _fly_factory
+
+    factory, name = _fly_factory(FlyOptions(policy=[str(drone_onnx)], serve_rate=25.0))
+    assert isinstance(factory(0), RealtimeDronePolicy) and factory.rate_hz == 25.0
+    assert name == "premove.onnx"
+
+
+@pytest.mark.slow  # two flights in the world (~15 s): CI runs it after the default suite
+def test_a_flight_through_the_runner_flies_onnxruntimes_commands_and_records_latency(
+    drone_onnx, tmp_path
+):
+    from flymimic.drone.eval.protocol import balanced_flights, run_flights, summarise
+    from flymimic.drone.world.drone_world import WorldConfig
+
+    flights, config = balanced_flights(1, 0, 10.0), WorldConfig(renderer="tiny")
+    direct = OnnxPolicyFactory(drone_onnx)  # onnxruntime called by the simulator
+    served = OnnxPolicyFactory(drone_onnx, rate_hz=200.0)  # through the real-time runner
+    (plain,) = run_flights("training_woods", direct, flights, world_cfg=config)
+    (timed,) = run_flights("training_woods", served, flights, world_cfg=config)
+    assert plain.realtime is None
+    assert timed.commands == plain.commands and timed.outcome == plain.outcome
+    record = timed.realtime
+    assert record["rate_hz"] == 200.0
+    assert record["steps"] == record["frames_received"] == len(timed.commands) > 0
+    assert record["frames_dropped"] == 0 and len(record["latencies_ms"]) == record["steps"]
+    assert record["latency_median_ms"] <= record["latency_p99_ms"] <= record["latency_max_ms"]
+    pooled = summarise([timed], "training_woods", "premove")["realtime"]
+    assert pooled["steps"] == record["steps"] and "deadline_misses" in pooled
+    assert "realtime" not in summarise([plain], "training_woods", "premove")
 
 
 @pytest.mark.slow
@@ -115,7 +172,9 @@ def test_flights_through_onnx_end_as_the_direct_flights(drone_onnx):
     flights = balanced_flights(2, 0, 10.0)
     config = WorldConfig(renderer="tiny")
     direct = run_flights("training_woods", policy_factory(PREMOVE), flights, world_cfg=config)
-    onnx = run_flights("training_woods", policy_factory(drone_onnx), flights, world_cfg=config)
+    onnx = run_flights(
+        "training_woods", policy_factory(drone_onnx, serve_rate=200.0), flights, world_cfg=config
+    )
     assert [r.outcome for r in onnx] == [r.outcome for r in direct]
     for a, b in zip(onnx, direct, strict=True):
         np.testing.assert_allclose(np.asarray(a.path), np.asarray(b.path), atol=1e-3)

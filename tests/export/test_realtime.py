@@ -3,12 +3,14 @@
 import threading
 
 import numpy as np
+import pytest
 
 from flymimic.deploy.realtime import (
     CallableSink,
     CallableSource,
     EndOfFrames,
     Frame,
+    LockstepRunner,
     Mailbox,
     RealtimeRunner,
     ZmqClient,
@@ -111,3 +113,35 @@ def test_zeromq_round_trip_of_frames_and_commands(tmp_path):
     assert [r["seq"] for r in replies] == [0, 1, 2]
     assert [r["command"][:3] for r in replies] == [[0, 0.05, 1], [1, 0.05, 0], [2, 0.05, 0]]
     assert not thread.is_alive()
+
+
+def test_lockstep_hands_each_frame_to_the_runner_and_returns_its_command():
+    acted = []
+
+    def policy(frame):
+        acted.append(threading.current_thread().name)
+        return np.array([frame.seq, frame.image.sum(), frame.dt, float(frame.reset)])
+
+    runner = LockstepRunner(policy, rate_hz=1000)
+    commands = [
+        runner.exchange(Frame(k, np.full((2, 2, 3), k, np.uint8), 0.1, reset=k == 0))
+        for k in range(5)
+    ]
+    stats = runner.close()
+    assert [c.values.tolist() for c in commands] == [
+        [k, 12 * k, 0.1, float(k == 0)] for k in range(5)
+    ]
+    assert set(acted) == {"lockstep-runner"}  # the runner's controller ran every step
+    assert stats.steps == stats.frames_received == 5 and stats.frames_dropped == 0
+    assert len(stats.latencies_s) == 5 and stats.summary()["deadline_misses"] == 0
+
+
+def test_an_error_of_the_step_is_raised_in_the_callers_thread():
+    def policy(frame):
+        raise ValueError(f"frame {frame.seq}: expected uint8")
+
+    runner = LockstepRunner(policy, rate_hz=1000)
+    for _ in range(2):  # and again: the runner has ended, the error stays
+        with pytest.raises(ValueError, match="frame 1: expected uint8"):
+            runner.exchange(Frame(1, np.zeros((2, 2, 3), np.uint8)))
+    assert runner.close().steps == 0

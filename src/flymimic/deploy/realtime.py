@@ -14,10 +14,12 @@ Two threads, as the thesis's onboard node runs them:
 deadline misses and idle ticks (no new frame). The clock and the sleep are parameters, so a
 test drives the controller with a fake clock.
 
-Transports are pluggable: in process (:class:`CallableSource`, :class:`CallableSink`) and
-ZeroMQ (:class:`ZmqFrameSource`, :class:`ZmqCommandSink`). ZeroMQ (pyzmq) because it is
-brokerless (two processes connect directly, nothing else to run), needs no ROS installation
-(ROS is not on PyPI), and has bindings for C, C++ and Rust, the languages of robot software,
+Transports are pluggable: in process (:class:`CallableSource`, :class:`CallableSink`; and
+:class:`LockstepRunner`, a runner in a background thread that a caller in the same process
+hands one frame at a time and waits for its command, as a simulator does) and ZeroMQ
+(:class:`ZmqFrameSource`, :class:`ZmqCommandSink`). ZeroMQ (pyzmq) because it is brokerless
+(two processes connect directly, nothing else to run), needs no ROS installation (ROS is not
+on PyPI), and has bindings for C, C++ and Rust, the languages of robot software,
 so a camera driver or flight controller speaks to the runner without Python. Messages:
 
     frame   (client -> runner, PUSH -> PULL): multipart [header, pixels]
@@ -33,6 +35,8 @@ This module imports numpy (and pyzmq for its transport) only: no torch, no onnxr
 from __future__ import annotations
 
 import json
+import math
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -80,7 +84,7 @@ class RunStats:
             if lat.size
             else {}
         )
-        counts = {k: v for k, v in vars(self).items() if k != "latencies_s"}
+        counts = {k: int(v) for k, v in vars(self).items() if k != "latencies_s"}
         return {**counts, **quantiles}
 
 
@@ -213,7 +217,7 @@ class RealtimeRunner:
     def _act(self, frame: Frame, tick: float) -> None:
         values = np.asarray(self.step(frame))
         now = self.clock()
-        missed = now > tick + self.period
+        missed = bool(now > tick + self.period)
         self.sink.send(Command(frame.seq, values, now - tick, missed))
         self.stats.steps += 1
         self.stats.deadline_misses += missed
@@ -224,9 +228,90 @@ class RealtimeRunner:
         following = tick + self.period
         now = self.clock()
         if now > following:
-            following += np.ceil((now - following) / self.period) * self.period
+            following += math.ceil((now - following) / self.period) * self.period
         self.sleep(max(0.0, following - self.clock()))
         return following
+
+
+# ----------------------------------------------------------------------------- in process, lockstep
+_END = object()  # LockstepRunner's frame queue: no more frames
+
+
+class LockstepRunner:
+    """A :class:`RealtimeRunner` in a background thread, fed one frame at a time.
+
+    ``exchange(frame)`` hands the frame to the runner's receiver and returns the command the
+    runner publishes for it, so a caller that waits for each command (a simulator, whose time
+    stops while the policy thinks) has at most one frame in flight. The runner's protocol is
+    unchanged: the frame waits in the mailbox for the next tick, the step's latency is timed
+    from that tick, a step past its deadline is a miss, and the ticks at which the caller had
+    no frame ready (it was simulating) are idle ticks.
+
+    An error the step raises (a frame of the wrong shape) ends the runner and is raised again
+    by ``exchange`` in the caller's thread. ``close`` ends the run and returns its stats.
+    """
+
+    def __init__(
+        self,
+        step: Callable[[Frame], np.ndarray],
+        rate_hz: float,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        self._frames: queue.Queue[Any] = queue.Queue()
+        self._commands: queue.Queue[Command | None] = queue.Queue()
+        self.runner = RealtimeRunner(step, self, self, rate_hz, clock, sleep)
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="lockstep-runner", daemon=True)
+        self._thread.start()
+
+    @property
+    def stats(self) -> RunStats:
+        return self.runner.stats
+
+    def _run(self) -> None:
+        try:
+            self.runner.run()
+        except BaseException as err:  # noqa: BLE001  handed to the caller's thread
+            self.error = err
+        finally:
+            self._commands.put(None)  # wakes an exchange waiting on a runner that has ended
+
+    def receive(self, timeout_s: float) -> Frame | None:
+        """The runner's FrameSource: the caller's next frame, waiting up to ``timeout_s``."""
+        try:
+            frame = self._frames.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+        if frame is _END:
+            raise EndOfFrames
+        return frame
+
+    def send(self, command: Command) -> None:
+        """The runner's CommandSink."""
+        self._commands.put(command)
+
+    def exchange(self, frame: Frame) -> Command:
+        """Hand ``frame`` to the runner; its command (raises what the step raised)."""
+        if self.error is not None:
+            raise self.error
+        if not self._thread.is_alive():
+            raise RuntimeError("the real-time runner has ended; no frame can be acted on")
+        self._frames.put(frame)
+        while True:
+            command = self._commands.get()
+            if command is None:
+                if self.error is not None:
+                    raise self.error
+                raise RuntimeError(f"the real-time runner ended before frame {frame.seq}")
+            if command.seq == frame.seq:
+                return command
+
+    def close(self) -> RunStats:
+        """End the run (after the frame in flight, if any) and return its stats."""
+        self._frames.put(_END)
+        self._thread.join()
+        return self.stats
 
 
 # ----------------------------------------------------------------------------- ZeroMQ

@@ -81,6 +81,9 @@ class FlyOptions:
     video: bool = False
     """write an MP4 (or GIF) per flight: camera beside a top-down map"""
     renderer: Renderer = "auto"
+    serve_rate: float = field(default=10.0, metadata=more_than(0))
+    """an exported .onnx policy flies through the real-time runner of `drone serve` at this rate
+    (Hz); its latency and deadline misses go into the results"""
 
     def __post_init__(self) -> None:
         from flymimic.nn.device import resolve_device  # torch: only once the command runs
@@ -291,7 +294,7 @@ def run_collect(args: CollectOptions) -> int:
     return 0
 
 
-def _policy_factory(name: str, device: str = "cpu") -> Any:
+def _policy_factory(name: str, device: str = "cpu", serve_rate: float = 10.0) -> Any:
     """:func:`flymimic.drone.eval.cells.policy_factory` of ``--policy NAME``, a trained policy
     loaded once here so that a bad folder fails now, named, and not in a worker."""
     from flymimic.drone.eval.cells import SCRIPTED, policy_factory
@@ -309,7 +312,7 @@ def _policy_factory(name: str, device: str = "cpu") -> Any:
             load_onnx_policy(path)
         except ValueError as err:
             raise UsageError(f"--policy {name}: {err}") from None
-        return policy_factory(path)
+        return policy_factory(path, serve_rate=serve_rate)
     from flymimic.drone.policies.learned import load_policy
 
     try:
@@ -353,7 +356,8 @@ def _fly_factory(args: FlyOptions) -> tuple[Any, str]:
             raise UsageError(
                 "--reduce combines an ensemble's members; give two or more --policy folders"
             )
-        return _policy_factory(args.policy[0], args.device), Path(args.policy[0]).name
+        factory = _policy_factory(args.policy[0], args.device, args.serve_rate)
+        return factory, Path(args.policy[0]).name
     reduce = args.reduce or "mean"
     name = f"ensemble_{reduce}_{len(args.policy)}"
     return _ensemble_factory(args.policy, reduce), name

@@ -57,11 +57,11 @@ class Hover:
         return HoverPolicy()
 
 
-def policy_factory(policy: str | Path | None, device: str = "cpu") -> Any:
+def policy_factory(policy: str | Path | None, device: str = "cpu", serve_rate: float = 10.0) -> Any:
     """The picklable policy maker for the flight workers: None or "expert" the expert pilot,
     "hover" the hover baseline, "threshold" the colour-threshold baseline, a ``.onnx`` file an
-    exported policy run by onnxruntime, else the trained policy in that folder (not loaded
-    here), run on ``device``."""
+    exported policy flown through the real-time runner at ``serve_rate`` Hz, else the trained
+    policy in that folder (not loaded here), run on ``device``."""
     if policy is None or str(policy) == EXPERT:
         from flymimic.drone.policies.expert import ExpertFactory
 
@@ -75,7 +75,7 @@ def policy_factory(policy: str | Path | None, device: str = "cpu") -> Any:
     if str(policy).endswith(".onnx"):
         from flymimic.drone.policies.onnx import OnnxPolicyFactory
 
-        return OnnxPolicyFactory(policy)
+        return OnnxPolicyFactory(policy, rate_hz=serve_rate)
     from flymimic.drone.policies.learned import PolicyFactory
 
     return PolicyFactory(policy, device=device)

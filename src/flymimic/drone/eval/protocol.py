@@ -96,6 +96,9 @@ class FlightResult:
     lookalikes_in_view: int = 0  # objects looking like the target in the first frame (lookalike.py)
     hit: str | None = None  # what a crash hit: "target", "ground" or an obstacle's kind
     start_redraws: int = 0  # starts drawn and passed over as blocked before this one
+    # a policy flown through the real-time runner (an exported .onnx): the flight's record of
+    # it (rate_hz, steps, deadline_misses, latency_median_ms / p99 / max, latencies_ms per step)
+    realtime: dict[str, Any] | None = None
 
 
 def balanced_flights(n: int, seed: int = 0, distance: float = 10.0) -> list[FlightSpec]:
@@ -271,10 +274,35 @@ def fly_one(
             world.collided,
         )
     res.outcome = outcome or "timeout"
+    res.realtime = realtime_record(policy)
     res.hit = judge.hit
     res.time = round(world.time, 4)
     res.closest_distance = round(float(judge.closest), 4)
     return res, frames
+
+
+def realtime_record(policy: Policy) -> dict[str, Any] | None:
+    """What a policy that runs in a real-time runner recorded of the flight just flown (its
+    ``realtime_record()``); None for a policy called directly."""
+    record = getattr(policy, "realtime_record", None)
+    return record() if record is not None else None
+
+
+def pooled_realtime(results: list[FlightResult]) -> dict[str, Any] | None:
+    """The real-time records of the flights pooled: steps, drops and deadline misses summed,
+    the latency quantiles over every step of every flight (None: no flight had a record)."""
+    records = [r.realtime for r in results if r.realtime is not None]
+    if not records:
+        return None
+    latencies = np.asarray([v for r in records for v in r["latencies_ms"]], dtype=np.float64)
+    counts = ("steps", "frames_received", "frames_dropped", "deadline_misses", "idle_ticks")
+    pooled = {"rate_hz": records[0]["rate_hz"], "flights": len(records)}
+    pooled.update({k: int(sum(r[k] for r in records)) for k in counts})
+    if latencies.size:
+        pooled["latency_median_ms"] = float(np.median(latencies))
+        pooled["latency_p99_ms"] = float(np.quantile(latencies, 0.99))
+        pooled["latency_max_ms"] = float(latencies.max())
+    return pooled
 
 
 def _log_step(res: FlightResult, world: DroneWorld, cmd: np.ndarray, in_view: bool) -> None:
@@ -454,7 +482,7 @@ def summarise(results: list[FlightResult], scene: str, policy: str) -> dict[str,
             "flights": len(rs),
             "success_rate": sum(r.outcome == "success" for r in rs) / len(rs),
         }
-    return {
+    summary = {
         "environment": scene,
         "policy": policy,
         "flights": n,
@@ -483,6 +511,10 @@ def summarise(results: list[FlightResult], scene: str, policy: str) -> dict[str,
             for r in results
         ],
     }
+    realtime = pooled_realtime(results)
+    if realtime is not None:
+        summary["realtime"] = realtime
+    return summary
 
 
 def summary_table(summary: dict[str, Any]) -> str:
@@ -499,6 +531,13 @@ def summary_table(summary: dict[str, Any]) -> str:
     if summary.get("crashes_by_hit"):
         lines.append(
             "crashes: " + ", ".join(f"{k} {v}" for k, v in summary["crashes_by_hit"].items())
+        )
+    rt = summary.get("realtime")
+    if rt and "latency_median_ms" in rt:
+        lines.append(
+            f"real-time runner at {rt['rate_hz']:g} Hz: {rt['steps']} steps, latency median "
+            f"{rt['latency_median_ms']:.1f} ms, p99 {rt['latency_p99_ms']:.1f} ms, "
+            f"{rt['deadline_misses']} deadline misses, {rt['frames_dropped']} frames dropped"
         )
     lines.append("")
     return "\n".join(lines)

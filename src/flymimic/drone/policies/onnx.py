@@ -1,5 +1,5 @@
-"""An exported drone policy (``.onnx``) behind the protocol's ``reset`` / ``act``, and the
-real-time server that flies one over ZeroMQ.
+"""An exported drone policy (``.onnx``) behind the protocol's ``reset`` / ``act``, flown
+through the real-time runner, and the real-time server that flies one over ZeroMQ.
 
     policy = load_onnx_policy("cfc.onnx")         # kind drone_policy, onnxruntime, no torch
     policy.reset()
@@ -9,8 +9,12 @@ real-time server that flies one over ZeroMQ.
 
 :class:`OnnxDronePolicy` gives the commands of the ``LearnedPolicy`` it was exported from
 (to float32 rounding): the resize, the CNN head and the de-normalisation are in the graph.
+:class:`RealtimeDronePolicy` is the same policy run by the two-thread real-time runner that
+:func:`serve` runs (``deploy.realtime.LockstepRunner``: in process, no sockets): each ``act``
+hands the frame to the runner's receiver and returns the command the runner publishes, and
+``realtime_record`` gives the flight's latency and deadline misses.
 :class:`OnnxPolicyFactory` is the picklable per-process maker the flight workers take, so
-``drone fly --policy FILE.onnx`` flies the simulator through onnxruntime.
+``drone fly --policy FILE.onnx`` flies the simulator through the runner.
 
 :func:`serve` runs the policy in ``flymimic.deploy.realtime.RealtimeRunner``: frames arrive on a
 ZeroMQ PULL socket, the newest is acted on at ``rate_hz``, commands leave on a PUSH socket (the
@@ -29,6 +33,7 @@ import numpy as np
 from flymimic.common.cli import CommandFailed
 from flymimic.deploy.realtime import (
     Frame,
+    LockstepRunner,
     RealtimeRunner,
     RunStats,
     ZmqClient,
@@ -65,21 +70,70 @@ def load_onnx_policy(path: str | Path, threads: int = 1) -> OnnxDronePolicy:
     return OnnxDronePolicy(path, threads)
 
 
+class RealtimeDronePolicy:
+    """An exported drone policy flown through the real-time runner at ``rate_hz``, in lockstep.
+
+    ``reset`` starts a runner for the flight; ``act`` hands it the frame (the flight's first
+    with ``reset``, so the runner zeroes the state as a served policy does) and returns its
+    command: the commands are the onnxruntime policy's, and the runner times them. The
+    simulator waits for each command, so no frame is dropped and the flight is the one flown
+    without the runner, while the latency (tick to command) and the deadline misses are the
+    runner's own. ``realtime_record`` ends the flight's run and returns its record.
+    """
+
+    def __init__(self, path: str | Path, rate_hz: float, threads: int = 1) -> None:
+        self.policy = load_onnx_policy(path, threads)
+        self.rate_hz = float(rate_hz)
+        self.step = frame_step(self.policy, 1.0 / self.rate_hz)
+        self.runner: LockstepRunner | None = None
+        self.seq = 0
+
+    def reset(self) -> None:
+        if self.runner is not None:
+            self.runner.close()
+        self.runner = LockstepRunner(self.step, self.rate_hz)
+        self.seq = 0
+
+    def act(self, frame: np.ndarray, dt: float) -> np.ndarray:
+        if self.runner is None:
+            raise RuntimeError("RealtimeDronePolicy.act before reset: no flight is running")
+        self.seq += 1
+        sent = Frame(self.seq, np.asarray(frame), float(dt), reset=self.seq == 1)
+        return np.asarray(self.runner.exchange(sent).values, dtype=np.float64)
+
+    def realtime_record(self) -> dict[str, Any] | None:
+        """The flight's run: rate, steps, frames received and dropped, deadline misses, idle
+        ticks, median / p99 / max latency and the latency of every step (ms); None before a
+        flight."""
+        if self.runner is None:
+            return None
+        stats = self.runner.close()
+        self.runner = None
+        latencies = [round(1e3 * s, 4) for s in stats.latencies_s]
+        return {"rate_hz": self.rate_hz, **stats.summary(), "latencies_ms": latencies}
+
+
 class OnnxPolicyFactory:
     """Picklable ``factory(seed) -> policy`` for ``drone.eval.protocol.run_flights``; opens the
-    file once per process (the runner calls ``reset`` before each flight)."""
+    file once per process (the runner calls ``reset`` before each flight). ``rate_hz``: fly it
+    through the real-time runner at this rate (:class:`RealtimeDronePolicy`); None: call
+    onnxruntime directly (:class:`OnnxDronePolicy`)."""
 
-    def __init__(self, path: str | Path, threads: int = 1) -> None:
+    def __init__(self, path: str | Path, threads: int = 1, rate_hz: float | None = None) -> None:
         self.path = str(path)
         self.threads = threads
-        self._policy: OnnxDronePolicy | None = None
+        self.rate_hz = rate_hz
+        self._policy: OnnxDronePolicy | RealtimeDronePolicy | None = None
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"path": self.path, "threads": self.threads, "_policy": None}
+        return {**self.__dict__, "_policy": None}
 
-    def __call__(self, seed: int) -> OnnxDronePolicy:
+    def __call__(self, seed: int) -> OnnxDronePolicy | RealtimeDronePolicy:
         if self._policy is None:
-            self._policy = load_onnx_policy(self.path, self.threads)
+            if self.rate_hz is None:
+                self._policy = load_onnx_policy(self.path, self.threads)
+            else:
+                self._policy = RealtimeDronePolicy(self.path, self.rate_hz, self.threads)
         return self._policy
 
 
