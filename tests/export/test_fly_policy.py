@@ -1,4 +1,5 @@
-"""An exported fly policy samples the eager actor's actions when given the same draws."""
+"""An exported fly policy samples the eager actor's actions when given the same draws, and
+reads the action the world executed (clipped by a wall) as the eager actor does."""
 
 import numpy as np
 import pytest
@@ -7,11 +8,27 @@ import torch
 from flymimic.deploy.runtime import OnnxPolicy
 from flymimic.export.exporter import write_graph
 from flymimic.export.fly_graph import draw_noise, fly_policy_graph
-from flymimic.flies.policies.learned import VRNNActor
+from flymimic.flies.policies.learned import SRNNActor, VRNNActor
 from flymimic.nn import build_policy
 from flymimic.train.data import Normaliser
 
 FLIES, STEPS = 2, 200
+WALL = 1.0  # raw units: the stand-in world clips every action to [-WALL, WALL]
+
+
+def _normaliser():
+    return Normaliser(
+        list(np.linspace(-1, 1, 151)), list(np.linspace(0.5, 2, 151)), [0.1] * 9, [2.0] * 9
+    )
+
+
+@pytest.fixture(scope="module")
+def srnn(tmp_path_factory):
+    torch.manual_seed(1)
+    model = build_policy("srnn", 151, 9, units=8, bins=7)
+    actor = SRNNActor(model, _normaliser())
+    graph = fly_policy_graph(actor, batch=FLIES)
+    return actor, graph, write_graph(graph, "onnx", tmp_path_factory.mktemp("fly") / "srnn.onnx")
 
 
 @pytest.fixture(scope="module")
@@ -21,10 +38,7 @@ def vrnn(tmp_path_factory):
         "vrnn", 151, 9, hidden_size=8, head_units=8, gaussian_size=4, discrete_size=3,
         decoder="mixture", mixture_components=3,
     )  # fmt: skip
-    norm = Normaliser(
-        list(np.linspace(-1, 1, 151)), list(np.linspace(0.5, 2, 151)), [0.1] * 9, [2.0] * 9
-    )
-    actor = VRNNActor(model, norm)
+    actor = VRNNActor(model, _normaliser())
     graph = fly_policy_graph(actor, batch=FLIES)
     return actor, graph, write_graph(graph, "onnx", tmp_path_factory.mktemp("fly") / "vrnn.onnx")
 
@@ -45,6 +59,49 @@ def test_vrnn_actions_equal_the_actor_with_the_same_draws_over_200_steps(vrnn):
     assert worst <= 1e-5
 
 
+def _closed_loop(actor, graph, path, feed_back=True):
+    """Eager actor and exported file side by side, each world clipping its own actions to the
+    wall and (if ``feed_back``) handing the executed action back; the worst action difference
+    and the share of actions the wall clipped."""
+    policy = OnnxPolicy(path, kind="fly_policy")
+    eager_draws, onnx_draws = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+    noise_names = [p.name for p in graph.inputs if p.role == "noise"]
+    inputs = torch.Generator().manual_seed(6)
+    state, worst, clipped = actor.model.initial_state(FLIES), 0.0, 0.0
+    for _ in range(STEPS):
+        x = torch.randn(FLIES, 151, generator=inputs)
+        y, state = actor.act(x, state, eager_draws)
+        state = actor.executed(state, y.clamp(-WALL, WALL))
+        draws = [n.numpy() for n in draw_noise(graph, onnx_draws)]
+        noise = dict(zip(noise_names, draws, strict=True))
+        action = policy.step({"x": x.numpy(), **noise})["action"]
+        if feed_back:
+            policy.executed(np.clip(action, -WALL, WALL))
+        worst = max(worst, float(np.abs(action - y.numpy()).max()))
+        clipped += float((y.abs() > WALL).double().mean()) / STEPS
+    return worst, clipped
+
+
+@pytest.mark.parametrize("name", ["srnn", "vrnn"])
+def test_in_a_closed_loop_that_clips_the_exported_policy_reads_the_executed_action(name, request):
+    actor, graph, path = request.getfixturevalue(name)
+    worst, clipped = _closed_loop(actor, graph, path)
+    assert clipped > 0.2  # the wall changes many actions, so the feedback matters
+    assert worst <= 1e-5
+    ignored, _ = _closed_loop(actor, graph, path, feed_back=False)
+    assert ignored > 1e-2  # fed its own unclipped action instead, the file acts otherwise
+
+
+def test_the_executed_port_says_what_it_feeds_back_and_where_it_starts(srnn):
+    actor, _, path = srnn
+    policy = OnnxPolicy(path)
+    (port,) = policy.ports("feedback")
+    assert port["name"] == "executed" and port["feeds_back"] == "action"
+    assert port["initial"] == [0.1] * 9  # raw units of the models' normalised zero
+    assert set(policy.state) == {"state_layer1_h", "state_layer2_h"}  # y is the input now
+    np.testing.assert_array_equal(policy.feedback["executed"], np.full((FLIES, 9), 0.1, np.float32))
+
+
 def test_noise_ports_name_their_distributions_and_numpy_draws_fit_them(vrnn):
     _, _, path = vrnn
     policy = OnnxPolicy(path)
@@ -57,4 +114,4 @@ def test_noise_ports_name_their_distributions_and_numpy_draws_fit_them(vrnn):
     draws = policy.draw_noise(np.random.default_rng(0))
     out = policy.step({"x": np.zeros((FLIES, 151), np.float32), **draws})
     assert out["action"].shape == (FLIES, 9) and np.isfinite(out["action"]).all()
-    assert set(policy.state) == {"state_recurrent_h", "state_z", "state_y"}
+    assert set(policy.state) == {"state_recurrent_h", "state_z"}

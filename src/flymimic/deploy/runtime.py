@@ -8,7 +8,13 @@ The file's ``metadata_props`` (written by ``flymimic.export.exporter``) say what
 kind (zoo_step, drone_policy, fly_policy), the flymimic version that wrote it, and its ports
 (name, shape, dtype, role, units). :class:`OnnxPolicy` keeps the recurrent state between calls:
 ``step`` feeds the ``state_*`` inputs from the previous step's ``state_*_next`` outputs and
-returns only the other outputs. Inputs are checked before the session sees them, so a frame
+returns only the other outputs.
+
+A fly policy that reads its last action takes the action the world executed as a
+``feedback`` input (``executed``): give it in ``step``'s inputs, or call ``executed(action)``
+after the world's step (as ``flies.policies.Actor.executed``); if neither, the policy's own
+last output is fed back (its port's ``feeds_back``), and after ``reset`` the port's
+``initial`` value. Inputs are checked before the session sees them, so a frame
 of the wrong shape or dtype is refused in one line that names what was expected and found.
 A file of another kind, or written by another flymimic major version, is refused when loaded.
 """
@@ -94,6 +100,7 @@ class OnnxPolicy:
         self.outputs = [p["name"] for p in self.metadata["outputs"]]
         self.state_links = [(s["input"], s["output"]) for s in self.metadata["state"]]
         self.state: dict[str, np.ndarray] = {}
+        self.feedback: dict[str, np.ndarray] = {}
         self.reset()
 
     def _check(self, kind: str | None, version: str | None) -> None:
@@ -116,14 +123,27 @@ class OnnxPolicy:
         return self.metadata["kind"]
 
     def ports(self, role: str) -> list[dict[str, Any]]:
-        """The input ports of ``role``: observation, timespan, noise or state."""
+        """The input ports of ``role``: observation, timespan, noise, feedback or state."""
         return [p for p in self.inputs.values() if p["role"] == role]
 
     def reset(self) -> None:
-        """Zero the recurrent state (before each flight / episode)."""
+        """Zero the recurrent state and feed back the initial action (before each flight /
+        episode)."""
         self.state = {
             p["name"]: np.zeros(p["shape"], dtype=np.float32) for p in self.ports("state")
         }
+        self.feedback = {
+            p["name"]: np.broadcast_to(np.float32(p["initial"]), p["shape"]).copy()
+            for p in self.ports("feedback")
+        }
+
+    def executed(self, action: Any) -> None:
+        """The world executed ``action`` (its own units, the shape of the output it replaces):
+        the next step reads it as the policy's last action."""
+        array = np.asarray(action)
+        array = array.astype(np.float32) if array.dtype.kind == "f" else array
+        for p in self.ports("feedback"):
+            self.feedback[p["name"]] = self._checked(p["name"], array)
 
     def _checked(self, name: str, value: Any) -> np.ndarray:
         port = self.inputs[name]
@@ -142,9 +162,10 @@ class OnnxPolicy:
     def step(self, inputs: Mapping[str, Any]) -> dict[str, np.ndarray]:
         """One step: ``inputs`` holds every observation, timespan and noise input by name (the
         state is kept here); returns the outputs that are not state."""
-        wanted = [n for n, p in self.inputs.items() if p["role"] != "state"]
+        wanted = [n for n, p in self.inputs.items() if p["role"] not in ("state", "feedback")]
+        optional = [p["name"] for p in self.ports("feedback")]
         missing = [n for n in wanted if n not in inputs]
-        unknown = [n for n in inputs if n not in wanted]
+        unknown = [n for n in inputs if n not in wanted and n not in optional]
         if missing or unknown:
             raise PolicyInputError(
                 f"{self.path.name}: inputs {sorted(inputs)}; expected {wanted}"
@@ -152,9 +173,11 @@ class OnnxPolicy:
                 + (f" (unknown {unknown})" if unknown else "")
             )
         feed = {n: self._checked(n, inputs[n]) for n in wanted}
+        feed.update({n: self._checked(n, inputs.get(n, self.feedback[n])) for n in optional})
         feed.update(self.state)
         values = dict(zip(self.outputs, self.session.run(self.outputs, feed), strict=True))
         self.state = {i: values.pop(o) for i, o in self.state_links}
+        self.feedback = {p["name"]: values[p["feeds_back"]] for p in self.ports("feedback")}
         return values
 
     def draw_noise(self, rng: np.random.Generator) -> dict[str, np.ndarray]:

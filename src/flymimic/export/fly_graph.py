@@ -7,15 +7,27 @@ outside, the training's normalisation inside (x' = (x - mean) / std, y = y' std 
 
 VRNN-PI (``nn/vrnn.py``), with G Gaussian and D discrete (C classes) latents, M components::
 
+    y'_{t-1} = (executed - target_mean) / target_std    the action the world executed last step
     h, recurrent = γ(state, [x', y'_{t-1}, z_{t-1}])
     z  = [mean_p + std_p ε_z | one_hot(argmax(logits_p + g_z))]   ε_z ~ N(0, 1) [B, G]
                                                                    g_z ~ Gumbel [B, D, C]
     k  = argmax(logits_y + g_k)                                    g_k ~ Gumbel [B, M] (M > 1)
     y' = mean_k + std_k ε_y                                        ε_y ~ N(0, 1) [B, 9]
 
-the stochastic RNN (``nn/stochastic_rnn.py``): a bin b = argmax(logits + g) (g ~ Gumbel
+the stochastic RNN (``nn/stochastic_rnn.py``): layer 1 reads [x', y'_{t-1}] (y'_{t-1} the
+executed action, normalised, as above), a bin b = argmax(logits + g) (g ~ Gumbel
 [B, 9, bins]), then y' = lower_b + width_b u (u ~ U(0, 1) [B, 9]); a Gaussian head (a zoo
 model trained by ``gaussian_nll``): y' = mean + exp(log_var / 2) ε (ε ~ N(0, 1) [B, 9]).
+
+**The executed action is an input.** VRNN-PI and the stochastic RNN read their last action,
+and in a closed loop that is the action the world *executed* (a wall may have clipped the
+one asked for), as they read the recorded, executed actions in training
+(``flies.policies.Actor.executed``). So their graphs take ``executed`` [B, 9] (raw units)
+in place of a ``y`` state part: the caller feeds back what the world did. Its port says which
+output it echoes (``feeds_back: action``) and its value at a fresh start (``initial``: the raw
+action whose normalised value is the models' initial zero), so ``deploy.runtime.OnnxPolicy``
+feeds the policy's own last action when the caller does not give the executed one. A Gaussian
+head reads perceptions only and has no such input.
 
 :func:`draw_noise` draws the inputs in the order the eager actor draws them, so one seed gives
 the same action on both sides.
@@ -46,18 +58,27 @@ def _one_hot_argmax(scores: torch.Tensor) -> torch.Tensor:
     return (index == classes).to(scores.dtype)
 
 
+def _without_action(state: Any) -> tuple:
+    """A VRNN or stochastic-RNN state without its last part, y_{t-1} (an input instead)."""
+    return tuple(state)[:-1]
+
+
 class _VRNNStep(StepModule):
+    """compute(x, executed, *noise, (recurrent, z)) -> (action,), (recurrent, z)."""
+
     def __init__(self, model: Any, normaliser: Any, state: Any, noise: list[str]) -> None:
-        super().__init__(state, 1 + len(noise))
+        super().__init__(_without_action(state), 2 + len(noise))
         self.model = model
         self.noise = noise
         self.norm = Normalisation(normaliser, model.input_size, model.output_size)
 
-    def compute(self, x, *rest):
+    def compute(self, x, executed, *rest):
         from flymimic.nn.vrnn import VRNNState
 
         m, noise = self.model, dict(zip(self.noise, rest[:-1], strict=True))
-        h, recurrent = m._advance(self.norm.normalise(x), rest[-1], None)
+        recurrent, z_prev = rest[-1]
+        last = VRNNState(recurrent, z_prev, self.norm.normalise_targets(executed))
+        h, recurrent = m._advance(self.norm.normalise(x), last, None)
         mean, std, logits = m.latent._split(m.prior(h))
         parts = []
         if m.latent.gaussian:
@@ -72,25 +93,28 @@ class _VRNNStep(StepModule):
         else:
             means, stds = means[..., 0, :], stds[..., 0, :]
         y = means + stds * noise["noise_action_normal"]
-        return (self.norm.denormalise(y),), VRNNState(recurrent, z, y)
+        return (self.norm.denormalise(y),), (recurrent, z)
 
 
 class _SRNNStep(StepModule):
+    """compute(x, executed, gumbel, uniform, (s1, s2)) -> (action,), (s1, s2)."""
+
     def __init__(self, model: Any, normaliser: Any, state: Any) -> None:
-        super().__init__(state, 3)
+        super().__init__(_without_action(state), 4)
         self.model = model
         self.norm = Normalisation(normaliser, model.input_size, model.output_size)
 
-    def compute(self, x, gumbel, uniform, state):
+    def compute(self, x, executed, gumbel, uniform, state):
         m = self.model
-        s1, s2, y_prev = state
+        s1, s2 = state
+        y_prev = self.norm.normalise_targets(executed)
         h1, s1 = m.layer1.step(torch.cat([self.norm.normalise(x), y_prev], -1), s1, None)
         h2, s2 = m.layer2.step(h1, s2, None)
         pick = _one_hot_argmax(m._logits(h1, h2) + gumbel)  # [B, D, bins]
         lower = (m.edges[:, :-1] * pick).sum(-1)
         width = (m.widths * pick).sum(-1)
         y = lower + width * uniform
-        return (self.norm.denormalise(y),), (s1, s2, y)
+        return (self.norm.denormalise(y),), (s1, s2)
 
 
 class _GaussianStep(StepModule):
@@ -124,16 +148,36 @@ def _vrnn_noise(model: Any, batch: int) -> list[Port]:
     return ports
 
 
+FEEDS_BACK = ("vrnn", "srnn")  # the fly policies that read their last (executed) action
+
+
 def _state_names(model: Any) -> list[str]:
     if model.name == "vrnn":
-        return [f"recurrent_{n}" for n in core_state_names(model.recurrence)] + ["z", "y"]
+        return [f"recurrent_{n}" for n in core_state_names(model.recurrence)] + ["z"]
     if model.name == "srnn":
         return [
             *(f"layer1_{n}" for n in core_state_names(model.layer1)),
             *(f"layer2_{n}" for n in core_state_names(model.layer2)),
-            "y",
         ]
     return core_state_names(model)
+
+
+def _executed_port(normaliser: Any, batch: int, actions: int) -> Port:
+    """The executed-action input; ``initial``: raw units of the normalised zero a model starts
+    from (the target mean, or zero when the training did not normalise its targets)."""
+    n = normaliser
+    mean = n.target_mean if n is not None and n.target_mean is not None else [0.0] * actions
+    return Port(
+        "executed",
+        (batch, actions),
+        "float32",
+        "feedback",
+        "the action the world executed at the previous step (the wall may have clipped the "
+        "action asked for); the policy's own last action where nothing clipped it",
+        "raw",
+        feeds_back="action",
+        initial=[float(v) for v in mean],
+    )
 
 
 def _step_module(model: Any, normaliser: Any, state: Any, batch: int, actions: int):
@@ -163,7 +207,10 @@ def fly_policy_graph(actor: Any, batch: int = 1) -> StepGraph:
     perception = Port(
         "x", (batch, model.input_size), "float32", "observation", "perception x_t per fly"
     )
-    inputs = [perception, *noise]
+    feedback = [_executed_port(actor.normaliser, batch, actions)] if name in FEEDS_BACK else []
+    inputs = [perception, *feedback, *noise]
+    if name in FEEDS_BACK:
+        state = _without_action(state)
     s_in, s_out = state_ports(_state_names(model), state)
     outputs = [Port("action", (batch, actions), "float32", "output", "y_t per fly, raw units")]
     meta = step_metadata("fly_policy", name, inputs + s_in, outputs + s_out, batch=batch)

@@ -19,12 +19,13 @@ Three kinds, each a :class:`StepGraph` (the module, its ports in argument order,
   ``action`` [B, 9] in raw units. The random draws of one step are explicit inputs
   (``noise_*``, each with its distribution: normal, gumbel, uniform), so sampling stays with the
   caller; :func:`draw_noise` draws them from a ``torch.Generator`` in the order the eager
-  actor does, so both give the same action for the same seed.
+  actor does, so both give the same action for the same seed. A policy that reads its last
+  action (VRNN-PI, the stochastic RNN) takes the one the world executed, ``executed`` [B, 9].
 
 State parts are named after what they hold: ``h`` (and ``c`` for an (h, c) pair), ``buffer<i>``
-(a TCN's ring buffers), ``recurrent_h`` / ``z`` / ``y`` (VRNN-PI), ``layer1_h`` / ``layer2_h`` /
-``y`` (the stochastic RNN). Input ``state_<part>`` goes in, output ``state_<part>_next`` comes
-out.
+(a TCN's ring buffers), ``recurrent_h`` / ``z`` (VRNN-PI), ``layer1_h`` / ``layer2_h`` (the
+stochastic RNN; both take their last action as the ``executed`` input instead, see
+``fly_graph``). Input ``state_<part>`` goes in, output ``state_<part>_next`` comes out.
 """
 
 from __future__ import annotations
@@ -51,10 +52,12 @@ class Port:
     name: str
     shape: tuple[int, ...]
     dtype: str  # numpy name: float32, uint8
-    role: str  # observation, timespan, noise, state (inputs); output, state (outputs)
+    role: str  # observation, timespan, noise, feedback, state (inputs); output, state (outputs)
     doc: str
     units: str | None = None
     distribution: str | None = None  # noise only: normal, gumbel, uniform
+    feeds_back: str | None = None  # feedback only: the output it takes the place of next step
+    initial: list[float] | None = None  # feedback only: its value at a fresh start, per row
 
     def as_dict(self) -> dict[str, Any]:
         return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
@@ -156,6 +159,10 @@ class Normalisation(nn.Module):
 
     def normalise(self, x: torch.Tensor) -> torch.Tensor:
         return (x - self.input_mean) / self.input_std if self.inputs else x
+
+    def normalise_targets(self, y: torch.Tensor) -> torch.Tensor:
+        """A raw action in the model's units (an action fed back to it)."""
+        return (y - self.target_mean) / self.target_std if self.targets else y
 
     def denormalise(self, y: torch.Tensor) -> torch.Tensor:
         return y * self.target_std + self.target_mean if self.targets else y
