@@ -5,8 +5,14 @@ Per architecture (the zoo's defaults, the thesis sizes, input 128 as the drone's
 ``torch.inference_mode`` and of the exported graph in onnxruntime (``OnnxPolicy.step``, the
 state carried), timed in alternating blocks so both see the same machine load. The drone
 policy end to end (uint8 frame 144x256 in, command out, CNN head of Table 4.3 + CfC):
-``LearnedPolicy.act`` against ``OnnxDronePolicy.act``. ``torch.set_num_threads(1)`` and one
-onnxruntime intra-op thread. Writes bench/export.json and prints a markdown table.
+``LearnedPolicy.act`` against ``OnnxDronePolicy.act`` of the graph as the eager model computes
+it ("as eager") and of the graph with the pixel normalisation folded into the first
+convolution ("folded", what ``flymimic export`` writes), all three timed in the same blocks;
+``--drone-policy FOLDER`` adds a trained policy (its head's resolution, 144x256 frames resized
+inside). Each step is timed in wall-clock and in the thread's CPU time (``time.thread_time``):
+on a machine shared with other jobs the wall time includes the waits for a core, the CPU
+time is the work. ``torch.set_num_threads(1)`` and one onnxruntime intra-op thread. Writes
+bench/export.json and prints a markdown table.
 
 With ``--flights N`` it also flies the test-suite policy (tests/fixtures/runs/drone_premove)
 N flights directly (LearnedPolicy), through onnxruntime, and through the served ZeroMQ path
@@ -14,6 +20,7 @@ N flights directly (LearnedPolicy), through onnxruntime, and through the served 
 outcomes.
 
     python bench/export.py [--steps 300] [--models cfc ltc] [--flights 20]
+                           [--drone-policy runs/bench26_bc/policies/cfc]
 """
 
 from __future__ import annotations
@@ -42,19 +49,28 @@ INPUT, OUTPUT, BLOCKS = 128, 4, 5
 PREMOVE = Path(__file__).parents[1] / "tests" / "fixtures" / "runs" / "drone_premove"
 
 
-def alternating_medians(first, second, steps: int) -> tuple[float, float]:
-    """Median seconds per call of two step functions, run in BLOCKS alternating blocks."""
-    times: tuple[list[float], list[float]] = ([], [])
-    for fn in (first, second):  # warm-up
+def alternating_timings(fns: dict, steps: int) -> dict[str, dict[str, float]]:
+    """Median wall-clock and CPU milliseconds per call of each step function, run in BLOCKS
+    alternating blocks so that all see the same machine load."""
+    wall: dict[str, list[float]] = {name: [] for name in fns}
+    cpu: dict[str, list[float]] = {name: [] for name in fns}
+    for fn in fns.values():  # warm-up
         for _ in range(10):
             fn()
     for _ in range(BLOCKS):
-        for fn, out in ((first, times[0]), (second, times[1])):
+        for name, fn in fns.items():
             for _ in range(steps // BLOCKS):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 fn()
-                out.append(time.perf_counter() - t0)
-    return statistics.median(times[0]), statistics.median(times[1])
+                cpu[name].append(time.thread_time() - c0)
+                wall[name].append(time.perf_counter() - t0)
+    return {
+        name: {
+            "wall_ms": 1e3 * statistics.median(wall[name]),
+            "cpu_ms": 1e3 * statistics.median(cpu[name]),
+        }
+        for name in fns
+    }
 
 
 def zoo_latency(name: str, steps: int, folder: Path) -> dict:
@@ -71,23 +87,56 @@ def zoo_latency(name: str, steps: int, folder: Path) -> dict:
     def eager():
         _, state[0] = model.step(x, state[0], ts)
 
-    torch_s, onnx_s = alternating_medians(eager, lambda: policy.step(feed), steps)
-    return {"model": name, "torch_ms": torch_s * 1e3, "onnx_ms": onnx_s * 1e3}
+    t = alternating_timings({"torch": eager, "onnx": lambda: policy.step(feed)}, steps)
+    return {
+        "model": name,
+        "torch_ms": t["torch"]["wall_ms"],
+        "onnx_ms": t["onnx"]["wall_ms"],
+        "torch_cpu_ms": t["torch"]["cpu_ms"],
+        "onnx_cpu_ms": t["onnx"]["cpu_ms"],
+    }
 
 
-def drone_latency(steps: int, folder: Path) -> dict:
-    """Frame 144x256 -> command: the thesis-size head with a CfC core."""
+def drone_latency(steps: int, folder: Path, policy_folder: Path | None = None) -> list[dict]:
+    """Frame 144x256 -> command: eager torch, the graph as eager, the folded graph. The policy:
+    the thesis-size head (144x256) with a CfC core, or the trained one in ``policy_folder``."""
     torch.manual_seed(0)
-    direct = LearnedPolicy(pixel_policy_model("cfc"), [1.0, 0, 0, 0], [0.5, 0.1, 0.1, 0.1])
-    path = write_graph(drone_policy_graph(direct), "onnx", folder / "drone.onnx")
-    exported = OnnxDronePolicy(path)
+    if policy_folder is None:
+        direct = LearnedPolicy(pixel_policy_model("cfc"), [1.0, 0, 0, 0], [0.5, 0.1, 0.1, 0.1])
+        label = "drone cfc, head 144x256"
+    else:
+        direct = load_policy(policy_folder)
+        head = direct.model.head.config
+        label = f"drone {policy_folder.name} (trained), head {head.height}x{head.width}"
+    graphs = {
+        fold: OnnxDronePolicy(
+            write_graph(drone_policy_graph(direct, fold=fold), "onnx", folder / f"d{fold}.onnx")
+        )
+        for fold in (False, True)
+    }
     frame = np.random.default_rng(0).integers(0, 256, (144, 256, 3), dtype=np.uint8)
-    direct.reset()
-    exported.reset()
-    torch_s, onnx_s = alternating_medians(
-        lambda: direct.act(frame, 0.1), lambda: exported.act(frame, 0.1), steps
+    for p in (direct, *graphs.values()):
+        p.reset()
+    t = alternating_timings(
+        {
+            "torch": lambda: direct.act(frame, 0.1),
+            "as_eager": lambda: graphs[False].act(frame, 0.1),
+            "folded": lambda: graphs[True].act(frame, 0.1),
+        },
+        steps,
     )
-    return {"model": "drone cfc 144x256", "torch_ms": torch_s * 1e3, "onnx_ms": onnx_s * 1e3}
+    rows = []
+    for name, graph in (("as eager", "as_eager"), ("folded", "folded")):
+        rows.append(
+            {
+                "model": f"{label}, graph {name}",
+                "torch_ms": t["torch"]["wall_ms"],
+                "onnx_ms": t[graph]["wall_ms"],
+                "torch_cpu_ms": t["torch"]["cpu_ms"],
+                "onnx_cpu_ms": t[graph]["cpu_ms"],
+            }
+        )
+    return rows
 
 
 def fly_three_ways(flights: int, folder: Path) -> dict:
@@ -120,12 +169,15 @@ def fly_three_ways(flights: int, folder: Path) -> dict:
 
 def table(rows: list[dict]) -> str:
     lines = [
-        "| policy | eager torch (ms) | onnxruntime (ms) | torch / onnx |",
-        "|---|---:|---:|---:|",
+        "| policy | eager torch (ms) | onnxruntime (ms) | torch / onnx | CPU ms: torch, onnx |",
+        "|---|---:|---:|---:|---:|",
     ]
     for r in rows:
         ratio = r["torch_ms"] / r["onnx_ms"]
-        lines.append(f"| {r['model']} | {r['torch_ms']:.3f} | {r['onnx_ms']:.3f} | {ratio:.1f}x |")
+        cpu = f"{r['torch_cpu_ms']:.3f}, {r['onnx_cpu_ms']:.3f}" if "onnx_cpu_ms" in r else "-"
+        lines.append(
+            f"| {r['model']} | {r['torch_ms']:.3f} | {r['onnx_ms']:.3f} | {ratio:.1f}x | {cpu} |"
+        )
     return "\n".join(lines)
 
 
@@ -134,12 +186,17 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=300, help="timed steps per side")
     parser.add_argument("--models", nargs="+", default=available())
     parser.add_argument("--flights", type=int, default=0, help="also fly N flights three ways")
+    parser.add_argument(
+        "--drone-policy", type=Path, default=None, help="also time this trained drone policy"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         rows = [zoo_latency(name, args.steps, folder) for name in args.models]
-        rows.append(drone_latency(args.steps, folder))
+        rows += drone_latency(args.steps, folder)
+        if args.drone_policy is not None:
+            rows += drone_latency(args.steps, folder, args.drone_policy)
         flights = fly_three_ways(args.flights, folder) if args.flights else None
     result = {
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),

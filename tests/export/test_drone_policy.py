@@ -68,6 +68,28 @@ def test_torch_format_commands_equal_the_learned_policy(tmp_path):
         np.testing.assert_allclose(command[0].numpy(), direct.act(f, dt), atol=1e-5)
 
 
+def test_the_folded_first_convolution_equals_conv1_of_the_normalised_frame():
+    from flymimic.export.drone_graph import folded_first_conv
+    from flymimic.nn.cnn_head import CNNHead, CNNHeadConfig
+
+    torch.manual_seed(0)
+    head = CNNHead(CNNHeadConfig(height=72, width=128)).eval()
+    head.set_normalisation([0.2, 0.5, 0.7], [0.01, 0.09, 0.2])  # not the defaults
+    pixels = torch.randint(0, 256, (2, 72, 128, 3), dtype=torch.uint8)
+    with torch.no_grad():
+        eager = head.convs[0](head.normalise(pixels))
+        folded = folded_first_conv(head)(pixels.permute(0, 3, 1, 2).float())
+    torch.testing.assert_close(folded, eager, rtol=1e-5, atol=1e-4)
+
+
+def test_the_exported_graph_normalises_no_pixel_before_the_first_convolution(drone_onnx):
+    import onnx
+
+    ops = [n.op_type for n in onnx.load(str(drone_onnx)).graph.node]
+    before = ops[: ops.index("Conv")]
+    assert "Sub" not in before and "Div" not in before and "Resize" in before
+
+
 def test_metadata_names_kind_units_frame_size_and_state(drone_onnx):
     meta = OnnxPolicy(drone_onnx).metadata
     assert meta["kind"] == "drone_policy" and meta["model"] == "cfc"
