@@ -138,8 +138,9 @@ class OnnxPolicy:
         }
 
     def executed(self, action: Any) -> None:
-        """The world executed ``action`` (its own units, the shape of the output it replaces):
-        the next step reads it as the policy's last action."""
+        """The world executed ``action`` (raw units, the shape of the output it replaces): the
+        next step reads it as the policy's last action. A policy without a feedback input reads
+        perceptions only and ignores it, as ``Actor.executed`` does."""
         array = np.asarray(action)
         array = array.astype(np.float32) if array.dtype.kind == "f" else array
         for p in self.ports("feedback"):
@@ -160,8 +161,9 @@ class OnnxPolicy:
         return array
 
     def step(self, inputs: Mapping[str, Any]) -> dict[str, np.ndarray]:
-        """One step: ``inputs`` holds every observation, timespan and noise input by name (the
-        state is kept here); returns the outputs that are not state."""
+        """One step: ``inputs`` holds every observation, timespan and noise input by name, and
+        may hold a feedback input (else the one kept here); the state is kept here. Returns the
+        outputs that are not state."""
         wanted = [n for n, p in self.inputs.items() if p["role"] not in ("state", "feedback")]
         optional = [p["name"] for p in self.ports("feedback")]
         missing = [n for n in wanted if n not in inputs]
