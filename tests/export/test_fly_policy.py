@@ -59,7 +59,7 @@ def test_vrnn_actions_equal_the_actor_with_the_same_draws_over_200_steps(vrnn):
     assert worst <= 1e-5
 
 
-def _closed_loop(actor, graph, path, feed_back=True):
+def _closed_loop(actor, graph, path, feed_back=True, steps=STEPS):
     """Eager actor and exported file side by side, each world clipping its own actions to the
     wall and (if ``feed_back``) handing the executed action back; the worst action difference
     and the share of actions the wall clipped."""
@@ -68,7 +68,7 @@ def _closed_loop(actor, graph, path, feed_back=True):
     noise_names = [p.name for p in graph.inputs if p.role == "noise"]
     inputs = torch.Generator().manual_seed(6)
     state, worst, clipped = actor.model.initial_state(FLIES), 0.0, 0.0
-    for _ in range(STEPS):
+    for _ in range(steps):
         x = torch.randn(FLIES, 151, generator=inputs)
         y, state = actor.act(x, state, eager_draws)
         state = actor.executed(state, y.clamp(-WALL, WALL))
@@ -78,27 +78,35 @@ def _closed_loop(actor, graph, path, feed_back=True):
         if feed_back:
             policy.executed(np.clip(action, -WALL, WALL))
         worst = max(worst, float(np.abs(action - y.numpy()).max()))
-        clipped += float((y.abs() > WALL).double().mean()) / STEPS
+        clipped += float((y.abs() > WALL).double().mean()) / steps
     return worst, clipped
 
 
-@pytest.mark.parametrize("name", ["srnn", "vrnn"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        # an export and 250 steps of the stochastic RNN (~15 s): CI runs it after the default
+        # suite
+        pytest.param("srnn", marks=pytest.mark.slow),
+        "vrnn",
+    ],
+)
 def test_in_a_closed_loop_that_clips_the_exported_policy_reads_the_executed_action(name, request):
     actor, graph, path = request.getfixturevalue(name)
     worst, clipped = _closed_loop(actor, graph, path)
     assert clipped > 0.2  # the wall changes many actions, so the feedback matters
     assert worst <= 1e-5
-    ignored, _ = _closed_loop(actor, graph, path, feed_back=False)
+    ignored, _ = _closed_loop(actor, graph, path, feed_back=False, steps=50)
     assert ignored > 1e-2  # fed its own unclipped action instead, the file acts otherwise
 
 
-def test_the_executed_port_says_what_it_feeds_back_and_where_it_starts(srnn):
-    actor, _, path = srnn
+def test_the_executed_port_says_what_it_feeds_back_and_where_it_starts(vrnn):
+    _, _, path = vrnn
     policy = OnnxPolicy(path)
     (port,) = policy.ports("feedback")
     assert port["name"] == "executed" and port["feeds_back"] == "action"
     assert port["initial"] == [0.1] * 9  # raw units of the models' normalised zero
-    assert set(policy.state) == {"state_layer1_h", "state_layer2_h"}  # y is the input now
+    assert set(policy.state) == {"state_recurrent_h", "state_z"}  # y is the input now
     np.testing.assert_array_equal(policy.feedback["executed"], np.full((FLIES, 9), 0.1, np.float32))
 
 
