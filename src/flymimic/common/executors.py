@@ -7,7 +7,10 @@
 
 - at most ``workers`` jobs run at once: local spawned processes (one job here when
   ``workers`` is 1), or Ray tasks in flight, each asking the cluster for ``cpus`` CPUs and
-  ``gpus`` GPUs, so a cluster runs them where those are free;
+  ``gpus`` GPUs, so a cluster runs them where those are free. ``workers`` None sizes them
+  from what there is: locally one per ``cpus`` of the CPUs this process may use, on Ray one
+  per ``cpus`` of the cluster's CPUs (and per ``gpus`` of its GPUs), counted when the map
+  starts (:func:`sized_workers`);
 - ``jobs`` is drawn lazily: the next job is taken once a running one has finished and its
   ``on_done(index, result)`` has run here (a tuning loop asks its study for the next trial
   after telling it the last one);
@@ -81,8 +84,8 @@ class Executor:
     """Where :meth:`map` runs its jobs; see the module docstring."""
 
     kind: Kind = "local"
-    workers: int = 1
-    """jobs at once: local processes, or Ray tasks in flight"""
+    workers: int | None = 1
+    """jobs at once: local processes, or Ray tasks in flight (None: sized, :meth:`sized`)"""
     address: str | None = None
     """Ray only: None (a Ray on this machine), auto, ray://HOST:PORT or HOST:PORT"""
     cpus: float = 1.0
@@ -105,9 +108,17 @@ class Executor:
             with sigterm_raises(), ray_session(self.address) as ray:
                 return _map_on_ray(ray, self, fn, jobs, on_done, common)
         call = fn if common is None else _WithCommon(fn, common)
-        if self.workers <= 1 or (isinstance(jobs, Sized) and len(jobs) <= 1):
+        workers = self.sized()
+        if workers <= 1 or (isinstance(jobs, Sized) and len(jobs) <= 1):
             return _map_here(call, jobs, on_done)
-        return _map_in_pool(call, jobs, self.workers, on_done)
+        return _map_in_pool(call, jobs, workers, on_done)
+
+    def sized(self, resources: Mapping[str, float] | None = None) -> int:
+        """``workers``, or for None the jobs at once that ``resources`` hold (a Ray cluster's
+        ``cluster_resources()``; None: this machine's CPUs)."""
+        if self.workers is not None:
+            return self.workers
+        return sized_workers(self.cpus, self.gpus, resources)
 
     def carry(self, inputs: Mapping[str, Path]) -> dict[str, Carried]:
         """``inputs`` (name -> file or folder here) as a job receives them: the paths
@@ -116,6 +127,30 @@ class Executor:
         if self.kind == "local":
             return dict(inputs)
         return {name: (str(path), _contents(Path(path))) for name, path in inputs.items()}
+
+
+def sized_workers(
+    cpus: float = 1.0, gpus: float = 0.0, resources: Mapping[str, float] | None = None
+) -> int:
+    """How many jobs asking for ``cpus`` CPUs (and ``gpus`` GPUs) each fit in ``resources``
+    ({"CPU": n, "GPU": m}; None: the CPUs this process may run on), at least one. With one
+    torch thread per job this keeps every CPU busy and none oversubscribed."""
+    have = dict(resources) if resources is not None else {"CPU": available_cpus()}
+    fits = have.get("CPU", 0) // cpus
+    if gpus > 0:
+        fits = min(fits, have.get("GPU", 0) // gpus)
+    return max(1, int(fits))
+
+
+def available_cpus() -> int:
+    """The CPUs this process may run on (its affinity; a container's cgroup quota is not
+    counted)."""
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 Carried = Path | tuple[str, bytes | dict[str, bytes]]
@@ -234,6 +269,18 @@ def ray_session(address: str | None) -> Iterator[Any]:
         ray.shutdown()
 
 
+@contextmanager
+def executor_session(kind: Kind, address: str | None = None) -> Iterator[None]:
+    """For a command that maps many times (a benchmark's cells, a selection's candidates): one
+    Ray for all its maps, started or joined here and shut down after (with ``kind`` local, or
+    a Ray already initialised in this process: nothing)."""
+    if kind != "ray":
+        yield
+        return
+    with sigterm_raises(), ray_session(address):
+        yield
+
+
 def _probe(address: str, timeout_s: float = 5.0) -> None:
     """Refuse a HOST:PORT (or ray://HOST:PORT) that takes no TCP connection: Ray itself keeps
     retrying such an address for many minutes."""
@@ -287,7 +334,7 @@ def _map_on_ray(ray, executor: Executor, fn, jobs, on_done, common) -> list[Any]
         for ref in refs:
             ray.cancel(ref, force=True)
 
-    return _drive(jobs, executor.workers, submit, wait_any, end, on_done)
+    return _drive(jobs, executor.sized(ray.cluster_resources()), submit, wait_any, end, on_done)
 
 
 def _name(fn) -> str:
@@ -324,7 +371,7 @@ def map_with_files(
         on_done(index, result)
 
     carried = executor.carry(inputs or {})
-    returned = executor.map(ReturningFiles(fn), jobs, on_done=land, common=carried)
+    returned = executor.map(ReturningFiles(fn, str(out)), jobs, on_done=land, common=carried)
     return [result for result, files in returned]
 
 
@@ -333,16 +380,20 @@ class ReturningFiles:
     """``fn(job, folder, inputs)`` in a temporary folder of its own, returning
     ``(result, {relative path: bytes})`` of every file written there; the folder is removed.
     A text file that names a carried input by its copy's path names it by the driver's path
-    instead (a run's config.yaml names its dataset), so the files are those a local run
-    writes."""
+    instead (a run's config.yaml names its dataset), and one that names a place in the
+    temporary folder names it under ``out`` (where the file lands: a summary names its run
+    folder), so the files are those a local run writes."""
 
     fn: Callable[[Any, Path, dict[str, Path]], Any]
+    out: str | None = None
 
     def __call__(self, job: Any, carried: Mapping[str, Carried]) -> tuple:
         with tempfile.TemporaryDirectory(prefix="flymimic-job-") as tmp:
             folder, copies = Path(tmp) / "out", Path(tmp) / "inputs"
             folder.mkdir()
             inputs, renames = _unpack_inputs(carried, copies)
+            if self.out is not None:
+                renames[str(folder)] = self.out
             result = self.fn(job, folder, inputs)
             return result, _renamed(read_files(folder), renames)
 

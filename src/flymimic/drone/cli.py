@@ -74,18 +74,23 @@ class FlyOptions:
     """results folder (null: runs/fly/POLICY_ENV)"""
     seed: int = 0
     """flight i uses seed SEED + i"""
-    workers: int = field(default=1, metadata=at_least(1))
-    """parallel worker processes"""
+    workers: int | None = field(default=None, metadata=at_least(1))
+    """flights at once, one worker process (or Ray task) and torch thread each (null: one per
+    CPU, of this machine or of the Ray cluster); the results do not depend on it"""
     device: str = "cpu"
     """where a trained policy runs: cpu, cuda, cuda:N or auto (CUDA when present)"""
     video: bool = False
     """write an MP4 (or GIF) per flight: camera beside a top-down map"""
     renderer: Renderer = "auto"
+    executor: Literal["local", "ray"] = "local"
+    """local: worker processes on this machine; ray: one Ray task per flight (needs
+    flymimic[cluster]), the policy's files sent to them, results and videos back in --out"""
+    ray_address: str | None = None
+    """with --executor ray: auto (the cluster this machine joined), ray://HOST:PORT (a Ray
+    client) or HOST:PORT; default: a Ray started on this machine for the run"""
 
     def __post_init__(self) -> None:
-        from flymimic.nn.device import resolve_device  # torch: only once the command runs
-
-        resolve_device(self.device, "device")  # cuda where there is none: refused now
+        _check_executor_and_device(self.executor, self.ray_address, self.device)
 
 
 @dataclass
@@ -108,9 +113,18 @@ class SelectOptions:
     """how the printed command combines the chosen"""
     out: Path = Path("runs/select")
     """output folder: candidate_NN/ flights, selection.json (a stopped selection resumes)"""
-    workers: int = field(default=1, metadata=at_least(1))
-    """parallel worker processes"""
+    workers: int | None = field(default=None, metadata=at_least(1))
+    """flights at once, one worker process (or Ray task) and torch thread each (null: one per
+    CPU, of this machine or of the Ray cluster)"""
     renderer: Renderer = "auto"
+    executor: Literal["local", "ray"] = "local"
+    """local: worker processes on this machine; ray: one Ray task per flight (needs
+    flymimic[cluster]), each candidate's checkpoint sent to them, results back in --out"""
+    ray_address: str | None = None
+    """with --executor ray: auto, ray://HOST:PORT or HOST:PORT; default: a Ray started here"""
+
+    def __post_init__(self) -> None:
+        _check_executor_and_device(self.executor, self.ray_address)
 
 
 @dataclass
@@ -246,6 +260,27 @@ class BenchmarkOptions:
     archs: list[str] | None = None
     """only these architectures (null: all eight)"""
     seed: int = 0
+    executor: Literal["local", "ray"] = "local"
+    """local: worker processes on this machine; ray: each training (with its DAgger rounds)
+    and each table cell a Ray task (needs flymimic[cluster]), their inputs sent to them and
+    their folders back in --out"""
+    ray_address: str | None = None
+    """with --executor ray: auto, ray://HOST:PORT or HOST:PORT; default: a Ray started here"""
+
+    def __post_init__(self) -> None:
+        _check_executor_and_device(self.executor, self.ray_address)
+
+
+def _check_executor_and_device(executor: str, address: str | None, device: str = "cpu") -> None:
+    """Refuse a bad --executor / --ray-address, or cuda where there is none, now (on Ray the
+    device is the workers', not this machine's)."""
+    from flymimic.common.executors import check_executor
+
+    check_executor(executor, address)
+    if executor == "local":
+        from flymimic.nn.device import resolve_device  # torch: only once the command runs
+
+        resolve_device(device, "device")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -368,15 +403,16 @@ def run_fly(args: FlyOptions) -> int:
         summary_table,
         write_results,
     )
+    from flymimic.drone.eval.shipping import shipped_policy
     from flymimic.drone.world.drone_world import WorldConfig
 
     _check_scene(args.env)
-    factory, name = _fly_factory(args)
+    _, name = _fly_factory(args)  # a bad --policy is refused here, not in a worker
     out = args.out or Path("runs") / "fly" / f"{name}_{Path(args.env).stem}"
     flights = [f for d in args.distances for f in balanced_flights(args.flights, args.seed, d)]
     results = run_flights(
         args.env,
-        factory,
+        shipped_policy(args.policy, args.reduce, args.device),  # the files travel to a worker
         flights,
         world_cfg=WorldConfig(renderer=args.renderer),
         workers=args.workers,
@@ -384,6 +420,8 @@ def run_fly(args: FlyOptions) -> int:
         progress=True,
         out_dir=Path(out),  # each flight written as it ends; a rerun flies only the rest
         key=fly_key(args.policy, args.env, args.renderer, args.reduce),
+        executor=args.executor,
+        ray_address=args.ray_address,
     )
     summary = summarise(results, Path(args.env).stem, name)
     if len(args.policy) > 1:
@@ -445,6 +483,8 @@ def run_select(args: SelectOptions) -> int:
         workers=args.workers,
         world_cfg=WorldConfig(renderer=args.renderer),
         progress=True,
+        executor=args.executor,
+        ray_address=args.ray_address,
     )
     print(selection_table(selection))
     print(f"results: {Path(args.out) / 'selection.json'}")
@@ -602,7 +642,10 @@ def run_benchmark(
     run = benchmark or pipeline.benchmark
     try:  # a RecordingError or ConfigError (ValueErrors) goes to run_command as it is
         profile = benchmark_profile(args, overrides)
-        r = run(profile, args.out, data=args.data, seed=args.seed, archs=args.archs, **options)
+        where = {"executor": args.executor, "ray_address": args.ray_address}
+        r = run(
+            profile, args.out, data=args.data, seed=args.seed, archs=args.archs, **where, **options
+        )
     except (FileNotFoundError, FileExistsError):
         raise  # the user's: run_command says so, exit 2
     except OSError as err:  # the disk or the system failed at run time: one line, exit 1

@@ -230,8 +230,8 @@ def test_a_cell_is_reused_only_for_the_same_starts(tmp_path):
 def test_benchmark_flags_reach_the_profile(tmp_path):
     seen = {}
 
-    def fake_benchmark(p, out, data=None, seed=0, archs=None):
-        seen.update(profile=p, seed=seed)
+    def fake_benchmark(p, out, data=None, seed=0, archs=None, executor="local", ray_address=None):
+        seen.update(profile=p, seed=seed, executor=executor)
         return {"config": {"profile": {"envs": list(p.envs)}}, "closed_loop": {}}
 
     argv = ["drone", "benchmark", "--profile", "quick", "--out", str(tmp_path)]
@@ -240,6 +240,7 @@ def test_benchmark_flags_reach_the_profile(tmp_path):
     assert (
         seen["profile"] == replace(benchmark.PROFILES["quick"], flights=100) and seen["seed"] == 7
     )
+    assert seen["executor"] == "local"  # the local pool stays the default
     assert (
         seen["profile"].range_flights == benchmark.PROFILES["quick"].range_flights
     )  # Table 5.2 keeps its own n

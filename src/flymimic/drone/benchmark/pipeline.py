@@ -62,6 +62,7 @@ from typing import Any
 
 import torch
 
+from flymimic.common.executors import Kind, executor_session
 from flymimic.common.files import atomic_write_json, atomic_write_text
 from flymimic.common.html_report import write_html_report
 from flymimic.drone.benchmark import stages
@@ -126,7 +127,8 @@ def _shared_head(b: Bench, data: Path, arm: Arm) -> tuple[Path | None, dict[str,
         b.p, data, b.seed, arm.closed_loop, arm.synthetic, arm.synthetic_target, shared_head=True
     )
     out = b.out / "heads" / arm.kind
-    figures = stages.train_policies(b.p, spec, out, (b.p.shared_head,), started=b.wall)
+    trainer = b.jobs(b.p.train_workers)
+    figures = stages.train_policies(b.p, spec, out, (b.p.shared_head,), None, b.wall, trainer)
     return out / b.p.shared_head, figures
 
 
@@ -140,7 +142,8 @@ def train_arm(b: Bench, data: Path, arm: Arm) -> TrainedArm:
         # with DAgger the tables fly DAgger's selected policy; without, Algorithm 2's
         dagger = b.out / f"dagger{arm.suffix}" if b.p.dagger_rounds else None
         policies = b.out / f"policies{arm.suffix}"
-        training = stages.train_policies(b.p, spec, policies, arm.archs, dagger, b.wall)
+        trainer = b.jobs(b.p.train_workers)
+        training = stages.train_policies(b.p, spec, policies, arm.archs, dagger, b.wall, trainer)
     return TrainedArm(training, head, head_figures, dagger or policies)
 
 
@@ -241,14 +244,25 @@ def benchmark(
     progress: bool = True,
     factory: Callable[[RowPolicy], Any] = policy_factory,
     time_per_target: float = MAX_TIME_PER_TARGET,
+    executor: Kind = "local",
+    ray_address: str | None = None,
 ) -> dict[str, Any]:
     """Run every stage into ``out`` (see the module docstring); returns metrics.json's dict.
     ``factory``: a table row's policy (:data:`~.stages.RowPolicy`) -> its flights' policy maker;
-    ``time_per_target``: the collection's (:mod:`flymimic.drone.learn.collect`)."""
+    ``time_per_target``: the collection's (:mod:`flymimic.drone.learn.collect`); ``executor``
+    ray: the trainings, DAgger runs and flights are Ray tasks on the Ray at ``ray_address``
+    (one Ray for the whole run; their inputs sent to them, their folders back in ``out``)."""
     p = with_archs(PROFILES[profile] if isinstance(profile, str) else profile, archs)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    b = Bench(p, out, seed, progress, factory, time_per_target)
+    b = Bench(p, out, seed, progress, factory, time_per_target, executor, ray_address)
+    with executor_session(executor, ray_address):
+        return _stages(b, data)
+
+
+def _stages(b: Bench, data: str | Path | None) -> dict[str, Any]:
+    """Every stage of ``b``, one after another."""
+    p, out, seed = b.p, b.out, b.seed
     data, syn, syn_t = _data(b, data)
     flights = out / "flights"
     main = train_arm(b, data, Arm("closed_loop", True, p.archs, syn, syn_t))

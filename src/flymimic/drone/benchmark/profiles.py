@@ -117,10 +117,12 @@ class BenchmarkProfile:
     """their first seconds (the approach, where the policies fail)"""
     videos: int = field(default=1, metadata=at_least(0))
     """flight videos per environment of the best architecture"""
-    workers: int = field(default=2, metadata=at_least(1))
-    """flight worker processes"""
-    train_workers: int = field(default=1, metadata=at_least(1))
-    """architectures trained (and DAgger-ed) at once, one torch thread each"""
+    workers: int | None = field(default=None, metadata=at_least(1))
+    """flights at once, one worker process (or Ray task) and torch thread each (null: one per
+    CPU, of this machine or of the Ray cluster)"""
+    train_workers: int | None = field(default=None, metadata=at_least(1))
+    """architectures trained (and DAgger-ed) at once, one torch thread each (null: one per
+    CPU, of this machine or of the Ray cluster)"""
 
 
 PROFILES: dict[str, BenchmarkProfile] = {
@@ -147,7 +149,6 @@ PROFILES: dict[str, BenchmarkProfile] = {
         range_flights=5,
         stress_flights=5,
         stress_repeats=10,
-        train_workers=2,
     ),
     # the test suite's end-to-end run: one architecture, a flight or two everywhere
     "tiny": BenchmarkProfile(
@@ -173,6 +174,7 @@ PROFILES: dict[str, BenchmarkProfile] = {
         openloop_seconds=1.0,
         videos=0,
         workers=1,
+        train_workers=1,
     ),
 }
 

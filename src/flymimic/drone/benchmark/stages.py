@@ -1,9 +1,12 @@
 """The benchmark's stage runners: each makes one stage's output, or finds it on disk.
 
 A :class:`Bench` carries what every stage needs (the profile, the output folder, the seed, the
-log and the stage clock); :mod:`.pipeline` composes the stages. Training runs as one
-:class:`ArchJob` per architecture (Algorithm 2, then DAgger when the profile has rounds), in
-``train_workers`` processes; flying runs as flight cells (:mod:`flymimic.drone.eval.cells`).
+log, the stage clock and the executor); :mod:`.pipeline` composes the stages. Training runs as
+one :class:`ArchJob` per architecture, Algorithm 2 (:func:`train_arch`) and then DAgger when
+the profile has rounds (:func:`dagger_arch`), ``train_workers`` at once, each a job of
+:func:`~flymimic.common.executors.map_with_files` (local processes or Ray tasks); flying runs
+as flight cells (:mod:`flymimic.drone.eval.cells`), one cell after another, the flights of a
+cell ``workers`` at once.
 """
 
 from __future__ import annotations
@@ -14,24 +17,27 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from flymimic.common.executors import Executor, Kind, map_with_files
 from flymimic.common.files import atomic_write_json
-from flymimic.common.processes import map_in_processes
 from flymimic.common.progress import countdown_text, stage_line
 from flymimic.common.stats import wilson_interval
 from flymimic.drone.benchmark.profiles import BenchmarkProfile
-from flymimic.drone.eval.cells import THRESHOLD, cell_key, fly_cell, policy_factory
+from flymimic.drone.eval.cells import SCRIPTED, THRESHOLD, cell_key, fly_cell, policy_factory
 from flymimic.drone.eval.protocol import (
     FlightResult,
     FlightSpec,
     ProtocolConfig,
+    Shipped,
     balanced_flights,
     run_flights,
 )
+from flymimic.drone.eval.shipping import policy_files
 from flymimic.drone.learn.collect import MAX_TIME_PER_TARGET
 from flymimic.drone.learn.training import (
     FINETUNE_TARGET,
@@ -64,6 +70,8 @@ class Bench:
     progress: bool = True
     factory: Callable[[RowPolicy], Any] = policy_factory  # a row's policy -> its flights' maker
     time_per_target: float = MAX_TIME_PER_TARGET  # the collection's (learn.collect)
+    executor: Kind = "local"  # where trainings, DAgger runs and flights run
+    ray_address: str | None = None  # with executor ray: the cluster (None: a Ray started here)
     stages: dict[str, float] = field(default_factory=dict)  # this invocation's
     runs: list[dict[str, float]] = field(init=False)  # every invocation's, this one's last
     wall: float | None = field(init=False)  # the training workers' clock (None: quiet)
@@ -76,6 +84,10 @@ class Bench:
 
     def log(self, msg: str) -> None:
         stage_line(self.wall)(msg)
+
+    def jobs(self, workers: int | None) -> Executor:
+        """Where ``workers`` jobs at once run (None: one per CPU there is)."""
+        return Executor(self.executor, workers, self.ray_address)
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
@@ -225,48 +237,71 @@ def dagger_job(p: BenchmarkProfile, out: Path) -> DaggerJob:
     return DaggerJob(out, p.dagger_rounds, p.dagger_flights, p.dagger_steps, p.train_env, lr)
 
 
-def _train(job: ArchJob) -> None:
-    spec = job.spec
-    if (job.run / "summary.json").is_file():
-        return
-    head = f", frozen head of {spec.head_from}" if spec.head_from is not None else ""
+def train_arch(job: ArchJob, folder: Path, inputs: dict[str, Path]) -> None:
+    """Algorithm 2 of one :class:`ArchJob` into ``folder/<arch>`` (a job of
+    :func:`~flymimic.common.executors.map_with_files`), reading its recordings, Algorithm 1
+    sets and shared head from ``inputs`` (copies on Ray, the driver's folders locally)."""
+    spec = replace(
+        job.spec,
+        data=inputs["data"],
+        synthetic=inputs.get("synthetic"),
+        synthetic_target=inputs.get("synthetic_target"),
+        head_from=inputs.get("head"),
+    )
+    head = f", frozen head of {job.spec.head_from}" if spec.head_from is not None else ""
     with_or_without = "with" if spec.closed_loop else "without"
     job.log(f"training {spec.model} ({with_or_without} Algorithm 1{head})")
-    shutil.rmtree(job.run, ignore_errors=True)  # a folder stopped part-way is started again
-    train_drone_policy(spec, job.run)
+    with _threads(job.threads):
+        train_drone_policy(spec, folder / job.run.name)
 
 
-def _dagger(job: ArchJob) -> None:
-    d, arch = job.dagger, job.spec.model
-    if d is None or (d.out / "summary.json").is_file():
-        return
+def dagger_arch(job: ArchJob, folder: Path, inputs: dict[str, Path]) -> None:
+    """DAgger from the policy :func:`train_arch` trained (under ``inputs["policies"]``) into
+    ``folder/<arch>``; on Ray the copied policy's summary is pointed at the copied Algorithm 1
+    set its fine-tuning reads."""
     from flymimic.drone.learn.dagger import dagger
 
+    d, arch = job.dagger, job.spec.model
+    assert d is not None
+    run = inputs["policies"] / job.run.name
+    if run != job.run:  # a copy: its summary names the driver's folders
+        _point_at_copies(run, inputs)
     job.log(f"DAgger for {arch}: {d.rounds} rounds of {d.flights} flights and {d.steps} steps")
-    shutil.rmtree(d.out, ignore_errors=True)
-    s = dagger(
-        job.run,
-        job.spec.data,
-        d.out,
-        rounds=d.rounds,
-        flights=d.flights,
-        steps=d.steps,
-        env=d.env,
-        progress=False,
-        overrides=d.overrides,
-    )
+    with _threads(job.threads):
+        s = dagger(
+            run,
+            inputs["data"],
+            folder / d.out.name,
+            rounds=d.rounds,
+            flights=d.flights,
+            steps=d.steps,
+            env=d.env,
+            progress=False,
+            overrides=d.overrides,
+        )
     successes = [r["outcomes"].get("success", 0) for r in s["rounds"]]
     job.log(f"DAgger for {arch}: successes per round {successes}, kept round {s['selected_round']}")
 
 
-def run_arch_job(job: ArchJob) -> None:
-    """An :class:`ArchJob`, in a worker process or not."""
-    previous = torch.get_num_threads()  # run in-process, the caller gets its thread count back
-    if job.threads is not None:
-        torch.set_num_threads(job.threads)  # the DAgger flights' act() too, beside the other worker
+def _point_at_copies(run: Path, inputs: dict[str, Path]) -> None:
+    """The copied run's summary.json with its Algorithm 1 set the copy of it (DAgger's
+    fine-tuning reads it from there)."""
+    file = run / "summary.json"
+    summary = json.loads(file.read_text())
+    if summary.get("synthetic_target") is not None and "synthetic_target" in inputs:
+        summary["synthetic_target"] = str(inputs["synthetic_target"])
+    atomic_write_json(file, summary)
+
+
+@contextmanager
+def _threads(threads: int | None) -> Iterator[None]:
+    """torch on ``threads`` threads in the block (None: as it is), restored after (a job run
+    in this process gives the caller its thread count back)."""
+    previous = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)  # the DAgger flights' act() too, beside the other worker
     try:
-        _train(job)
-        _dagger(job)
+        yield
     finally:
         torch.set_num_threads(previous)
 
@@ -302,11 +337,16 @@ def train_policies(
     archs: tuple[str, ...],
     dagger_out: Path | None = None,
     started: float | None = None,
+    executor: Executor | None = None,
 ) -> dict[str, dict[str, Any]]:
     """``spec`` for each arch into ``out/<arch>`` and, with ``dagger_out``, DAgger from it into
-    ``dagger_out/<arch>`` (a finished folder is reused); ``p.train_workers`` archs at once, one
-    torch thread each. Returns each arch's training (and DAgger) figures."""
-    parallel = p.train_workers > 1
+    ``dagger_out/<arch>`` (a finished folder is reused, one stopped part-way is started
+    again); ``executor`` (default: ``p.train_workers`` local processes) runs the trainings,
+    then the DAgger runs, as its jobs, each on one torch thread beside others. Their inputs
+    (recordings, Algorithm 1 sets, the shared head, the trained policies) are sent to them and
+    their folders come back here. Returns each arch's training (and DAgger) figures."""
+    executor = executor or Executor("local", p.train_workers)
+    parallel = executor.kind == "ray" or executor.sized() > 1
     threads = ("train.threads=1",) if parallel else ()
     jobs = [
         ArchJob(
@@ -318,21 +358,50 @@ def train_policies(
         )
         for arch in archs
     ]
-    todo = [j for j in jobs if not j.done()]
-    say, trainings_started, finished = stage_line(started), time.time(), []
-
-    def count(index: int, result: None) -> None:
-        finished.append(index)
-        left = countdown_text(len(finished), len(todo), trainings_started, "trainings")
-        say(f"{todo[index].spec.model} trained: {left}")
-
-    map_in_processes(run_arch_job, todo, p.train_workers, on_done=count)
+    shared = {
+        "data": spec.data,
+        "synthetic": spec.synthetic,
+        "synthetic_target": spec.synthetic_target,
+        "head": spec.head_from,
+    }
+    inputs = {name: path for name, path in shared.items() if path is not None}
+    trainings = [j for j in jobs if not (j.run / "summary.json").is_file()]
+    _run_jobs(executor, train_arch, trainings, out, inputs, "trained", started)
+    daggers = [j for j in jobs if j.dagger is not None and not j.done()]
+    if daggers:
+        inputs = {"data": spec.data, "policies": out}
+        if spec.synthetic_target is not None:
+            inputs["synthetic_target"] = spec.synthetic_target
+        _run_jobs(executor, dagger_arch, daggers, dagger_out, inputs, "DAgger-ed", started)
     figures = {}
     for job in jobs:
         figures[job.spec.model] = _training_figures(job.run, spec.closed_loop)
         if job.dagger is not None:
             figures[job.spec.model]["dagger"] = _dagger_figures(job.dagger.out)
     return figures
+
+
+def _run_jobs(
+    executor: Executor,
+    task: Callable[[ArchJob, Path, dict[str, Path]], None],
+    todo: list[ArchJob],
+    out: Path,
+    inputs: dict[str, Path],
+    what: str,
+    started: float | None,
+) -> None:
+    """``task`` of every job, its ``folder/<arch>`` landing in ``out/<arch>`` (emptied first:
+    a folder stopped part-way is started again), a line as each one ends."""
+    say, jobs_started, finished = stage_line(started), time.time(), []
+    for job in todo:
+        shutil.rmtree(out / job.spec.model, ignore_errors=True)
+
+    def count(index: int, result: None) -> None:
+        finished.append(index)
+        left = countdown_text(len(finished), len(todo), jobs_started, "jobs")
+        say(f"{todo[index].spec.model} {what}: {left}")
+
+    map_with_files(executor, task, todo, out, inputs, on_done=count)
 
 
 # ---------------------------------------------------------------- flying
@@ -343,19 +412,24 @@ def table_cell(
     env: str,
     flights: list[FlightSpec],
     out: Path,
-    workers: int,
+    workers: int | None,
     video: bool = False,
     factory: Callable[[RowPolicy], Any] = policy_factory,
     fly: Callable[..., list[FlightResult]] = run_flights,
+    executor: Kind = "local",
+    ray_address: str | None = None,
 ) -> dict[str, Any]:
     """One table cell (``policy``: a :data:`RowPolicy`) flown into OUT (a flight cell, reused
     only for the same policy files, scene, renderer and starts), as rate, n, 95 % interval,
     outcomes, the flights that came within the success radius (held or not) and look-alike
-    starts."""
+    starts. ``workers`` flights at once (None: one per CPU), Ray tasks with ``executor`` ray
+    (a trained policy's checkpoint sent to them: ``factory`` must pickle)."""
     key = cell_key(policy, env, WorldConfig().renderer)
-    s = fly_cell(
-        out, key, factory(policy), flights, out.parent.name, workers=workers, video=video, fly=fly
-    )
+    maker = factory(policy)
+    if executor == "ray":
+        maker = _shipped_row(policy, factory)
+        fly = partial(fly, executor=executor, ray_address=ray_address)
+    s = fly_cell(out, key, maker, flights, out.parent.name, workers=workers, video=video, fly=fly)
     radius = ProtocolConfig().success_radius
     cell = {
         "success_rate": s["success_rate"],
@@ -374,6 +448,18 @@ def table_cell(
     return cell
 
 
+def _shipped_row(policy: RowPolicy, factory: Callable[[RowPolicy], Any]) -> Any:
+    """``factory(policy)``, built in the flights' workers from a copy of a trained policy's
+    files (a scripted row as it is)."""
+    if policy is None or str(policy) in SCRIPTED:
+        return factory(policy)
+    return Shipped(_row_maker, (policy_files(policy),), (factory,))
+
+
+def _row_maker(copies: list[Path], factory: Callable[[RowPolicy], Any]) -> Any:
+    return factory(copies[0])
+
+
 def fly_table(
     b: Bench,
     rows: dict[str, RowPolicy],
@@ -389,7 +475,14 @@ def fly_table(
             b.log(f"flying {name}: {env}, {column}")
             cell = out / name / folder
             table[name][column] = table_cell(
-                policy, env, flights, cell, b.p.workers, factory=b.factory
+                policy,
+                env,
+                flights,
+                cell,
+                b.p.workers,
+                factory=b.factory,
+                executor=b.executor,
+                ray_address=b.ray_address,
             )
     return table
 
@@ -417,7 +510,17 @@ def videos(b: Bench, arch: str, policies: Path, out: Path, seed: int) -> list[st
         cell = out / arch / env
         if not list(cell.glob("videos/*")):
             flights = balanced_flights(b.p.videos, seed)
-            table_cell(policies / arch, env, flights, cell, 1, video=True, factory=b.factory)
+            table_cell(
+                policies / arch,
+                env,
+                flights,
+                cell,
+                b.p.workers,
+                video=True,
+                factory=b.factory,
+                executor=b.executor,
+                ray_address=b.ray_address,
+            )
         paths += sorted(str(v) for v in cell.glob("videos/*"))
     return paths
 

@@ -31,23 +31,23 @@ Scoring, per control step with the true distance and the target's place in the i
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import sys
 import time
+import uuid
 from collections import Counter
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from flymimic.common.executors import Executor, Kind, map_with_files
 from flymimic.common.files import atomic_write_json, atomic_write_text
-from flymimic.common.processes import sigterm_raises
 from flymimic.drone.policies.base import Policy, truth_of
 from flymimic.drone.world.drone_world import DroneWorld, Start, WorldConfig
 from flymimic.drone.world.lookalike import lookalike_centres
-from flymimic.drone.world.scene import SceneSpec, sample_range
+from flymimic.drone.world.scene import SceneSpec, load_scene, sample_range
 
 SLOTS = ("left", "centre", "right")
 OUTCOMES = ("success", "lost_target", "timeout", "crash")
@@ -287,37 +287,85 @@ def _log_step(res: FlightResult, world: DroneWorld, cmd: np.ndarray, in_view: bo
     res.in_view.append(in_view)
 
 
-# ---------------------------------------------------------------- many flights, many processes
-
-_WORKER: dict[str, Any] = {}
+# ---------------------------------------------------------------- many flights, many workers
 
 
-def _worker_init(
-    scene: str, world_cfg: WorldConfig, factory: Callable[[int], Policy], pooled: bool = False
-) -> None:
-    _WORKER["world"] = DroneWorld(scene, world_cfg)
-    _WORKER["factory"] = factory
-    _WORKER["pooled"] = pooled
+@dataclass(frozen=True)
+class Shipped:
+    """A policy maker built where the flights run, from copies of the files it loads.
+
+    ``make(copies, *args)`` is the maker, ``copies`` the copies there of ``files`` (checkpoint
+    folders, ``.onnx`` files; each copy keeps its name): on the local pool the files
+    themselves, on Ray copies sent to each task. The maker is built in a flight's task and
+    first called there (a trained policy loads its checkpoint then and keeps it), so later
+    flights of the same worker reuse it."""
+
+    make: Callable[..., Callable[[int], Policy]]
+    files: tuple[str, ...]
+    args: tuple[Any, ...] = ()
+
+    def inputs(self) -> dict[str, Path]:
+        """The files, named as :func:`~flymimic.common.executors.map_with_files` ships them."""
+        return {name: Path(f) for name, f in zip(self._names(), self.files, strict=True)}
+
+    def build(self, inputs: dict[str, Path]) -> Callable[[int], Policy]:
+        return self.make([inputs[name] for name in self._names()], *self.args)
+
+    def _names(self) -> list[str]:
+        return [f"policy_{i}/{Path(f).name}" for i, f in enumerate(self.files)]
 
 
-def _worker_fly(args: tuple[FlightSpec, ProtocolConfig, str | None]) -> dict[str, Any]:
-    flight, cfg, video_dir = args
-    policy = _WORKER["factory"](flight.seed)
-    if _WORKER.pop("pooled", False) and "torch" in sys.modules:
-        # a pool worker beside others: one torch thread each. With torch's default (one per
-        # core) two workers' threads spun against each other, and a flight took ~10x as long
-        sys.modules["torch"].set_num_threads(1)
-    res, frames = fly_one(_WORKER["world"], policy, flight, cfg, keep_frames=video_dir is not None)
-    if video_dir is not None:
-        from flymimic.drone.eval.video import write_flight_video
+@dataclass(frozen=True)
+class _Fleet:
+    """What every flight of one :func:`run_flights` call shares, and the task that flies one
+    (``map_with_files``'s ``fn``). ``token`` names the call: a worker keeps the world and the
+    policy maker of the last call it flew for (:func:`_fleet_here`), so its next flight of
+    the same call builds neither again."""
 
-        write_flight_video(
-            Path(video_dir) / f"flight_{flight.seed:05d}_{flight.distance:g}m",
-            frames,
-            res,
-            _WORKER["world"].scene,
-        )
-    return asdict(res)
+    token: str
+    spec: SceneSpec
+    world_cfg: WorldConfig
+    factory: Any  # a policy maker, or a Shipped one
+    cfg: ProtocolConfig
+    video: bool
+    threads: int | None  # torch threads of a worker beside others (None: as they are)
+
+    def __call__(self, flight: FlightSpec, folder: Path, inputs: dict[str, Path]) -> dict:
+        """Fly ``flight``; its video (if any) is written into ``folder``."""
+        world, factory = _fleet_here(self, inputs)
+        policy = factory(flight.seed)
+        if self.threads is not None and "torch" in sys.modules:
+            # one torch thread per worker: with torch's default (one per core) two workers'
+            # threads spun against each other, and a flight took ~10x as long
+            sys.modules["torch"].set_num_threads(self.threads)
+        res, frames = fly_one(world, policy, flight, self.cfg, keep_frames=self.video)
+        if self.video:
+            from flymimic.drone.eval.video import write_flight_video
+
+            stem = folder / f"flight_{flight.seed:05d}_{flight.distance:g}m"
+            write_flight_video(stem, frames, res, world.scene)
+        return asdict(res)
+
+
+_HERE: dict[str, Any] = {}  # this process's fleet: its token, world and policy maker
+
+
+def _fleet_here(fleet: _Fleet, inputs: dict[str, Path]) -> tuple[DroneWorld, Any]:
+    """The world and policy maker of ``fleet`` in this process, built on its first flight."""
+    if _HERE.get("token") != fleet.token:
+        _close_fleet()
+        factory = fleet.factory
+        if isinstance(factory, Shipped):
+            factory = factory.build(inputs)
+        world = DroneWorld(fleet.spec, fleet.world_cfg)
+        _HERE.update(token=fleet.token, world=world, factory=factory)
+    return _HERE["world"], _HERE["factory"]
+
+
+def _close_fleet() -> None:
+    if "world" in _HERE:
+        _HERE.pop("world").close()
+    _HERE.clear()
 
 
 def flight_starts(flights: list[dict[str, Any]]) -> list[tuple[int, str, float]]:
@@ -363,31 +411,41 @@ def _keep_flight(out_dir: Path, result: dict[str, Any], flown_with: dict[str, An
 
 def run_flights(
     scene: str,
-    factory: Callable[[int], Policy],
+    factory: Callable[[int], Policy] | Shipped,
     flights: list[FlightSpec],
     cfg: ProtocolConfig | None = None,
     world_cfg: WorldConfig | None = None,
-    workers: int = 1,
+    workers: int | None = 1,
     video_dir: str | Path | None = None,
     progress: bool = False,
     out_dir: str | Path | None = None,
     key: dict[str, Any] | None = None,
+    executor: Kind = "local",
+    ray_address: str | None = None,
 ) -> list[FlightResult]:
-    """Fly every flight (in ``workers`` processes) with a policy made by ``factory(seed)``;
-    the results in the order of ``flights``.
+    """Fly every flight with a policy made by ``factory(seed)``; the results in the order of
+    ``flights``.
 
-    ``factory`` must be picklable when workers > 1 (a top-level function or class instance).
-    With ``out_dir``, each flight's result is written to ``out_dir/flights/`` (atomically) the
-    moment it ends, so a run cut off (Ctrl-C, SIGTERM, a crash) keeps every finished flight;
+    Each flight is one job of an :class:`~flymimic.common.executors.Executor`: ``workers`` at
+    once (None: as many as there are CPUs, :func:`~flymimic.common.executors.sized_workers`),
+    in this process (one worker), in local worker processes, or as Ray tasks (``executor``
+    ray, on the Ray at ``ray_address``) asking for one CPU each. A worker builds the world and
+    the policy maker once and flies its next flights with them; beside other workers it runs
+    torch on one thread. ``factory`` must pickle unless it runs here (a top-level function or
+    class instance); a :class:`Shipped` one is built in the workers from copies of its files,
+    so a Ray cluster needs no shared filesystem. The scene is sent parsed. Videos come back
+    to ``video_dir``.
+
+    With ``out_dir``, each flight's result is written to ``out_dir/flights/`` (atomically, here)
+    the moment it ends, so a run cut off (Ctrl-C, SIGTERM, a crash) keeps every finished flight;
     with ``key`` too (what the policy, scene and renderer are: ``cells.cell_key``), a flight
     already kept there with this key and protocol is read back and not flown again, so a rerun
-    into the same ``out_dir`` flies only the rest.
+    into the same ``out_dir`` flies only the rest, on either executor.
     """
     cfg = cfg or ProtocolConfig()
     world_cfg = world_cfg or WorldConfig()
-    vd = str(video_dir) if video_dir is not None else None
-    if vd is not None:
-        Path(vd).mkdir(parents=True, exist_ok=True)
+    if video_dir is not None:
+        Path(video_dir).mkdir(parents=True, exist_ok=True)
     # as it reads back from JSON (tuples as lists), so a kept flight compares equal
     flown_with = json.loads(json.dumps({"key": key, "protocol": asdict(cfg)}))
     done = {}
@@ -401,47 +459,35 @@ def run_flights(
         from tqdm import tqdm
 
         bar = tqdm(total=len(flights), initial=len(done), desc=f"flying {scene}", unit="flight")
-    jobs = [(f, cfg, vd) for f in todo]
-    for r in _flown(scene, factory, jobs, world_cfg, workers):
+
+    def keep(index: int, r: dict[str, Any]) -> None:
         if out_dir is not None:
             _keep_flight(out_dir, r, flown_with)
         done[_start(r)] = FlightResult(**r)
         if bar:
             bar.update()
-    if bar:
-        bar.close()
+
+    executor_ = Executor(executor, workers, ray_address)
+    apart = executor == "ray" or (executor_.sized() > 1 and len(todo) > 1)
+    fleet = _Fleet(
+        uuid.uuid4().hex,
+        load_scene(scene),
+        world_cfg,
+        factory,
+        cfg,
+        video_dir is not None,
+        1 if apart else None,
+    )
+    inputs = factory.inputs() if isinstance(factory, Shipped) else {}
+    landing = Path(video_dir) if video_dir is not None else Path(".")  # nothing else lands
+    try:
+        if todo:
+            map_with_files(executor_, fleet, todo, landing, inputs, on_done=keep)
+    finally:
+        _close_fleet()  # the world this process flew in, if it flew
+        if bar:
+            bar.close()
     return [done[_start(asdict(f))] for f in flights]
-
-
-def _flown(
-    scene: str,
-    factory: Callable[[int], Policy],
-    jobs: list[tuple[FlightSpec, ProtocolConfig, str | None]],
-    world_cfg: WorldConfig,
-    workers: int,
-) -> Iterator[dict[str, Any]]:
-    """Each job's flight result (as a dict) as it ends: in this process, in order, or in a
-    pool, in the order the flights end."""
-    if not jobs:
-        return
-    if workers <= 1:
-        _worker_init(scene, world_cfg, factory)
-        try:
-            for j in jobs:
-                yield _worker_fly(j)
-        finally:
-            _WORKER.pop("world").close()
-        return
-    # spawn: each worker makes its own GL context; a forked copy of a live one is unsafe
-    ctx = mp.get_context("spawn")
-    # the pool's exit terminates its workers, on SIGTERM too
-    with (
-        sigterm_raises(),
-        ctx.Pool(
-            workers, initializer=_worker_init, initargs=(scene, world_cfg, factory, True)
-        ) as pool,
-    ):
-        yield from pool.imap_unordered(_worker_fly, jobs)
 
 
 def summarise(results: list[FlightResult], scene: str, policy: str) -> dict[str, Any]:

@@ -20,13 +20,16 @@ from __future__ import annotations
 
 import shlex
 from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
+from flymimic.common.executors import Kind, executor_session
 from flymimic.common.files import atomic_write_json
 from flymimic.common.stats import wilson_interval
 from flymimic.drone.eval.cells import cell_key, fly_cell, policy_factory
 from flymimic.drone.eval.protocol import FlightResult, balanced_flights, run_flights
+from flymimic.drone.eval.shipping import shipped_policy
 from flymimic.drone.policies.ensemble import REDUCTIONS
 from flymimic.drone.world.drone_world import WorldConfig
 
@@ -79,35 +82,42 @@ def select_policies(
     seed: int = 0,
     top: int = 3,
     reduce: str = "median",
-    workers: int = 1,
+    workers: int | None = 1,
     world_cfg: WorldConfig | None = None,
     progress: bool = False,
     fly: Callable[..., list[FlightResult]] = run_flights,
     key: Callable[[str, str, str], dict[str, Any]] = cell_key,
+    executor: Kind = "local",
+    ray_address: str | None = None,
 ) -> dict[str, Any]:
     """Fly each candidate ``flights`` times in ``scene`` (starts ``seed`` … ``seed + flights - 1``),
     rank them and keep the ``top``; writes OUT/candidate_NN/ per candidate (a flight cell,
     :mod:`.cells`) and OUT/selection.json. ``fly``: the flights' runner; ``key``: what a
-    candidate's cell on disk must match to be read back (candidate, scene, renderer -> key)."""
+    candidate's cell on disk must match to be read back (candidate, scene, renderer -> key).
+    ``workers`` flights at once (None: one per CPU); ``executor`` ray flies them as Ray tasks
+    (one Ray for every candidate), each candidate's checkpoint sent to them."""
     names = [str(c) for c in candidates]
     _check(names, top, reduce, flights)
     out = Path(out)
     renderer = (world_cfg or WorldConfig()).renderer
     plan = balanced_flights(flights, seed)
-    summaries = [
-        fly_cell(
-            out / f"candidate_{i:02d}",
-            key(name, scene, renderer),
-            policy_factory(name),
-            plan,
-            Path(name).name,
-            world_cfg=world_cfg or WorldConfig(),
-            workers=workers,
-            progress=progress,
-            fly=fly,
-        )
-        for i, name in enumerate(names)
-    ]
+    maker = shipped_policy if executor == "ray" else lambda names: policy_factory(names[0])
+    fly = partial(fly, executor=executor, ray_address=ray_address)
+    with executor_session(executor, ray_address):
+        summaries = [
+            fly_cell(
+                out / f"candidate_{i:02d}",
+                key(name, scene, renderer),
+                maker([name]),
+                plan,
+                Path(name).name,
+                world_cfg=world_cfg or WorldConfig(),
+                workers=workers,
+                progress=progress,
+                fly=fly,
+            )
+            for i, name in enumerate(names)
+        ]
     ranking = rank_candidates(summaries)
     chosen = [r["policy"] for r in ranking[:top]]
     selection = {
