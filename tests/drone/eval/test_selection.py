@@ -244,3 +244,37 @@ def test_select_cli_flies_saved_policies_and_prints_the_ranking(tmp_path, capsys
         == 2
     )
     assert_one_line_error(capsys, "flymimic drone select", "top must be between")
+
+
+@pytest.mark.slow  # two candidates on both executors, ~30 s: CI runs it after the default suite
+def test_select_on_ray_ranks_as_the_local_pool_and_lands_each_candidate_in_out(
+    tmp_path, ray_cluster
+):
+    paths = save_policies(tmp_path)
+    common = ["--policy", *paths, "--env", "urban_lawn", "--flights", "2", "--top", "1"]
+    common += ["--renderer", "tiny"]
+    local, ray = tmp_path / "local", tmp_path / "ray"
+    assert main(["drone", "select", *common, "--out", str(local), "--workers", "2"]) == 0
+    assert main(["drone", "select", *common, "--out", str(ray), "--executor", "ray"]) == 0
+    chosen = [json.loads((out / "selection.json").read_text()) for out in (local, ray)]
+    assert chosen[1] == chosen[0]
+    for i in range(2):
+        flights = [
+            sorted((out / f"candidate_{i:02d}" / "flights").iterdir()) for out in (local, ray)
+        ]
+        assert [f.read_bytes() for f in flights[1]] == [f.read_bytes() for f in flights[0]]
+        assert len(flights[1]) == 2
+
+
+@pytest.mark.slow  # flies an ensemble on Ray, ~5 s: CI runs it after the default suite
+def test_an_ensemble_flies_on_ray_from_its_members_shipped_checkpoints(tmp_path, ray_cluster):
+    paths = save_policies(tmp_path)
+    fly = ["drone", "fly", "--policy", *paths, "--reduce", "median", "--env", "urban_lawn"]
+    fly += ["--renderer", "tiny", "--flights", "1"]
+    assert main([*fly, "--out", str(tmp_path / "local"), "--workers", "1"]) == 0
+    assert main([*fly, "--out", str(tmp_path / "ray"), "--executor", "ray"]) == 0
+    local, ray = (
+        json.loads((tmp_path / k / "flights" / "flight_00000_10m.json").read_text())
+        for k in ("local", "ray")
+    )
+    assert ray == local and len(ray["commands"]) > 1
