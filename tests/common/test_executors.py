@@ -236,3 +236,41 @@ def test_sigterm_to_a_ray_driver_ends_its_tasks(tmp_path):
         assert not any(_alive(p) for p in pids)
     finally:
         driver.kill()
+
+
+def _name_own_folder(job: int, folder: Path, inputs: dict[str, Path]) -> None:
+    """A job writing a file that names a place in its own folder (a summary naming its run)."""
+    (folder / f"summary-{job}.txt").write_text(f"run at {folder / 'runs' / str(job)}")
+
+
+def test_a_file_naming_its_job_s_folder_names_where_it_lands(kind, tmp_path):
+    out = tmp_path / "out"
+    map_with_files(Executor(kind, workers=2), _name_own_folder, [0, 1], out)
+    for job in (0, 1):
+        assert (out / f"summary-{job}.txt").read_text() == f"run at {out / 'runs' / str(job)}"
+
+
+def test_workers_are_sized_from_the_cpus_and_gpus_there_are():
+    from flymimic.common.executors import available_cpus, sized_workers
+
+    assert sized_workers(1.0, 0.0, {"CPU": 6.0}) == 6
+    assert sized_workers(2.0, 0.0, {"CPU": 6.0, "GPU": 1.0}) == 3
+    assert sized_workers(1.0, 1.0, {"CPU": 6.0, "GPU": 2.0}) == 2  # a GPU each: two GPUs
+    assert sized_workers(4.0, 0.0, {"CPU": 2.0}) == 1  # at least one
+    assert Executor("local", None).sized() == sized_workers() == available_cpus()
+    assert Executor("local", 3).sized() == 3  # given: as given
+
+
+def test_ray_workers_not_given_are_the_cluster_s_cpus(ray_cluster):
+    """On the session's two-CPU Ray, None runs two jobs at once: the third job is drawn only
+    once one of the first two is done."""
+    done: list[int] = []
+    drawn_ahead: list[int] = []
+
+    def jobs():
+        for i in range(4):
+            drawn_ahead.append(i - len(done))
+            yield i
+
+    Executor("ray", None).map(_slow_abs, jobs(), on_done=lambda i, r: done.append(i))
+    assert max(drawn_ahead) == 1
