@@ -117,13 +117,16 @@ def _command(how: str, out: Path) -> list[str]:
         return [sys.executable, "-c", DRIVER, str(out)]
     main = "import sys; from flymimic.cli import main; sys.exit(main(sys.argv[1:]))"
     fly = ["drone", "fly", "--env", "urban_lawn", "--policy", "hover", "--renderer", "tiny"]
-    return [sys.executable, "-c", main, *fly, "--flights", "3", "--out", str(out)]
+    on_ray = ["--executor", "ray"] if how == "cli-ray" else []  # a Ray started by the command
+    return [sys.executable, "-c", main, *fly, "--flights", "3", "--out", str(out), *on_ray]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("how", ["library", "cli"])
+@pytest.mark.parametrize("how", ["library", "cli", "cli-ray"])
 def test_interrupted_flying_keeps_finished_flights_and_the_rerun_completes(tmp_path, how):
-    if how == "cli" and not _cli_passes_out_dir():
+    if how == "cli-ray":
+        pytest.importorskip("ray")
+    if how.startswith("cli") and not _cli_passes_out_dir():
         pytest.skip("drone fly does not pass --out to run_flights (out_dir=, key=) yet")
     env = {**os.environ, "PYTHONPATH": str(SRC)}
     out = tmp_path / "fly"
