@@ -91,8 +91,8 @@ def test_the_cancelled_ray_tasks_give_their_cpus_back(ray_cluster):
     with pytest.raises(ValueError):
         Executor("ray", workers=2).map(_fail_on_negative, [-1, 600, 600])
     # a cancelled task's worker is killed and its CPU freed long before the job's 600 s end;
-    # on a loaded 2-core machine Ray took over 30 s to do so
-    for _ in range(900):
+    # on a 2-core machine loaded by other jobs Ray took over 90 s to do so (now and then)
+    for _ in range(2400):
         if ray_cluster.available_resources().get("CPU") == 2:
             break
         time.sleep(0.1)
