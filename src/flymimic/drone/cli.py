@@ -125,9 +125,11 @@ class SelectOptions:
     flymimic[cluster]), each candidate's checkpoint sent to them, results back in --out"""
     ray_address: str | None = None
     """with --executor ray: auto, ray://HOST:PORT or HOST:PORT; default: a Ray started here"""
+    device: str = "cpu"
+    """where the candidates run: cpu, cuda, cuda:N or auto (CUDA when present)"""
 
     def __post_init__(self) -> None:
-        _check_executor_and_device(self.executor, self.ray_address)
+        _check_executor_and_device(self.executor, self.ray_address, self.device)
 
 
 @dataclass
@@ -269,9 +271,12 @@ class BenchmarkOptions:
     their folders back in --out"""
     ray_address: str | None = None
     """with --executor ray: auto, ray://HOST:PORT or HOST:PORT; default: a Ray started here"""
+    device: str = "cpu"
+    """where the trainings and DAgger runs train: cpu, cuda, cuda:N or auto (as train.device
+    in every training); the flights' policies run on the CPU workers"""
 
     def __post_init__(self) -> None:
-        _check_executor_and_device(self.executor, self.ray_address)
+        _check_executor_and_device(self.executor, self.ray_address, self.device)
 
 
 def _check_executor_and_device(executor: str, address: str | None, device: str = "cpu") -> None:
@@ -490,6 +495,7 @@ def run_select(args: SelectOptions) -> int:
         progress=True,
         executor=args.executor,
         ray_address=args.ray_address,
+        device=args.device,
     )
     print(selection_table(selection))
     print(f"results: {Path(args.out) / 'selection.json'}")
@@ -613,7 +619,7 @@ def benchmark_profile(
 ) -> BenchmarkProfile:
     """``--profile`` with the profile fields given as flags in place of its own; a bad value is
     refused here, before the first stage."""
-    from dataclasses import asdict
+    from dataclasses import asdict, replace
 
     from flymimic.common.config import apply_overrides, from_dict
     from flymimic.drone.benchmark.profiles import PROFILES
@@ -631,6 +637,9 @@ def benchmark_profile(
     ):
         for scene in scenes if key in given else ():
             _check_scene(scene, flag_name(key))
+    if args.device != "cpu":  # the CPU default leaves the profile (and its runs' keys) as it is
+        device = [f"train.device={args.device}"]
+        profile = replace(profile, train_overrides=[*profile.train_overrides, *device])
     return profile
 
 

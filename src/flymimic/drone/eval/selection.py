@@ -89,19 +89,24 @@ def select_policies(
     key: Callable[[str, str, str], dict[str, Any]] = cell_key,
     executor: Kind = "local",
     ray_address: str | None = None,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     """Fly each candidate ``flights`` times in ``scene`` (starts ``seed`` … ``seed + flights - 1``),
     rank them and keep the ``top``; writes OUT/candidate_NN/ per candidate (a flight cell,
     :mod:`.cells`) and OUT/selection.json. ``fly``: the flights' runner; ``key``: what a
     candidate's cell on disk must match to be read back (candidate, scene, renderer -> key).
     ``workers`` flights at once (None: one per CPU); ``executor`` ray flies them as Ray tasks
-    (one Ray for every candidate), each candidate's checkpoint sent to them."""
+    (one Ray for every candidate), each candidate's checkpoint sent to them; the candidates
+    run on ``device``."""
     names = [str(c) for c in candidates]
     _check(names, top, reduce, flights)
     out = Path(out)
     renderer = (world_cfg or WorldConfig()).renderer
     plan = balanced_flights(flights, seed)
-    maker = shipped_policy if executor == "ray" else lambda names: policy_factory(names[0])
+    if executor == "ray":
+        maker = partial(shipped_policy, device=device)
+    else:
+        maker = lambda names: policy_factory(names[0], device)  # noqa: E731
     fly = partial(fly, executor=executor, ray_address=ray_address)
     with executor_session(executor, ray_address):
         summaries = [
