@@ -6,13 +6,17 @@ Per agent and step t (paper's symbols -> this module's names)::
     h_t  = γ_ψ(h_{t-1}, [x_t, y_{t-1}, z_{t-1}])      self.recurrence  (any flymimic.nn model)
     z_t  ~ p_θ1(z_t | h_t)                             self.prior       -> LatentSpace params
     y_t  ~ p_θ2(y_t | h_t, z_t)                        self.decoder     -> ActionDecoder params
-    q_φ(z_t | h_t, x_t, y_t)                           self.proposal    -> LatentSpace params
+    q_φ(z_t | h_t, x_t, y_t)  (or | h_t, x_t)          self.proposal    -> LatentSpace params
 
     log p(y_{1:T} | x_{1:T}) = log E_q[ Π_t p(z_t|h_t) p(y_t|h_t,z_t) / q(z_t|h_t,x_t,y_t) ]
                                                                                 (eq. 8, 9)
 
-**The proposal sees y_t.** The paper's eq. 9 writes q(z_t | h_t, x_t); a proposal that cannot
-see the action it has to explain can do no better than the prior, so ours reads y_t too.
+**What the proposal reads** (``proposal``). ``action`` (the default): q(z_t | h_t, x_t, y_t),
+the action z_t has to explain included; ``paper``: q(z_t | h_t, x_t), eq. 9 as written. γ
+already reads x_t, so the paper's q knows nothing the prior p(z_t | h_t) does not: wake-φ fits
+it to the posterior averaged over the actions (the prior itself, for a model that fits the
+data), and the importance weights (and SMC's resampling) do all the work of steering the
+particles towards the action that was taken.
 
 **Recurrence.** γ is built as ``flymimic.nn.build(recurrence, x + y + z_enc, hidden_size,
 **recurrence_hparams)`` and h_t is its output (for ``gru`` with ``units == hidden_size``, the
@@ -26,7 +30,10 @@ recurrences get the timespans.
 * ``discrete``: ``discrete_size`` (60) variables of ``discrete_classes`` (2) classes, one-hot
   encoded. ``discrete_kind="bernoulli"`` (needs 2 classes) has one logit a per variable
   (categorical logits [0, a]); ``"categorical"`` has one logit per class (K-way groups);
-* ``mixed``: a 60-d Gaussian and 30 binary variables.
+* ``mixed``: a 60-d Gaussian and 30 binary variables; ``latent_coupling`` says how the two
+  parts relate: ``independent`` (the default), the product p(z_g | h) p(z_d | h), or
+  ``conditional``, p(z_d | h) p(z_g | h, z_d), the Gaussian's mean and scale moved by a linear
+  map of the one-hot z_d (in the prior and in the proposal; see ``LatentSpace``).
 
 **Action decoder** (``decoder``): a diagonal Gaussian, or a mixture of
 ``mixture_components`` diagonal Gaussians.
@@ -101,6 +108,10 @@ class VRNNConfig:
     """hidden layers of each of those networks (0: a linear map)"""
     min_std: float = 1e-3
     """floor added to every standard deviation (softplus(raw) + min_std)"""
+    proposal: Literal["action", "paper"] = "action"
+    """what q reads: action: q(z_t | h_t, x_t, y_t); paper: q(z_t | h_t, x_t), eq. 9"""
+    latent_coupling: Literal["independent", "conditional"] = "independent"
+    """mixed latent: independent: p(z_g) p(z_d); conditional: p(z_d) p(z_g | z_d)"""
 
 
 # ----------------------------------------------------------------------------- distributions
@@ -135,9 +146,29 @@ class LatentSpace:
     D logits (bernoulli) or D*C logits (categorical). The encoding fed to γ and the decoder is
     [z_gauss G | one-hot D*C]. A Bernoulli variable with logit a is the 2-class categorical with
     logits [0, a], so sampling, densities and the Concrete relaxation share one code path.
+
+    **Coupling.** ``conditional=False``: the product p(z_g) p(z_d) of the two parts.
+    ``conditional=True`` (needs both parts): p(z_d) p(z_g | z_d), the Gaussian's
+    [mean | raw std] being the network's plus a linear map of the one-hot z_d::
+
+        [mean | raw std](z_d) = params[:2G] + A onehot(z_d)           A: [2G, D*C]
+
+    A is the ``coupling`` module (:meth:`new_coupling`), one for the prior and one for the
+    proposal, passed to every method below. That is the density a head whose last linear layer
+    reads [hidden features, onehot(z_d)] for its Gaussian outputs would have: each discrete
+    configuration moves the Gaussian's mean and scale. Sampling draws z_d, then z_g given it;
+    log p(z) = log p(z_d) + log N(z_g; mean(z_d), std(z_d)²), normalised for every z_d.
     """
 
-    def __init__(self, gaussian: int, discrete: int, classes: int, kind: str, min_std: float):
+    def __init__(
+        self,
+        gaussian: int,
+        discrete: int,
+        classes: int,
+        kind: str,
+        min_std: float,
+        conditional: bool = False,
+    ):
         if gaussian < 0 or discrete < 0 or gaussian + discrete == 0:
             raise ValueError(
                 f"vrnn: the latent needs at least one variable, got "
@@ -150,80 +181,154 @@ class LatentSpace:
                 f"vrnn: discrete_kind 'bernoulli' needs discrete_classes=2, got "
                 f"{classes}; use discrete_kind 'categorical' for K-way groups"
             )
+        if conditional and not (gaussian and discrete):
+            raise ValueError(
+                f"vrnn: latent_coupling 'conditional' needs a Gaussian and a discrete part "
+                f"(latent 'mixed'), got gaussian_size={gaussian}, discrete_size={discrete}"
+            )
         self.gaussian, self.discrete, self.classes, self.kind = gaussian, discrete, classes, kind
-        self.min_std = min_std
+        self.min_std, self.conditional = min_std, conditional
         logits = discrete if kind == "bernoulli" else discrete * classes
         self.param_size = 2 * gaussian + logits
         self.size = gaussian + discrete * classes
 
-    def _split(self, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        g = self.gaussian
-        mean, std = params[..., :g], _std(params[..., g : 2 * g], self.min_std)
-        logits = params[..., 2 * g :]
+    def new_coupling(self) -> nn.Linear | None:
+        """A fresh map A: onehot(z_d) [D*C] -> shift of [mean G | raw std G], zero at the start
+        (the conditional latent starts as the independent product); None when independent."""
+        if not self.conditional:
+            return None
+        coupling = nn.Linear(self.discrete * self.classes, 2 * self.gaussian, bias=False)
+        nn.init.zeros_(coupling.weight)
+        return coupling
+
+    def _logits(self, params: torch.Tensor) -> torch.Tensor:
+        """The discrete part's logits [..., D, C]."""
+        logits = params[..., 2 * self.gaussian :]
         if self.kind == "bernoulli":
-            logits = torch.stack([torch.zeros_like(logits), logits], -1)
-        else:
-            logits = logits.reshape(*logits.shape[:-1], self.discrete, self.classes)
-        return mean, std, logits
+            return torch.stack([torch.zeros_like(logits), logits], -1)
+        return logits.reshape(*logits.shape[:-1], self.discrete, self.classes)
+
+    def _gaussian(
+        self,
+        params: torch.Tensor,
+        one_hot: torch.Tensor | None = None,
+        coupling: nn.Module | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The Gaussian part's (mean, std) [..., G], given the discrete part's (relaxed) one-hot
+        [..., D*C] when the latent is conditional."""
+        g = self.gaussian
+        raw = params[..., : 2 * g]
+        if self.conditional:
+            if coupling is None or one_hot is None:
+                raise ValueError("vrnn: a conditional latent needs its coupling and z_d")
+            raw = raw + coupling(one_hot)
+        return raw[..., :g], _std(raw[..., g:], self.min_std)
+
+    def _split(self, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(mean, std, logits) of an independent latent; a conditional latent's Gaussian has no
+        parameters before its discrete part is drawn, so it is refused."""
+        if self.conditional:
+            raise ValueError(
+                "vrnn: a conditional latent's Gaussian depends on the discrete draw; "
+                "use LatentSpace.sample / log_prob with its coupling"
+            )
+        mean, std = self._gaussian(params)
+        return mean, std, self._logits(params)
 
     def _one_hot(self, z: torch.Tensor) -> torch.Tensor:
         return z[..., self.gaussian :].reshape(*z.shape[:-1], self.discrete, self.classes)
 
     def sample(
-        self, params: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        params: torch.Tensor,
+        generator: torch.Generator | None = None,
+        coupling: nn.Module | None = None,
     ) -> torch.Tensor:
-        """An exact (not reparameterised) sample, encoded: [N, size]; no gradient flows."""
-        mean, std, logits = self._split(params.detach())
+        """An exact (not reparameterised) sample, encoded: [N, size]; no gradient flows. The
+        Gaussian noise is drawn before the discrete part's, whatever the coupling."""
+        params = params.detach()
+        noise = None
+        if self.gaussian:
+            noise = normal((*params.shape[:-1], self.gaussian), params, generator)
+        one_hot = None
+        if self.discrete:
+            logits = self._logits(params)
+            index = (logits + gumbel(logits.shape, logits, generator)).argmax(-1)
+            one_hot = F.one_hot(index, self.classes).to(params.dtype).flatten(-2)
         parts = []
         if self.gaussian:
-            parts.append(mean + std * normal(mean.shape, mean, generator))
-        if self.discrete:
-            index = (logits + gumbel(logits.shape, logits, generator)).argmax(-1)
-            parts.append(F.one_hot(index, self.classes).to(params.dtype).flatten(-2))
+            with torch.no_grad():
+                mean, std = self._gaussian(params, one_hot, coupling)
+            parts.append(mean + std * noise)
+        if one_hot is not None:
+            parts.append(one_hot)
         return torch.cat(parts, -1)
 
-    def log_prob(self, params: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """log density (Gaussian part) times mass (discrete part) of encoded z: [N]."""
-        mean, std, logits = self._split(params)
+    def log_prob(
+        self, params: torch.Tensor, z: torch.Tensor, coupling: nn.Module | None = None
+    ) -> torch.Tensor:
+        """log density (Gaussian part, given z_d if conditional) times mass (discrete part) of
+        encoded z: [N]."""
         total = params.new_zeros(params.shape[:-1])
         if self.gaussian:
+            mean, std = self._gaussian(params, z[..., self.gaussian :], coupling)
             total = total + _gaussian_log_prob(z[..., : self.gaussian], mean, std)
         if self.discrete:
+            logits = self._logits(params)
             total = total + (self._one_hot(z) * logits.log_softmax(-1)).sum((-1, -2))
         return total
 
     def relaxed_sample(
-        self, params: torch.Tensor, temperature: float, generator: torch.Generator | None = None
+        self,
+        params: torch.Tensor,
+        temperature: float,
+        generator: torch.Generator | None = None,
+        coupling: nn.Module | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised sample: (encoded z [N, size], the value its density is of).
 
         The Gaussian part is mean + std ε; each discrete group is the Gumbel-softmax
         softmax((logits + g) / τ), whose density is taken in log space (ExpConcrete) on
         v = log_softmax((logits + g) / τ), the stable form of Maddison et al. (2017).
-        value: [N, G + D*C] = [z_gauss | v].
+        value: [N, G + D*C] = [z_gauss | v]. A conditional Gaussian reads the relaxed one-hot
+        exp(v) (a proper density on (v, z_gauss) all the same).
         """
-        mean, std, logits = self._split(params)
-        parts = []
+        noise = None
         if self.gaussian:
-            parts.append(mean + std * normal(mean.shape, mean, generator))
+            noise = normal((*params.shape[:-1], self.gaussian), params, generator)
+        soft, v = None, None
         if self.discrete:
+            logits = self._logits(params)
             g = gumbel(logits.shape, logits, generator)
-            parts.append(((logits + g) / temperature).log_softmax(-1).flatten(-2))
-        value = torch.cat(parts, -1)
-        z = torch.cat([value[..., : self.gaussian], value[..., self.gaussian :].exp()], -1)
-        return z, value
+            v = ((logits + g) / temperature).log_softmax(-1).flatten(-2)
+            soft = v.exp()
+        parts, encoded = [], []
+        if self.gaussian:
+            mean, std = self._gaussian(params, soft, coupling)
+            z_gauss = mean + std * noise
+            parts.append(z_gauss)
+            encoded.append(z_gauss)
+        if v is not None:
+            parts.append(v)
+            encoded.append(soft)
+        return torch.cat(encoded, -1), torch.cat(parts, -1)
 
     def relaxed_log_prob(
-        self, params: torch.Tensor, value: torch.Tensor, temperature: float
+        self,
+        params: torch.Tensor,
+        value: torch.Tensor,
+        temperature: float,
+        coupling: nn.Module | None = None,
     ) -> torch.Tensor:
         """log density of a ``relaxed_sample`` value under these parameters: [N]."""
-        mean, std, logits = self._split(params)
         total = params.new_zeros(params.shape[:-1])
+        v = value[..., self.gaussian :]
         if self.gaussian:
+            mean, std = self._gaussian(params, v.exp() if self.discrete else None, coupling)
             total = total + _gaussian_log_prob(value[..., : self.gaussian], mean, std)
         if self.discrete:
-            v = value[..., self.gaussian :].reshape(logits.shape)
-            total = total + exp_concrete_log_prob(v, logits, temperature)
+            logits = self._logits(params)
+            total = total + exp_concrete_log_prob(v.reshape(logits.shape), logits, temperature)
         return total
 
 
@@ -363,7 +468,12 @@ class VRNN(SequenceModel):
                 )
             discrete = c.discrete_size if c.latent != "gaussian" else 0
         self.latent = LatentSpace(
-            gaussian, discrete, c.discrete_classes, c.discrete_kind, c.min_std
+            gaussian,
+            discrete,
+            c.discrete_classes,
+            c.discrete_kind,
+            c.min_std,
+            conditional=c.latent_coupling == "conditional",
         )
         self.action = ActionDecoder(output_size, c.decoder, c.mixture_components, c.min_std)
         self.units = c.hidden_size
@@ -374,17 +484,24 @@ class VRNN(SequenceModel):
         self.continuous_time = self.recurrence.continuous_time
         self.prior = _mlp(c.hidden_size, self.latent.param_size, c.head_units, c.head_layers)
         self.decoder = _mlp(c.hidden_size + z, self.action.param_size, c.head_units, c.head_layers)
+        reads_action = c.proposal == "action"
         self.proposal = _mlp(
-            c.hidden_size + input_size + output_size,
+            c.hidden_size + input_size + (output_size if reads_action else 0),
             self.latent.param_size,
             c.head_units,
             c.head_layers,
         )
+        # built last, so the modules above draw the same initial weights with either coupling
+        self.prior_coupling = self.latent.new_coupling()
+        self.proposal_coupling = self.latent.new_coupling()
 
     # ----------------------------------------------------------------- parameter groups
     def phi_parameters(self) -> list[nn.Parameter]:
-        """φ: the proposal network q_φ."""
-        return list(self.proposal.parameters())
+        """φ: the proposal network q_φ (and its coupling, for a conditional latent)."""
+        params = list(self.proposal.parameters())
+        if self.proposal_coupling is not None:
+            params += list(self.proposal_coupling.parameters())
+        return params
 
     def theta_parameters(self) -> list[nn.Parameter]:
         """θ (and ψ): the recurrence γ, the prior and the action decoder."""
@@ -430,7 +547,7 @@ class VRNN(SequenceModel):
         self._check_step_input(x_t)
         state = self._state(state, x_t)
         h, recurrent = self._advance(x_t, state, timespan)
-        z = self.latent.sample(self.prior(h), generator)
+        z = self.latent.sample(self.prior(h), generator, self.prior_coupling)
         y = self.action.sample(self.decoder(torch.cat([h, z], -1)), generator)
         return y, VRNNState(recurrent, z, y)
 
@@ -488,22 +605,33 @@ class VRNN(SequenceModel):
         """
         h, recurrent = self._advance(x_t, state, timespan)
         h_q = h.detach() if detach_proposal_input else h
-        q_params = self.proposal(torch.cat([h_q, x_t, y_t], -1))
+        q_params = self.proposal(self._proposal_input(h_q, x_t, y_t))
         p_params = self.prior(h)
-        if relaxed_temperature is not None:
+        q_coupling, p_coupling = self.proposal_coupling, self.prior_coupling
+        latent, tau = self.latent, relaxed_temperature
+        if tau is not None:
             if z is not None:
                 raise ValueError("vrnn.propose: a given z cannot be scored by relaxed densities")
-            z, value = self.latent.relaxed_sample(q_params, relaxed_temperature, generator)
-            log_q = self.latent.relaxed_log_prob(q_params, value, relaxed_temperature)
-            log_prior = self.latent.relaxed_log_prob(p_params, value, relaxed_temperature)
+            z, value = latent.relaxed_sample(q_params, tau, generator, q_coupling)
+            log_q = latent.relaxed_log_prob(q_params, value, tau, q_coupling)
+            log_prior = latent.relaxed_log_prob(p_params, value, tau, p_coupling)
         else:
             if z is None:
-                z = self.latent.sample(q_params, generator)
-            log_q = self.latent.log_prob(q_params, z)
-            log_prior = self.latent.log_prob(p_params, z)
+                z = latent.sample(q_params, generator, q_coupling)
+            log_q = latent.log_prob(q_params, z, q_coupling)
+            log_prior = latent.log_prob(p_params, z, p_coupling)
         log_lik = self.action.log_prob(self.decoder(torch.cat([h, z], -1)), y_t)
         terms = {"log_prior": log_prior, "log_lik": log_lik, "log_q": log_q, "z": z}
         return VRNNState(recurrent, z, y_t), terms
+
+    def _proposal_input(
+        self, h: torch.Tensor, x_t: torch.Tensor, y_t: torch.Tensor
+    ) -> torch.Tensor:
+        """What q reads: [h_t, x_t, y_t] (``proposal: action``) or [h_t, x_t] (``paper``,
+        eq. 9: y_t is not read at all)."""
+        if self.config.proposal == "paper":
+            return torch.cat([h, x_t], -1)
+        return torch.cat([h, x_t, y_t], -1)
 
     def _check_bound(
         self,

@@ -132,9 +132,7 @@ def make_objective(name: str, **options: Any) -> Objective:
         raise ValueError(f"objective.options: {e}") from None
 
 
-# stochastic policies: reweighted wake-sleep (IWAE, SMC), relaxed bounds, exact NLL; imported
-# here, at the end, because rws.py builds on Objective above
-from flymimic.train.rws import STOCHASTIC_OBJECTIVES  # noqa: E402
-
-for _cls in STOCHASTIC_OBJECTIVES:
-    OBJECTIVES.add(_cls.name, _cls)
+# stochastic policies: reweighted wake-sleep (IWAE, SMC), relaxed bounds, exact NLL. rws.py
+# builds on Objective above and registers its objectives itself, so this import, at the end,
+# works whichever of the two modules is imported first
+import flymimic.train.rws  # noqa: E402, F401

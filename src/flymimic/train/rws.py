@@ -17,9 +17,12 @@ two objectives and two optimisers (``optimisers()`` -> theta, phi):
 
   The expectation is under p, not q, so there is no score-function term, even for discrete z.
 
-``rws`` uses plain importance sampling over the whole window (``VRNN.bound(resample="never")``);
-over 200 steps its weights degenerate (the logged ``ess`` — ESS / K of the trajectory weights —
-falls towards 1/K). ``rws_smc`` is the sequential Monte Carlo version: particles are resampled
+``rws`` is the paper's trainer: plain importance sampling over the whole window
+(``VRNN.bound(resample="never")``), K proposals per sequence, the self-normalised trajectory
+weights in both gradients, no resampling (K = 1: w̄ = 1, the single-sample ELBO's θ gradient
+and the wake-φ gradient of q's log-density at its own draw). Over 200 steps its weights
+degenerate (the logged ``ess`` — ESS / K of the trajectory weights — falls towards 1/K).
+``rws_smc`` is the sequential Monte Carlo version: particles are resampled
 whenever ESS / K falls below ``ess_threshold``; the bound is the SMC estimate of log p(y) and
 wake-φ uses each step's filtering weights (see ``VRNN.bound``); ``ess`` is then the mean over
 steps of ESS / K before resampling and ``resample_rate`` the fraction of steps resampled.
@@ -41,7 +44,7 @@ from typing import Literal
 import torch
 from torch import nn
 
-from flymimic.train.objectives import Objective
+from flymimic.train.objectives import OBJECTIVES, Objective
 
 
 def _frames(batch: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -167,3 +170,5 @@ STOCHASTIC_OBJECTIVES: tuple[type[Objective], ...] = (
     RelaxedELBO,
     ExactNLL,
 )
+for _cls in STOCHASTIC_OBJECTIVES:
+    OBJECTIVES.add(_cls.name, _cls)

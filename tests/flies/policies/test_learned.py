@@ -35,3 +35,32 @@ def test_vrnn_seed_filters_one_particle_per_sample(rec):
     assert state.z.shape[0] == x.shape[0] * 4
     # the filtered state carries the last true action into the first sampled step
     torch.testing.assert_close(state.y[::4], y[:, -1].float())
+
+
+@pytest.mark.parametrize(
+    "variant",
+    [{"proposal": "paper"}, {"latent_coupling": "conditional"}],
+    ids=["paper-proposal", "conditional-latent"],
+)
+def test_vrnn_variants_seed_and_score_through_the_actor(rec, variant):
+    """Seeding filters through either proposal and either latent; the likelihood is the
+    model's SMC estimate plus the normalisation's Jacobian (here none: it is the identity)."""
+    actor = actor_for(tiny("vrnn", **variant))
+    x = torch.as_tensor(rec.perception[:, :, :S]).flatten(0, 1)
+    y = torch.as_tensor(rec.action[:, :, :S]).flatten(0, 1)
+    observed = torch.ones(x.shape[:2], dtype=torch.bool)
+    state = actor.seed(x, y, observed, 3, torch.Generator().manual_seed(0))
+    assert state.z.shape == (x.shape[0] * 3, actor.model.latent.size)
+    torch.testing.assert_close(state.y[::3], y[:, -1].float())
+    log_p = actor.log_prob(x, y, observed, torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        direct = actor.model.bound(
+            x.float(),
+            y.float(),
+            particles=actor.particles,
+            resample=actor.resample,
+            mask=observed,
+            generator=torch.Generator().manual_seed(1),
+        ).log_marginal
+    torch.testing.assert_close(log_p, direct.double())
+    assert torch.isfinite(log_p).all()

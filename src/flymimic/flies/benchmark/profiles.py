@@ -37,8 +37,11 @@ class Profile:
     batch_size: int = 16
     lr: float = 5e-3
     lr_decay: float = 0.99
+    vrnn_objective: str = "rws_smc"
+    """the VRNN-PI variants' objective: rws_smc (SMC, resampling when ESS / K < ess_threshold)
+    or rws (the paper's: IWAE weights over the whole window, no resampling)"""
     particles: int = 4
-    """K of rws_smc during training"""
+    """K of the VRNN objective during training"""
     ess_threshold: float = 0.5
     max_episodes: int | None = None
     # evaluation
@@ -154,6 +157,15 @@ PROFILES: dict[str, Profile] = {
 }
 
 
+def _vrnn_objective_options(p: Profile) -> dict[str, Any]:
+    """K (and the resampling threshold, which plain ``rws`` ignores) of the VRNN objective."""
+    if p.vrnn_objective not in ("rws", "rws_smc"):
+        raise ValueError(
+            f"profile {p.name}: vrnn_objective must be rws or rws_smc, got {p.vrnn_objective!r}"
+        )
+    return {"particles": p.particles, "ess_threshold": p.ess_threshold}
+
+
 def model_spec(name: str, p: Profile) -> tuple[str, dict[str, Any], dict[str, Any]]:
     """(zoo/policy name, hparams, objective section) of benchmark model ``name``."""
     if name.startswith("vrnn_"):
@@ -172,10 +184,7 @@ def model_spec(name: str, p: Profile) -> tuple[str, dict[str, Any], dict[str, An
         return (
             "vrnn",
             hparams,
-            {
-                "name": "rws_smc",
-                "options": {"particles": p.particles, "ess_threshold": p.ess_threshold},
-            },
+            {"name": p.vrnn_objective, "options": _vrnn_objective_options(p)},
         )
     if name == "srnn":
         return (
