@@ -319,7 +319,7 @@ def test_a_conditional_latent_has_no_gaussian_parameters_before_its_discrete_dra
     """Code that reads (mean, std, logits) at once (the step-graph exporter) is refused, not
     given the independent product's numbers."""
     space, _, params = conditional_space()
-    with pytest.raises(ValueError, match="depends on the discrete draw"):
+    with pytest.raises(ValueError, match="no Gaussian parameters before its discrete draw"):
         space._split(params)
 
 

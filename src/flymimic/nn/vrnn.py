@@ -229,8 +229,8 @@ class LatentSpace:
         parameters before its discrete part is drawn, so it is refused."""
         if self.conditional:
             raise ValueError(
-                "vrnn: a conditional latent's Gaussian depends on the discrete draw; "
-                "use LatentSpace.sample / log_prob with its coupling"
+                "vrnn: a latent with latent_coupling 'conditional' has no Gaussian parameters "
+                "before its discrete draw; this reader handles the independent latent only"
             )
         mean, std = self._gaussian(params)
         return mean, std, self._logits(params)
