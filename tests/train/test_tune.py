@@ -134,7 +134,12 @@ def test_a_journal_storage_round_trips_a_study(tmp_path):
         ),
     )
     assert plain.best_value == reopened.best_value  # Optuna's own reader sees the same study
+    import matplotlib
+
+    style = dict(matplotlib.rcParams)
     assert report(config, tmp_path / "study", url).startswith("study study: 2 complete")
+    assert (tmp_path / "study" / "report" / "history.png").is_file()
+    assert dict(matplotlib.rcParams) == style  # Optuna's ggplot style did not leak out
 
 
 def test_a_journal_in_a_missing_folder_is_one_line(tmp_path, capsys):

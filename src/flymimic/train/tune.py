@@ -471,6 +471,26 @@ def _intermediate(study, trial) -> dict[int, float]:
     return dict(study._storage.get_trial(trial._trial_id).intermediate_values)
 
 
+def _report_figures(optuna: Any, plt: Any, study: Any, done: int, out: Path) -> list[str]:
+    """history.png (one complete trial or more) and importance.png (two or more) under
+    ``out``; the lines that say what was written."""
+    lines = []
+    if done:
+        optuna.visualization.matplotlib.plot_optimization_history(study)
+        plt.gcf().savefig(out / "history.png", dpi=100, bbox_inches="tight")
+        plt.close("all")
+        lines.append(f"wrote {out / 'history.png'}")
+    if done >= 2:
+        try:
+            optuna.visualization.matplotlib.plot_param_importances(study)
+            plt.gcf().savefig(out / "importance.png", dpi=100, bbox_inches="tight")
+            lines.append(f"wrote {out / 'importance.png'}")
+        except (RuntimeError, ValueError) as e:  # e.g. a parameter that never varied
+            lines.append(f"no importance plot: {e}")
+        plt.close("all")
+    return lines
+
+
 def report(config: RunConfig, run_dir: str | Path, storage: str | None = None, top: int = 5) -> str:
     """The best trials as text; history and importance plots as PNG under run_dir/report/."""
     import warnings
@@ -497,19 +517,10 @@ def report(config: RunConfig, run_dir: str | Path, storage: str | None = None, t
         lines.append(f"  trial {t.number:>4}  train+val {t.value:.4g}  {params}")
     out = run_dir / "report"
     out.mkdir(exist_ok=True)
-    if done:
-        optuna.visualization.matplotlib.plot_optimization_history(study)
-        plt.gcf().savefig(out / "history.png", dpi=100, bbox_inches="tight")
-        plt.close("all")
-        lines.append(f"wrote {out / 'history.png'}")
-    if len(done) >= 2:
-        try:
-            optuna.visualization.matplotlib.plot_param_importances(study)
-            plt.gcf().savefig(out / "importance.png", dpi=100, bbox_inches="tight")
-            lines.append(f"wrote {out / 'importance.png'}")
-        except (RuntimeError, ValueError) as e:  # e.g. a parameter that never varied
-            lines.append(f"no importance plot: {e}")
-        plt.close("all")
+    # Optuna's plots switch matplotlib to its ggplot style for the whole process; the context
+    # takes that back, so figures drawn after a report look as they do without one
+    with matplotlib.rc_context():
+        lines += _report_figures(optuna, plt, study, len(done), out)
     text = "\n".join(lines)
     atomic_write_text(out / "best_trials.txt", text + "\n")
     return text
