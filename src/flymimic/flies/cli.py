@@ -238,6 +238,22 @@ class BenchmarkOptions:
     ray_address: str | None = None
     """with --executor ray: auto (the cluster this machine joined), ray://HOST:PORT (a Ray
     client) or HOST:PORT; default: a Ray started on this machine for the run"""
+    vrnn_objective: Literal["rws_smc", "rws"] = "rws_smc"
+    """how the VRNN-PIs train: rws_smc (wake-sleep on SMC particle weights, ours) or rws (the
+    paper's reweighted wake-sleep with IWAE weights)"""
+    proposal: Literal["action", "paper"] = "action"
+    """the VRNN-PIs' proposal: action q(z|h,x,y) (ours) or paper q(z|h,x) (eq. 9)"""
+
+    def recipe(self) -> Any:
+        """The profile with the VRNN-PIs' trainer and proposal given."""
+        from dataclasses import replace
+
+        from flymimic.flies.benchmark.profiles import PROFILES
+
+        p = PROFILES[self.profile]
+        if self.proposal != "action":
+            p = replace(p, vrnn_hparams={**p.vrnn_hparams, "proposal": self.proposal})
+        return replace(p, vrnn_objective=self.vrnn_objective)
 
     def __post_init__(self) -> None:
         from flymimic.common.executors import check_executor
@@ -514,7 +530,7 @@ def run_benchmark(args: BenchmarkOptions) -> int:
         raise UsageError(f"--data {args.data}: no such file")
     try:
         result = benchmark(
-            args.profile,
+            args.recipe(),
             args.out,
             args.data,
             args.seed,

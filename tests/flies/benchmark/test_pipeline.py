@@ -209,3 +209,17 @@ def test_the_cli_offers_every_profile():
         assert read_command(args)[0].profile == name
     with pytest.raises(SystemExit):
         parser.parse_args(["flies", "benchmark", "--profile", "huge", "--out", "x"])
+
+
+def test_the_papers_proposal_and_trainer_are_flags_of_the_benchmark(tmp_path):
+    from flymimic.flies.benchmark.profiles import PROFILES, model_spec
+    from flymimic.flies.cli import BenchmarkOptions
+
+    ours = BenchmarkOptions(out=tmp_path, profile="tiny").recipe()
+    assert ours == PROFILES["tiny"]  # the defaults: the profile as it is
+    paper = BenchmarkOptions(
+        out=tmp_path, profile="tiny", vrnn_objective="rws", proposal="paper"
+    ).recipe()
+    _, hparams, objective = model_spec("vrnn_mixed", paper)
+    assert hparams["proposal"] == "paper" and objective["name"] == "rws"
+    assert model_spec("srnn", paper) == model_spec("srnn", PROFILES["tiny"])  # VRNNs only
