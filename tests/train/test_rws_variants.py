@@ -10,48 +10,15 @@ import torch
 from flymimic.flies.benchmark.profiles import PROFILES, model_spec
 from flymimic.nn import build_policy
 from flymimic.train.rws import ReweightedWakeSleep, ReweightedWakeSleepSMC
-
-X, Y = 4, 2
-TINY_VRNN = {
-    "hidden_size": 8,
-    "head_units": 8,
-    "recurrence_hparams": {"units": 8},
-    "gaussian_size": 2,
-    "discrete_size": 3,
-}
-
-
-def batch(b=3, steps=5, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    return {
-        "inputs": torch.randn(b, steps, X, generator=g),
-        "targets": torch.randn(b, steps, Y, generator=g),
-        "mask": torch.ones(b, steps),
-        "timespans": torch.ones(b, steps),
-    }
-
-
-def particle_terms(model, data, latents):
-    """log p_θ(z^k, y) and log q_φ(z^k | ...), [B, K], recomputed for the given latents."""
-    b, k, steps, _ = latents.shape
-    x, y = data["inputs"].repeat_interleave(k, 0), data["targets"].repeat_interleave(k, 0)
-    state = model.initial_state(b * k)
-    log_p, log_q = torch.zeros(b * k), torch.zeros(b * k)
-    for t in range(steps):
-        state, terms = model.propose(x[:, t], y[:, t], state, z=latents[:, :, t].reshape(b * k, -1))
-        log_p = log_p + terms["log_prior"] + terms["log_lik"]
-        log_q = log_q + terms["log_q"]
-    return log_p.view(b, k), log_q.view(b, k)
-
-
-def grads(loss, params):
-    return torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
-
-
-def assert_grads_close(a, b):
-    for ga, gb in zip(a, b, strict=True):
-        torch.testing.assert_close(ga, gb, rtol=1e-4, atol=1e-6)
-
+from tests.train.test_rws import (
+    TINY_VRNN,
+    X,
+    Y,
+    assert_grads_close,
+    batch,
+    grads,
+    particle_terms,
+)
 
 VARIANTS = [
     {},
