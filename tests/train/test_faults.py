@@ -22,6 +22,12 @@ RUN = [*TINY, "train.epochs=30"]
 CLI = "import sys; from flymimic.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
+def default_sigint() -> None:
+    """In the child before it starts: SIGINT to its default (a test run in the background of
+    a non-interactive shell ignores SIGINT, and a child would inherit that)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(runs, name, *extra):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     args = [sys.executable, "-c", CLI, "train", "defaults", *RUN, *extra]
@@ -31,6 +37,7 @@ def start(runs, name, *extra):
         stderr=subprocess.PIPE,
         text=True,
         env=env,
+        preexec_fn=default_sigint,
     )
 
 

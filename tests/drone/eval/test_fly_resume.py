@@ -106,6 +106,13 @@ print("flown", Counting.flown)
 """
 
 
+def default_sigint() -> None:
+    """In the child before it starts: SIGINT to its default. A test run started in the
+    background of a non-interactive shell (``cmd &``) ignores SIGINT, and a child inherits
+    that, so the interrupt the test sends would never arrive."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli_passes_out_dir() -> bool:
     from flymimic.drone.cli import run_fly
 
@@ -130,7 +137,13 @@ def test_interrupted_flying_keeps_finished_flights_and_the_rerun_completes(tmp_p
         pytest.skip("drone fly does not pass --out to run_flights (out_dir=, key=) yet")
     env = {**os.environ, "PYTHONPATH": str(SRC)}
     out = tmp_path / "fly"
-    proc = subprocess.Popen(_command(how, out), env=env, stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        _command(how, out),
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+        preexec_fn=default_sigint,
+    )
     deadline = time.monotonic() + 240
     while not list((out / "flights").glob("flight_*.json")) and proc.poll() is None:
         assert time.monotonic() < deadline
