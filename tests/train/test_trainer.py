@@ -178,3 +178,23 @@ def test_training_decays_the_learning_rate_by_the_factor_once_per_epoch(tiny_con
     train(tiny_config("train.epochs=2", "train.lr=0.01", "train.lr_decay=0.9"), tmp_path / "run")
     rows = read_metrics(tmp_path / "run" / "metrics.csv")
     assert [r["lr"] for r in rows] == pytest.approx([0.01, 0.009])  # each epoch's last step
+
+
+@pytest.mark.parametrize("inside_c", [False, True], ids=["python", "an-import-in-c"])
+def test_an_interrupt_marks_the_run_interrupted_also_where_it_surfaces_as_a_cause(
+    tiny_config, tmp_path, inside_c
+):
+    """A SIGINT inside C code (a module's initialisation) reaches Python as an ImportError
+    caused by the KeyboardInterrupt: the run is still interrupted, not failed."""
+    import json
+
+    from flymimic.train.trainer import train
+
+    def stop(epoch, row):
+        if inside_c:
+            raise ImportError("initialization failed") from KeyboardInterrupt()
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny_config(), tmp_path / "run", on_epoch=stop)
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "interrupted"

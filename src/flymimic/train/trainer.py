@@ -462,13 +462,29 @@ def _train(
     except KeyboardInterrupt:
         mark_status(run_dir, config, "interrupted")
         raise
-    except Exception:
+    except Exception as e:
+        if _caused_by_interrupt(e):  # inside C code (an import) the interrupt surfaces as a cause
+            mark_status(run_dir, config, "interrupted")
+            raise KeyboardInterrupt from e
         mark_status(run_dir, config, "failed")
         raise
     _write_summary(run_dir, config, state, status, len(rows))
     return TrainResult(
         run_dir, state.best_epoch, state.best_row, state.best, state.step, state.epoch, status, rows
     )
+
+
+def _caused_by_interrupt(error: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is among ``error``'s causes (``raise ... from``) or the
+    exceptions it was raised while handling."""
+    seen: set[int] = set()
+    e: BaseException | None = error
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 def _run_epochs(
