@@ -429,7 +429,7 @@ def run_fly(args: FlyOptions) -> int:
         video_dir=Path(out) / "videos" if args.video else None,
         progress=True,
         out_dir=Path(out),  # each flight written as it ends; a rerun flies only the rest
-        key=fly_key(args.policy, args.env, args.renderer, args.reduce),
+        key=fly_key(args.policy, args.env, args.renderer, args.reduce, args.serve_rate),
         executor=args.executor,
         ray_address=args.ray_address,
     )

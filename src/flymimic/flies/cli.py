@@ -414,17 +414,14 @@ def train_config(args: TrainOptions, overrides: list[tuple[str, Any]]) -> Any:
 def _window_length(path: Path) -> int:
     """The length of the training windows of dataset ``path`` (a UsageError unless it is a
     dataset file with training windows)."""
-    from flymimic.flies.data.dataset import read_windows
+    from flymimic.flies.data.dataset import window_shapes
 
     if not path.is_file():
         raise UsageError(f"--data {path}: no such file")
-    try:
-        windows, _, _ = read_windows(path, "train")
-    except OSError as e:  # not HDF5; a ConfigError (a ValueError) names what is missing
-        raise UsageError(f"--data {path}: not a flymimic dataset ({e})") from None
-    if not len(windows):
+    shape = window_shapes(path)["train"]  # a ConfigError names the file and what is missing
+    if not shape[0]:
         raise UsageError(f"--data {path}: its train split has no windows")
-    return int(windows.shape[1])
+    return shape[1]
 
 
 def run_train(args: TrainOptions, overrides: list[tuple[str, Any]] = ()) -> int:

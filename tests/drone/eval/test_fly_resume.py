@@ -172,3 +172,16 @@ def test_a_cell_is_keyed_by_the_rules_and_a_scripted_pilot_by_its_code(monkeypat
     softer = dataclasses.make_dataclass("P", [("solid_obstacles", bool, False)])
     monkeypatch.setattr(cells, "ProtocolConfig", softer)
     assert cells.cell_key("threshold", "urban_lawn", "tiny")["rules_digest"] != key["rules_digest"]
+
+
+def test_an_exported_policy_flown_at_another_serve_rate_is_flown_again(tmp_path):
+    import flymimic.drone.eval.cells as cells
+
+    policy = tmp_path / "policy.onnx"
+    policy.write_bytes(b"not read for its graph here")
+    at_10 = cells.fly_key([policy], "urban_lawn", "tiny", serve_rate=10.0)
+    assert at_10["serve_rate"] == 10.0
+    assert cells.fly_key([policy], "urban_lawn", "tiny", serve_rate=10) == at_10
+    assert cells.fly_key([policy], "urban_lawn", "tiny", serve_rate=20.0) != at_10
+    # a checkpoint folder or a scripted pilot does not fly through the runner
+    assert "serve_rate" not in cells.fly_key(["threshold"], "urban_lawn", "tiny", serve_rate=20.0)

@@ -18,16 +18,7 @@ from flymimic.drone.world.drone_world import DroneWorld, WorldConfig
 from tests.cli_errors import assert_one_line_error
 
 SHORT = ProtocolConfig(reach_timeout_s=2.0, hold_s=1.0)  # flights of at most 4 s
-TINY = training.Profile(
-    height=64,
-    width=96,
-    epochs=1,
-    finetune_epochs=1,
-    seeds=1,
-    batch_size=4,
-    synthetic_per_run=1,
-    cache=True,
-)
+TINY = training.PROFILES["tiny"]
 
 
 def test_the_policy_flies_and_the_expert_labels(tmp_path):
@@ -143,7 +134,6 @@ def test_imu_labelled_recordings_are_refused(tmp_path, capsys):
 
 @pytest.mark.slow  # ~15 s: CI runs it after the default suite
 def test_one_round_end_to_end(tmp_path):
-    assert training.PROFILES["tiny"] == TINY
     data, policy = tmp_path / "data", tmp_path / "policy"
     assert (
         main(

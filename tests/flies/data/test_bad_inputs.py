@@ -17,6 +17,7 @@ from flymimic.flies.data.dataset import (
     read_windows,
     sequences_from_recording,
     sequences_from_tracks,
+    window_shapes,
     write_dataset,
 )
 from flymimic.flies.data.formats import TrackFormatError, Tracks, load_tracks, write_flytracker
@@ -65,6 +66,12 @@ BAD_FILES = [
         lambda h: h.__delitem__("windows"),
         lambda p: read_windows(p, "train"),
         r"/windows: missing",
+    ),
+    (
+        "no windows/val, shapes",
+        lambda h: h["windows"].__delitem__("val"),
+        window_shapes,
+        r"/windows/val: missing",
     ),
     (
         "bad meta",

@@ -8,6 +8,7 @@ from flymimic.flies.data.dataset import (
     read_meta,
     read_windows,
     sequences_from_recording,
+    window_shapes,
     write_dataset,
 )
 from flymimic.flies.reference.simulate import simulate
@@ -23,9 +24,11 @@ def test_windows_align_perception_and_action_and_split_by_arena(rec, tmp_path):
     counts = write_dataset(p, sequences_from_recording(rec), rec.meta, seed=0)
     assert sum(counts.values()) == 10 * 2 * 2  # 2 windows of 200 per fly per arena
     seen_arenas = {}
+    shapes = window_shapes(p)
     for split in ("train", "val", "test"):
         w, idx, clip = read_windows(p, split)
         assert w.shape[1:] == (200, 160) and clip.shape == w.shape[:2]
+        assert shapes[split] == w.shape and counts[split] == w.shape[0]
         for row, (i, f, t0) in zip(w, idx, strict=True):
             np.testing.assert_allclose(row[:, :151], rec.perception[i, f, t0 : t0 + 200], rtol=1e-6)
             np.testing.assert_allclose(row[:, 151:], rec.action[i, f, t0 : t0 + 200], rtol=1e-6)

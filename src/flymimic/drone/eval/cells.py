@@ -135,12 +135,20 @@ def cell_key(policy: str | Path | None, scene: str, renderer: str) -> dict[str, 
 
 
 def fly_key(
-    policies: list[str | Path], scene: str, renderer: str, reduce: str | None = None
+    policies: list[str | Path],
+    scene: str,
+    renderer: str,
+    reduce: str | None = None,
+    serve_rate: float = 10.0,
 ) -> dict[str, Any]:
     """:func:`cell_key` of ``drone fly``'s policy; of an ensemble (two or more policies), every
-    member's name and digest and how they are combined."""
+    member's name and digest and how they are combined. An exported (``.onnx``) policy flies
+    through the real-time runner, so its ``serve_rate`` is part of what it was flown with."""
     if len(policies) == 1:
-        return cell_key(policies[0], scene, renderer)
+        key = cell_key(policies[0], scene, renderer)
+        if str(policies[0]).endswith(".onnx"):
+            key["serve_rate"] = float(serve_rate)
+        return key
     names = [str(p) for p in policies]
     return {
         "candidate": names,

@@ -139,7 +139,6 @@ def train_model(
 
 def window_counts(path: Path) -> dict[str, int]:
     """Windows of each split of a dataset file."""
-    import h5py
+    from flymimic.flies.data.dataset import window_shapes
 
-    with h5py.File(path, "r") as h:
-        return {k: int(h["windows"][k].shape[0]) for k in ("train", "val", "test")}
+    return {split: shape[0] for split, shape in window_shapes(path).items()}

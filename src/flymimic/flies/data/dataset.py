@@ -325,6 +325,18 @@ def read_windows(path: str | Path, split: str) -> tuple[np.ndarray, np.ndarray, 
         )
 
 
+def window_shapes(path: str | Path) -> dict[str, tuple[int, ...]]:
+    """The shape of each split's windows ([W, T, 160]), read from the file without its data."""
+    with _open(path) as h:
+        if "windows" not in h:
+            raise ConfigError(f"{path}: /windows: missing (the dataset's training windows)")
+        w = h["windows"]
+        missing = [s for s in SPLITS if s not in w or not isinstance(w[s], h5py.Dataset)]
+        if missing:
+            raise ConfigError(f"{path}: /windows/{missing[0]}: missing (a split's windows)")
+        return {s: tuple(int(n) for n in w[s].shape) for s in SPLITS}
+
+
 def sequences_from_tracks(
     tracks: Tracks, arena_id: int, gaps: GapPolicy | None = None, vision: str = "inverse"
 ) -> tuple[list[Sequence], dict[str, Any]]:
