@@ -529,10 +529,17 @@ class VRNN(SequenceModel):
 
     def _advance(self, x_t: torch.Tensor, state: VRNNState, timespan) -> tuple[torch.Tensor, State]:
         """h_t = γ(h_{t-1}, [x_t, y_{t-1}, z_{t-1}])."""
-        inputs = torch.cat([x_t, state.y, state.z], -1)
+        return self._advance_inputs(
+            torch.cat([x_t, state.y, state.z], -1), state.recurrent, timespan
+        )
+
+    def _advance_inputs(
+        self, inputs: torch.Tensor, recurrent: State, timespan
+    ) -> tuple[torch.Tensor, State]:
+        """γ on its input [x_t, y_{t-1}, z_{t-1}] already put together."""
         if not self.continuous_time:
             timespan = None
-        return self.recurrence.step(inputs, state.recurrent, timespan)
+        return self.recurrence.step(inputs, recurrent, timespan)
 
     # ----------------------------------------------------------------- generation
     def step(
@@ -682,57 +689,174 @@ class VRNN(SequenceModel):
         trajectory weights w̄ (eq. 6-7). ``resample="ess"`` / ``"always"``: SMC, see the module
         docstring. ``relaxed_temperature`` (only with resample "never"): the relaxed ELBO/IWAE, see
         :meth:`propose`. All weights in ``wake_phi`` are detached; no score-function term.
+
+        **How it is computed.** The numbers are those of :meth:`propose` applied step by step
+        (``tests/nn/test_vrnn_bound_parity.py`` holds the two together), but only what the
+        recurrence needs runs inside the loop over t: γ (with gradients), q and the draw of
+        z_t (no gradient: exact samples carry none; q's first layer applies its [x_t, y_t]
+        columns to all steps at once, on the B rows rather than the B*K particles) and, for
+        SMC, the detached weights that decide the resampling. The densities that enter the
+        bound (prior, decoder, q) are evaluated once after the loop on the stacked h_{1:T},
+        z_{1:T}, so their graph and backward pass are a few large operations instead of T
+        small ones; the SMC estimate sums each weight segment (the steps between two
+        resamplings of a row) from the recorded resampling steps.
         """
         self._check_bound(x, y, particles, resample, relaxed_temperature)
         b, steps, k = x.shape[0], x.shape[1], particles
         mask = x.new_ones(b, steps) if mask is None else mask.to(x.dtype)
         timespans = self._check_timespans(timespans, b, steps, x)
-        rep = lambda t: t.repeat_interleave(k, 0)  # noqa: E731  row b -> rows b*K..b*K+K-1
-        state = map_state(rep, self._state(state, x))
-        xs, ys = rep(x), rep(y)
+        state = self._state(state, x)
+        gamma = self._teacher_forced_recurrence(x, y, state.y, timespans, k)
+        proposal_rest = self._proposal_rest(x, y, k)  # [T, B*K, head]
+        rest_steps = proposal_rest.unbind(0)  # (a full-size zero gradient per slice [t])
+        rep_steps = lambda t: t.transpose(0, 1).repeat_interleave(k, 1)  # noqa: E731 [B,T,.]->[T,BK,.]
+        xs, ys = rep_steps(x), rep_steps(y)
         offsets = torch.arange(b, device=x.device).unsqueeze(1) * k
-        proposal = {
-            "generator": generator,
-            "detach_proposal_input": detach_proposal_input,
-            "relaxed_temperature": relaxed_temperature,
-        }
-        # log_w: accumulated since the last resampling
-        log_w, log_q_path = x.new_zeros(b, k), x.new_zeros(b, k)
-        log_z, wake_phi = x.new_zeros(b), x.new_zeros(b)
-        ess, resampled, latents = [], [], []
+        latent, tau, smc = self.latent, relaxed_temperature, resample != "never"
+        q_coupling, p_coupling = self.proposal_coupling, self.prior_coupling
+        recurrent = map_state(lambda s: s.repeat_interleave(k, 0), state.recurrent)
+        z = state.z.repeat_interleave(k, 0)
+        hs, zs, q_steps, values = [], [], [], []
+        # SMC only: log weights since the last resampling, filtering weights, ESS, resamplings
+        log_w = x.new_zeros(b, k)
+        filtering, ess, resampled = [], [], []
         for t in range(steps):
-            dt = None if timespans is None else rep(timespans[:, t])
-            state, terms = self.propose(xs[:, t], ys[:, t], state, dt, **proposal)
-            m = mask[:, t : t + 1]
-            incr = (terms["log_prior"] + terms["log_lik"] - terms["log_q"]).view(b, k) * m
-            log_q = terms["log_q"].view(b, k) * m
-            if return_latents:
-                latents.append(terms["z"].view(b, k, -1))
-            log_w = log_w + incr
-            step_ess = normalised_ess(log_w.detach())
-            ess.append(step_ess)
-            if resample == "never":
-                log_q_path = log_q_path + log_q
-                resampled.append(torch.zeros_like(log_z))
+            h, recurrent = gamma(t, z, recurrent)
+            hs.append(h)
+            if tau is not None:
+                h_q = h.detach() if detach_proposal_input else h
+                q_params = self._proposal_head(h_q, rest_steps[t])
+                z, value = latent.relaxed_sample(q_params, tau, generator, q_coupling)
+                q_steps.append(q_params)
+                values.append(value)
+                zs.append(z)
                 continue
-            wake_phi = wake_phi + (log_w.detach().softmax(-1) * log_q).sum(-1)
-            # the final segment is closed after the loop, so the last step never resamples
-            now = _due_rows(resample, step_ess, ess_threshold, m[:, 0]) & (t < steps - 1)
-            resampled.append(now.to(x.dtype))
-            if bool(now.any()):
-                log_w, log_z, state = _resample_rows(now, log_w, log_z, state, offsets, generator)
-        log_z = log_z + log_w.logsumexp(-1) - math.log(k)
-        if resample == "never":
-            wake_phi = (log_w.detach().softmax(-1) * log_q_path).sum(-1)
+            with torch.no_grad():
+                h = h.detach()
+                q_params = self._proposal_head(h, rest_steps[t])
+                z = latent.sample(q_params, generator, q_coupling)
+                zs.append(z)
+                if not smc:
+                    continue
+                m = mask[:, t : t + 1]
+                log_prior = latent.log_prob(self.prior(h), z, p_coupling)
+                log_lik = self.action.log_prob(self.decoder(torch.cat([h, z], -1)), ys[t])
+                log_q = latent.log_prob(q_params, z, q_coupling)
+                log_w = log_w + (log_prior + log_lik - log_q).view(b, k) * m
+                filtering.append(log_w.softmax(-1))
+                step_ess = normalised_ess(log_w)
+                ess.append(step_ess)
+                # the final segment is closed after the loop, so the last step never resamples
+                now = _due_rows(resample, step_ess, ess_threshold, m[:, 0]) & (t < steps - 1)
+                resampled.append(now.to(x.dtype))
+                if not bool(now.any()):
+                    continue
+                flat = _ancestor_rows(now, log_w, offsets, generator)
+                z = z.index_select(0, flat)
+                log_w = torch.where(now.unsqueeze(1), torch.zeros_like(log_w), log_w)
+            # γ's state carries gradients: select its rows outside no_grad
+            recurrent = map_state(lambda s, rows=flat: s.index_select(0, rows), recurrent)
+
+        # the terms of every step at once: [T, B*K, .] -> log densities [T, B, K]
+        h_all, z_all = torch.stack(hs), torch.stack(zs)
+        p_params = self.prior(h_all)
+        log_lik = self.action.log_prob(self.decoder(torch.cat([h_all, z_all], -1)), ys)
+        if tau is not None:
+            q_params, value = torch.stack(q_steps), torch.stack(values)
+            log_q = latent.relaxed_log_prob(q_params, value, tau, q_coupling)
+            log_prior = latent.relaxed_log_prob(p_params, value, tau, p_coupling)
+        else:
+            h_q = h_all.detach() if detach_proposal_input else h_all
+            q_params = self.proposal(self._proposal_input(h_q, xs, ys))
+            log_q = latent.log_prob(q_params, z_all, q_coupling)
+            log_prior = latent.log_prob(p_params, z_all, p_coupling)
+        real = mask.t().unsqueeze(-1)  # [T, B, 1]
+        incr = (log_prior + log_lik - log_q).view(steps, b, k) * real
+        log_q = log_q.view(steps, b, k) * real
+        if smc:
+            resampled_t = torch.stack(resampled)  # [T, B]
+            log_z = _segment_log_means(incr, resampled_t)
+            wake_phi = (torch.stack(filtering) * log_q).sum(-1).sum(0)
+            ess_t = torch.stack(ess)
+        else:
+            path = incr.cumsum(0)  # log w after each step
+            log_w = path[-1]
+            log_z = log_w.logsumexp(-1) - math.log(k)
+            wake_phi = (log_w.detach().softmax(-1) * log_q.sum(0)).sum(-1)
+            ess_t = normalised_ess(path.detach())
+            resampled_t = torch.zeros_like(ess_t)
         return ParticleEstimate(
             log_marginal=log_z,
             wake_phi=wake_phi,
             log_weights=log_w.detach(),
-            ess=torch.stack(ess, 1),
-            resampled=torch.stack(resampled, 1),
-            state=state,
-            latents=torch.stack(latents, 2) if return_latents else None,
+            ess=ess_t.t(),
+            resampled=resampled_t.t(),
+            state=VRNNState(recurrent, z, ys[-1]),
+            latents=z_all.view(steps, b, k, -1).permute(1, 2, 0, 3) if return_latents else None,
         )
+
+    def _proposal_rest(self, x: torch.Tensor, y: torch.Tensor, k: int) -> torch.Tensor:
+        """The part of q's first layer that reads [x_t, y_t] (or x_t) and its bias, for all
+        steps, repeated over the K particles of each row: [T, B*K, head]. q's first layer reads
+        [h_t, x_t, y_t]; its h_t columns are applied by :meth:`_proposal_head`."""
+        first = self.proposal[0]
+        rest = x if self.config.proposal == "paper" else torch.cat([x, y], -1)
+        pre = F.linear(rest, first.weight[:, self.units :], first.bias)
+        return pre.transpose(0, 1).repeat_interleave(k, 1)
+
+    def _proposal_head(self, h: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:
+        """q's parameters from h_t [..., hidden] and its first layer's other part ``rest``
+        (from :meth:`_proposal_rest`): the same as ``self.proposal(self._proposal_input(...))``."""
+        out = rest + F.linear(h, self.proposal[0].weight[:, : self.units])
+        for module in self.proposal[1:]:
+            out = module(out)
+        return out
+
+    def _teacher_forced_recurrence(
+        self,
+        x: torch.Tensor,
+        y: torch.Tensor,
+        y_before: torch.Tensor,
+        timespans: torch.Tensor | None,
+        k: int,
+    ):
+        """γ over a teacher-forced window for K particles per row: a function (t, z_{t-1} [BK, z],
+        state) -> (h_t [BK, hidden], state) equal to :meth:`_advance` on [x_t, y_{t-1}, z_{t-1}],
+        with y_{-1} = ``y_before`` [B, output_size].
+
+        A GRU steps by PyTorch's gate equations (r | u | n) written out, which skips the
+        sequence model's per-call checks and state packing; other recurrences step as in
+        :meth:`_advance`.
+        """
+        from flymimic.nn.rnn import GRU
+
+        y_prev = torch.cat([y_before.unsqueeze(1), y[:, :-1]], 1)
+        xy = torch.cat([x, y_prev], -1).transpose(0, 1).repeat_interleave(k, 1).unbind(0)
+        gru = self.recurrence
+        if not isinstance(gru, GRU) or (gru.training and gru.dropout.p > 0):
+            spans = None if timespans is None else timespans.repeat_interleave(k, 0)
+
+            def step(t: int, z: torch.Tensor, state: State) -> tuple[torch.Tensor, State]:
+                dt = None if spans is None else spans[:, t]
+                return self._advance_inputs(torch.cat([xy[t], z], -1), state, dt)
+
+            return step
+
+        rnn, n = gru.rnn, gru.units
+        w_i, b_i = rnn.weight_ih_l0.t(), rnn.bias_ih_l0
+        w_h, b_h = rnn.weight_hh_l0.t(), rnn.bias_hh_l0
+
+        def gru_step(t: int, z: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            # the input map stays one product per step (not x's part for all steps at once), so
+            # its gradient sums in the order of the step-by-step computation
+            gi_rz, gi_n = torch.addmm(b_i, torch.cat([xy[t], z], -1), w_i).split([2 * n, n], 1)
+            gh_rz, gh_n = torch.addmm(b_h, s, w_h).split([2 * n, n], 1)
+            r, u = torch.sigmoid(gi_rz + gh_rz).chunk(2, 1)
+            candidate = torch.tanh(gi_n + r * gh_n)
+            s = candidate + u * (s - candidate)  # (1 - u) n + u s
+            return gru.readout(s), s
+
+        return gru_step
 
 
 def _due_rows(
@@ -747,23 +871,34 @@ def _due_rows(
     return now & (mask_t > 0)
 
 
-def _resample_rows(
+def _ancestor_rows(
     now: torch.Tensor,
     log_w: torch.Tensor,
-    log_z: torch.Tensor,
-    state: VRNNState,
     offsets: torch.Tensor,
     generator: torch.Generator | None,
-) -> tuple[torch.Tensor, torch.Tensor, VRNNState]:
-    """For the rows where ``now`` [B] is set: close the weight segment into log Ẑ [B], resample
-    the particles (systematic; ``offsets`` [B, 1] = b * K maps a row's ancestors to state rows)
-    and reset their log weights [B, K] to 0. The other rows keep theirs."""
+) -> torch.Tensor:
+    """The particle rows [B*K] to continue from: for the rows where ``now`` [B] is set, the
+    ancestors of a systematic resampling of their weights ``log_w`` [B, K] (``offsets`` [B, 1]
+    = b * K maps a row's ancestors to particle rows); the other rows keep their particles."""
     k = log_w.shape[1]
-    log_z = log_z + torch.where(now, log_w.logsumexp(-1) - math.log(k), torch.zeros_like(log_z))
     ancestors = systematic_resample(log_w.detach(), generator)
     keep = torch.arange(k, device=log_w.device).expand(*log_w.shape)
     ancestors = torch.where(now.unsqueeze(1), ancestors, keep)
-    flat = (ancestors + offsets).reshape(-1)
-    state = map_state(lambda s: s.index_select(0, flat), state)
-    log_w = torch.where(now.unsqueeze(1), torch.zeros_like(log_w), log_w)
-    return log_w, log_z, state
+    return (ancestors + offsets).reshape(-1)
+
+
+def _segment_log_means(incr: torch.Tensor, resampled: torch.Tensor) -> torch.Tensor:
+    """The SMC estimate log Ẑ [B] = Σ over the weight segments of log (1/K) Σ_k W^k.
+
+    incr [T, B, K]: incremental log weights; resampled [T, B]: 1 after the steps that closed a
+    segment (the last segment closes at the end). W^k is the sum of a segment's incr, added in
+    the order of the steps, as the loop over t accumulates it.
+    """
+    steps, b, k = incr.shape
+    segment = (resampled.cumsum(0) - resampled).long()  # [T, B] the segment each step is in
+    index = (torch.arange(b, device=incr.device) * steps + segment).reshape(-1)
+    sums = incr.new_zeros(b * steps, k).index_add(0, index, incr.reshape(steps * b, k))
+    used = torch.zeros(b * steps, dtype=torch.bool, device=incr.device)
+    used[index] = True
+    closed = torch.where(used, sums.logsumexp(-1) - math.log(k), torch.zeros_like(sums[:, 0]))
+    return closed.view(b, steps).sum(-1)
