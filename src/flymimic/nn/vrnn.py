@@ -443,6 +443,79 @@ def systematic_resample(
     return torch.searchsorted(cdf.contiguous(), u.contiguous()).clamp_max(k - 1)
 
 
+class _ParticleHeads:
+    """q's draw and, for SMC, the detached log weights, inside :meth:`VRNN.bound`'s loop over
+    steps (no gradients: call under no_grad). The first layers of q, the prior and the decoder
+    all read h_t: their h_t columns are one product; q's [x_t, y_t] columns come precomputed
+    (``proposal_rest`` [T, B*K, head]) and the decoder's z_t columns are added once z_t is
+    drawn. The layers are called as functions, skipping the modules' call machinery."""
+
+    def __init__(self, model: VRNN, proposal_rest: torch.Tensor, weights: bool):
+        self.model, h = model, model.units
+        with torch.no_grad():
+            firsts = [model.proposal[0].weight[:, :h]]
+            self.widths = [firsts[0].shape[0]]
+            rest = [proposal_rest.detach()]
+            if weights:
+                prior, decoder = model.prior[0], model.decoder[0]
+                firsts += [prior.weight, decoder.weight[:, :h]]
+                self.widths += [prior.weight.shape[0], decoder.weight.shape[0]]
+                steps, rows = proposal_rest.shape[:2]
+                rest += [b.expand(steps, rows, -1) for b in (prior.bias, decoder.bias)]
+                self.decoder_z = decoder.weight[:, h:].t().detach()
+            self.first_h = torch.cat(firsts).t().detach()
+            self.first_rest = torch.cat(rest, -1).unbind(0)
+        self.proposal, self.prior, self.decoder = (
+            [_as_function(m) for m in list(net)[1:]]
+            for net in (model.proposal, model.prior, model.decoder)
+        )
+
+    def first_layers(self, t: int, h: torch.Tensor):
+        """(q's parameters [BK, param], the prior's and the decoder's first-layer partial sums
+        (None without weights)) for step t."""
+        pre = torch.addmm(self.first_rest[t], h, self.first_h)
+        parts = pre.split(self.widths, 1) if len(self.widths) > 1 else (pre, None, None)
+        return (_apply(self.proposal, parts[0]), *parts[1:])
+
+    def log_weight(
+        self,
+        q_params: torch.Tensor,
+        prior_pre: torch.Tensor,
+        decoder_pre: torch.Tensor,
+        z: torch.Tensor,
+        y_t: torch.Tensor,
+    ) -> torch.Tensor:
+        """log p(z_t|h_t) - log q(z_t|...) + log p(y_t|h_t,z_t) [BK]. An independent latent
+        scores z under the prior and q in one call, their parameters stacked."""
+        model, latent = self.model, self.model.latent
+        p_params = _apply(self.prior, prior_pre)
+        if latent.conditional:
+            log_ratio = latent.log_prob(p_params, z, model.prior_coupling) - latent.log_prob(
+                q_params, z, model.proposal_coupling
+            )
+        else:
+            log_p, log_q = latent.log_prob(torch.stack([p_params, q_params]), z)
+            log_ratio = log_p - log_q
+        decoded = _apply(self.decoder, torch.addmm(decoder_pre, z, self.decoder_z))
+        return log_ratio + model.action.log_prob(decoded, y_t)
+
+
+def _as_function(module: nn.Module):
+    """A head layer (Linear or ELU, see ``_mlp``) as a plain function of its input."""
+    if isinstance(module, nn.Linear):
+        weight, bias = module.weight, module.bias
+        return lambda v: F.linear(v, weight, bias)
+    if isinstance(module, nn.ELU):
+        return F.elu
+    return module
+
+
+def _apply(layers, v: torch.Tensor) -> torch.Tensor:
+    for layer in layers:
+        v = layer(v)
+    return v
+
+
 # ----------------------------------------------------------------------------- model
 @register_policy("vrnn")
 class VRNN(SequenceModel):
@@ -712,6 +785,7 @@ class VRNN(SequenceModel):
         rep_steps = lambda t: t.transpose(0, 1).repeat_interleave(k, 1)  # noqa: E731 [B,T,.]->[T,BK,.]
         xs, ys = rep_steps(x), rep_steps(y)
         offsets = torch.arange(b, device=x.device).unsqueeze(1) * k
+        keep = torch.arange(k, device=x.device).expand(b, k)  # the ancestors of no resampling
         latent, tau, smc = self.latent, relaxed_temperature, resample != "never"
         q_coupling, p_coupling = self.proposal_coupling, self.prior_coupling
         recurrent = map_state(lambda s: s.repeat_interleave(k, 0), state.recurrent)
@@ -720,6 +794,8 @@ class VRNN(SequenceModel):
         # SMC only: log weights since the last resampling, filtering weights, ESS, resamplings
         log_w = x.new_zeros(b, k)
         filtering, ess, resampled = [], [], []
+        heads = None if tau is not None else _ParticleHeads(self, proposal_rest, smc)
+        mask_steps = mask.t().unsqueeze(-1).unbind(0)  # [B, 1] per step
         for t in range(steps):
             h, recurrent = gamma(t, z, recurrent)
             hs.append(h)
@@ -732,26 +808,23 @@ class VRNN(SequenceModel):
                 zs.append(z)
                 continue
             with torch.no_grad():
-                h = h.detach()
-                q_params = self._proposal_head(h, rest_steps[t])
+                q_params, p_pre, d_pre = heads.first_layers(t, h.detach())
                 z = latent.sample(q_params, generator, q_coupling)
                 zs.append(z)
                 if not smc:
                     continue
-                m = mask[:, t : t + 1]
-                log_prior = latent.log_prob(self.prior(h), z, p_coupling)
-                log_lik = self.action.log_prob(self.decoder(torch.cat([h, z], -1)), ys[t])
-                log_q = latent.log_prob(q_params, z, q_coupling)
-                log_w = log_w + (log_prior + log_lik - log_q).view(b, k) * m
-                filtering.append(log_w.softmax(-1))
-                step_ess = normalised_ess(log_w)
+                m = mask_steps[t]
+                log_w = log_w + heads.log_weight(q_params, p_pre, d_pre, z, ys[t]).view(b, k) * m
+                w = log_w.softmax(-1)
+                filtering.append(w)
+                step_ess = 1.0 / (w**2).sum(-1) / k  # normalised_ess(log_w)
                 ess.append(step_ess)
                 # the final segment is closed after the loop, so the last step never resamples
                 now = _due_rows(resample, step_ess, ess_threshold, m[:, 0]) & (t < steps - 1)
                 resampled.append(now.to(x.dtype))
                 if not bool(now.any()):
                     continue
-                flat = _ancestor_rows(now, log_w, offsets, generator)
+                flat = _ancestor_rows(now, log_w, offsets, keep, generator)
                 z = z.index_select(0, flat)
                 log_w = torch.where(now.unsqueeze(1), torch.zeros_like(log_w), log_w)
             # γ's state carries gradients: select its rows outside no_grad
@@ -805,11 +878,11 @@ class VRNN(SequenceModel):
         return pre.transpose(0, 1).repeat_interleave(k, 1)
 
     def _proposal_head(self, h: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:
-        """q's parameters from h_t [..., hidden] and its first layer's other part ``rest``
+        """q's parameters from h_t [BK, hidden] and its first layer's other part ``rest``
         (from :meth:`_proposal_rest`): the same as ``self.proposal(self._proposal_input(...))``."""
-        out = rest + F.linear(h, self.proposal[0].weight[:, : self.units])
-        for module in self.proposal[1:]:
-            out = module(out)
+        out = torch.addmm(rest, h, self.proposal[0].weight[:, : self.units].t())
+        for i in range(1, len(self.proposal)):
+            out = self.proposal[i](out)
         return out
 
     def _teacher_forced_recurrence(
@@ -875,14 +948,14 @@ def _ancestor_rows(
     now: torch.Tensor,
     log_w: torch.Tensor,
     offsets: torch.Tensor,
+    keep: torch.Tensor,
     generator: torch.Generator | None,
 ) -> torch.Tensor:
     """The particle rows [B*K] to continue from: for the rows where ``now`` [B] is set, the
     ancestors of a systematic resampling of their weights ``log_w`` [B, K] (``offsets`` [B, 1]
-    = b * K maps a row's ancestors to particle rows); the other rows keep their particles."""
-    k = log_w.shape[1]
+    = b * K maps a row's ancestors to particle rows); the other rows keep their particles
+    (``keep`` [B, K] = 0 .. K-1)."""
     ancestors = systematic_resample(log_w.detach(), generator)
-    keep = torch.arange(k, device=log_w.device).expand(*log_w.shape)
     ancestors = torch.where(now.unsqueeze(1), ancestors, keep)
     return (ancestors + offsets).reshape(-1)
 
