@@ -434,13 +434,16 @@ def systematic_resample(
     log_w: torch.Tensor, generator: torch.Generator | None = None
 ) -> torch.Tensor:
     """Ancestor indices [B, K] by systematic resampling of the normalised weights of log_w."""
-    b, k = log_w.shape
-    cdf = log_w.softmax(-1).cumsum(-1)
+    return _systematic_ancestors(log_w.softmax(-1), generator)
+
+
+def _systematic_ancestors(w: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    """:func:`systematic_resample` of normalised weights w [B, K]."""
+    b, k = w.shape
+    cdf = w.cumsum(-1)
     cdf[:, -1] = 1.0
-    u = (
-        uniform((b, 1), log_w, generator) + torch.arange(k, device=log_w.device, dtype=log_w.dtype)
-    ) / k
-    return torch.searchsorted(cdf.contiguous(), u.contiguous()).clamp_max(k - 1)
+    u = (uniform((b, 1), w, generator) + torch.arange(k, device=w.device, dtype=w.dtype)) / k
+    return torch.searchsorted(cdf, u).clamp_max(k - 1)
 
 
 class _ParticleHeads:
@@ -485,8 +488,11 @@ class _ParticleHeads:
         z: torch.Tensor,
         y_t: torch.Tensor,
     ) -> torch.Tensor:
-        """log p(z_t|h_t) - log q(z_t|...) + log p(y_t|h_t,z_t) [BK]. An independent latent
-        scores z under the prior and q in one call, their parameters stacked."""
+        """log p(z_t|h_t) - log q(z_t|...) + log p(y_t|h_t,z_t) [BK], the densities of
+        ``LatentSpace.log_prob`` and ``ActionDecoder.log_prob`` in fewer operations (this
+        loop is where the time goes): an independent latent is scored under the prior and q
+        at once, their parameters stacked, the Gaussians' −½ log 2π cancelling between the
+        two; a binary variable with logit a has log p(s) = log σ((2s − 1) a)."""
         model, latent = self.model, self.model.latent
         p_params = _apply(self.prior, prior_pre)
         if latent.conditional:
@@ -494,10 +500,47 @@ class _ParticleHeads:
                 q_params, z, model.proposal_coupling
             )
         else:
-            log_p, log_q = latent.log_prob(torch.stack([p_params, q_params]), z)
+            log_p, log_q = _latent_log_density(latent, torch.stack([p_params, q_params]), z)
             log_ratio = log_p - log_q
         decoded = _apply(self.decoder, torch.addmm(decoder_pre, z, self.decoder_z))
-        return log_ratio + model.action.log_prob(decoded, y_t)
+        return log_ratio + _action_log_density(model.action, decoded, y_t)
+
+
+def _gaussian_nll(z: torch.Tensor, mean: torch.Tensor, raw: torch.Tensor, min_std: float):
+    """−log N(z; mean, std²) − ½ log 2π per dimension, summed over the last axis, with
+    std = softplus(raw) + min_std."""
+    std = F.softplus(raw) + min_std
+    u = (z - mean) / std
+    return torch.addcmul(std.log(), u, u, value=0.5).sum(-1)
+
+
+def _latent_log_density(latent: LatentSpace, params: torch.Tensor, z: torch.Tensor):
+    """``latent.log_prob(params, z)`` of an independent latent, less G/2 log 2π: [..., N]."""
+    g = latent.gaussian
+    mean, raw, logits = params.split([g, g, params.shape[-1] - 2 * g], -1)
+    total = -_gaussian_nll(z[..., :g], mean, raw, latent.min_std) if g else 0.0
+    if latent.discrete:
+        if latent.kind == "bernoulli":
+            sign = z[..., g + 1 :: 2] * 2 - 1  # the one-hot's second column: s
+            total = total + F.logsigmoid(logits * sign).sum(-1)
+        else:
+            log_p = logits.unflatten(-1, (latent.discrete, latent.classes)).log_softmax(-1)
+            total = total + (latent._one_hot(z) * log_p).sum((-1, -2))
+    return total
+
+
+def _action_log_density(action: ActionDecoder, params: torch.Tensor, y: torch.Tensor):
+    """``action.log_prob(params, y)``: [N]."""
+    m, d = action.components, action.size
+    constant = 0.5 * d * LOG_2PI
+    if action.kind == "gaussian":
+        mean, raw = params.chunk(2, -1)
+        return -_gaussian_nll(y, mean, raw, action.min_std) - constant
+    logits, mean, raw = params.split([m, m * d, m * d], -1)
+    nll = _gaussian_nll(
+        y.unsqueeze(-2), mean.unflatten(-1, (m, d)), raw.unflatten(-1, (m, d)), action.min_std
+    )
+    return (logits.log_softmax(-1) - nll).logsumexp(-1) - constant
 
 
 def _as_function(module: nn.Module):
@@ -796,6 +839,9 @@ class VRNN(SequenceModel):
         filtering, ess, resampled = [], [], []
         heads = None if tau is not None else _ParticleHeads(self, proposal_rest, smc)
         mask_steps = mask.t().unsqueeze(-1).unbind(0)  # [B, 1] per step
+        # [B] per step: may resample (never on padding, and never after the last step: the
+        # final segment is closed after the loop)
+        due = ((mask > 0) & (torch.arange(steps, device=x.device) < steps - 1)).t().unbind(0)
         for t in range(steps):
             h, recurrent = gamma(t, z, recurrent)
             hs.append(h)
@@ -819,14 +865,17 @@ class VRNN(SequenceModel):
                 filtering.append(w)
                 step_ess = 1.0 / (w**2).sum(-1) / k  # normalised_ess(log_w)
                 ess.append(step_ess)
-                # the final segment is closed after the loop, so the last step never resamples
-                now = _due_rows(resample, step_ess, ess_threshold, m[:, 0]) & (t < steps - 1)
-                resampled.append(now.to(x.dtype))
+                now = due[t] if resample == "always" else (step_ess < ess_threshold) & due[t]
+                resampled.append(now)
                 if not bool(now.any()):
                     continue
-                flat = _ancestor_rows(now, log_w, offsets, keep, generator)
+                # rows where ``now`` is set continue from their systematic resampling's
+                # ancestors and restart their weights; the other rows keep their particles
+                now = now.unsqueeze(1)
+                ancestors = torch.where(now, _systematic_ancestors(w, generator), keep)
+                flat = (ancestors + offsets).view(-1)
                 z = z.index_select(0, flat)
-                log_w = torch.where(now.unsqueeze(1), torch.zeros_like(log_w), log_w)
+                log_w = log_w.masked_fill(now, 0.0)
             # γ's state carries gradients: select its rows outside no_grad
             recurrent = map_state(lambda s, rows=flat: s.index_select(0, rows), recurrent)
 
@@ -847,7 +896,7 @@ class VRNN(SequenceModel):
         incr = (log_prior + log_lik - log_q).view(steps, b, k) * real
         log_q = log_q.view(steps, b, k) * real
         if smc:
-            resampled_t = torch.stack(resampled)  # [T, B]
+            resampled_t = torch.stack(resampled).to(x.dtype)  # [T, B]
             log_z = _segment_log_means(incr, resampled_t)
             wake_phi = (torch.stack(filtering) * log_q).sum(-1).sum(0)
             ess_t = torch.stack(ess)
@@ -897,9 +946,9 @@ class VRNN(SequenceModel):
         state) -> (h_t [BK, hidden], state) equal to :meth:`_advance` on [x_t, y_{t-1}, z_{t-1}],
         with y_{-1} = ``y_before`` [B, output_size].
 
-        A GRU steps by PyTorch's gate equations (r | u | n) written out, which skips the
-        sequence model's per-call checks and state packing; other recurrences step as in
-        :meth:`_advance`.
+        A GRU steps by ``torch.gru_cell`` (the cell ``nn.GRU`` runs, the same numbers), which
+        skips the sequence model's per-call checks and state packing; other recurrences step
+        as in :meth:`_advance`.
         """
         from flymimic.nn.rnn import GRU
 
@@ -915,49 +964,14 @@ class VRNN(SequenceModel):
 
             return step
 
-        rnn, n = gru.rnn, gru.units
-        w_i, b_i = rnn.weight_ih_l0.t(), rnn.bias_ih_l0
-        w_h, b_h = rnn.weight_hh_l0.t(), rnn.bias_hh_l0
+        rnn = gru.rnn
+        weights = (rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0)
 
         def gru_step(t: int, z: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-            # the input map stays one product per step (not x's part for all steps at once), so
-            # its gradient sums in the order of the step-by-step computation
-            gi_rz, gi_n = torch.addmm(b_i, torch.cat([xy[t], z], -1), w_i).split([2 * n, n], 1)
-            gh_rz, gh_n = torch.addmm(b_h, s, w_h).split([2 * n, n], 1)
-            r, u = torch.sigmoid(gi_rz + gh_rz).chunk(2, 1)
-            candidate = torch.tanh(gi_n + r * gh_n)
-            s = candidate + u * (s - candidate)  # (1 - u) n + u s
+            s = torch.gru_cell(torch.cat([xy[t], z], -1), s, *weights)
             return gru.readout(s), s
 
         return gru_step
-
-
-def _due_rows(
-    resample: str, ess: torch.Tensor, ess_threshold: float, mask_t: torch.Tensor
-) -> torch.Tensor:
-    """[B] rows whose particles resample after this step: every row ("always") or those whose
-    ESS / K fell below ``ess_threshold`` ("ess"); never a row whose step is padding."""
-    if resample == "always":
-        now = torch.ones_like(ess, dtype=torch.bool)
-    else:
-        now = ess < ess_threshold
-    return now & (mask_t > 0)
-
-
-def _ancestor_rows(
-    now: torch.Tensor,
-    log_w: torch.Tensor,
-    offsets: torch.Tensor,
-    keep: torch.Tensor,
-    generator: torch.Generator | None,
-) -> torch.Tensor:
-    """The particle rows [B*K] to continue from: for the rows where ``now`` [B] is set, the
-    ancestors of a systematic resampling of their weights ``log_w`` [B, K] (``offsets`` [B, 1]
-    = b * K maps a row's ancestors to particle rows); the other rows keep their particles
-    (``keep`` [B, K] = 0 .. K-1)."""
-    ancestors = systematic_resample(log_w.detach(), generator)
-    ancestors = torch.where(now.unsqueeze(1), ancestors, keep)
-    return (ancestors + offsets).reshape(-1)
 
 
 def _segment_log_means(incr: torch.Tensor, resampled: torch.Tensor) -> torch.Tensor:
