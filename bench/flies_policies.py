@@ -17,12 +17,18 @@ the same machine load; the figure is the median over ``--repeats`` rounds after 
 and ``vs srnn`` is each row's sequences/s over srnn's in the same run. One torch thread by
 default, as ``flymimic flies benchmark`` trains. Writes bench/flies_policies.json.
 
-    python bench/flies_policies.py [--repeats 7] [--models vrnn_mixed:rws_smc srnn]
+``--reference`` also times every VRNN row with the step-by-step bound that ``VRNN.bound``
+replaced (``reference_bound`` of tests/nn/test_vrnn_bound_parity.py, which holds the two to
+the same numbers), in the same rounds; ``speedup`` is its step time over the row's.
+
+    python bench/flies_policies.py [--repeats 7] [--models vrnn_mixed:rws_smc srnn] [--reference]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib.util
 import json
 import platform
 import tempfile
@@ -46,6 +52,7 @@ ROWS = (
     "cfc:gaussian_nll",
 )
 PEER = "srnn:exact_nll"
+REFERENCE = " (step by step)"
 
 
 def training_batch(profile, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -115,6 +122,28 @@ def train_step(row: str, profile, batch: dict[str, torch.Tensor]) -> Callable[[]
             opt.step()
 
     step.parameters = sum(p.numel() for p in model.parameters())  # type: ignore[attr-defined]
+    step.model = model  # type: ignore[attr-defined]
+    return step
+
+
+def reference_bound():
+    """The step-by-step VRNN bound of the parity test, with ``VRNN.bound``'s signature."""
+    path = Path(__file__).parents[1] / "tests" / "nn" / "test_vrnn_bound_parity.py"
+    spec = importlib.util.spec_from_file_location("vrnn_bound_parity", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)  # type: ignore[union-attr]
+
+    def bound(model, x, y, particles=8, resample="never", ess_threshold=0.5, mask=None, **kw):
+        if kw.pop("timespans", None) is not None or kw.pop("state", None) is not None:
+            raise ValueError("the step-by-step reference takes no timespans or state")
+        return module.reference_bound(model, x, y, particles, resample, ess_threshold, mask, **kw)
+
+    return bound
+
+
+def with_reference_bound(step: Callable[[], None], model) -> Callable[[], None]:
+    """``step`` with ``model.bound`` the step-by-step reference."""
+    model.bound = functools.partial(reference_bound(), model)
     return step
 
 
@@ -134,6 +163,11 @@ def _arguments() -> argparse.Namespace:
         help="benchmark profile whose window, batch and sizes are used",
     )
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--reference",
+        action="store_true",
+        help="also time every VRNN row with the step-by-step bound it replaced",
+    )
     parser.add_argument("--out", default=str(Path(__file__).with_suffix(".json")))
     return parser.parse_args()
 
@@ -146,12 +180,16 @@ def _print_table(profile, results: list[dict], repeats: int) -> None:
     )
     print(
         f"{'model':<14} {'objective':<13} {'params':>7} {'step ms':>8} {'seq/s':>7} {'vs srnn':>8}"
+        + ("  step-by-step ms  speedup" if any("speedup" in r for r in results) else "")
     )
     for r in results:
-        print(
+        line = (
             f"{r['model']:<14} {r['objective']:<13} {r['parameters']:>7,} "
             f"{r['step_ms']:>8.0f} {r['sequences_per_s']:>7.1f} {r['vs_srnn']:>7.2f}x"
         )
+        if "speedup" in r:
+            line += f"  {r['reference_step_ms']:>15.0f}  {r['speedup']:>6.2f}x"
+        print(line)
 
 
 def main() -> None:
@@ -161,6 +199,10 @@ def main() -> None:
     rows = list(dict.fromkeys([*args.models, PEER]))  # srnn is the peer of every row
     batch = training_batch(profile)
     steps = {r: train_step(r, profile, batch) for r in rows}
+    if args.reference:
+        for r in [r for r in rows if r.startswith("vrnn")]:
+            reference = train_step(r, profile, batch)
+            steps[r + REFERENCE] = with_reference_bound(reference, reference.model)
     seconds = interleaved_medians(steps, args.repeats)
     b = profile.batch_size
     results = []
@@ -177,6 +219,9 @@ def main() -> None:
                 "vs_srnn": rate / (b / seconds[PEER]),
             }
         )
+        if r + REFERENCE in seconds:
+            results[-1]["reference_step_ms"] = 1000 * seconds[r + REFERENCE]
+            results[-1]["speedup"] = seconds[r + REFERENCE] / seconds[r]
     _print_table(profile, results, args.repeats)
     meta = {
         "profile": profile.name,
@@ -191,6 +236,7 @@ def main() -> None:
         "processor": platform.processor(),
         "repeats": args.repeats,
         "peer": PEER,
+        "reference": "step-by-step VRNN bound" if args.reference else None,
     }
     Path(args.out).write_text(json.dumps({"meta": meta, "rows": results}, indent=2))
 
