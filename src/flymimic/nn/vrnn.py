@@ -434,13 +434,129 @@ def systematic_resample(
     log_w: torch.Tensor, generator: torch.Generator | None = None
 ) -> torch.Tensor:
     """Ancestor indices [B, K] by systematic resampling of the normalised weights of log_w."""
-    b, k = log_w.shape
-    cdf = log_w.softmax(-1).cumsum(-1)
+    return _systematic_ancestors(log_w.softmax(-1), generator)
+
+
+def _systematic_ancestors(w: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    """:func:`systematic_resample` of normalised weights w [B, K]."""
+    b, k = w.shape
+    cdf = w.cumsum(-1)
     cdf[:, -1] = 1.0
-    u = (
-        uniform((b, 1), log_w, generator) + torch.arange(k, device=log_w.device, dtype=log_w.dtype)
-    ) / k
-    return torch.searchsorted(cdf.contiguous(), u.contiguous()).clamp_max(k - 1)
+    u = (uniform((b, 1), w, generator) + torch.arange(k, device=w.device, dtype=w.dtype)) / k
+    return torch.searchsorted(cdf, u).clamp_max(k - 1)
+
+
+class _ParticleHeads:
+    """q's draw and, for SMC, the detached log weights, inside :meth:`VRNN.bound`'s loop over
+    steps (no gradients: call under no_grad). The first layers of q, the prior and the decoder
+    all read h_t: their h_t columns are one product; q's [x_t, y_t] columns come precomputed
+    (``proposal_rest`` [T, B*K, head]) and the decoder's z_t columns are added once z_t is
+    drawn. The layers are called as functions, skipping the modules' call machinery."""
+
+    def __init__(self, model: VRNN, proposal_rest: torch.Tensor, weights: bool):
+        self.model, h = model, model.units
+        with torch.no_grad():
+            firsts = [model.proposal[0].weight[:, :h]]
+            self.widths = [firsts[0].shape[0]]
+            rest = [proposal_rest.detach()]
+            if weights:
+                prior, decoder = model.prior[0], model.decoder[0]
+                firsts += [prior.weight, decoder.weight[:, :h]]
+                self.widths += [prior.weight.shape[0], decoder.weight.shape[0]]
+                steps, rows = proposal_rest.shape[:2]
+                rest += [b.expand(steps, rows, -1) for b in (prior.bias, decoder.bias)]
+                self.decoder_z = decoder.weight[:, h:].t().detach()
+            self.first_h = torch.cat(firsts).t().detach()
+            self.first_rest = torch.cat(rest, -1).unbind(0)
+        self.proposal, self.prior, self.decoder = (
+            [_as_function(m) for m in list(net)[1:]]
+            for net in (model.proposal, model.prior, model.decoder)
+        )
+
+    def first_layers(self, t: int, h: torch.Tensor):
+        """(q's parameters [BK, param], the prior's and the decoder's first-layer partial sums
+        (None without weights)) for step t."""
+        pre = torch.addmm(self.first_rest[t], h, self.first_h)
+        parts = pre.split(self.widths, 1) if len(self.widths) > 1 else (pre, None, None)
+        return (_apply(self.proposal, parts[0]), *parts[1:])
+
+    def log_weight(
+        self,
+        q_params: torch.Tensor,
+        prior_pre: torch.Tensor,
+        decoder_pre: torch.Tensor,
+        z: torch.Tensor,
+        y_t: torch.Tensor,
+    ) -> torch.Tensor:
+        """log p(z_t|h_t) - log q(z_t|...) + log p(y_t|h_t,z_t) [BK], the densities of
+        ``LatentSpace.log_prob`` and ``ActionDecoder.log_prob`` in fewer operations (this
+        loop is where the time goes): an independent latent is scored under the prior and q
+        at once, their parameters stacked, the Gaussians' −½ log 2π cancelling between the
+        two; a binary variable with logit a has log p(s) = log σ((2s − 1) a)."""
+        model, latent = self.model, self.model.latent
+        p_params = _apply(self.prior, prior_pre)
+        if latent.conditional:
+            log_ratio = latent.log_prob(p_params, z, model.prior_coupling) - latent.log_prob(
+                q_params, z, model.proposal_coupling
+            )
+        else:
+            log_p, log_q = _latent_log_density(latent, torch.stack([p_params, q_params]), z)
+            log_ratio = log_p - log_q
+        decoded = _apply(self.decoder, torch.addmm(decoder_pre, z, self.decoder_z))
+        return log_ratio + _action_log_density(model.action, decoded, y_t)
+
+
+def _gaussian_nll(z: torch.Tensor, mean: torch.Tensor, raw: torch.Tensor, min_std: float):
+    """−log N(z; mean, std²) − ½ log 2π per dimension, summed over the last axis, with
+    std = softplus(raw) + min_std."""
+    std = F.softplus(raw) + min_std
+    u = (z - mean) / std
+    return torch.addcmul(std.log(), u, u, value=0.5).sum(-1)
+
+
+def _latent_log_density(latent: LatentSpace, params: torch.Tensor, z: torch.Tensor):
+    """``latent.log_prob(params, z)`` of an independent latent, less G/2 log 2π: [..., N]."""
+    g = latent.gaussian
+    mean, raw, logits = params.split([g, g, params.shape[-1] - 2 * g], -1)
+    total = -_gaussian_nll(z[..., :g], mean, raw, latent.min_std) if g else 0.0
+    if latent.discrete:
+        if latent.kind == "bernoulli":
+            sign = z[..., g + 1 :: 2] * 2 - 1  # the one-hot's second column: s
+            total = total + F.logsigmoid(logits * sign).sum(-1)
+        else:
+            log_p = logits.unflatten(-1, (latent.discrete, latent.classes)).log_softmax(-1)
+            total = total + (latent._one_hot(z) * log_p).sum((-1, -2))
+    return total
+
+
+def _action_log_density(action: ActionDecoder, params: torch.Tensor, y: torch.Tensor):
+    """``action.log_prob(params, y)``: [N]."""
+    m, d = action.components, action.size
+    constant = 0.5 * d * LOG_2PI
+    if action.kind == "gaussian":
+        mean, raw = params.chunk(2, -1)
+        return -_gaussian_nll(y, mean, raw, action.min_std) - constant
+    logits, mean, raw = params.split([m, m * d, m * d], -1)
+    nll = _gaussian_nll(
+        y.unsqueeze(-2), mean.unflatten(-1, (m, d)), raw.unflatten(-1, (m, d)), action.min_std
+    )
+    return (logits.log_softmax(-1) - nll).logsumexp(-1) - constant
+
+
+def _as_function(module: nn.Module):
+    """A head layer (Linear or ELU, see ``_mlp``) as a plain function of its input."""
+    if isinstance(module, nn.Linear):
+        weight, bias = module.weight, module.bias
+        return lambda v: F.linear(v, weight, bias)
+    if isinstance(module, nn.ELU):
+        return F.elu
+    return module
+
+
+def _apply(layers, v: torch.Tensor) -> torch.Tensor:
+    for layer in layers:
+        v = layer(v)
+    return v
 
 
 # ----------------------------------------------------------------------------- model
@@ -529,10 +645,17 @@ class VRNN(SequenceModel):
 
     def _advance(self, x_t: torch.Tensor, state: VRNNState, timespan) -> tuple[torch.Tensor, State]:
         """h_t = γ(h_{t-1}, [x_t, y_{t-1}, z_{t-1}])."""
-        inputs = torch.cat([x_t, state.y, state.z], -1)
+        return self._advance_inputs(
+            torch.cat([x_t, state.y, state.z], -1), state.recurrent, timespan
+        )
+
+    def _advance_inputs(
+        self, inputs: torch.Tensor, recurrent: State, timespan
+    ) -> tuple[torch.Tensor, State]:
+        """γ on its input [x_t, y_{t-1}, z_{t-1}] already put together."""
         if not self.continuous_time:
             timespan = None
-        return self.recurrence.step(inputs, state.recurrent, timespan)
+        return self.recurrence.step(inputs, recurrent, timespan)
 
     # ----------------------------------------------------------------- generation
     def step(
@@ -682,88 +805,187 @@ class VRNN(SequenceModel):
         trajectory weights w̄ (eq. 6-7). ``resample="ess"`` / ``"always"``: SMC, see the module
         docstring. ``relaxed_temperature`` (only with resample "never"): the relaxed ELBO/IWAE, see
         :meth:`propose`. All weights in ``wake_phi`` are detached; no score-function term.
+
+        **How it is computed.** The numbers are those of :meth:`propose` applied step by step
+        (``tests/nn/test_vrnn_bound_parity.py`` holds the two together), but only what the
+        recurrence needs runs inside the loop over t: γ (with gradients), q and the draw of
+        z_t (no gradient: exact samples carry none; q's first layer applies its [x_t, y_t]
+        columns to all steps at once, on the B rows rather than the B*K particles) and, for
+        SMC, the detached weights that decide the resampling. The densities that enter the
+        bound (prior, decoder, q) are evaluated once after the loop on the stacked h_{1:T},
+        z_{1:T}, so their graph and backward pass are a few large operations instead of T
+        small ones; the SMC estimate sums each weight segment (the steps between two
+        resamplings of a row) from the recorded resampling steps.
         """
         self._check_bound(x, y, particles, resample, relaxed_temperature)
         b, steps, k = x.shape[0], x.shape[1], particles
         mask = x.new_ones(b, steps) if mask is None else mask.to(x.dtype)
         timespans = self._check_timespans(timespans, b, steps, x)
-        rep = lambda t: t.repeat_interleave(k, 0)  # noqa: E731  row b -> rows b*K..b*K+K-1
-        state = map_state(rep, self._state(state, x))
-        xs, ys = rep(x), rep(y)
+        state = self._state(state, x)
+        gamma = self._teacher_forced_recurrence(x, y, state.y, timespans, k)
+        proposal_rest = self._proposal_rest(x, y, k)  # [T, B*K, head]
+        rest_steps = proposal_rest.unbind(0)  # (a full-size zero gradient per slice [t])
+        rep_steps = lambda t: t.transpose(0, 1).repeat_interleave(k, 1)  # noqa: E731 [B,T,.]->[T,BK,.]
+        xs, ys = rep_steps(x), rep_steps(y)
         offsets = torch.arange(b, device=x.device).unsqueeze(1) * k
-        proposal = {
-            "generator": generator,
-            "detach_proposal_input": detach_proposal_input,
-            "relaxed_temperature": relaxed_temperature,
-        }
-        # log_w: accumulated since the last resampling
-        log_w, log_q_path = x.new_zeros(b, k), x.new_zeros(b, k)
-        log_z, wake_phi = x.new_zeros(b), x.new_zeros(b)
-        ess, resampled, latents = [], [], []
+        keep = torch.arange(k, device=x.device).expand(b, k)  # the ancestors of no resampling
+        latent, tau, smc = self.latent, relaxed_temperature, resample != "never"
+        q_coupling, p_coupling = self.proposal_coupling, self.prior_coupling
+        recurrent = map_state(lambda s: s.repeat_interleave(k, 0), state.recurrent)
+        z = state.z.repeat_interleave(k, 0)
+        hs, zs, q_steps, values = [], [], [], []
+        # SMC only: log weights since the last resampling, filtering weights, ESS, resamplings
+        log_w = x.new_zeros(b, k)
+        filtering, ess, resampled = [], [], []
+        heads = None if tau is not None else _ParticleHeads(self, proposal_rest, smc)
+        mask_steps = mask.t().unsqueeze(-1).unbind(0)  # [B, 1] per step
+        # [B] per step: may resample (never on padding, and never after the last step: the
+        # final segment is closed after the loop)
+        due = ((mask > 0) & (torch.arange(steps, device=x.device) < steps - 1)).t().unbind(0)
         for t in range(steps):
-            dt = None if timespans is None else rep(timespans[:, t])
-            state, terms = self.propose(xs[:, t], ys[:, t], state, dt, **proposal)
-            m = mask[:, t : t + 1]
-            incr = (terms["log_prior"] + terms["log_lik"] - terms["log_q"]).view(b, k) * m
-            log_q = terms["log_q"].view(b, k) * m
-            if return_latents:
-                latents.append(terms["z"].view(b, k, -1))
-            log_w = log_w + incr
-            step_ess = normalised_ess(log_w.detach())
-            ess.append(step_ess)
-            if resample == "never":
-                log_q_path = log_q_path + log_q
-                resampled.append(torch.zeros_like(log_z))
+            h, recurrent = gamma(t, z, recurrent)
+            hs.append(h)
+            if tau is not None:
+                h_q = h.detach() if detach_proposal_input else h
+                q_params = self._proposal_head(h_q, rest_steps[t])
+                z, value = latent.relaxed_sample(q_params, tau, generator, q_coupling)
+                q_steps.append(q_params)
+                values.append(value)
+                zs.append(z)
                 continue
-            wake_phi = wake_phi + (log_w.detach().softmax(-1) * log_q).sum(-1)
-            # the final segment is closed after the loop, so the last step never resamples
-            now = _due_rows(resample, step_ess, ess_threshold, m[:, 0]) & (t < steps - 1)
-            resampled.append(now.to(x.dtype))
-            if bool(now.any()):
-                log_w, log_z, state = _resample_rows(now, log_w, log_z, state, offsets, generator)
-        log_z = log_z + log_w.logsumexp(-1) - math.log(k)
-        if resample == "never":
-            wake_phi = (log_w.detach().softmax(-1) * log_q_path).sum(-1)
+            with torch.no_grad():
+                q_params, p_pre, d_pre = heads.first_layers(t, h.detach())
+                z = latent.sample(q_params, generator, q_coupling)
+                zs.append(z)
+                if not smc:
+                    continue
+                m = mask_steps[t]
+                log_w = log_w + heads.log_weight(q_params, p_pre, d_pre, z, ys[t]).view(b, k) * m
+                w = log_w.softmax(-1)
+                filtering.append(w)
+                step_ess = 1.0 / (w**2).sum(-1) / k  # normalised_ess(log_w)
+                ess.append(step_ess)
+                now = due[t] if resample == "always" else (step_ess < ess_threshold) & due[t]
+                resampled.append(now)
+                if not bool(now.any()):
+                    continue
+                # rows where ``now`` is set continue from their systematic resampling's
+                # ancestors and restart their weights; the other rows keep their particles
+                now = now.unsqueeze(1)
+                ancestors = torch.where(now, _systematic_ancestors(w, generator), keep)
+                flat = (ancestors + offsets).view(-1)
+                z = z.index_select(0, flat)
+                log_w = log_w.masked_fill(now, 0.0)
+            # γ's state carries gradients: select its rows outside no_grad
+            recurrent = map_state(lambda s, rows=flat: s.index_select(0, rows), recurrent)
+
+        # the terms of every step at once: [T, B*K, .] -> log densities [T, B, K]
+        h_all, z_all = torch.stack(hs), torch.stack(zs)
+        p_params = self.prior(h_all)
+        log_lik = self.action.log_prob(self.decoder(torch.cat([h_all, z_all], -1)), ys)
+        if tau is not None:
+            q_params, value = torch.stack(q_steps), torch.stack(values)
+            log_q = latent.relaxed_log_prob(q_params, value, tau, q_coupling)
+            log_prior = latent.relaxed_log_prob(p_params, value, tau, p_coupling)
+        else:
+            h_q = h_all.detach() if detach_proposal_input else h_all
+            q_params = self.proposal(self._proposal_input(h_q, xs, ys))
+            log_q = latent.log_prob(q_params, z_all, q_coupling)
+            log_prior = latent.log_prob(p_params, z_all, p_coupling)
+        real = mask.t().unsqueeze(-1)  # [T, B, 1]
+        incr = (log_prior + log_lik - log_q).view(steps, b, k) * real
+        log_q = log_q.view(steps, b, k) * real
+        if smc:
+            resampled_t = torch.stack(resampled).to(x.dtype)  # [T, B]
+            log_z = _segment_log_means(incr, resampled_t)
+            wake_phi = (torch.stack(filtering) * log_q).sum(-1).sum(0)
+            ess_t = torch.stack(ess)
+        else:
+            path = incr.cumsum(0)  # log w after each step
+            log_w = path[-1]
+            log_z = log_w.logsumexp(-1) - math.log(k)
+            wake_phi = (log_w.detach().softmax(-1) * log_q.sum(0)).sum(-1)
+            ess_t = normalised_ess(path.detach())
+            resampled_t = torch.zeros_like(ess_t)
         return ParticleEstimate(
             log_marginal=log_z,
             wake_phi=wake_phi,
             log_weights=log_w.detach(),
-            ess=torch.stack(ess, 1),
-            resampled=torch.stack(resampled, 1),
-            state=state,
-            latents=torch.stack(latents, 2) if return_latents else None,
+            ess=ess_t.t(),
+            resampled=resampled_t.t(),
+            state=VRNNState(recurrent, z, ys[-1]),
+            latents=z_all.view(steps, b, k, -1).permute(1, 2, 0, 3) if return_latents else None,
         )
 
+    def _proposal_rest(self, x: torch.Tensor, y: torch.Tensor, k: int) -> torch.Tensor:
+        """The part of q's first layer that reads [x_t, y_t] (or x_t) and its bias, for all
+        steps, repeated over the K particles of each row: [T, B*K, head]. q's first layer reads
+        [h_t, x_t, y_t]; its h_t columns are applied by :meth:`_proposal_head`."""
+        first = self.proposal[0]
+        rest = x if self.config.proposal == "paper" else torch.cat([x, y], -1)
+        pre = F.linear(rest, first.weight[:, self.units :], first.bias)
+        return pre.transpose(0, 1).repeat_interleave(k, 1)
 
-def _due_rows(
-    resample: str, ess: torch.Tensor, ess_threshold: float, mask_t: torch.Tensor
-) -> torch.Tensor:
-    """[B] rows whose particles resample after this step: every row ("always") or those whose
-    ESS / K fell below ``ess_threshold`` ("ess"); never a row whose step is padding."""
-    if resample == "always":
-        now = torch.ones_like(ess, dtype=torch.bool)
-    else:
-        now = ess < ess_threshold
-    return now & (mask_t > 0)
+    def _proposal_head(self, h: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:
+        """q's parameters from h_t [BK, hidden] and its first layer's other part ``rest``
+        (from :meth:`_proposal_rest`): the same as ``self.proposal(self._proposal_input(...))``."""
+        out = torch.addmm(rest, h, self.proposal[0].weight[:, : self.units].t())
+        for i in range(1, len(self.proposal)):
+            out = self.proposal[i](out)
+        return out
+
+    def _teacher_forced_recurrence(
+        self,
+        x: torch.Tensor,
+        y: torch.Tensor,
+        y_before: torch.Tensor,
+        timespans: torch.Tensor | None,
+        k: int,
+    ):
+        """γ over a teacher-forced window for K particles per row: a function (t, z_{t-1} [BK, z],
+        state) -> (h_t [BK, hidden], state) equal to :meth:`_advance` on [x_t, y_{t-1}, z_{t-1}],
+        with y_{-1} = ``y_before`` [B, output_size].
+
+        A GRU steps by ``torch.gru_cell`` (the cell ``nn.GRU`` runs, the same numbers), which
+        skips the sequence model's per-call checks and state packing; other recurrences step
+        as in :meth:`_advance`.
+        """
+        from flymimic.nn.rnn import GRU
+
+        y_prev = torch.cat([y_before.unsqueeze(1), y[:, :-1]], 1)
+        xy = torch.cat([x, y_prev], -1).transpose(0, 1).repeat_interleave(k, 1).unbind(0)
+        gru = self.recurrence
+        if not isinstance(gru, GRU) or (gru.training and gru.dropout.p > 0):
+            spans = None if timespans is None else timespans.repeat_interleave(k, 0)
+
+            def step(t: int, z: torch.Tensor, state: State) -> tuple[torch.Tensor, State]:
+                dt = None if spans is None else spans[:, t]
+                return self._advance_inputs(torch.cat([xy[t], z], -1), state, dt)
+
+            return step
+
+        rnn = gru.rnn
+        weights = (rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0)
+
+        def gru_step(t: int, z: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            s = torch.gru_cell(torch.cat([xy[t], z], -1), s, *weights)
+            return gru.readout(s), s
+
+        return gru_step
 
 
-def _resample_rows(
-    now: torch.Tensor,
-    log_w: torch.Tensor,
-    log_z: torch.Tensor,
-    state: VRNNState,
-    offsets: torch.Tensor,
-    generator: torch.Generator | None,
-) -> tuple[torch.Tensor, torch.Tensor, VRNNState]:
-    """For the rows where ``now`` [B] is set: close the weight segment into log Ẑ [B], resample
-    the particles (systematic; ``offsets`` [B, 1] = b * K maps a row's ancestors to state rows)
-    and reset their log weights [B, K] to 0. The other rows keep theirs."""
-    k = log_w.shape[1]
-    log_z = log_z + torch.where(now, log_w.logsumexp(-1) - math.log(k), torch.zeros_like(log_z))
-    ancestors = systematic_resample(log_w.detach(), generator)
-    keep = torch.arange(k, device=log_w.device).expand(*log_w.shape)
-    ancestors = torch.where(now.unsqueeze(1), ancestors, keep)
-    flat = (ancestors + offsets).reshape(-1)
-    state = map_state(lambda s: s.index_select(0, flat), state)
-    log_w = torch.where(now.unsqueeze(1), torch.zeros_like(log_w), log_w)
-    return log_w, log_z, state
+def _segment_log_means(incr: torch.Tensor, resampled: torch.Tensor) -> torch.Tensor:
+    """The SMC estimate log Ẑ [B] = Σ over the weight segments of log (1/K) Σ_k W^k.
+
+    incr [T, B, K]: incremental log weights; resampled [T, B]: 1 after the steps that closed a
+    segment (the last segment closes at the end). W^k is the sum of a segment's incr, added in
+    the order of the steps, as the loop over t accumulates it.
+    """
+    steps, b, k = incr.shape
+    segment = (resampled.cumsum(0) - resampled).long()  # [T, B] the segment each step is in
+    index = (torch.arange(b, device=incr.device) * steps + segment).reshape(-1)
+    sums = incr.new_zeros(b * steps, k).index_add(0, index, incr.reshape(steps * b, k))
+    used = torch.zeros(b * steps, dtype=torch.bool, device=incr.device)
+    used[index] = True
+    closed = torch.where(used, sums.logsumexp(-1) - math.log(k), torch.zeros_like(sums[:, 0]))
+    return closed.view(b, steps).sum(-1)
