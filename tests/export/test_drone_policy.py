@@ -39,14 +39,17 @@ def test_onnx_commands_equal_the_learned_policy_over_200_frames(drone_onnx):
 
 
 @pytest.mark.slow
-def test_a_fresh_small_policy_at_the_head_resolution_agrees_too(tmp_path):
+@pytest.mark.parametrize(
+    "core,hparams", [("ltc", {"units": 8}), ("ncp", {"output_scale": 3.0})], ids=["ltc", "ncp"]
+)
+def test_a_fresh_small_policy_at_the_head_resolution_agrees_too(tmp_path, core, hparams):
     from flymimic.drone.policies.learned import LearnedPolicy, pixel_policy_model
 
     torch.manual_seed(0)
-    model = pixel_policy_model("ltc", height=72, width=128, units=8)
+    model = pixel_policy_model(core, height=72, width=128, **hparams)
     direct = LearnedPolicy(model, [0.5, 0.0, 0.0, 0.0], [2.0, 0.1, 0.1, 0.3])
     graph = drone_policy_graph(direct, frame_size=(72, 128))
-    exported = load_onnx_policy(write_graph(graph, "onnx", tmp_path / "ltc.onnx"))
+    exported = load_onnx_policy(write_graph(graph, "onnx", tmp_path / f"{core}.onnx"))
     direct.reset()
     exported.reset()
     for f, dt in _frames(1, steps=20):

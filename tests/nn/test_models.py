@@ -235,3 +235,43 @@ def test_sparse_cfc_output_map_reaches_beyond_the_motor_neurons_range(mixed_memo
     assert torch.allclose(y_step, y_mapped[:, 0], atol=1e-6)
     with pytest.raises(ValueError, match="output_mapping must be one of"):
         _model("sparse_cfc", output_mapping="tanh")
+
+
+@pytest.mark.parametrize("name", ["ltc", "ncp", "sparse_cfc"])
+def test_output_scale_multiplies_the_motor_states_at_initialisation(name):
+    # the motor neurons' states lie in about (-1, 1): a scale s lets a fresh model's outputs
+    # reach +- s (z-scored drone labels reach 3-5 std), everything else initialised as before
+    default, scaled = _model(name), _model(name, output_scale=3.0)
+    weight = "readout.weight" if name == "sparse_cfc" else "output_w"
+    default_params, scaled_params = default.state_dict(), scaled.state_dict()
+    assert torch.equal(default_params[weight], torch.ones(OUT))  # ncps's initial value
+    assert torch.equal(scaled_params[weight], torch.full((OUT,), 3.0))
+    for key, value in default_params.items():
+        if key != weight:
+            assert torch.equal(scaled_params[key], value), key
+    x = 50 * torch.randn(2, 6, IN)
+    with torch.no_grad():
+        y, state = default(x)
+        y_scaled, state_scaled = scaled(x)
+        y_step, _ = scaled.step(x[:, 0], None, None)
+    assert _state_close(state, state_scaled)  # the motor states themselves are unchanged
+    assert torch.allclose(y_scaled, 3.0 * y, atol=1e-6)
+    assert y.abs().max() <= 1.0  # the motor states' own range
+    assert torch.allclose(y_step, y_scaled[:, 0], atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["ncp", "sparse_cfc"])
+def test_output_scale_is_refused_without_an_output_map_or_when_not_positive(name):
+    with pytest.raises(ValueError, match="needs output_mapping"):
+        _model(name, output_mapping="none", output_scale=2.0)
+    with pytest.raises(ValueError, match="output_scale must be > 0"):
+        _model(name, output_scale=0.0)
+    assert _model(name, output_mapping="none").name == name  # the default scale needs no map
+
+
+def test_output_scale_survives_a_checkpoint(tmp_path):
+    model = _model("ncp", output_scale=3.0)
+    flymimic.save(model, tmp_path / "m")
+    loaded = flymimic.load(tmp_path / "m")
+    assert loaded.config.output_scale == 3.0
+    assert torch.equal(loaded.output_w, model.output_w)

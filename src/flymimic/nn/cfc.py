@@ -288,6 +288,9 @@ class SparseCfCConfig:
     # the motor neurons' states lie in (-1, 1); "affine" scales and shifts each one to its
     # output, as ncps's LTC does (output_w, output_b); "none" is ncps's WiredCfCCell exactly
     output_mapping: str = "affine"  # affine | linear | none
+    # the affine/linear map's initial scale (1: identity, ncps's outputs): a fresh model's
+    # outputs reach about +- output_scale, as the LTC's output_scale
+    output_scale: float = 1.0
 
 
 _OUTPUT_MAPPINGS = ("affine", "linear", "none")
@@ -332,6 +335,13 @@ class SparseCfC(SequenceModel):
                 f"sparse_cfc: output_mapping must be one of {_OUTPUT_MAPPINGS}, "
                 f"got {c.output_mapping!r}"
             )
+        if not c.output_scale > 0:
+            raise ValueError(f"sparse_cfc: output_scale must be > 0, got {c.output_scale}")
+        if c.output_mapping == "none" and c.output_scale != 1.0:
+            raise ValueError(
+                f"sparse_cfc: output_scale {c.output_scale} needs output_mapping 'affine' or "
+                "'linear' (with 'none' the outputs are the motor states themselves)"
+            )
         self.wiring = wiring = _sparse_wiring(c, input_size, output_size)
         self.units = wiring.units
         layers = [wiring.neurons_of_layer(i) for i in range(wiring.num_layers)]
@@ -354,11 +364,14 @@ class SparseCfC(SequenceModel):
             )
             in_features = len(neurons)
         self.memory = MemoryCell(input_size, self.units, c.forget_bias) if c.mixed_memory else None
-        # identity at initialisation, so a fresh model computes what ncps's would
+        # identity at initialisation for output_scale 1, so a fresh model computes what
+        # ncps's would
         self.readout = (
             nn.Identity()
             if c.output_mapping == "none"
-            else ElementwiseAffine(output_size, bias=c.output_mapping == "affine")
+            else ElementwiseAffine(
+                output_size, bias=c.output_mapping == "affine", scale=c.output_scale
+            )
         )
 
     def hparams(self) -> dict[str, Any]:

@@ -16,8 +16,10 @@ w/sigma/mu/E between neurons, ``sensory_*`` the same from the inputs. w, g and c
 positive by a softplus (``implicit_param_constraints``, the ncps LTC default) or, if that is
 off, by clipping after each optimiser step (:meth:`LTC.apply_weight_constraints`). Inputs are
 mapped affinely (``input_w``, ``input_b``) and the motor neurons (the first ``output_size``)
-affinely to the outputs (``output_w``, ``output_b``). Absent synapses are masked by the
-wiring's adjacency.
+affinely to the outputs (``output_w``, ``output_b``; ``output_w`` starts at ``output_scale``,
+ncps's 1 by default: a motor state is a convex mix of v_leak and the reversal potentials, so
+in about (-1, 1), and the outputs start within output_b +- output_scale). Absent synapses are
+masked by the wiring's adjacency.
 
 Differences from ncps, on purpose: ``timespans`` of shape [B, T] are applied per sample (ncps
 broadcasts them across neurons for batch > 1); the recurrence is one
@@ -77,6 +79,10 @@ class LTCSolverConfig:
     forget_bias: float = 1.0  # of the mixed-memory LSTM (ncps: 1.0)
     fused: bool = True  # hand-derived backward; False = plain autograd (allows double backward)
     wiring: dict[str, Any] | None = None  # a serialised wiring; overrides the construction
+    # output_w's initial value (ncps: 1). The motor states lie in about (-1, 1), so a fresh
+    # model's outputs reach about output_b +- output_scale: targets wider than that need a
+    # larger scale (or output_w to grow in training)
+    output_scale: float = 1.0
 
 
 @dataclass
@@ -94,6 +100,17 @@ class NCPConfig(LTCSolverConfig):
     recurrent_command_synapses: int = 4  # Table 4.1 (a)
     motor_fanin: int = 6  # Table 4.1 (a)
     seed: int = 22224  # Table 4.1 (a), connection seed
+
+
+def _check_output_scale(name: str, output_mapping: str, output_scale: float) -> None:
+    """An output scale needs an output map to hold it, and must be a positive number."""
+    if not output_scale > 0:
+        raise ValueError(f"{name}: output_scale must be > 0, got {output_scale}")
+    if output_mapping == "none" and output_scale != 1.0:
+        raise ValueError(
+            f"{name}: output_scale {output_scale} needs output_mapping 'affine' or 'linear' "
+            "(with 'none' the outputs are the motor states themselves)"
+        )
 
 
 def _positive(x: torch.Tensor, softplus: bool) -> torch.Tensor:
@@ -116,6 +133,7 @@ class LTC(SequenceModel):
             )
         if config.ode_unfolds < 1:
             raise ValueError(f"{self.name}: ode_unfolds must be >= 1, got {config.ode_unfolds}")
+        _check_output_scale(self.name, config.output_mapping, config.output_scale)
         wiring = Wiring.from_dict(config.wiring) if config.wiring else self._make_wiring()
         wiring.build(input_size)
         if wiring.output_dim != output_size:
@@ -178,7 +196,11 @@ class LTC(SequenceModel):
         c = self.config
         self.input_w = nn.Parameter(torch.ones(i)) if c.input_mapping != "none" else None
         self.input_b = nn.Parameter(torch.zeros(i)) if c.input_mapping == "affine" else None
-        self.output_w = nn.Parameter(torch.ones(m)) if c.output_mapping != "none" else None
+        self.output_w = (
+            nn.Parameter(torch.full((m,), float(c.output_scale)))
+            if c.output_mapping != "none"
+            else None
+        )
         self.output_b = nn.Parameter(torch.zeros(m)) if c.output_mapping == "affine" else None
 
     def hparams(self) -> dict[str, Any]:

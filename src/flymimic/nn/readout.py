@@ -12,12 +12,13 @@ def make_readout(units: int, output_size: int) -> nn.Module:
 
 
 class ElementwiseAffine(nn.Module):
-    """``y * weight + bias``, one scale and shift per output (identity at initialisation): the
-    readout of a model whose outputs are its motor neurons' own bounded states."""
+    """``y * weight + bias``, one scale and shift per output (``weight`` starts at ``scale``,
+    ``bias`` at 0; identity for scale 1): the readout of a model whose outputs are its motor
+    neurons' own bounded states."""
 
-    def __init__(self, size: int, bias: bool = True) -> None:
+    def __init__(self, size: int, bias: bool = True, scale: float = 1.0) -> None:
         super().__init__()
-        self.weight = nn.Parameter(torch.ones(size))
+        self.weight = nn.Parameter(torch.full((size,), float(scale)))
         self.bias = nn.Parameter(torch.zeros(size)) if bias else None
 
     def forward(self, y: torch.Tensor) -> torch.Tensor:

@@ -67,9 +67,13 @@ def test_outputs_are_denormalised_and_frames_resized():
     np.testing.assert_allclose(b, a * 2 + [1, 2, 3, 4], rtol=1e-5)
 
 
-def test_save_load_round_trip_from_checkpoint_and_run_folder(tmp_path):
+@pytest.mark.parametrize(
+    "core,hparams",
+    [("ncp", {}), ("ncp", {"output_scale": 3.0}), ("sparse_cfc", {"output_scale": 3.0})],
+)
+def test_save_load_round_trip_from_checkpoint_and_run_folder(tmp_path, core, hparams):
     torch.manual_seed(0)
-    model = pixel_policy_model("ncp", H, W).eval()
+    model = pixel_policy_model(core, H, W, **hparams).eval()
     best = tmp_path / "run" / "checkpoints" / "best"
     checkpoint.save(model, best)
     (best / "normalisation.json").write_text(
@@ -90,6 +94,7 @@ def test_save_load_round_trip_from_checkpoint_and_run_folder(tmp_path):
         got.reset()
         for f in x:
             np.testing.assert_allclose(got.act(f, 0.1), want.act(f, 0.1), rtol=1e-6, atol=1e-7)
+        assert got.model.core.config.output_scale == hparams.get("output_scale", 1.0)
     policy = PolicyFactory(tmp_path / "run")(seed=0)
     assert isinstance(policy, LearnedPolicy)
 
