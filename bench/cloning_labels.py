@@ -9,8 +9,9 @@ set the target phase of Algorithm 2 trains on) prints:
   upscaled, shows the target from D c: the apparent distance falls from D c_0 to D c_T over the
   T moving frames) against the labelled one;
 - with ``--policy`` (an NCP or Sparse-CfC run folder): the outputs its motor neurons can reach
-  (output_b -/+ |output_w| in normalised units, states in (-1, 1)) in m/s and rad/s, and the
-  loss floor that range sets, per channel, as a fraction of the training labels' variance.
+  (output_b -/+ |output_w| in normalised units, states in (-1, 1); at initialisation
+  -/+ output_scale) in m/s and rad/s, and the loss floor that range sets, per channel, as a
+  fraction of the training labels' variance.
 
     python bench/cloning_labels.py runs/bc_base [--data DATA] [--policy runs/bc_base/policies/ncp]
 """
@@ -84,9 +85,17 @@ def output_range(policy: Path, rec: np.ndarray, both: np.ndarray) -> None:
     norm = json.loads((policy / "checkpoints/best/normalisation.json").read_text())
     mean, std = np.asarray(norm["target_mean"]), np.asarray(norm["target_std"])
     w = load_file(str(policy / "checkpoints/best/model.safetensors"))
-    gain, bias = w["core.output_w"].numpy(), w["core.output_b"].numpy()
+    config = json.loads((policy / "checkpoints/best/config.json").read_text())
+    scale = config["hparams"].get("output_scale", 1.0)
+    # the NCP's output map, or the Sparse-CfC's (an ElementwiseAffine readout)
+    keys = (
+        ("core.output_w", "core.output_b")
+        if "core.output_w" in w
+        else ("core.readout.weight", "core.readout.bias")
+    )
+    gain, bias = (w[k].numpy() for k in keys)
     for name, (g, b) in (
-        ("at initialisation", (np.ones(4), np.zeros(4))),
+        ("at initialisation", (np.full(4, scale), np.zeros(4))),
         ("trained", (gain, bias)),
     ):
         lo, hi = b - np.abs(g), b + np.abs(g)
