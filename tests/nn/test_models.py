@@ -275,3 +275,21 @@ def test_output_scale_survives_a_checkpoint(tmp_path):
     loaded = flymimic.load(tmp_path / "m")
     assert loaded.config.output_scale == 3.0
     assert torch.equal(loaded.output_w, model.output_w)
+
+
+@pytest.mark.parametrize("name", ["ltc", "ncp"])
+def test_time_unit_divides_the_timespans(name):
+    # timespans in seconds at 10 Hz with time_unit 0.1 integrate as ncps's unit steps do
+    default, framed = _model(name), _model(name, time_unit=0.1)
+    x = torch.randn(2, 6, IN)
+    seconds = 0.1 * (torch.rand(2, 6) + 0.5)
+    with torch.no_grad():
+        y_framed, _ = framed(x, timespans=seconds)
+        y_units, _ = default(x, timespans=seconds / 0.1)
+        y_seconds, _ = default(x, timespans=seconds)
+        y_step, _ = framed.step(x[:, 0], None, seconds[:, 0])
+    assert torch.allclose(y_framed, y_units, atol=1e-6)
+    assert not torch.allclose(y_framed, y_seconds, atol=1e-3)
+    assert torch.allclose(y_step, y_framed[:, 0], atol=1e-6)
+    with pytest.raises(ValueError, match="time_unit must be > 0"):
+        _model(name, time_unit=0.0)

@@ -22,7 +22,8 @@ in about (-1, 1), and the outputs start within output_b +- output_scale). Absent
 masked by the wiring's adjacency.
 
 Differences from ncps, on purpose: ``timespans`` of shape [B, T] are applied per sample (ncps
-broadcasts them across neurons for batch > 1); the recurrence is one
+broadcasts them across neurons for batch > 1), in units of ``time_unit`` seconds (dt above is
+timespan / time_unit; ncps: 1); the recurrence is one
 autograd node with a hand-derived backward (``nn/ltc_fused.py``) unless ``fused=False``.
 """
 
@@ -83,6 +84,11 @@ class LTCSolverConfig:
     # model's outputs reach about output_b +- output_scale: targets wider than that need a
     # larger scale (or output_w to grow in training)
     output_scale: float = 1.0
+    # seconds per unit of the ODE's time: a step of timespan t integrates t / time_unit units.
+    # The initial ranges (cm, gleak, w) give time constants of about one unit, ncps's step
+    # when no timespans are given; timespans in seconds at 10 Hz with time_unit 1 make every
+    # neuron ten times slower than that (0.1: one unit per frame)
+    time_unit: float = 1.0
 
 
 @dataclass
@@ -134,6 +140,8 @@ class LTC(SequenceModel):
         if config.ode_unfolds < 1:
             raise ValueError(f"{self.name}: ode_unfolds must be >= 1, got {config.ode_unfolds}")
         _check_output_scale(self.name, config.output_mapping, config.output_scale)
+        if not config.time_unit > 0:
+            raise ValueError(f"{self.name}: time_unit must be > 0, got {config.time_unit}")
         wiring = Wiring.from_dict(config.wiring) if config.wiring else self._make_wiring()
         wiring.build(input_size)
         if wiring.output_dim != output_size:
@@ -230,7 +238,8 @@ class LTC(SequenceModel):
         if self.input_b is not None:
             u = u + self.input_b
         num_s, den_s = self._sensory_terms(u, p)
-        dt = 1.0 if timespans is None else timespans.unsqueeze(-1)  # [B, T, 1]
+        # [B, T, 1] in units of the ODE's time
+        dt = 1.0 if timespans is None else timespans.unsqueeze(-1) / c.time_unit
         cm_t = (p["cm"] / (dt / c.ode_unfolds)).expand_as(num_s)
         if self.memory is None:
             v = self._recurrence(num_s, den_s, cm_t, state, p)
