@@ -40,7 +40,9 @@ def test_onnx_commands_equal_the_learned_policy_over_200_frames(drone_onnx):
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "core,hparams", [("ltc", {"units": 8}), ("ncp", {"output_scale": 3.0})], ids=["ltc", "ncp"]
+    "core,hparams",
+    [("ltc", {"units": 8}), ("ncp", {"output_scale": 3.0, "time_unit": 0.1})],
+    ids=["ltc", "ncp"],
 )
 def test_a_fresh_small_policy_at_the_head_resolution_agrees_too(tmp_path, core, hparams):
     from flymimic.drone.policies.learned import LearnedPolicy, pixel_policy_model

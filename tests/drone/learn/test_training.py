@@ -53,3 +53,44 @@ def test_an_override_wins_over_the_table_and_leaves_the_rest_of_it():
 def test_a_core_outside_the_table_trains_at_the_run_config_defaults():
     t, default = _config("gru").train, TrainSection()
     assert (t.lr, t.lr_decay, t.weight_decay) == (default.lr, default.lr_decay, 0.0)
+
+
+def test_wired_cores_train_with_their_drone_settings():
+    from flymimic.drone.learn.training import CORE_HPARAMS
+    from flymimic.drone.policies.learned import pixel_policy_model
+
+    assert CORE_HPARAMS == {
+        "ncp": {"output_scale": 3.0, "time_unit": 0.1},
+        "sparse_cfc": {"output_scale": 3.0},
+    }
+    for arch, settings in CORE_HPARAMS.items():
+        hparams = _config(arch).model.hparams
+        assert {k: hparams[k] for k in settings} == settings
+        core = {k: v for k, v in hparams.items() if k != "head"}
+        model = pixel_policy_model(arch, 64, 96, **core)
+        weight = model.core.output_w if arch == "ncp" else model.core.readout.weight
+        assert (weight == settings["output_scale"]).all()  # the outputs reach +- 3 std
+        if arch == "ncp":
+            assert model.core.config.time_unit == 0.1  # a unit of the ODE's time per frame
+    assert "output_scale" not in _config("cfc").model.hparams  # a linear readout: unbounded
+    # an override wins: ncps's initialisation
+    hparams = _config("ncp", "model.hparams.output_scale=1.0").model.hparams
+    assert (hparams["output_scale"], hparams["time_unit"]) == (1.0, 0.1)
+
+
+def test_a_run_from_trained_weights_keeps_the_settings_they_were_trained_with(tmp_path):
+    from flymimic.drone.learn.training import core_hparams
+    from flymimic.drone.policies.learned import pixel_policy_model
+    from flymimic.nn import checkpoint
+
+    # time_unit changes what the weights compute: a DAgger round from a policy trained at
+    # ncps's time unit must not run it at another
+    checkpoint.save(pixel_policy_model("ncp", 64, 96), tmp_path / "old" / "checkpoints" / "best")
+    assert core_hparams("ncp", tmp_path / "old") == {"output_scale": 1.0, "time_unit": 1.0}
+    new = pixel_policy_model("ncp", 64, 96, **core_hparams("ncp"))
+    checkpoint.save(new, tmp_path / "new")
+    assert core_hparams("ncp", tmp_path / "new") == {"output_scale": 3.0, "time_unit": 0.1}
+    hparams = phase_config(
+        "ncp", PROFILES["tiny"], "run", 0, {}, 1, 1, [], False, init_from=tmp_path / "old"
+    ).model.hparams
+    assert (hparams["output_scale"], hparams["time_unit"]) == (1.0, 1.0)

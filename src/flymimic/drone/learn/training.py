@@ -74,6 +74,38 @@ FINETUNE_TARGET = "red_camping_chair"  # the thesis's test target (chapter 5)
 # first steps at the full rate can turn off every unit of the head's last ReLU layer
 WARMUP_STEPS = 50
 
+# the wired cores' settings on the drone task beyond the zoo's (ncps's) defaults, measured in
+# docs/experiments/drone-cloning.md (model.hparams.KEY=1 restores ncps's):
+#   output_scale  their outputs are their motor neurons' states, in about (-1, 1), while the
+#                 z-scored labels reach 3-6 std (the recordings' vy, vz: their std is far
+#                 above the synthetic frames'); at 1 a third of the label variance is out of
+#                 reach, at 3 0.04 of it
+#   time_unit     the LTC's initial time constants are about one unit and the task's
+#                 timespans are seconds at 10 Hz: at 1 the motor neurons keep 86 % of their
+#                 state per frame (about 7 frames' memory), at 0.1 (a frame) 26 %
+CORE_HPARAMS: dict[str, dict[str, float]] = {
+    "ncp": {"output_scale": 3.0, "time_unit": 0.1},
+    "sparse_cfc": {"output_scale": 3.0},
+}
+
+
+def core_hparams(model: str, init_from: Path | None = None) -> dict[str, float]:
+    """``model``'s :data:`CORE_HPARAMS`; for a run that starts from the weights of
+    ``init_from``, those that checkpoint was trained with instead (a checkpoint written without
+    one of them was trained at the zoo's default, which then stays)."""
+    defaults = dict(CORE_HPARAMS.get(model, {}))
+    if init_from is None or not defaults:
+        return defaults
+    from flymimic.nn.checkpoint import CONFIG_FILE, read_config
+    from flymimic.train.checkpoints import trained_checkpoint
+
+    path = trained_checkpoint(init_from)
+    if not (path / CONFIG_FILE).is_file():
+        return defaults  # the trainer says what is missing
+    trained = read_config(path)["hparams"]
+    return {k: trained[k] for k in defaults if k in trained}
+
+
 # Table 4.1: learning rate and its per-epoch decay for each architecture
 TABLE_4_1: dict[str, dict[str, float]] = {
     "ncp": {"lr": 2.91e-4, "lr_decay": 0.97},
@@ -134,9 +166,11 @@ def phase_config(
     """The run configuration of one phase of Algorithm 2 (``head_from``: a trained policy whose
     CNN head this one starts from and keeps frozen). Its learning rate, per-epoch decay and
     weight decay are ``model``'s in :data:`TABLE_4_1` (the run config's defaults for a core
-    the table lacks) unless ``overrides`` set them: the overrides are applied last."""
+    the table lacks), and a wired core has its :data:`CORE_HPARAMS` (:func:`core_hparams`),
+    unless ``overrides`` set them: the overrides are applied last."""
     table = TABLE_4_1.get(model, {})
     hparams: dict[str, Any] = {"head": {"height": profile.height, "width": profile.width}}
+    hparams.update(core_hparams(model, init_from))
     start: dict[str, Any] = {}
     if init_from is not None:
         start["init_from"] = str(init_from)
