@@ -74,15 +74,14 @@ FINETUNE_TARGET = "red_camping_chair"  # the thesis's test target (chapter 5)
 # first steps at the full rate can turn off every unit of the head's last ReLU layer
 WARMUP_STEPS = 50
 
-# the wired cores' settings on the drone task beyond the zoo's (ncps's) defaults, measured in
-# docs/experiments/drone-cloning.md (model.hparams.KEY=1 restores ncps's):
+# the wired cores' settings on the drone task beyond the zoo's (ncps's) defaults, chosen by
+# measurement in docs/experiments/drone-cloning.md (model.hparams.KEY=1 restores ncps's):
 #   output_scale  their outputs are their motor neurons' states, in about (-1, 1), while the
-#                 z-scored labels reach 3-6 std (the recordings' vy, vz: their std is far
-#                 above the synthetic frames'); at 1 a third of the label variance is out of
-#                 reach, at 3 0.04 of it
-#   time_unit     the LTC's initial time constants are about one unit and the task's
-#                 timespans are seconds at 10 Hz: at 1 the motor neurons keep 86 % of their
-#                 state per frame (about 7 frames' memory), at 0.1 (a frame) 26 %
+#                 z-scored labels reach 3-6 std (the recordings' vy, vz); at 3 the outputs
+#                 start able to reach all but a few per cent of the label variance
+#   time_unit     the LTC's initial time constants are about one unit of the ODE's time and
+#                 the task's timespans are seconds at 10 Hz: at 0.1 a unit is one frame, as
+#                 in ncps's unit steps, instead of ten
 CORE_HPARAMS: dict[str, dict[str, float]] = {
     "ncp": {"output_scale": 3.0, "time_unit": 0.1},
     "sparse_cfc": {"output_scale": 3.0},
