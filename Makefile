@@ -10,7 +10,7 @@ demo: $(STAMP)  ## train and evaluate every model on the built-in simulated data
 	$(VENV)/bin/flymimic demo
 
 test: $(STAMP)  ## the whole test suite
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=15
 
 lint: $(STAMP)  ## ruff: the lint rules and the formatting of the whole tree
 	$(VENV)/bin/ruff check src tests bench scripts
