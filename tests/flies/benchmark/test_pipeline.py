@@ -190,6 +190,19 @@ def test_demo_profile_reaches_every_horizon_within_its_dishes():
     assert 2 * p.window < p.sim_steps  # two training windows per fly and dish
 
 
+def test_long_is_quick_s_data_and_evaluation_with_no_model_trained_less():
+    from dataclasses import asdict
+
+    quick, long = asdict(PROFILES["quick"]), asdict(PROFILES["long"])
+    steps_quick, steps_long = quick.pop("train_steps"), long.pop("train_steps")
+    assert {k: v for k, v in long.items() if k != "name"} == {
+        k: v for k, v in quick.items() if k != "name"
+    }
+    assert steps_long.keys() == steps_quick.keys()
+    assert all(steps_long[m] >= steps_quick[m] for m in steps_quick)
+    assert steps_long["vrnn"] > steps_quick["vrnn"]  # the VRNN-PIs are what long trains on
+
+
 @pytest.mark.slow  # the tiny benchmark: CI runs it after the default suite
 def test_headline_has_a_row_per_model_and_the_floor(bench):
     from flymimic.flies.benchmark.report import headline

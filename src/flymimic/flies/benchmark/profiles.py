@@ -67,11 +67,13 @@ class Profile:
 
 
 # 300 dishes: on a few dozen the models overfit and none learns to pull the wings back to
-# rest; the mixture decoder brings VRNN-PI closest to the floor (docs/experiments/flies.md)
+# rest; the mixture decoder brings VRNN-PI closest to the floor (docs/experiments/flies.md).
+# VRNN-PI 1,000 steps: what 500 cost before the bound's loop kept only the recurrence
+# (docs/experiments/flies-speed.md), so the run stays under 15 min on 2 cores
 QUICK = Profile(
     "quick",
     arenas=300,
-    train_steps={"vrnn": 500, "srnn": 2000, "cfc": 3000},
+    train_steps={"vrnn": 1000, "srnn": 2000, "cfc": 3000},
     vrnn_hparams={"decoder": "mixture", "mixture_components": 3},
     eval_arenas=30,
     max_windows=96,
@@ -129,7 +131,8 @@ PROFILES: dict[str, Profile] = {
         best_of_k=10,
     ),
     "quick": QUICK,
-    # quick's data and evaluation, trained three times longer (about 40 min on 2 cores)
+    # quick's data and evaluation, trained longer: VRNN-PI 1.5x quick's steps (3x quick's
+    # 500 before the faster bound, when this profile took about 40 min on 2 cores), srnn 2x
     "long": replace(QUICK, name="long", train_steps={"vrnn": 1500, "srnn": 4000, "cfc": 3000}),
     # section 4: 120-d Gaussian, 60 binary, 60 + 30 mixed; GRU with 128 units (not given in
     # the paper: flymimic's default); 100 continuations per seed sequence
