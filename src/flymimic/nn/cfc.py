@@ -35,7 +35,7 @@ from flymimic.nn.base import SequenceModel, register, split_lstm_state
 from flymimic.nn.cfc_fused import ACTIVATIONS, CfCSequence, activation, cfc_unroll, heads_forward
 from flymimic.nn.inference_cache import InferenceCache
 from flymimic.nn.mixed_memory import MemoryCell
-from flymimic.nn.readout import ElementwiseAffine
+from flymimic.nn.readout import ElementwiseAffine, check_output_scale
 from flymimic.nn.wirings import NCP, Wiring
 
 MODES = ("default", "no_gate", "pure")
@@ -335,13 +335,7 @@ class SparseCfC(SequenceModel):
                 f"sparse_cfc: output_mapping must be one of {_OUTPUT_MAPPINGS}, "
                 f"got {c.output_mapping!r}"
             )
-        if not c.output_scale > 0:
-            raise ValueError(f"sparse_cfc: output_scale must be > 0, got {c.output_scale}")
-        if c.output_mapping == "none" and c.output_scale != 1.0:
-            raise ValueError(
-                f"sparse_cfc: output_scale {c.output_scale} needs output_mapping 'affine' or "
-                "'linear' (with 'none' the outputs are the motor states themselves)"
-            )
+        check_output_scale("sparse_cfc", c.output_mapping, c.output_scale)
         self.wiring = wiring = _sparse_wiring(c, input_size, output_size)
         self.units = wiring.units
         layers = [wiring.neurons_of_layer(i) for i in range(wiring.num_layers)]

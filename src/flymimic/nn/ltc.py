@@ -47,6 +47,7 @@ from flymimic.nn.ltc_fused import (
     sparse_unfolds,
 )
 from flymimic.nn.mixed_memory import MemoryCell
+from flymimic.nn.readout import check_output_scale
 from flymimic.nn.wirings import NCP, FullyConnected, Wiring
 
 # initial ranges of ncps.torch.LTCCell
@@ -108,17 +109,6 @@ class NCPConfig(LTCSolverConfig):
     seed: int = 22224  # Table 4.1 (a), connection seed
 
 
-def _check_output_scale(name: str, output_mapping: str, output_scale: float) -> None:
-    """An output scale needs an output map to hold it, and must be a positive number."""
-    if not output_scale > 0:
-        raise ValueError(f"{name}: output_scale must be > 0, got {output_scale}")
-    if output_mapping == "none" and output_scale != 1.0:
-        raise ValueError(
-            f"{name}: output_scale {output_scale} needs output_mapping 'affine' or 'linear' "
-            "(with 'none' the outputs are the motor states themselves)"
-        )
-
-
 def _positive(x: torch.Tensor, softplus: bool) -> torch.Tensor:
     return nn.functional.softplus(x) if softplus else x
 
@@ -139,7 +129,7 @@ class LTC(SequenceModel):
             )
         if config.ode_unfolds < 1:
             raise ValueError(f"{self.name}: ode_unfolds must be >= 1, got {config.ode_unfolds}")
-        _check_output_scale(self.name, config.output_mapping, config.output_scale)
+        check_output_scale(self.name, config.output_mapping, config.output_scale)
         if not config.time_unit > 0:
             raise ValueError(f"{self.name}: time_unit must be > 0, got {config.time_unit}")
         wiring = Wiring.from_dict(config.wiring) if config.wiring else self._make_wiring()

@@ -24,3 +24,14 @@ class ElementwiseAffine(nn.Module):
     def forward(self, y: torch.Tensor) -> torch.Tensor:
         y = y * self.weight
         return y if self.bias is None else y + self.bias
+
+
+def check_output_scale(name: str, output_mapping: str, output_scale: float) -> None:
+    """An output scale needs an output map to hold it, and must be a positive number."""
+    if not output_scale > 0:
+        raise ValueError(f"{name}: output_scale must be > 0, got {output_scale}")
+    if output_mapping == "none" and output_scale != 1.0:
+        raise ValueError(
+            f"{name}: output_scale {output_scale} needs output_mapping 'affine' or 'linear' "
+            "(with 'none' the outputs are the motor states themselves)"
+        )
