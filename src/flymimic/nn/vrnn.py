@@ -359,9 +359,7 @@ class ActionDecoder:
 
     def log_prob(self, params: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """log p(y): [N] for params [N, param_size], y [N, size]."""
-        logits, mean, std = self._split(params)
-        per_component = _gaussian_log_prob(y.unsqueeze(-2), mean, std)  # [N, M]
-        return (logits.log_softmax(-1) + per_component).logsumexp(-1)
+        return _action_log_density(self, params, y)
 
     def mean(self, params: torch.Tensor) -> torch.Tensor:
         logits, mean, _ = self._split(params)
