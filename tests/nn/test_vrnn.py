@@ -302,6 +302,20 @@ def test_latent_types_and_paper_sizes(latent, kind, classes, size, groups):
         assert set(one_hot.unique().tolist()) <= {0.0, 1.0}
 
 
+def test_an_independent_mixed_latent_s_log_prob_is_torch_s_normal_times_categorical():
+    """G = 2 Gaussians (std = softplus(raw) + min_std) and D = 3 groups of C = 4 classes."""
+    space = LatentSpace(2, 3, 4, "categorical", 1e-3)
+    params = torch.randn(6, space.param_size, dtype=torch.float64)
+    z = space.sample(params, torch.Generator().manual_seed(0))
+    mean, raw, logits = params.split([2, 2, 12], -1)
+    std = torch.nn.functional.softplus(raw) + 1e-3
+    gaussian = torch.distributions.Normal(mean, std).log_prob(z[:, :2]).sum(-1)
+    index = z[:, 2:].view(6, 3, 4).argmax(-1)
+    categorical = torch.distributions.Categorical(logits=logits.view(6, 3, 4))
+    expected = gaussian + categorical.log_prob(index).sum(-1)
+    torch.testing.assert_close(space.log_prob(params, z), expected)
+
+
 def test_bernoulli_is_the_two_class_categorical_with_logits_zero_and_a():
     space = LatentSpace(0, 3, 2, "bernoulli", 1e-3)
     a = torch.randn(7, 3)

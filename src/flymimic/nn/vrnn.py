@@ -269,14 +269,13 @@ class LatentSpace:
     ) -> torch.Tensor:
         """log density (Gaussian part, given z_d if conditional) times mass (discrete part) of
         encoded z: [N]."""
-        total = params.new_zeros(params.shape[:-1])
-        if self.gaussian:
-            mean, std = self._gaussian(params, z[..., self.gaussian :], coupling)
-            total = total + _gaussian_log_prob(z[..., : self.gaussian], mean, std)
-        if self.discrete:
-            logits = self._logits(params)
-            total = total + (self._one_hot(z) * logits.log_softmax(-1)).sum((-1, -2))
-        return total
+        g = self.gaussian
+        if not self.conditional:
+            return _latent_log_density(self, params, z) - 0.5 * g * LOG_2PI
+        mean, std = self._gaussian(params, z[..., g:], coupling)
+        return _gaussian_log_prob(z[..., :g], mean, std) + _discrete_log_mass(
+            self, params[..., 2 * g :], z
+        )
 
     def relaxed_sample(
         self,
@@ -518,13 +517,18 @@ def _latent_log_density(latent: LatentSpace, params: torch.Tensor, z: torch.Tens
     mean, raw, logits = params.split([g, g, params.shape[-1] - 2 * g], -1)
     total = -_gaussian_nll(z[..., :g], mean, raw, latent.min_std) if g else 0.0
     if latent.discrete:
-        if latent.kind == "bernoulli":
-            sign = z[..., g + 1 :: 2] * 2 - 1  # the one-hot's second column: s
-            total = total + F.logsigmoid(logits * sign).sum(-1)
-        else:
-            log_p = logits.unflatten(-1, (latent.discrete, latent.classes)).log_softmax(-1)
-            total = total + (latent._one_hot(z) * log_p).sum((-1, -2))
+        total = total + _discrete_log_mass(latent, logits, z)
     return total
+
+
+def _discrete_log_mass(latent: LatentSpace, logits: torch.Tensor, z: torch.Tensor):
+    """log mass of the discrete part of encoded z under its logits [..., D] (Bernoulli: a
+    binary variable with logit a has log p(s) = log σ((2s − 1) a)) or [..., D*C]: [..., N]."""
+    if latent.kind == "bernoulli":
+        sign = z[..., latent.gaussian + 1 :: 2] * 2 - 1  # the one-hot's second column: s
+        return F.logsigmoid(logits * sign).sum(-1)
+    log_p = logits.unflatten(-1, (latent.discrete, latent.classes)).log_softmax(-1)
+    return (latent._one_hot(z) * log_p).sum((-1, -2))
 
 
 def _action_log_density(action: ActionDecoder, params: torch.Tensor, y: torch.Tensor):
