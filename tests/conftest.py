@@ -3,6 +3,13 @@ import os
 import pytest
 
 
+def pytest_collection_modifyitems(items):
+    """A test that starts Ray is slow: the cluster alone takes seconds to come up."""
+    for item in items:
+        if "ray_cluster" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture(scope="session")
 def ray_cluster():
     """One local Ray of two CPUs, started for the first test that asks for it and shared by

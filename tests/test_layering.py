@@ -141,6 +141,7 @@ def test_train_names_no_task_even_in_a_string():
     assert named == []
 
 
+@pytest.mark.slow
 def test_file_format_modules_import_no_simulator():
     code = (
         "import sys, flymimic.drone.data.recording, flymimic.flies.data.formats;"

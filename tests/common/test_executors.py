@@ -44,7 +44,7 @@ def test_an_unreachable_cluster_is_one_line():
         _probe("ray://127.0.0.1:1")
 
 
-@pytest.fixture(params=["local", "ray"])
+@pytest.fixture(params=["local", pytest.param("ray", marks=pytest.mark.slow)])
 def kind(request) -> str:
     """Each executor in turn (the module's Ray started for the second)."""
     if request.param == "ray":

@@ -42,6 +42,7 @@ def test_a_figure_the_report_names_but_the_folder_lacks_is_an_error(report):
     assert not report.with_suffix(".html").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is installed by `make`")
 def test_the_page_opens_in_chromium_with_every_image_loaded_and_no_console_error(report, tmp_path):
     page = write_html_report(report)

@@ -217,6 +217,7 @@ def test_head_from_trains_the_core_on_a_frozen_shared_head(tmp_path):
         )
 
 
+@pytest.mark.slow
 def test_no_closed_loop_augmentation_trains_on_recordings_only(tmp_path):
     _runs(tmp_path)
     spec = TrainingSpec(

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import pytest
 from PIL import Image
 
 from flymimic.cli import main
@@ -13,6 +14,7 @@ def _run(*argv: str) -> int:
     return main(["flies", *argv])
 
 
+@pytest.mark.slow
 def test_simulate_then_show_writes_a_dataset_and_a_picture(tmp_path, capsys):
     out = tmp_path / "d.h5"
     assert (

@@ -121,6 +121,7 @@ def test_a_profile_selects_the_vrnn_trainer():
         model_spec("vrnn_mixed", replace(quick, vrnn_objective="relaxed"))
 
 
+@pytest.mark.slow
 def test_the_trainers_register_whichever_module_is_imported_first():
     """rws.py builds on objectives.py and registers itself there: importing either first (in a
     fresh interpreter) gives the same registry."""

@@ -59,6 +59,7 @@ def test_a_rerun_reads_back_the_kept_flights_and_flies_only_the_missing(tmp_path
     assert [r.path for r in rerun] == [r.path for r in results]  # the same flights
 
 
+@pytest.mark.slow
 def test_flights_kept_for_another_policy_or_protocol_are_flown_again(tmp_path):
     flights = balanced_flights(2)
     _fly(tmp_path, CountingHover(), flights)

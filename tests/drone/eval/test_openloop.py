@@ -57,6 +57,7 @@ class _Replay:
         return self.table[np.asarray(frame).tobytes()]
 
 
+@pytest.mark.slow
 def test_expert_sequences_pair_each_frame_with_its_label_and_the_replay_agrees():
     seqs = expert_sequences(
         "training_woods", flights=3, seconds=1.0, world_config=WorldConfig(renderer="tiny")
@@ -70,6 +71,7 @@ def test_expert_sequences_pair_each_frame_with_its_label_and_the_replay_agrees()
     assert rep["omega_z"]["r2"] == pytest.approx(1.0) and rep["yaw_lag_steps"] == 0
 
 
+@pytest.mark.slow
 def test_command_labels_lead_the_measured_ones():
     cfg = WorldConfig(renderer="tiny")
     imu = expert_sequences("training_woods", flights=1, seconds=2.0, world_config=cfg)[0]

@@ -64,6 +64,7 @@ def test_slices_start_where_the_search_ends(runs):
         assert abs(bearing) < np.deg2rad(0.8 * 35 + 15), np.rad2deg(bearing)
 
 
+@pytest.mark.slow
 def test_collecting_again_keeps_finished_runs_and_redoes_a_cut_off_one(tmp_path):
     world = DroneWorld("training_woods", WorldConfig(renderer="tiny"))
     try:

@@ -69,6 +69,7 @@ def test_reverse_channels_reverses_what_the_model_sees(tmp_path):
     assert np.asarray(task.sources["recorded"][0].inputs[0:1])[..., 2].mean() > 150
 
 
+@pytest.mark.slow
 def test_thesis_layout_trains_with_its_stats_and_synthetic_folders_never_validate(tmp_path):
     data, out = tmp_path / "data", tmp_path / "policy"
     thesis_dataset(data)

@@ -249,6 +249,7 @@ def _only_config_errors(data, source="<random>"):
         pass
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.dictionaries(st.sampled_from(KEYS), values, max_size=6))
 def test_random_mappings_give_a_scene_or_a_config_error(data):

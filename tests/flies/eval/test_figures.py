@@ -42,6 +42,7 @@ def test_display_range_spans_the_truths_quantiles_not_its_outliers():
     assert edges[0] == lo and edges[-1] == hi
 
 
+@pytest.mark.slow
 def test_histogram_panels_share_the_truths_range_whatever_the_model_does(tmp_path):
     rng = np.random.default_rng(1)
     truth = _tracks(rng, (3, 2, 60), 0.5)

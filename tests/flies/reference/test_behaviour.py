@@ -27,6 +27,7 @@ def _brute_force(log_init, log_trans, log_emit, observed):
     return torch.logsumexp(torch.stack(total), dim=0)
 
 
+@pytest.mark.slow
 def test_forward_algorithm_equals_brute_force_enumeration(rec):
     fly = ReferenceFly("default")
     x = torch.as_tensor(rec.perception[0, 0, 40:45])

@@ -64,6 +64,7 @@ def test_far_apart_flies_step_exactly_as_without_the_rule_and_the_codec_inverts_
     np.testing.assert_allclose(executed[free].numpy(), y[free].numpy(), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_simulated_flies_never_overlap_by_more_than_a_widening_body():
     """The reference world: 4 dishes x 600 steps. A body that widens at contact overlaps by at
     most its widening (well under 0.5 px); without the rule flies cross each other."""

@@ -152,6 +152,7 @@ def _ray_ellipse(px, py, theta, cx, cy, ori, a, b) -> float:
     return t if t >= 0 else math.inf
 
 
+@pytest.mark.slow
 def test_fly_vision_matches_dense_ray_casting():
     # Independent check: cast 99 rays per slice against every ellipse.
     g = torch.Generator().manual_seed(11)
