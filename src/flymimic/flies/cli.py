@@ -219,7 +219,7 @@ class BenchmarkOptions:
     out: Path
     """output folder (must not exist)"""
     profile: Profile = "quick"
-    """tiny: seconds (tests); demo: the `make demo` run, ~30 s; quick: < 15 min on 2 cores;
+    """tiny: seconds (tests); demo: the `make demo` run, ~30 s; quick: ~17 min on 2 cores;
     long: quick trained longer (VRNN-PI 1.5x, srnn 2x); paper: its sizes"""
     data: Path | None = None
     """dataset .h5 (simulate/import) instead of generating one"""

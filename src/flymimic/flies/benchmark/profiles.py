@@ -69,7 +69,7 @@ class Profile:
 # 300 dishes: on a few dozen the models overfit and none learns to pull the wings back to
 # rest; the mixture decoder brings VRNN-PI closest to the floor (docs/experiments/flies.md).
 # VRNN-PI 1,000 steps: what 500 cost before the bound's loop kept only the recurrence
-# (docs/experiments/flies-speed.md), so the run stays under 15 min on 2 cores
+# (docs/experiments/flies-speed.md); the whole run takes about 17 min on 2 idle cores
 QUICK = Profile(
     "quick",
     arenas=300,
