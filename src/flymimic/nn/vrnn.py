@@ -512,7 +512,9 @@ def _gaussian_nll(z: torch.Tensor, mean: torch.Tensor, raw: torch.Tensor, min_st
 
 
 def _latent_log_density(latent: LatentSpace, params: torch.Tensor, z: torch.Tensor):
-    """``latent.log_prob(params, z)`` of an independent latent, less G/2 log 2π: [..., N]."""
+    """log N(z_g; mean, std²) + log p(z_d; logits) of encoded z under an independent latent's
+    parameters [mean G | raw std G | logits], less G/2 log 2π (the bound's fast form; with the
+    constant it is ``LatentSpace.log_prob``): [..., N]."""
     g = latent.gaussian
     mean, raw, logits = params.split([g, g, params.shape[-1] - 2 * g], -1)
     total = -_gaussian_nll(z[..., :g], mean, raw, latent.min_std) if g else 0.0
