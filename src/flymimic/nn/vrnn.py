@@ -423,7 +423,11 @@ class ParticleEstimate:
 
 def normalised_ess(log_w: torch.Tensor) -> torch.Tensor:
     """ESS / K = 1 / (K Σ w̄²) of log weights [B, K]."""
-    w = log_w.softmax(-1)
+    return _ess_of_weights(log_w.softmax(-1))
+
+
+def _ess_of_weights(w: torch.Tensor) -> torch.Tensor:
+    """:func:`normalised_ess` of normalised weights w [B, K]."""
     return 1.0 / (w**2).sum(-1) / w.shape[-1]
 
 
@@ -867,7 +871,7 @@ class VRNN(SequenceModel):
                 log_w = log_w + heads.log_weight(q_params, p_pre, d_pre, z, ys[t]).view(b, k) * m
                 w = log_w.softmax(-1)
                 filtering.append(w)
-                step_ess = 1.0 / (w**2).sum(-1) / k  # normalised_ess(log_w)
+                step_ess = _ess_of_weights(w)
                 ess.append(step_ess)
                 now = due[t] if resample == "always" else (step_ess < ess_threshold) & due[t]
                 resampled.append(now)
@@ -933,10 +937,8 @@ class VRNN(SequenceModel):
     def _proposal_head(self, h: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:
         """q's parameters from h_t [BK, hidden] and its first layer's other part ``rest``
         (from :meth:`_proposal_rest`): the same as ``self.proposal(self._proposal_input(...))``."""
-        out = torch.addmm(rest, h, self.proposal[0].weight[:, : self.units].t())
-        for i in range(1, len(self.proposal)):
-            out = self.proposal[i](out)
-        return out
+        first = torch.addmm(rest, h, self.proposal[0].weight[:, : self.units].t())
+        return _apply(list(self.proposal)[1:], first)
 
     def _teacher_forced_recurrence(
         self,
