@@ -106,3 +106,19 @@ def test_a_training_setting_given_twice_must_agree():
         load_config(None, ["model.hparams.init_from=a", "train.init_from=b"])
     same = load_config(None, ["model.hparams.init_from=a", "train.init_from=a"])
     assert same.train.init_from == "a"
+
+
+EXAMPLES = sorted((Path(__file__).parents[2] / "examples").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("example", EXAMPLES, ids=lambda p: p.stem)
+def test_every_example_config_loads_and_its_tuned_keys_exist(example):
+    from flymimic.train.tune import search_space
+
+    config = load_config(example)
+    for key, spec in search_space(config).items():
+        value = spec["choices"][0] if spec["type"] == "categorical" else spec["low"]
+        tried = load_config(example, [(key, value)])  # an unknown run-config key is refused
+        if not key.startswith("model.hparams."):
+            section, name = key.split(".")
+            assert getattr(getattr(tried, section), name) == value
