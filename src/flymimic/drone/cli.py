@@ -257,8 +257,8 @@ class BenchmarkOptions:
     flags show are the paper profile's (--profile tiny or quick starts from its own)."""
 
     profile: Literal["tiny", "quick", "paper"] = "quick"
-    """quick: about 4 h on this 2-core machine, most of it DAgger (45 min with --dagger-rounds
-    0); paper: the thesis's sizes"""
+    """quick: about 2.5 h on this 2-core machine, most of it DAgger (45 min with
+    --dagger-rounds 0); paper: the thesis's sizes"""
     out: Path = Path("runs/drone_benchmark")
     """output folder (a stopped run resumes where it was)"""
     data: Path | None = None
